@@ -1,0 +1,235 @@
+//! Batched inference over many states at once: every layer is one GEMM
+//! (`gemm` crate, run-time CPU dispatch) over the whole batch, followed by a
+//! fused bias + activation pass. Buffers are sized once for a capacity.
+
+use crate::activation::bias_act_in_place;
+use crate::error::ModelError;
+use crate::model::{Layer, Mlp, Model};
+
+/// Scratch for up to `capacity` states of one architecture.
+#[derive(Debug, Clone)]
+pub struct BatchWorkspace {
+    capacity: usize,
+    z: Vec<f32>,
+    h: [Vec<f32>; 2],
+    k: [Vec<f32>; 4],
+    stage: Vec<f32>,
+    inc: Vec<f32>,
+}
+
+impl BatchWorkspace {
+    pub fn new(model: &Model, capacity: usize) -> Self {
+        let a = &model.arch;
+        let n = a.state_dim;
+        BatchWorkspace {
+            capacity,
+            z: vec![0.0; capacity * a.input_dim()],
+            h: [vec![0.0; capacity * a.max_width()], vec![0.0; capacity * a.max_width()]],
+            k: std::array::from_fn(|_| vec![0.0; capacity * n]),
+            stage: vec![0.0; capacity * n],
+            inc: vec![0.0; capacity * n],
+        }
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+}
+
+/// `out[r, :] = W x[r, :] + b` for `rows` rows, then the activation.
+fn dense_batch(layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Option<crate::Activation>) {
+    let (i, o) = (layer.inputs, layer.outputs);
+    assert!(x.len() >= rows * i && out.len() >= rows * o && layer.weight.len() == i * o);
+    // SAFETY: the assert above bounds every index gemm touches: dst is
+    // rows x o (row stride o), lhs rows x i (row stride i), rhs = W^T, i x o,
+    // read from W (o x i, row-major) with row stride 1 and column stride i.
+    unsafe {
+        gemm::gemm(
+            rows,
+            o,
+            i,
+            out.as_mut_ptr(),
+            1,
+            o as isize,
+            false,
+            x.as_ptr(),
+            1,
+            i as isize,
+            layer.weight.as_ptr(),
+            i as isize,
+            1,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+    match act {
+        Some(a) => bias_act_in_place(&mut out[..rows * o], &layer.bias, a),
+        None => {
+            for row in out[..rows * o].chunks_exact_mut(o) {
+                row.iter_mut().zip(&layer.bias).for_each(|(v, b)| *v += b);
+            }
+        }
+    }
+}
+
+fn derivative_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], z: &mut [f32], h: &mut [Vec<f32>; 2], out: &mut [f32]) {
+    let (n, m) = (model.arch.state_dim, model.arch.control_dim);
+    let d = n + m;
+    let norm = &model.norm;
+    for r in 0..rows {
+        let zr = &mut z[r * d..(r + 1) * d];
+        for c in 0..n {
+            zr[c] = (x[r * n + c] - norm.input_mean[c]) / norm.input_std[c];
+        }
+        for c in 0..m {
+            zr[n + c] = (u[r * m + c] - norm.input_mean[n + c]) / norm.input_std[n + c];
+        }
+    }
+    let act = model.arch.activation;
+    let last = mlp.layers.len() - 1;
+    let [h0, h1] = h;
+    for (l, layer) in mlp.layers.iter().enumerate() {
+        let a = (l != last).then_some(act);
+        match l {
+            0 => dense_batch(layer, rows, z, h0, a),
+            _ if l % 2 == 1 => dense_batch(layer, rows, h0, h1, a),
+            _ => dense_batch(layer, rows, h1, h0, a),
+        }
+    }
+    let res = if last.is_multiple_of(2) { &h0[..] } else { &h1[..] };
+    for r in 0..rows {
+        for c in 0..n {
+            out[r * n + c] = res[r * n + c] * norm.output_scale[c];
+        }
+    }
+}
+
+fn rk4_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], dt: &[f32], ws: &mut BatchWorkspace) {
+    let n = model.arch.state_dim;
+    let BatchWorkspace { z, h, k, stage, inc, .. } = ws;
+    let [k1, k2, k3, k4] = k;
+    let step = |stage: &mut [f32], kk: &[f32], frac: f32| {
+        for r in 0..rows {
+            for c in 0..n {
+                stage[r * n + c] = x[r * n + c] + frac * dt[r] * kk[r * n + c];
+            }
+        }
+    };
+    derivative_batch(model, mlp, rows, x, u, z, h, k1);
+    step(stage, k1, 0.5);
+    derivative_batch(model, mlp, rows, stage, u, z, h, k2);
+    step(stage, k2, 0.5);
+    derivative_batch(model, mlp, rows, stage, u, z, h, k3);
+    step(stage, k3, 1.0);
+    derivative_batch(model, mlp, rows, stage, u, z, h, k4);
+    for r in 0..rows {
+        for c in 0..n {
+            let i = r * n + c;
+            inc[i] = dt[r] / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+    }
+}
+
+impl Model {
+    fn check_batch(&self, rows: usize, x: &[f32], u: &[f32], dt: &[f32], ws: &BatchWorkspace) -> Result<(), ModelError> {
+        let (n, m) = (self.arch.state_dim, self.arch.control_dim);
+        if rows > ws.capacity {
+            return Err(ModelError::Shape { what: "batch rows (workspace capacity)", expected: ws.capacity, got: rows });
+        }
+        if ws.stage.len() != ws.capacity * n || ws.z.len() != ws.capacity * (n + m) {
+            return Err(ModelError::Shape {
+                what: "workspace (made for another architecture)",
+                expected: ws.capacity * n,
+                got: ws.stage.len(),
+            });
+        }
+        for (what, got, expected) in [("states", x.len(), rows * n), ("controls", u.len(), rows * m), ("dt", dt.len(), rows)] {
+            if got != expected {
+                return Err(ModelError::Shape { what, expected, got });
+            }
+        }
+        if x.iter().chain(u).any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite("states or controls"));
+        }
+        if dt.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
+            return Err(ModelError::NonFinite("dt (must be finite and positive)"));
+        }
+        Ok(())
+    }
+
+    /// Predicted increments for `dt.len()` rows: `x` is rows x n, `u` rows x m,
+    /// `out` rows x n.
+    pub fn predict_batch(
+        &self,
+        alpha: &[f32],
+        x: &[f32],
+        u: &[f32],
+        dt: &[f32],
+        ws: &mut BatchWorkspace,
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        let rows = dt.len();
+        self.check_batch(rows, x, u, dt, ws)?;
+        if alpha.len() != self.arch.num_basis || alpha.iter().any(|a| !a.is_finite()) {
+            return Err(ModelError::Shape { what: "alpha (finite, one per basis)", expected: self.arch.num_basis, got: alpha.len() });
+        }
+        let n = self.arch.state_dim;
+        if out.len() != rows * n {
+            return Err(ModelError::Shape { what: "output", expected: rows * n, got: out.len() });
+        }
+        out.fill(0.0);
+        if let Some(avg) = &self.average {
+            rk4_batch(self, avg, rows, x, u, dt, ws);
+            out.copy_from_slice(&ws.inc[..rows * n]);
+        }
+        for (mlp, &a) in self.bases.iter().zip(alpha) {
+            rk4_batch(self, mlp, rows, x, u, dt, ws);
+            for (o, v) in out.iter_mut().zip(&ws.inc) {
+                *o += a * v;
+            }
+        }
+        Ok(())
+    }
+
+    /// Phi for `dt.len()` rows: `out` is rows x n x k (one row-major n x k
+    /// block per row, as [`Model::phi`] writes it).
+    pub fn phi_batch(&self, x: &[f32], u: &[f32], dt: &[f32], ws: &mut BatchWorkspace, out: &mut [f32]) -> Result<(), ModelError> {
+        let rows = dt.len();
+        self.check_batch(rows, x, u, dt, ws)?;
+        let (n, k) = (self.arch.state_dim, self.arch.num_basis);
+        if out.len() != rows * n * k {
+            return Err(ModelError::Shape { what: "phi output", expected: rows * n * k, got: out.len() });
+        }
+        for (j, mlp) in self.bases.iter().enumerate() {
+            rk4_batch(self, mlp, rows, x, u, dt, ws);
+            for r in 0..rows {
+                for c in 0..n {
+                    out[(r * n + c) * k + j] = ws.inc[r * n + c];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Average-function increments for `dt.len()` rows (zeros without one).
+    pub fn average_batch(&self, x: &[f32], u: &[f32], dt: &[f32], ws: &mut BatchWorkspace, out: &mut [f32]) -> Result<(), ModelError> {
+        let rows = dt.len();
+        self.check_batch(rows, x, u, dt, ws)?;
+        let n = self.arch.state_dim;
+        if out.len() != rows * n {
+            return Err(ModelError::Shape { what: "output", expected: rows * n, got: out.len() });
+        }
+        match &self.average {
+            Some(avg) => {
+                rk4_batch(self, avg, rows, x, u, dt, ws);
+                out.copy_from_slice(&ws.inc[..rows * n]);
+            }
+            None => out.fill(0.0),
+        }
+        Ok(())
+    }
+}

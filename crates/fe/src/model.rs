@@ -1,0 +1,262 @@
+//! The model: k neural-ODE basis functions g_j(x, u) -> dx/dt, each its own MLP,
+//! plus an optional average ("residual") function g_0.
+//!
+//! One step with the control held constant over dt:
+//!
+//! ```text
+//! x_{t+1} = x_t + RK4_0(x_t, u_t, dt) + sum_j alpha_j RK4_j(x_t, u_t, dt)
+//! ```
+//!
+//! (Ward et al., "Zero to Autonomy in Real-Time", eq. 4; Ingebrand et al.,
+//! function encoders). A static neural ODE is the special case k = 1, alpha = 1
+//! with no average function, so the baselines share this type.
+
+use crate::activation::Activation;
+use crate::error::ModelError;
+use serde::{Deserialize, Serialize};
+
+/// What a set of weights means; recorded in the manifest.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// k basis functions whose coefficients are estimated per terrain.
+    FunctionEncoder,
+    /// One MLP, coefficient fixed at 1: the static baseline.
+    NeuralOde,
+    /// One MLP meta-trained by MAML; adapted online by gradient steps.
+    Maml,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Architecture {
+    pub kind: ModelKind,
+    pub state_dim: usize,
+    pub control_dim: usize,
+    pub num_basis: usize,
+    pub hidden: Vec<usize>,
+    pub activation: Activation,
+    pub average_function: bool,
+}
+
+impl Architecture {
+    pub fn input_dim(&self) -> usize {
+        self.state_dim + self.control_dim
+    }
+
+    /// (inputs, outputs) of every layer of one basis MLP.
+    pub fn layer_dims(&self) -> Vec<(usize, usize)> {
+        let mut dims = Vec::with_capacity(self.hidden.len() + 1);
+        let mut prev = self.input_dim();
+        for &h in &self.hidden {
+            dims.push((prev, h));
+            prev = h;
+        }
+        dims.push((prev, self.state_dim));
+        dims
+    }
+
+    pub fn params_per_mlp(&self) -> usize {
+        self.layer_dims().iter().map(|(i, o)| i * o + o).sum()
+    }
+
+    /// MLPs in the model: the bases plus the average function if present.
+    pub fn num_mlps(&self) -> usize {
+        self.num_basis + usize::from(self.average_function)
+    }
+
+    pub fn num_params(&self) -> usize {
+        self.num_mlps() * self.params_per_mlp()
+    }
+
+    pub fn max_width(&self) -> usize {
+        self.hidden.iter().copied().chain([self.input_dim(), self.state_dim]).max().unwrap_or(1)
+    }
+
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |what: &str| Err(ModelError::InvalidArchitecture(what.to_string()));
+        if self.state_dim == 0 {
+            return bad("state_dim must be at least 1");
+        }
+        if self.num_basis == 0 {
+            return bad("num_basis must be at least 1");
+        }
+        if self.hidden.contains(&0) {
+            return bad("hidden layer widths must be at least 1");
+        }
+        if self.kind != ModelKind::FunctionEncoder && (self.num_basis != 1 || self.average_function) {
+            return bad("a neural ODE / MAML model has exactly one MLP (num_basis = 1, no average function)");
+        }
+        Ok(())
+    }
+}
+
+/// Affine maps that live inside the model: the MLP sees
+/// `(concat(x, u) - input_mean) / input_std` and its output is multiplied by
+/// `output_scale` to give dx/dt in physical units.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Normalization {
+    pub input_mean: Vec<f32>,
+    pub input_std: Vec<f32>,
+    pub output_scale: Vec<f32>,
+}
+
+impl Normalization {
+    pub fn identity(arch: &Architecture) -> Self {
+        Normalization {
+            input_mean: vec![0.0; arch.input_dim()],
+            input_std: vec![1.0; arch.input_dim()],
+            output_scale: vec![1.0; arch.state_dim],
+        }
+    }
+
+    pub fn validate(&self, arch: &Architecture) -> Result<(), ModelError> {
+        let check = |name: &'static str, v: &[f32], len: usize, positive: bool| {
+            if v.len() != len {
+                return Err(ModelError::Shape { what: name, expected: len, got: v.len() });
+            }
+            if v.iter().any(|x| !x.is_finite() || (positive && *x <= 0.0)) {
+                return Err(ModelError::InvalidNormalization(name));
+            }
+            Ok(())
+        };
+        check("input_mean", &self.input_mean, arch.input_dim(), false)?;
+        check("input_std", &self.input_std, arch.input_dim(), true)?;
+        check("output_scale", &self.output_scale, arch.state_dim, true)
+    }
+}
+
+/// Dense layer, `weight` row-major `outputs x inputs` (the layout of
+/// `candle_nn::Linear`, so training tensors copy straight in).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layer {
+    pub inputs: usize,
+    pub outputs: usize,
+    pub weight: Vec<f32>,
+    pub bias: Vec<f32>,
+}
+
+impl Layer {
+    pub fn zeros(inputs: usize, outputs: usize) -> Self {
+        Layer { inputs, outputs, weight: vec![0.0; inputs * outputs], bias: vec![0.0; outputs] }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp {
+    pub layers: Vec<Layer>,
+}
+
+impl Mlp {
+    pub fn zeros(arch: &Architecture) -> Self {
+        Mlp { layers: arch.layer_dims().into_iter().map(|(i, o)| Layer::zeros(i, o)).collect() }
+    }
+
+    /// Plain scalar forward pass in normalised units; the reference the fast
+    /// kernels are tested against.
+    pub fn forward_reference(&self, activation: Activation, input: &[f32]) -> Vec<f32> {
+        let mut h = input.to_vec();
+        let last = self.layers.len().saturating_sub(1);
+        for (l, layer) in self.layers.iter().enumerate() {
+            let mut out = layer.bias.clone();
+            for (o, out_o) in out.iter_mut().enumerate() {
+                let row = &layer.weight[o * layer.inputs..(o + 1) * layer.inputs];
+                *out_o += row.iter().zip(&h).map(|(w, x)| w * x).sum::<f32>();
+                if l != last {
+                    *out_o = activation.apply(*out_o);
+                }
+            }
+            h = out;
+        }
+        h
+    }
+}
+
+/// A complete dynamics model. `bases[j]` is g_j; `average` is g_0 when the
+/// architecture has one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Model {
+    pub arch: Architecture,
+    pub norm: Normalization,
+    pub bases: Vec<Mlp>,
+    pub average: Option<Mlp>,
+}
+
+impl Model {
+    /// All-zero weights with identity normalisation (training fills them in).
+    pub fn zeros(arch: Architecture) -> Result<Self, ModelError> {
+        arch.validate()?;
+        let norm = Normalization::identity(&arch);
+        let bases = (0..arch.num_basis).map(|_| Mlp::zeros(&arch)).collect();
+        let average = arch.average_function.then(|| Mlp::zeros(&arch));
+        Ok(Model { arch, norm, bases, average })
+    }
+
+    /// Checks that every tensor has the shape the architecture says and
+    /// every number is finite: run on anything loaded from outside.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.arch.validate()?;
+        self.norm.validate(&self.arch)?;
+        if self.bases.len() != self.arch.num_basis {
+            return Err(ModelError::Shape { what: "bases", expected: self.arch.num_basis, got: self.bases.len() });
+        }
+        if self.average.is_some() != self.arch.average_function {
+            return Err(ModelError::InvalidArchitecture("average function presence differs from the architecture".into()));
+        }
+        let dims = self.arch.layer_dims();
+        for mlp in self.mlps() {
+            if mlp.layers.len() != dims.len() {
+                return Err(ModelError::Shape { what: "layers", expected: dims.len(), got: mlp.layers.len() });
+            }
+            for (layer, &(i, o)) in mlp.layers.iter().zip(&dims) {
+                if layer.inputs != i || layer.outputs != o || layer.weight.len() != i * o || layer.bias.len() != o {
+                    return Err(ModelError::Shape { what: "layer weight", expected: i * o, got: layer.weight.len() });
+                }
+                if layer.weight.iter().chain(&layer.bias).any(|w| !w.is_finite()) {
+                    return Err(ModelError::NonFinite("weights"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Bases first, then the average function.
+    pub fn mlps(&self) -> impl Iterator<Item = &Mlp> {
+        self.bases.iter().chain(self.average.iter())
+    }
+
+    pub fn mlps_mut(&mut self) -> impl Iterator<Item = &mut Mlp> {
+        self.bases.iter_mut().chain(self.average.iter_mut())
+    }
+
+    pub fn num_basis(&self) -> usize {
+        self.arch.num_basis
+    }
+
+    pub fn state_dim(&self) -> usize {
+        self.arch.state_dim
+    }
+
+    pub fn control_dim(&self) -> usize {
+        self.arch.control_dim
+    }
+
+    /// dx/dt of one MLP at (x, u), physical units, scalar reference code.
+    pub fn derivative_reference(&self, mlp: &Mlp, x: &[f32], u: &[f32]) -> Vec<f32> {
+        let z: Vec<f32> =
+            x.iter().chain(u).zip(self.norm.input_mean.iter().zip(&self.norm.input_std)).map(|(v, (m, s))| (v - m) / s).collect();
+        let out = mlp.forward_reference(self.arch.activation, &z);
+        out.iter().zip(&self.norm.output_scale).map(|(o, s)| o * s).collect()
+    }
+
+    /// RK4 increment of one MLP over dt with the control held (reference).
+    pub fn rk4_reference(&self, mlp: &Mlp, x: &[f32], u: &[f32], dt: f32) -> Vec<f32> {
+        let shifted = |k: &[f32], h: f32| -> Vec<f32> { x.iter().zip(k).map(|(a, b)| a + h * b).collect() };
+        let k1 = self.derivative_reference(mlp, x, u);
+        let k2 = self.derivative_reference(mlp, &shifted(&k1, 0.5 * dt), u);
+        let k3 = self.derivative_reference(mlp, &shifted(&k2, 0.5 * dt), u);
+        let k4 = self.derivative_reference(mlp, &shifted(&k3, dt), u);
+        (0..x.len()).map(|i| dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect()
+    }
+}

@@ -1,0 +1,166 @@
+//! The fast paths (single-sample kernels in both ISAs, GEMM batches) agree
+//! with the scalar reference, and checkpoints round-trip bit for bit.
+#![allow(clippy::unwrap_used)]
+
+use grip_fe::{Activation, Architecture, BatchWorkspace, Checkpoint, Isa, Manifest, Model, ModelKind, PhiWorkspace};
+
+fn lcg(seed: &mut u64) -> f32 {
+    *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    ((*seed >> 33) as f32 / (1u64 << 31) as f32) * 2.0 - 1.0
+}
+
+fn random_model(arch: Architecture, seed: u64) -> Model {
+    let mut s = seed;
+    let mut m = Model::zeros(arch).unwrap();
+    for mlp in m.mlps_mut() {
+        for layer in &mut mlp.layers {
+            let scale = 1.5 / (layer.inputs as f32).sqrt();
+            layer.weight.iter_mut().for_each(|w| *w = lcg(&mut s) * scale);
+            layer.bias.iter_mut().for_each(|b| *b = lcg(&mut s) * 0.1);
+        }
+    }
+    let d = m.arch.input_dim();
+    m.norm.input_mean = (0..d).map(|i| 0.1 * i as f32).collect();
+    m.norm.input_std = (0..d).map(|i| 1.0 + 0.5 * i as f32).collect();
+    m.norm.output_scale = (0..m.arch.state_dim).map(|i| 0.5 + i as f32).collect();
+    m
+}
+
+fn arch(k: usize, hidden: Vec<usize>, activation: Activation, average: bool) -> Architecture {
+    Architecture {
+        kind: ModelKind::FunctionEncoder,
+        state_dim: 6,
+        control_dim: 2,
+        num_basis: k,
+        hidden,
+        activation,
+        average_function: average,
+    }
+}
+
+fn rel_close(a: f32, b: f32, tol: f32) -> bool {
+    (a - b).abs() <= tol * (1e-3 + a.abs().max(b.abs()))
+}
+
+#[test]
+fn phi_matches_reference_in_every_isa() {
+    for (act, hidden) in [(Activation::Tanh, vec![37, 19]), (Activation::Relu, vec![64, 64]), (Activation::Tanh, vec![5])] {
+        let model = random_model(arch(3, hidden, act, true), 7);
+        let x = [0.3, -0.2, 0.1, 1.0, -0.5, 0.2];
+        let u = [0.8, -0.3];
+        let dt = 0.1;
+        let mut isas = vec![Isa::Portable];
+        if Isa::detect() != Isa::Portable {
+            isas.push(Isa::detect());
+        }
+        for isa in isas {
+            let mut ws = PhiWorkspace::with_isa(&model, isa);
+            let mut phi = vec![0.0; 6 * 3];
+            model.phi(&x, &u, dt, &mut ws, &mut phi).unwrap();
+            for (j, mlp) in model.bases.iter().enumerate() {
+                let reference = model.rk4_reference(mlp, &x, &u, dt);
+                for i in 0..6 {
+                    assert!(
+                        rel_close(phi[i * 3 + j], reference[i], 1e-5),
+                        "{isa:?} basis {j} dim {i}: {} vs {}",
+                        phi[i * 3 + j],
+                        reference[i]
+                    );
+                }
+            }
+            let mut avg = vec![0.0; 6];
+            model.average_increment(&x, &u, dt, &mut ws, &mut avg).unwrap();
+            let reference = model.rk4_reference(model.average.as_ref().unwrap(), &x, &u, dt);
+            assert!(avg.iter().zip(&reference).all(|(a, b)| rel_close(*a, *b, 1e-5)));
+        }
+    }
+}
+
+#[test]
+fn batch_matches_single_sample() {
+    let model = random_model(arch(4, vec![32, 32], Activation::Tanh, true), 11);
+    let rows = 37;
+    let mut s = 5u64;
+    let xs: Vec<f32> = (0..rows * 6).map(|_| lcg(&mut s)).collect();
+    let us: Vec<f32> = (0..rows * 2).map(|_| lcg(&mut s)).collect();
+    let dts: Vec<f32> = (0..rows).map(|r| 0.05 + 0.001 * r as f32).collect();
+    let alpha = [0.5, -1.0, 0.25, 2.0];
+    let mut bws = BatchWorkspace::new(&model, 64);
+    let mut out = vec![0.0; rows * 6];
+    model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap();
+    let mut phib = vec![0.0; rows * 6 * 4];
+    model.phi_batch(&xs, &us, &dts, &mut bws, &mut phib).unwrap();
+    let mut ws = PhiWorkspace::new(&model);
+    let (mut phi, mut single) = (vec![0.0; 24], vec![0.0; 6]);
+    for r in 0..rows {
+        model.predict_increment(&alpha, &xs[r * 6..r * 6 + 6], &us[r * 2..r * 2 + 2], dts[r], &mut ws, &mut phi, &mut single).unwrap();
+        for i in 0..6 {
+            assert!(rel_close(out[r * 6 + i], single[i], 1e-5), "row {r} dim {i}");
+        }
+        for (a, b) in phi.iter().zip(&phib[r * 24..(r + 1) * 24]) {
+            assert!(rel_close(*a, *b, 1e-5));
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_are_errors_not_panics() {
+    let model = random_model(arch(2, vec![8], Activation::Relu, false), 3);
+    let mut ws = PhiWorkspace::new(&model);
+    let mut phi = vec![0.0; 12];
+    let x = [0.0; 6];
+    assert!(model.phi(&x[..5], &[0.0, 0.0], 0.1, &mut ws, &mut phi).is_err());
+    assert!(model.phi(&x, &[0.0], 0.1, &mut ws, &mut phi).is_err());
+    assert!(model.phi(&x, &[f32::NAN, 0.0], 0.1, &mut ws, &mut phi).is_err());
+    assert!(model.phi(&x, &[0.0, 0.0], 0.0, &mut ws, &mut phi).is_err());
+    assert!(model.phi(&x, &[0.0, 0.0], 0.1, &mut ws, &mut phi[..11]).is_err());
+    let other = random_model(arch(2, vec![8], Activation::Relu, false), 3);
+    let mut small = BatchWorkspace::new(&other, 2);
+    let mut out = vec![0.0; 18];
+    assert!(model.predict_batch(&[1.0, 1.0], &[0.0; 18], &[0.0; 6], &[0.1; 3], &mut small, &mut out).is_err());
+}
+
+fn manifest(model: &Model) -> Manifest {
+    Manifest {
+        schema_version: 0,
+        model_id: String::new(),
+        architecture: model.arch.clone(),
+        normalization: model.norm.clone(),
+        dt: 0.1,
+        residual_variance: vec![1e-4; model.arch.state_dim],
+        // Floats that need every digit to round-trip: the id must survive.
+        training: serde_json::json!({"steps": 3, "loss": [0.1 + 0.2, 1.0 / 3.0, 0.015552513301372528, 2.0f64.sqrt() * 1e-7]}),
+        data: serde_json::json!({"generator": "test"}),
+    }
+}
+
+#[test]
+fn checkpoint_round_trips_bit_for_bit() {
+    let model = random_model(arch(3, vec![16, 16], Activation::Tanh, true), 21);
+    let ckpt = Checkpoint::new(model.clone(), manifest(&model)).unwrap();
+    let dir = std::env::temp_dir().join(format!("grip-fe-ckpt-{}", std::process::id()));
+    ckpt.save(&dir).unwrap();
+    let back = Checkpoint::load(&dir).unwrap();
+    assert_eq!(back.id(), ckpt.id());
+    assert_eq!(back.model, model);
+    let (x, u) = ([0.1, 0.2, 0.3, 0.4, 0.5, 0.6], [0.7, 0.8]);
+    let (mut p1, mut p2) = (vec![0.0; 18], vec![0.0; 18]);
+    model.phi(&x, &u, 0.1, &mut PhiWorkspace::new(&model), &mut p1).unwrap();
+    back.model.phi(&x, &u, 0.1, &mut PhiWorkspace::new(&back.model), &mut p2).unwrap();
+    assert_eq!(p1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), p2.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+
+    // A different model has a different id; a tampered file is refused.
+    let mut other = model.clone();
+    other.bases[0].layers[0].bias[0] += 1e-3;
+    assert_ne!(Checkpoint::new(other.clone(), manifest(&other)).unwrap().id(), ckpt.id());
+    let (weights, json) = ckpt.encode().unwrap();
+    let tampered = json.replace("\"steps\": 3", "\"steps\": 4");
+    let err = Checkpoint::decode(&weights, &tampered).unwrap_err().to_string();
+    assert!(err.contains("model id mismatch"), "{err}");
+    let mut bad_weights = weights.clone();
+    let last = bad_weights.len() - 1;
+    bad_weights[last] ^= 1;
+    assert!(Checkpoint::decode(&bad_weights, &json).is_err());
+    assert!(Checkpoint::decode(&weights[..10], &json).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,79 @@
+//! Identities and messages shared by every grip process.
+//!
+//! Wire messages and key expressions for the fleet arrive with the services;
+//! what lives here now is the identity every coefficient vector must carry,
+//! because alpha means nothing under another basis.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use thiserror::Error;
+
+/// Version stamped on every message and manifest of this crate's formats.
+/// History: 1 — first format (model manifest).
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// A trained model's identity: the first 16 bytes of SHA-256 over its
+/// weights and manifest, as 32 lowercase hex digits (safe in Zenoh keys).
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct ModelId(String);
+
+#[derive(Debug, Error, PartialEq, Eq)]
+#[error("model id must be {len} lowercase hex digits, got {got:?}")]
+pub struct ModelIdError {
+    len: usize,
+    got: String,
+}
+
+impl ModelId {
+    pub const HEX_LEN: usize = 32;
+
+    pub fn from_digest(digest: &[u8]) -> Self {
+        let hex: String = digest.iter().take(Self::HEX_LEN / 2).map(|b| format!("{b:02x}")).collect();
+        ModelId(hex)
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl TryFrom<String> for ModelId {
+    type Error = ModelIdError;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        let ok = s.len() == Self::HEX_LEN && s.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b));
+        if ok {
+            Ok(ModelId(s))
+        } else {
+            Err(ModelIdError { len: Self::HEX_LEN, got: s })
+        }
+    }
+}
+
+impl From<ModelId> for String {
+    fn from(id: ModelId) -> String {
+        id.0
+    }
+}
+
+impl fmt::Display for ModelId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn model_id_round_trips_and_rejects_garbage() {
+        let id = ModelId::from_digest(&[0xab; 32]);
+        assert_eq!(id.as_str().len(), 32);
+        let json = serde_json::to_string(&id).unwrap();
+        assert_eq!(serde_json::from_str::<ModelId>(&json).unwrap(), id);
+        assert!(serde_json::from_str::<ModelId>("\"ABC\"").is_err());
+        assert!(ModelId::try_from("g".repeat(32)).is_err());
+    }
+}

@@ -1,0 +1,161 @@
+//! Writes what `grip eval vdp` found: summary.json (per seed, per method, per
+//! segment, plus medians over seeds and the paper's claims checked),
+//! error_over_time.csv, and error_over_time.png.
+
+use crate::eval_vdp::{SeedResult, VdpOptions, METHODS, ORACLE_FACTOR, WINDOW};
+use crate::plot::{line_chart_png, LineChart, Series};
+use anyhow::{Context, Result};
+use serde::Serialize;
+use std::io::Write;
+use std::path::Path;
+
+/// Samples after a switch within which FE-RLS must reach 1.5x the oracle.
+pub const ADAPT_BUDGET: usize = 50;
+/// FE-RLS out-of-range MSE must be at most this fraction of NODE's.
+pub const NODE_FACTOR: f64 = 0.25;
+
+#[derive(Debug, Serialize)]
+pub struct Aggregate {
+    pub method: String,
+    pub segment: usize,
+    pub mu: f64,
+    pub mse_median: f64,
+    pub mse_min: f64,
+    pub mse_max: f64,
+    /// Worst over seeds; None if some seed never got there.
+    pub samples_to_oracle_worst: Option<usize>,
+    pub samples_to_oracle_median: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Checks {
+    /// Every seed, every segment: FE-RLS within 1.5x of the oracle's MSE
+    /// within ADAPT_BUDGET samples.
+    pub fe_rls_reaches_oracle: bool,
+    /// Every seed: FE-RLS MSE <= 0.25 x NODE's on each out-of-range segment.
+    pub fe_rls_beats_node_out_of_range: bool,
+    /// Largest FE-RLS/NODE MSE ratio on out-of-range segments.
+    pub worst_out_of_range_ratio: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Summary<'a> {
+    pub options: &'a VdpOptions,
+    pub window: usize,
+    pub oracle_factor: f64,
+    pub adapt_budget: usize,
+    pub checks: Checks,
+    pub aggregate: Vec<Aggregate>,
+    pub seeds: &'a [SeedResult],
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'a> {
+    let mut aggregate = Vec::new();
+    for (mi, name) in METHODS.iter().enumerate() {
+        for (s, &mu) in opts.mus.iter().enumerate() {
+            let segs: Vec<_> = seeds.iter().map(|r| &r.methods[mi].segments[s]).collect();
+            let mses: Vec<f64> = segs.iter().map(|g| g.mse).collect();
+            let reach: Option<Vec<usize>> = segs.iter().map(|g| g.samples_to_oracle).collect();
+            aggregate.push(Aggregate {
+                method: name.to_string(),
+                segment: s,
+                mu,
+                mse_median: median(mses.clone()),
+                mse_min: mses.iter().copied().fold(f64::INFINITY, f64::min),
+                mse_max: mses.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                samples_to_oracle_worst: reach.as_ref().and_then(|r| r.iter().copied().max()),
+                samples_to_oracle_median: reach.map(|r| median(r.iter().map(|v| *v as f64).collect())),
+            });
+        }
+    }
+    let fe_rls_reaches_oracle =
+        seeds.iter().all(|r| r.methods[0].segments.iter().all(|g| g.samples_to_oracle.is_some_and(|t| t <= ADAPT_BUDGET)));
+    let mut worst = 0f64;
+    for r in seeds {
+        for (fe, node) in r.methods[0].segments.iter().zip(&r.methods[2].segments) {
+            if !fe.in_training_range {
+                worst = worst.max(fe.mse / node.mse);
+            }
+        }
+    }
+    let checks = Checks { fe_rls_reaches_oracle, fe_rls_beats_node_out_of_range: worst <= NODE_FACTOR, worst_out_of_range_ratio: worst };
+    Summary { options: opts, window: WINDOW, oracle_factor: ORACLE_FACTOR, adapt_budget: ADAPT_BUDGET, checks, aggregate, seeds }
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes the three result files into `opts.out`.
+pub fn write_all(opts: &VdpOptions, seeds: &[SeedResult]) -> Result<()> {
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let summary = summarize(opts, seeds);
+    write_atomic(&opts.out.join("summary.json"), &serde_json::to_vec_pretty(&summary)?)?;
+
+    let mut csv = String::from("seed,step,time_s,mu,segment");
+    for m in METHODS {
+        csv.push(',');
+        csv.push_str(m);
+    }
+    csv.push('\n');
+    for r in seeds {
+        for (t, s) in r.stream.iter().enumerate() {
+            csv.push_str(&format!("{},{},{:.3},{},{}", r.seed, t, t as f64 * opts.dt, s.mu, s.segment));
+            for e in &r.errors {
+                csv.push_str(&format!(",{:.6e}", e[t]));
+            }
+            csv.push('\n');
+        }
+    }
+    write_atomic(&opts.out.join("error_over_time.csv"), csv.as_bytes())?;
+
+    // Median over seeds of the trailing-window MSE, so the lines read as
+    // trends rather than per-sample noise.
+    let steps = seeds.first().map_or(0, |r| r.stream.len());
+    let series: Vec<Series> = METHODS
+        .iter()
+        .enumerate()
+        .map(|(mi, name)| Series {
+            label: match *name {
+                "fe_rls" => "FE + RLS (from zero)".into(),
+                "oracle" => "batch FE oracle (100 points)".into(),
+                "node" => "static neural ODE".into(),
+                _ => format!("MAML (online, {} samples)", opts.maml_buffer),
+            },
+            points: (0..steps)
+                .map(|t| {
+                    let lo = t.saturating_sub(WINDOW - 1);
+                    let v = median(seeds.iter().map(|r| crate::eval_vdp::mean(&r.errors[mi][lo..=t])).collect());
+                    (t as f64 * opts.dt, v)
+                })
+                .collect(),
+        })
+        .collect();
+    let markers: Vec<(f64, String)> =
+        opts.mus.iter().enumerate().map(|(s, mu)| ((s * opts.segment_steps) as f64 * opts.dt, format!("mu = {mu}"))).collect();
+    let title = format!("Van der Pol, mu switching: one-step prediction error (median of {} seed(s))", seeds.len());
+    line_chart_png(
+        &opts.out.join("error_over_time.png"),
+        &LineChart {
+            title: &title,
+            x_label: "time (s), one sample per 0.1 s",
+            y_label: "MSE, trailing 20 samples",
+            log_y: true,
+            series: &series,
+            markers: &markers,
+        },
+    )
+}
