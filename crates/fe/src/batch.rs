@@ -41,8 +41,8 @@ fn dense_batch(layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Opti
     let (i, o) = (layer.inputs, layer.outputs);
     assert!(x.len() >= rows * i && out.len() >= rows * o && layer.weight.len() == i * o);
     // SAFETY: the assert above bounds every index gemm touches: dst is
-    // rows x o (row stride o), lhs rows x i (row stride i), rhs = W^T, i x o,
-    // read from W (o x i, row-major) with row stride 1 and column stride i.
+    // rows x o (row stride o), lhs rows x i (row stride i), rhs the weight,
+    // i x o row-major (row stride o).
     unsafe {
         gemm::gemm(
             rows,
@@ -56,8 +56,8 @@ fn dense_batch(layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Opti
             1,
             i as isize,
             layer.weight.as_ptr(),
-            i as isize,
             1,
+            o as isize,
             0.0,
             1.0,
             false,

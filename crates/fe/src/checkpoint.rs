@@ -55,7 +55,10 @@ fn encode_weights(model: &Model) -> Result<Vec<u8>, ModelError> {
     let mut bytes: BTreeMap<String, (Vec<usize>, Vec<u8>)> = BTreeMap::new();
     for (m, mlp) in model.mlps().enumerate() {
         for (l, layer) in mlp.layers.iter().enumerate() {
-            let w: Vec<u8> = layer.weight.iter().flat_map(|v| v.to_le_bytes()).collect();
+            // On disk `outputs x inputs`, as PyTorch's nn.Linear keeps it.
+            let (i, o) = (layer.inputs, layer.outputs);
+            let w: Vec<u8> =
+                (0..o).flat_map(|r| (0..i).map(move |c| (r, c))).flat_map(|(r, c)| layer.weight[c * o + r].to_le_bytes()).collect();
             let b: Vec<u8> = layer.bias.iter().flat_map(|v| v.to_le_bytes()).collect();
             bytes.insert(tensor_name(m, l, "weight"), (vec![layer.outputs, layer.inputs], w));
             bytes.insert(tensor_name(m, l, "bias"), (vec![layer.outputs], b));
@@ -93,7 +96,9 @@ fn decode_weights(arch: &Architecture, norm: Normalization, data: &[u8]) -> Resu
     }
     for (m, mlp) in model.mlps_mut().enumerate() {
         for (l, Layer { inputs, outputs, weight, bias }) in mlp.layers.iter_mut().enumerate() {
-            *weight = read(&tensor_name(m, l, "weight"), &[*outputs, *inputs])?;
+            let disk = read(&tensor_name(m, l, "weight"), &[*outputs, *inputs])?;
+            let (i, o) = (*inputs, *outputs);
+            *weight = (0..i).flat_map(|c| (0..o).map(move |r| (r, c))).map(|(r, c)| disk[r * i + c]).collect();
             *bias = read(&tensor_name(m, l, "bias"), &[*outputs])?;
         }
     }

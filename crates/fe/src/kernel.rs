@@ -28,60 +28,53 @@ impl Madd for Plain {
     }
 }
 
+/// Outputs accumulated in registers at once: eight AVX2 registers, enough
+/// independent FMA chains to cover the FMA latency (four were not).
+const BLOCK: usize = 64;
 const LANES: usize = 8;
-const ROWS: usize = 4;
 
+/// `acc[..W] += x_i * W[i, o..o + W]` over all inputs i, acc starting at
+/// the bias: every weight is loaded once and the accumulators never leave
+/// registers.
 #[inline(always)]
-fn dot_tail<M: Madd>(row: &[f32], x: &[f32], from: usize, mut acc: f32) -> f32 {
-    for d in from..x.len() {
-        acc = M::madd(row[d], x[d], acc);
+fn block<M: Madd, const W: usize>(layer: &Layer, x: &[f32], o: usize, out: &mut [f32]) {
+    let n_out = layer.outputs;
+    let mut acc = [0.0f32; W];
+    acc.copy_from_slice(&layer.bias[o..o + W]);
+    for (i, &xi) in x.iter().enumerate() {
+        let w = &layer.weight[i * n_out + o..i * n_out + o + W];
+        for l in 0..W {
+            acc[l] = M::madd(xi, w[l], acc[l]);
+        }
     }
-    acc
+    out[o..o + W].copy_from_slice(&acc);
 }
 
-/// `out = act(W x + b)`; `act = None` for the output layer. Four rows at a
-/// time share each load of `x`; eight lanes per row keep the FMA units busy.
+/// `out = act(W^T x + b)`; `act = None` for the output layer.
 #[inline(always)]
 pub(crate) fn dense<M: Madd>(layer: &Layer, x: &[f32], out: &mut [f32], act: Option<Activation>) {
-    let n_in = layer.inputs;
-    let w = &layer.weight;
-    let x = &x[..n_in];
-    let full = n_in / LANES * LANES;
+    let x = &x[..layer.inputs];
     let mut o = 0;
-    while o + ROWS <= layer.outputs {
-        let mut acc = [[0.0f32; LANES]; ROWS];
-        let rows: [&[f32]; ROWS] = std::array::from_fn(|r| &w[(o + r) * n_in..(o + r + 1) * n_in]);
-        let mut d = 0;
-        while d < full {
-            let xc = &x[d..d + LANES];
-            for r in 0..ROWS {
-                let wc = &rows[r][d..d + LANES];
-                for l in 0..LANES {
-                    acc[r][l] = M::madd(wc[l], xc[l], acc[r][l]);
-                }
-            }
-            d += LANES;
-        }
-        for r in 0..ROWS {
-            let s = acc[r].iter().sum::<f32>();
-            let v = dot_tail::<M>(rows[r], x, full, s) + layer.bias[o + r];
-            out[o + r] = act.map_or(v, |a| a.apply(v));
-        }
-        o += ROWS;
+    while o + BLOCK <= layer.outputs {
+        block::<M, BLOCK>(layer, x, o, out);
+        o += BLOCK;
+    }
+    while o + LANES <= layer.outputs {
+        block::<M, LANES>(layer, x, o, out);
+        o += LANES;
     }
     while o < layer.outputs {
-        let row = &w[o * n_in..(o + 1) * n_in];
-        let mut acc = [0.0f32; LANES];
-        let mut d = 0;
-        while d < full {
-            for l in 0..LANES {
-                acc[l] = M::madd(row[d + l], x[d + l], acc[l]);
-            }
-            d += LANES;
-        }
-        let v = dot_tail::<M>(row, x, full, acc.iter().sum::<f32>()) + layer.bias[o];
-        out[o] = act.map_or(v, |a| a.apply(v));
+        block::<M, 1>(layer, x, o, out);
         o += 1;
+    }
+    // The activation in its own pass over the output vector, where it
+    // vectorises (tanh's division included).
+    if let Some(a) = act {
+        let out = &mut out[..layer.outputs];
+        match a {
+            Activation::Relu => out.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Activation::Tanh => out.iter_mut().for_each(|v| *v = crate::activation::fast_tanh(*v)),
+        }
     }
 }
 

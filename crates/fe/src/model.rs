@@ -127,8 +127,11 @@ impl Normalization {
     }
 }
 
-/// Dense layer, `weight` row-major `outputs x inputs` (the layout of
-/// `candle_nn::Linear`, so training tensors copy straight in).
+/// Dense layer `y = W^T x + b`, `weight` row-major `inputs x outputs`
+/// (`weight[i * outputs + o]`): each input's fan-out is contiguous, so the
+/// single-sample kernel is a register-blocked axpy and the batched GEMM
+/// reads it without a transpose. Checkpoints store the conventional
+/// `outputs x inputs` (PyTorch `nn.Linear`) and transpose on the way.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layer {
     pub inputs: usize,
@@ -161,8 +164,7 @@ impl Mlp {
         for (l, layer) in self.layers.iter().enumerate() {
             let mut out = layer.bias.clone();
             for (o, out_o) in out.iter_mut().enumerate() {
-                let row = &layer.weight[o * layer.inputs..(o + 1) * layer.inputs];
-                *out_o += row.iter().zip(&h).map(|(w, x)| w * x).sum::<f32>();
+                *out_o += (0..layer.inputs).map(|i| layer.weight[i * layer.outputs + o] * h[i]).sum::<f32>();
                 if l != last {
                     *out_o = activation.apply(*out_o);
                 }

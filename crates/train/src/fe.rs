@@ -5,7 +5,7 @@
 
 use crate::config::{Progress, TrainConfig};
 use crate::optim::ClippedAdam;
-use crate::samples::{mean_square_target, normalization, Batch, FunctionData};
+use crate::samples::{check_inputs, mean_square_target, normalization, Batch, FunctionData};
 use crate::solve::spd_solve;
 use crate::stacked::{to_model, Rows, Stacked};
 use crate::{TrainError, Trained};
@@ -83,25 +83,6 @@ pub fn sample_fe_batch(data: &[FunctionData], functions: usize, ne: usize, nq: u
     }
 }
 
-fn check_data(arch: &Architecture, train: &[FunctionData], validation: &[FunctionData]) -> Result<(), TrainError> {
-    if train.is_empty() {
-        return Err(TrainError::Data("no training functions".into()));
-    }
-    for f in train.iter().chain(validation) {
-        f.validate()?;
-        if f.state_dim != arch.state_dim || f.control_dim != arch.control_dim {
-            return Err(TrainError::Data(format!(
-                "function {:?} has state/control dims {}/{}, the architecture {}/{}",
-                f.name, f.state_dim, f.control_dim, arch.state_dim, arch.control_dim
-            )));
-        }
-        if f.is_empty() {
-            return Err(TrainError::Data(format!("function {:?} has no samples", f.name)));
-        }
-    }
-    Ok(())
-}
-
 /// Trains a function encoder; keeps the weights with the best validation
 /// loss (or the last ones without validation data).
 pub fn train_function_encoder(
@@ -111,12 +92,7 @@ pub fn train_function_encoder(
     validation: &[FunctionData],
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Trained, TrainError> {
-    config.validate()?;
-    arch.validate()?;
-    if arch.kind != ModelKind::FunctionEncoder {
-        return Err(TrainError::Config("architecture kind must be function_encoder".into()));
-    }
-    check_data(arch, train, validation)?;
+    check_inputs(arch, ModelKind::FunctionEncoder, config, train, validation)?;
     let norm = normalization(arch, train)?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let bases = Stacked::random(arch, &norm, arch.num_basis, &mut rng)?;

@@ -7,7 +7,7 @@
 use crate::config::{Progress, TrainConfig};
 use crate::node::single_model;
 use crate::optim::ClippedAdam;
-use crate::samples::{mean_square_target, normalization, Batch, FunctionData};
+use crate::samples::{check_inputs, mean_square_target, normalization, Batch, FunctionData};
 use crate::stacked::{Rows, Stacked};
 use crate::{TrainError, Trained};
 use candle_core::{Device, Result as CResult, Tensor};
@@ -80,17 +80,7 @@ pub fn train_maml(
     validation: &[FunctionData],
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Trained, TrainError> {
-    config.validate()?;
-    arch.validate()?;
-    if arch.kind != ModelKind::Maml {
-        return Err(TrainError::Config("architecture kind must be maml".into()));
-    }
-    if train.is_empty() {
-        return Err(TrainError::Data("no training functions".into()));
-    }
-    for f in train.iter().chain(validation) {
-        f.validate()?;
-    }
+    check_inputs(arch, ModelKind::Maml, config, train, validation)?;
     let norm = normalization(arch, train)?;
     let y_scale = mean_square_target(train);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed.wrapping_add(2));

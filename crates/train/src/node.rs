@@ -4,7 +4,7 @@
 
 use crate::config::{Progress, TrainConfig};
 use crate::optim::ClippedAdam;
-use crate::samples::{mean_square_target, normalization, Batch, FunctionData};
+use crate::samples::{check_inputs, mean_square_target, normalization, Batch, FunctionData};
 use crate::stacked::{Rows, Stacked};
 use crate::{TrainError, Trained};
 use candle_core::{Device, Result as CResult, Tensor};
@@ -52,17 +52,7 @@ pub fn train_neural_ode(
     validation: &[FunctionData],
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Trained, TrainError> {
-    config.validate()?;
-    arch.validate()?;
-    if arch.kind != ModelKind::NeuralOde {
-        return Err(TrainError::Config("architecture kind must be neural_ode".into()));
-    }
-    if train.is_empty() {
-        return Err(TrainError::Data("no training functions".into()));
-    }
-    for f in train.iter().chain(validation) {
-        f.validate()?;
-    }
+    check_inputs(arch, ModelKind::NeuralOde, config, train, validation)?;
     let (n, m) = (arch.state_dim, arch.control_dim);
     let norm = normalization(arch, train)?;
     let y_scale = mean_square_target(train);

@@ -1,8 +1,8 @@
 //! Training data: one [`FunctionData`] per function (a terrain, or one mu of
 //! Van der Pol), each a set of transitions (x, u, dt, y = x_{t+1} - x_t).
 
-use crate::TrainError;
-use grip_fe::{Architecture, Normalization};
+use crate::{TrainConfig, TrainError};
+use grip_fe::{Architecture, ModelKind, Normalization};
 use rand::Rng;
 
 /// Transitions of one function, stored flat (row r of `x` is
@@ -143,4 +143,36 @@ pub fn mean_square_target(functions: &[FunctionData]) -> f64 {
     } else {
         (s / c as f64).max(1e-12)
     }
+}
+
+/// What every trainer checks before it starts: the configuration, the
+/// architecture and its kind, and data that fit it (non-empty, finite).
+pub(crate) fn check_inputs(
+    arch: &Architecture,
+    kind: ModelKind,
+    config: &TrainConfig,
+    train: &[FunctionData],
+    validation: &[FunctionData],
+) -> Result<(), TrainError> {
+    config.validate()?;
+    arch.validate()?;
+    if arch.kind != kind {
+        return Err(TrainError::Config(format!("architecture kind is {:?}, this trainer needs {kind:?}", arch.kind)));
+    }
+    if train.is_empty() {
+        return Err(TrainError::Data("no training functions".into()));
+    }
+    for f in train.iter().chain(validation) {
+        f.validate()?;
+        if f.state_dim != arch.state_dim || f.control_dim != arch.control_dim {
+            return Err(TrainError::Data(format!(
+                "function {:?} has state/control dims {}/{}, the architecture {}/{}",
+                f.name, f.state_dim, f.control_dim, arch.state_dim, arch.control_dim
+            )));
+        }
+        if f.is_empty() {
+            return Err(TrainError::Data(format!("function {:?} has no samples", f.name)));
+        }
+    }
+    Ok(())
 }

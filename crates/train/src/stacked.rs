@@ -1,5 +1,5 @@
 //! The training-side twin of `grip_fe::Model`: M MLPs of one architecture
-//! stacked into `[M, out, in]` weight tensors, so all bases (or all MAML
+//! stacked into `[M, in, out]` weight tensors (grip-fe layout), so all bases (or all MAML
 //! tasks) run as one batched matmul per layer.
 
 use crate::tanh_op;
@@ -68,7 +68,7 @@ impl Stacked {
             let bound = 1.0 / (i as f32).sqrt();
             let w: Vec<f32> = (0..count * o * i).map(|_| rng.random_range(-bound..bound)).collect();
             let b: Vec<f32> = (0..count * o).map(|_| rng.random_range(-bound..bound)).collect();
-            weights.push(Var::from_tensor(&Tensor::from_vec(w, (count, o, i), &Device::Cpu)?)?);
+            weights.push(Var::from_tensor(&Tensor::from_vec(w, (count, i, o), &Device::Cpu)?)?);
             biases.push(Var::from_tensor(&Tensor::from_vec(b, (count, 1, o), &Device::Cpu)?)?);
         }
         Self::assemble(arch, norm, count, weights, biases)
@@ -96,7 +96,7 @@ impl Stacked {
         for (l, (i, o)) in arch.layer_dims().into_iter().enumerate() {
             let w: Vec<f32> = mlps.iter().flat_map(|m| m.layers[l].weight.iter().copied()).collect();
             let b: Vec<f32> = mlps.iter().flat_map(|m| m.layers[l].bias.iter().copied()).collect();
-            weights.push(Var::from_tensor(&Tensor::from_vec(w, (count, o, i), &Device::Cpu)?)?);
+            weights.push(Var::from_tensor(&Tensor::from_vec(w, (count, i, o), &Device::Cpu)?)?);
             biases.push(Var::from_tensor(&Tensor::from_vec(b, (count, 1, o), &Device::Cpu)?)?);
         }
         Self::assemble(arch, norm, count, weights, biases)
@@ -109,8 +109,8 @@ impl Stacked {
         for (w, b) in self.weights.iter().zip(&self.biases) {
             let wt = w.as_tensor().narrow(0, slot, 1)?;
             let bt = b.as_tensor().narrow(0, slot, 1)?;
-            let (_, o, i) = wt.dims3()?;
-            weights.push(Var::from_tensor(&wt.broadcast_as((count, o, i))?.contiguous()?.detach())?);
+            let (_, i, o) = wt.dims3()?;
+            weights.push(Var::from_tensor(&wt.broadcast_as((count, i, o))?.contiguous()?.detach())?);
             biases.push(Var::from_tensor(&bt.broadcast_as((count, 1, o))?.contiguous()?.detach())?);
         }
         Self::assemble(arch, norm, count, weights, biases)
@@ -147,7 +147,7 @@ impl Stacked {
         };
         let last = self.weights.len() - 1;
         for (l, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
-            let pre = h.matmul(&w.as_tensor().transpose(1, 2)?)?;
+            let pre = h.matmul(w.as_tensor())?;
             h = if l == last { pre.broadcast_add(b.as_tensor())? } else { tanh_op::bias_act(&pre, b.as_tensor(), self.activation)? };
         }
         h.broadcast_mul(&self.out_scale)

@@ -111,3 +111,34 @@ fn training_forward_matches_fast_inference() {
         assert!(worst < 1e-5, "{act:?}: worst relative difference {worst}");
     }
 }
+
+#[test]
+fn trainers_reject_bad_input_with_clear_errors() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let a = arch(Activation::Tanh, false);
+    let config = grip_train::TrainConfig { steps: 2, functions_per_batch: 2, example_points: 4, query_points: 4, ..Default::default() };
+    let good = data(&mut rng, 2, 10);
+    let err = |r: Result<grip_train::Trained, grip_train::TrainError>| r.unwrap_err().to_string();
+
+    let mut nan = good.clone();
+    nan[1].y[3] = f32::NAN;
+    let e = err(grip_train::fe::train_function_encoder(&a, &config, &nan, &[], &mut |_| {}));
+    assert!(e.contains("\"f1\"") && e.contains("NaN"), "{e}");
+
+    let wrong = vec![FunctionData::new("short", 3, 1)];
+    let e = err(grip_train::fe::train_function_encoder(&a, &config, &wrong, &[], &mut |_| {}));
+    assert!(e.contains("dims"), "{e}");
+
+    let bad_config = grip_train::TrainConfig { learning_rate: -1.0, ..config.clone() };
+    let e = err(grip_train::fe::train_function_encoder(&a, &bad_config, &good, &[], &mut |_| {}));
+    assert!(e.contains("learning_rate"), "{e}");
+
+    let e = err(grip_train::node::train_neural_ode(&a, &config, &good, &[], &mut |_| {}));
+    assert!(e.contains("NeuralOde"), "{e}");
+
+    // And a good call trains, reporting every step.
+    let mut steps = 0;
+    let trained = grip_train::fe::train_function_encoder(&a, &config, &good, &[], &mut |_| steps += 1).unwrap();
+    assert_eq!(steps, 2);
+    assert_eq!(trained.residual_variance.len(), 2);
+}

@@ -221,7 +221,11 @@ fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(E
         for i in 0..n {
             y64[i] = f64::from(s.next[i] - s.x[i]);
         }
-        rls.update(&phi64, &y64).context("RLS update")?;
+        match rls.update(&phi64, &y64) {
+            // Counted in the stats; the state is untouched, the stream goes on.
+            Ok(_) | Err(grip_rls::RlsError::NumericFailure(_)) => {}
+            Err(e) => return Err(e).context("RLS update"),
+        }
         micros[0] += clock.elapsed().as_secs_f64() * 1e6;
 
         let clock = Instant::now();
