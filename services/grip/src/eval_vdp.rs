@@ -131,7 +131,7 @@ pub struct SeedResult {
     pub methods: Vec<MethodResult>,
     /// The FE-RLS estimator's counters at the end of the stream.
     pub rls_stats: grip_rls::RlsStats,
-    /// errors[method][t] = squared prediction error (mean over state dims).
+    /// `errors[method][t]`: squared prediction error (mean over state dims).
     #[serde(skip)]
     pub errors: Vec<Vec<f64>>,
     #[serde(skip)]
