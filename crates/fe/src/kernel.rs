@@ -50,6 +50,35 @@ fn block<M: Madd, const W: usize>(layer: &Layer, x: &[f32], o: usize, out: &mut 
     out[o..o + W].copy_from_slice(&acc);
 }
 
+/// The last `outputs - o` (< 8) outputs, e.g. a 6-state output layer: all
+/// of them in one pass over the inputs, even and odd inputs in separate
+/// accumulators, so no output is one long chain of dependent FMAs (that
+/// alone was 30 us of the paper-size Phi).
+#[inline(always)]
+fn tail<M: Madd>(layer: &Layer, x: &[f32], o: usize, out: &mut [f32]) {
+    let (n_out, t) = (layer.outputs, layer.outputs - o);
+    let (mut even, mut odd) = ([0.0f32; LANES], [0.0f32; LANES]);
+    let pairs = x.len() / 2;
+    for p in 0..pairs {
+        let (i, j) = (2 * p, 2 * p + 1);
+        let (wi, wj) = (&layer.weight[i * n_out + o..i * n_out + n_out], &layer.weight[j * n_out + o..j * n_out + n_out]);
+        for l in 0..t {
+            even[l] = M::madd(x[i], wi[l], even[l]);
+            odd[l] = M::madd(x[j], wj[l], odd[l]);
+        }
+    }
+    if x.len() % 2 == 1 {
+        let i = x.len() - 1;
+        let wi = &layer.weight[i * n_out + o..i * n_out + n_out];
+        for l in 0..t {
+            even[l] = M::madd(x[i], wi[l], even[l]);
+        }
+    }
+    for l in 0..t {
+        out[o + l] = layer.bias[o + l] + even[l] + odd[l];
+    }
+}
+
 /// `out = act(W^T x + b)`; `act = None` for the output layer.
 #[inline(always)]
 pub(crate) fn dense<M: Madd>(layer: &Layer, x: &[f32], out: &mut [f32], act: Option<Activation>) {
@@ -63,9 +92,8 @@ pub(crate) fn dense<M: Madd>(layer: &Layer, x: &[f32], out: &mut [f32], act: Opt
         block::<M, LANES>(layer, x, o, out);
         o += LANES;
     }
-    while o < layer.outputs {
-        block::<M, 1>(layer, x, o, out);
-        o += 1;
+    if o < layer.outputs {
+        tail::<M>(layer, x, o, out);
     }
     // The activation in its own pass over the output vector, where it
     // vectorises (tanh's division included).
