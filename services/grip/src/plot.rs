@@ -228,10 +228,8 @@ mod tests {
 
     #[test]
     fn writes_png() {
-        if let Err(e) = ensure_font() {
-            eprintln!("skipping chart test: {e}");
-            return;
-        }
+        // No skip without a font: the README and .ci/run install one.
+        ensure_font().unwrap();
         let dir = std::env::temp_dir().join(format!("grip-plot-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let train = (0..200).map(|i| (i as f64, 3.0 * (-(i as f64) / 60.0).exp() + 0.05));
