@@ -207,12 +207,13 @@ fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(E
     let mut errors = vec![Vec::with_capacity(traj.len()); METHODS.len()];
     let mut micros = [0f64; 4];
     let (mut pred, mut phi64, mut y64) = (vec![0f32; n], vec![0f64; n * k], vec![0f64; n]);
+    let mut alpha = vec![0f32; k];
     let sq =
         |p: &[f32], s: &vdp::StreamSample| -> f64 { (0..n).map(|i| f64::from(s.x[i] + p[i] - s.next[i]).powi(2)).sum::<f64>() / n as f64 };
     for (t, s) in traj.iter().enumerate() {
         // FE-RLS: predict with the current alpha, then update on the truth.
         let clock = Instant::now();
-        let alpha: Vec<f32> = rls.coefficients().iter().map(|a| *a as f32).collect();
+        alpha.iter_mut().zip(rls.coefficients()).for_each(|(a, c)| *a = *c as f32);
         fe.predict_increment(&alpha, &s.x, &[], dt, &mut ws, &mut phi, &mut pred)?;
         errors[0].push(sq(&pred, s));
         for (d, p) in phi64.iter_mut().zip(&phi) {
