@@ -39,6 +39,8 @@ impl Activation {
         }
     }
 
+    /// Inlined so it vectorises with the caller's target features.
+    #[inline(always)]
     pub fn apply_slice(self, xs: &mut [f32]) {
         match self {
             Activation::Relu => xs.iter_mut().for_each(|x| *x = x.max(0.0)),

@@ -98,11 +98,7 @@ pub(crate) fn dense<M: Madd>(layer: &Layer, x: &[f32], out: &mut [f32], act: Opt
     // The activation in its own pass over the output vector, where it
     // vectorises (tanh's division included).
     if let Some(a) = act {
-        let out = &mut out[..layer.outputs];
-        match a {
-            Activation::Relu => out.iter_mut().for_each(|v| *v = v.max(0.0)),
-            Activation::Tanh => out.iter_mut().for_each(|v| *v = crate::activation::fast_tanh(*v)),
-        }
+        a.apply_slice(&mut out[..layer.outputs]);
     }
 }
 
