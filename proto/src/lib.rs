@@ -1,23 +1,32 @@
-//! Identities and messages shared by every grip process.
-//!
-//! Wire messages and key expressions for the fleet arrive with the services;
-//! what lives here now is the identity every coefficient vector must carry,
-//! because alpha means nothing under another basis.
+//! Everything that crosses a process boundary in grip: the identity every
+//! coefficient vector carries (alpha means nothing under another basis),
+//! wire messages with validation, key expressions, JSON Schemas and the
+//! ROS 2 CDR codec. One definition of each; no I/O.
+
+pub mod cdr;
+pub mod keys;
+pub mod msg;
+pub mod names;
+pub mod schema;
+pub mod wire;
+
+pub use keys::Keys;
+pub use names::check_name;
+pub use wire::{decode, encode, DecodeError, Message};
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use thiserror::Error;
 
 /// Version stamped on every message and manifest of this crate's formats.
-/// History: 1 — first format (model manifest).
+/// History: 1 — first format (model manifest, fleet messages).
 pub const SCHEMA_VERSION: u32 = 1;
 
 /// A trained model's identity: the first 16 bytes of SHA-256 over its
 /// weights and manifest, as 32 lowercase hex digits (safe in Zenoh keys).
-#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(try_from = "String", into = "String")]
 pub struct ModelId(String);
-
 #[derive(Debug, Error, PartialEq, Eq)]
 #[error("model id must be {len} lowercase hex digits, got {got:?}")]
 pub struct ModelIdError {

@@ -1,0 +1,74 @@
+//! The Zenoh session every process opens. The embedded default is a peer on
+//! loopback with multicast scouting off, so nothing leaves the machine and
+//! nothing else needs to be installed; any Zenoh configuration file (router,
+//! client mode, TLS) replaces it.
+
+use anyhow::{anyhow, Context, Result};
+use clap::Args;
+use std::path::PathBuf;
+use zenoh::{Config, Session};
+
+/// Where the fleet's own default listener lives (`grip fleet up`), and so
+/// where operator commands connect when told nothing else.
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// Network options every grip process takes.
+#[derive(Clone, Debug, Default, Args)]
+pub struct NetworkArgs {
+    /// A Zenoh configuration file (JSON5): mode, endpoints, TLS... It
+    /// replaces the embedded loopback default; --listen/--connect still apply on top.
+    #[arg(long, value_name = "FILE", env = "GRIP_ZENOH_CONFIG", global = true)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Endpoints to listen on, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT", global = true)]
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (repeatable); a peer keeps retrying one that is down.
+    #[arg(long, value_name = "ENDPOINT", global = true)]
+    pub connect: Vec<String>,
+}
+
+/// What a process does when neither a file nor flags say where to be.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// Listens on the default endpoint (the local fleet).
+    Listen,
+    /// Connects to the default endpoint (operator commands, lone services).
+    Connect,
+}
+
+fn endpoints_json(endpoints: &[String]) -> Result<String> {
+    serde_json::to_string(endpoints).context("encoding endpoints")
+}
+
+/// Builds the configuration: the file, or the loopback default for `role`,
+/// then the flags on top.
+pub fn zenoh_config(args: &NetworkArgs, role: Role) -> Result<Config> {
+    let mut config = match &args.zenoh_config {
+        Some(path) => Config::from_file(path).map_err(|e| anyhow!("zenoh config {}: {e}", path.display()))?,
+        None => {
+            let (listen, connect) = match role {
+                Role::Listen => (vec![DEFAULT_ENDPOINT.to_owned()], vec![]),
+                Role::Connect => (vec![], vec![DEFAULT_ENDPOINT.to_owned()]),
+            };
+            let json = format!(
+                r#"{{ mode: "peer", listen: {{ endpoints: {} }}, connect: {{ endpoints: {} }},
+                     scouting: {{ multicast: {{ enabled: false }} }} }}"#,
+                endpoints_json(&listen)?,
+                endpoints_json(&connect)?
+            );
+            Config::from_json5(&json).map_err(|e| anyhow!("embedded zenoh config: {e}"))?
+        }
+    };
+    if !args.listen.is_empty() {
+        config.insert_json5("listen/endpoints", &endpoints_json(&args.listen)?).map_err(|e| anyhow!("--listen: {e}"))?;
+    }
+    if !args.connect.is_empty() {
+        config.insert_json5("connect/endpoints", &endpoints_json(&args.connect)?).map_err(|e| anyhow!("--connect: {e}"))?;
+    }
+    Ok(config)
+}
+
+pub async fn open_session(args: &NetworkArgs, role: Role) -> Result<Session> {
+    let config = zenoh_config(args, role)?;
+    zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh session: {e}"))
+}

@@ -1,0 +1,338 @@
+//! ROS 2 CDR (XCDR1, little or big endian) for `nav_msgs/msg/Odometry`,
+//! `geometry_msgs/msg/Twist` and `geometry_msgs/msg/TwistStamped`, so a robot
+//! bridged by zenoh-bridge-ros2dds or running rmw_zenoh plugs in unchanged.
+//!
+//! Layout: a 4-byte encapsulation header (`00 01 00 00` = CDR little endian,
+//! `00 00 ..` = big endian), then the fields; each primitive is aligned to
+//! its size relative to the byte after the header; a string is a u32 length
+//! counting its NUL, the bytes, and the NUL.
+
+use thiserror::Error;
+
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum CdrError {
+    #[error("{message}: payload ends at byte {len} while reading {field} (needs {need} more bytes)")]
+    Truncated { message: &'static str, field: &'static str, len: usize, need: usize },
+    #[error("{message}: unsupported encapsulation {0:02x}{1:02x} (expected CDR_LE 0001 or CDR_BE 0000)", .kind[0], .kind[1])]
+    Encapsulation { message: &'static str, kind: [u8; 2] },
+    #[error("{message}.{field}: {why}")]
+    Invalid { message: &'static str, field: &'static str, why: String },
+    #[error("{message}: {extra} bytes left after the last field")]
+    Trailing { message: &'static str, extra: usize },
+}
+
+/// `builtin_interfaces/Time` as seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stamp {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Stamp {
+    pub fn seconds(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+    pub fn from_seconds(t: f64) -> Stamp {
+        let sec = t.floor();
+        Stamp { sec: sec as i32, nanosec: (((t - sec) * 1e9).round() as u32).min(999_999_999) }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ros2Twist {
+    pub linear: [f64; 3],
+    pub angular: [f64; 3],
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ros2TwistStamped {
+    pub stamp: Stamp,
+    pub frame_id: String,
+    pub twist: Ros2Twist,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ros2Odometry {
+    pub stamp: Stamp,
+    pub frame_id: String,
+    pub child_frame_id: String,
+    pub position: [f64; 3],
+    /// x, y, z, w.
+    pub orientation: [f64; 4],
+    pub pose_covariance: [f64; 36],
+    /// In `child_frame_id` (the body frame), as REP 105 says.
+    pub linear: [f64; 3],
+    pub angular: [f64; 3],
+    pub twist_covariance: [f64; 36],
+}
+
+impl Ros2Odometry {
+    /// Heading from the orientation quaternion.
+    pub fn yaw(&self) -> f64 {
+        let [x, y, z, w] = self.orientation;
+        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    }
+}
+
+struct Reader<'a> {
+    message: &'static str,
+    body: &'a [u8],
+    pos: usize,
+    little: bool,
+}
+
+impl<'a> Reader<'a> {
+    fn new(message: &'static str, bytes: &'a [u8]) -> Result<Self, CdrError> {
+        if bytes.len() < 4 {
+            return Err(CdrError::Truncated { message, field: "encapsulation header", len: bytes.len(), need: 4 - bytes.len() });
+        }
+        let little = match [bytes[0], bytes[1]] {
+            [0, 1] => true,
+            [0, 0] => false,
+            kind => return Err(CdrError::Encapsulation { message, kind }),
+        };
+        Ok(Reader { message, body: &bytes[4..], pos: 0, little })
+    }
+
+    fn take<const N: usize>(&mut self, field: &'static str) -> Result<[u8; N], CdrError> {
+        let start = self.pos.next_multiple_of(N.min(8));
+        let end = start + N;
+        if end > self.body.len() {
+            return Err(CdrError::Truncated { message: self.message, field, len: self.body.len() + 4, need: end - self.body.len() });
+        }
+        self.pos = end;
+        let mut out = [0u8; N];
+        out.copy_from_slice(&self.body[start..end]);
+        if !self.little {
+            out.reverse();
+        }
+        Ok(out)
+    }
+
+    fn u32(&mut self, field: &'static str) -> Result<u32, CdrError> {
+        self.take::<4>(field).map(u32::from_le_bytes)
+    }
+    fn i32(&mut self, field: &'static str) -> Result<i32, CdrError> {
+        self.take::<4>(field).map(i32::from_le_bytes)
+    }
+    fn f64(&mut self, field: &'static str) -> Result<f64, CdrError> {
+        self.take::<8>(field).map(f64::from_le_bytes)
+    }
+    fn f64s<const N: usize>(&mut self, field: &'static str) -> Result<[f64; N], CdrError> {
+        let mut out = [0.0; N];
+        for v in &mut out {
+            *v = self.f64(field)?;
+        }
+        Ok(out)
+    }
+
+    fn string(&mut self, field: &'static str) -> Result<String, CdrError> {
+        let n = self.u32(field)? as usize;
+        let message = self.message;
+        if n == 0 {
+            return Err(CdrError::Invalid { message, field, why: "string length 0 (must count its NUL)".into() });
+        }
+        if self.pos + n > self.body.len() {
+            return Err(CdrError::Truncated { message, field, len: self.body.len() + 4, need: self.pos + n - self.body.len() });
+        }
+        let raw = &self.body[self.pos..self.pos + n];
+        self.pos += n;
+        if raw[n - 1] != 0 {
+            return Err(CdrError::Invalid { message, field, why: "string is not NUL-terminated".into() });
+        }
+        String::from_utf8(raw[..n - 1].to_vec()).map_err(|_| CdrError::Invalid { message, field, why: "string is not UTF-8".into() })
+    }
+
+    fn stamp(&mut self) -> Result<Stamp, CdrError> {
+        let sec = self.i32("header.stamp.sec")?;
+        let nanosec = self.u32("header.stamp.nanosec")?;
+        if nanosec >= 1_000_000_000 {
+            return Err(CdrError::Invalid { message: self.message, field: "header.stamp.nanosec", why: format!("{nanosec} >= 1e9") });
+        }
+        Ok(Stamp { sec, nanosec })
+    }
+
+    fn twist(&mut self) -> Result<Ros2Twist, CdrError> {
+        Ok(Ros2Twist { linear: self.f64s("twist.linear")?, angular: self.f64s("twist.angular")? })
+    }
+
+    /// Trailing bytes beyond alignment padding mean the sender's type differs from ours.
+    fn finish(self) -> Result<(), CdrError> {
+        let extra = self.body.len() - self.pos;
+        if extra >= 4 {
+            return Err(CdrError::Trailing { message: self.message, extra });
+        }
+        Ok(())
+    }
+}
+
+#[derive(Default)]
+struct Writer {
+    body: Vec<u8>,
+}
+
+impl Writer {
+    fn put<const N: usize>(&mut self, bytes: [u8; N]) {
+        let start = self.body.len().next_multiple_of(N.min(8));
+        self.body.resize(start, 0);
+        self.body.extend_from_slice(&bytes);
+    }
+    fn f64s(&mut self, v: &[f64]) {
+        v.iter().for_each(|x| self.put(x.to_le_bytes()));
+    }
+    fn string(&mut self, s: &str) {
+        self.put((s.len() as u32 + 1).to_le_bytes());
+        self.body.extend_from_slice(s.as_bytes());
+        self.body.push(0);
+    }
+    fn stamp(&mut self, s: Stamp) {
+        self.put(s.sec.to_le_bytes());
+        self.put(s.nanosec.to_le_bytes());
+    }
+    fn finish(self) -> Vec<u8> {
+        let mut out = vec![0, 1, 0, 0];
+        out.extend_from_slice(&self.body);
+        out
+    }
+}
+
+pub fn decode_twist(bytes: &[u8]) -> Result<Ros2Twist, CdrError> {
+    let mut r = Reader::new("geometry_msgs/msg/Twist", bytes)?;
+    let t = r.twist()?;
+    r.finish()?;
+    Ok(t)
+}
+
+pub fn encode_twist(t: &Ros2Twist) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.f64s(&t.linear);
+    w.f64s(&t.angular);
+    w.finish()
+}
+
+pub fn decode_twist_stamped(bytes: &[u8]) -> Result<Ros2TwistStamped, CdrError> {
+    let mut r = Reader::new("geometry_msgs/msg/TwistStamped", bytes)?;
+    let stamp = r.stamp()?;
+    let frame_id = r.string("header.frame_id")?;
+    let twist = r.twist()?;
+    r.finish()?;
+    Ok(Ros2TwistStamped { stamp, frame_id, twist })
+}
+
+pub fn encode_twist_stamped(t: &Ros2TwistStamped) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.stamp(t.stamp);
+    w.string(&t.frame_id);
+    w.f64s(&t.twist.linear);
+    w.f64s(&t.twist.angular);
+    w.finish()
+}
+
+pub fn decode_odometry(bytes: &[u8]) -> Result<Ros2Odometry, CdrError> {
+    let mut r = Reader::new("nav_msgs/msg/Odometry", bytes)?;
+    let stamp = r.stamp()?;
+    let frame_id = r.string("header.frame_id")?;
+    let child_frame_id = r.string("child_frame_id")?;
+    let position = r.f64s("pose.pose.position")?;
+    let orientation = r.f64s("pose.pose.orientation")?;
+    let pose_covariance = r.f64s("pose.covariance")?;
+    let linear = r.f64s("twist.twist.linear")?;
+    let angular = r.f64s("twist.twist.angular")?;
+    let twist_covariance = r.f64s("twist.covariance")?;
+    r.finish()?;
+    Ok(Ros2Odometry { stamp, frame_id, child_frame_id, position, orientation, pose_covariance, linear, angular, twist_covariance })
+}
+
+pub fn encode_odometry(o: &Ros2Odometry) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.stamp(o.stamp);
+    w.string(&o.frame_id);
+    w.string(&o.child_frame_id);
+    w.f64s(&o.position);
+    w.f64s(&o.orientation);
+    w.f64s(&o.pose_covariance);
+    w.f64s(&o.linear);
+    w.f64s(&o.angular);
+    w.f64s(&o.twist_covariance);
+    w.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn odom() -> Ros2Odometry {
+        let yaw: f64 = 0.7;
+        Ros2Odometry {
+            stamp: Stamp { sec: 12, nanosec: 500_000_000 },
+            frame_id: "odom".into(),
+            child_frame_id: "base_link".into(),
+            position: [1.0, -2.0, 0.0],
+            orientation: [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()],
+            pose_covariance: [0.0; 36],
+            linear: [0.8, 0.01, 0.0],
+            angular: [0.0, 0.0, 0.3],
+            twist_covariance: [0.0; 36],
+        }
+    }
+
+    #[test]
+    fn twist_has_the_ros2_size_and_round_trips() {
+        let t = Ros2Twist { linear: [1.0, 0.0, 0.0], angular: [0.0, 0.0, -0.5] };
+        let bytes = encode_twist(&t);
+        assert_eq!(bytes.len(), 4 + 6 * 8);
+        assert_eq!(&bytes[..4], &[0, 1, 0, 0]);
+        assert_eq!(decode_twist(&bytes).unwrap(), t);
+    }
+
+    #[test]
+    fn odometry_layout_matches_hand_computed_offsets() {
+        let o = odom();
+        let bytes = encode_odometry(&o);
+        // header: 8 stamp + (4 + 5 "odom\0") = 17, pad to 20, child (4 + 10) = 34,
+        // pad to 40, then 7 + 36 + 6 + 36 doubles.
+        assert_eq!(bytes.len(), 4 + 40 + 85 * 8);
+        assert_eq!(&bytes[4 + 12..4 + 17], b"odom\0");
+        assert_eq!(f64::from_le_bytes(bytes[44..52].try_into().unwrap()), 1.0);
+        let back = decode_odometry(&bytes).unwrap();
+        assert_eq!(back, o);
+        assert!((back.yaw() - 0.7).abs() < 1e-12);
+        assert!((back.stamp.seconds() - 12.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn big_endian_is_read_too() {
+        let t = Ros2Twist { linear: [1.5, 0.0, 0.0], angular: [0.0, 0.0, 2.0] };
+        let mut bytes = vec![0u8, 0, 0, 0];
+        for v in t.linear.iter().chain(&t.angular) {
+            bytes.extend_from_slice(&v.to_be_bytes());
+        }
+        assert_eq!(decode_twist(&bytes).unwrap(), t);
+    }
+
+    #[test]
+    fn wrong_lengths_and_garbage_name_the_field() {
+        let bytes = encode_odometry(&odom());
+        let err = decode_odometry(&bytes[..bytes.len() - 8]).unwrap_err();
+        assert!(err.to_string().contains("twist.covariance"), "{err}");
+        let mut longer = bytes.clone();
+        longer.extend_from_slice(&[0; 8]);
+        assert!(matches!(decode_odometry(&longer), Err(CdrError::Trailing { .. })));
+        assert!(matches!(decode_odometry(&[1, 2, 3, 4, 5]), Err(CdrError::Encapsulation { .. })));
+        assert!(matches!(decode_twist(&[0, 1]), Err(CdrError::Truncated { .. })));
+        // A TwistStamped sent where a Twist is expected is refused, not misread.
+        let stamped = Ros2TwistStamped {
+            stamp: Stamp { sec: 1, nanosec: 0 },
+            frame_id: "base".into(),
+            twist: decode_twist(&encode_twist(&Ros2Twist { linear: [1.0; 3], angular: [0.0; 3] })).unwrap(),
+        };
+        assert!(decode_twist(&encode_twist_stamped(&stamped)).is_err());
+        assert_eq!(decode_twist_stamped(&encode_twist_stamped(&stamped)).unwrap(), stamped);
+        // A string length running past the end.
+        let mut bad = bytes.clone();
+        bad[4 + 8..4 + 12].copy_from_slice(&1000u32.to_le_bytes());
+        let err = decode_odometry(&bad).unwrap_err();
+        assert!(err.to_string().contains("header.frame_id"), "{err}");
+    }
+}

@@ -1,0 +1,170 @@
+//! Every key expression grip uses, built in one place.
+//!
+//! ```text
+//! grip/<fleet>/<robot>/odom         plant -> ingest          Odometry
+//! grip/<fleet>/<robot>/cmd          planner -> plant         Twist (planned command)
+//! grip/<fleet>/<robot>/cmd_applied  plant -> ingest          Twist (what the wheels got)
+//! grip/<fleet>/<robot>/transition   ingest -> estimator      Transition
+//! grip/<fleet>/<robot>/coeffs       estimator -> planner...  CoeffEstimate
+//! grip/<fleet>/<robot>/plan         planner -> operators     PlanSummary
+//! grip/<fleet>/<robot>/goal         operators -> planner     Goal
+//! grip/<fleet>/<robot>/state        queryable (estimator)    EstimatorState
+//! grip/<fleet>/health/<service>/<robot-or-instance>  queryable: Health
+//! grip/<fleet>/registry/entry/<model>/<terrain>      queryable: RegistryEntry
+//! grip/<fleet>/registry/contribute  query with payload: Contribution -> ContributionAck
+//! grip/<fleet>/registry/match       query with payload: MatchRequest -> MatchReply
+//! grip/<fleet>/registry/history/<model>/<terrain>    queryable: [ContributionRecord]
+//! grip/<fleet>/alive/<service>/<instance>            liveliness tokens
+//! ```
+//!
+//! ROS 2 robots bridged by zenoh-bridge-ros2dds publish `/odom` and take
+//! `/cmd_vel` under their own namespace: see [`Keys::ros2_odom`].
+
+use crate::names::{check_name, NameError};
+use crate::ModelId;
+
+/// Key builder for one fleet. Every name is checked once, here.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Keys {
+    fleet: String,
+}
+
+/// The services that hold liveliness tokens and answer health queries.
+pub const SERVICES: [&str; 5] = ["ingest", "estimator", "registry", "planner", "plant"];
+
+impl Keys {
+    pub fn new(fleet: &str) -> Result<Self, NameError> {
+        check_name("fleet", fleet)?;
+        Ok(Keys { fleet: fleet.to_owned() })
+    }
+
+    pub fn fleet(&self) -> &str {
+        &self.fleet
+    }
+
+    fn robot_key(&self, robot: &str, leaf: &str) -> Result<String, NameError> {
+        check_name("robot", robot)?;
+        Ok(format!("grip/{}/{robot}/{leaf}", self.fleet))
+    }
+
+    pub fn odom(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "odom")
+    }
+    pub fn cmd(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "cmd")
+    }
+    pub fn cmd_applied(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "cmd_applied")
+    }
+    pub fn transition(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "transition")
+    }
+    pub fn coeffs(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "coeffs")
+    }
+    pub fn plan(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "plan")
+    }
+    pub fn goal(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "goal")
+    }
+    pub fn state(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "state")
+    }
+
+    /// All robots' keys of one kind, for a service hosting many robots:
+    /// `grip/<fleet>/*/<leaf>`.
+    pub fn any_robot(&self, leaf: &str) -> String {
+        format!("grip/{}/*/{leaf}", self.fleet)
+    }
+
+    /// The robot name in a key built by this builder, if it is one.
+    pub fn robot_of<'k>(&self, key: &'k str) -> Option<&'k str> {
+        let rest = key.strip_prefix("grip/")?.strip_prefix(self.fleet.as_str())?.strip_prefix('/')?;
+        let (robot, _leaf) = rest.split_once('/')?;
+        check_name("robot", robot).ok().map(|_| robot)
+    }
+
+    pub fn health(&self, service: &str, instance: &str) -> Result<String, NameError> {
+        check_name("service", service)?;
+        check_name("instance", instance)?;
+        Ok(format!("grip/{}/health/{service}/{instance}", self.fleet))
+    }
+    pub fn health_all(&self) -> String {
+        format!("grip/{}/health/**", self.fleet)
+    }
+
+    pub fn alive(&self, service: &str, instance: &str) -> Result<String, NameError> {
+        check_name("service", service)?;
+        check_name("instance", instance)?;
+        Ok(format!("grip/{}/alive/{service}/{instance}", self.fleet))
+    }
+    pub fn alive_all(&self) -> String {
+        format!("grip/{}/alive/**", self.fleet)
+    }
+
+    pub fn registry_entry(&self, model: &ModelId, terrain: &str) -> Result<String, NameError> {
+        check_name("terrain", terrain)?;
+        Ok(format!("grip/{}/registry/entry/{model}/{terrain}", self.fleet))
+    }
+    /// Every entry, or every entry of one model.
+    pub fn registry_entries(&self, model: Option<&ModelId>) -> String {
+        match model {
+            Some(m) => format!("grip/{}/registry/entry/{m}/*", self.fleet),
+            None => format!("grip/{}/registry/entry/*/*", self.fleet),
+        }
+    }
+    pub fn registry_history(&self, model: &ModelId, terrain: &str) -> Result<String, NameError> {
+        check_name("terrain", terrain)?;
+        Ok(format!("grip/{}/registry/history/{model}/{terrain}", self.fleet))
+    }
+    pub fn registry_history_all(&self) -> String {
+        format!("grip/{}/registry/history/*/*", self.fleet)
+    }
+    pub fn registry_contribute(&self) -> String {
+        format!("grip/{}/registry/contribute", self.fleet)
+    }
+    pub fn registry_match(&self) -> String {
+        format!("grip/{}/registry/match", self.fleet)
+    }
+
+    /// (model, terrain) from a registry entry or history key.
+    pub fn registry_parts<'k>(&self, key: &'k str) -> Option<(&'k str, &'k str)> {
+        let prefix = format!("grip/{}/registry/", self.fleet);
+        let rest = key.strip_prefix(prefix.as_str())?;
+        let (_kind, rest) = rest.split_once('/')?;
+        rest.split_once('/')
+    }
+
+    /// ROS 2 odometry of a bridged robot (zenoh-bridge-ros2dds maps the
+    /// topic `/<ns>/odom` to the key `<ns>/odom`; rmw_zenoh keys differ and
+    /// are passed in configuration instead).
+    pub fn ros2_odom(namespace: &str) -> Result<String, NameError> {
+        check_name("ros2 namespace", namespace)?;
+        Ok(format!("{namespace}/odom"))
+    }
+    pub fn ros2_cmd_vel(namespace: &str) -> Result<String, NameError> {
+        check_name("ros2 namespace", namespace)?;
+        Ok(format!("{namespace}/cmd_vel"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn keys_are_built_and_parsed_back() {
+        let k = Keys::new("demo").unwrap();
+        let key = k.odom("robot-a").unwrap();
+        assert_eq!(key, "grip/demo/robot-a/odom");
+        assert_eq!(k.robot_of(&key), Some("robot-a"));
+        assert_eq!(k.robot_of("grip/other/robot-a/odom"), None);
+        assert!(k.odom("a/b").is_err());
+        let m = ModelId::from_digest(&[1; 16]);
+        let e = k.registry_entry(&m, "ice").unwrap();
+        assert_eq!(k.registry_parts(&e), Some((m.as_str(), "ice")));
+        assert!(k.registry_entry(&m, "**").is_err());
+    }
+}

@@ -1,0 +1,324 @@
+//! The messages grip services exchange, one definition each. JSON on the
+//! wire (encoding `application/json` on every sample), a `schema_version`
+//! in every message, and a JSON Schema per message generated from these
+//! types and checked in under `proto/schemas/` (see [`crate::schema`]).
+//!
+//! Conventions: SI units; stamps in seconds on the sender's clock; the
+//! vehicle state is `[x, y, yaw, vx, vy, wz]` with the pose in the frame of
+//! the state's own start (zero at the start of a transition) and the
+//! velocities in the body frame, as in the seed paper.
+
+use crate::ModelId;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Model state: body-frame pose increment and body-frame velocities.
+pub const STATE_DIM: usize = 6;
+/// Control: commanded forward speed (m/s) and yaw rate (rad/s).
+pub const CONTROL_DIM: usize = 2;
+
+/// Planar pose in the world frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Pose2 {
+    pub x: f64,
+    pub y: f64,
+    /// Heading (rad), counter-clockwise from the world x axis.
+    pub yaw: f64,
+}
+
+/// Velocity in the body frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BodyTwist {
+    pub vx: f64,
+    pub vy: f64,
+    pub wz: f64,
+}
+
+/// Native odometry from a plant (`grip/<fleet>/<robot>/odom`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Odometry {
+    pub schema_version: u32,
+    pub robot: String,
+    pub seq: u64,
+    pub stamp: f64,
+    pub pose: Pose2,
+    pub twist: BodyTwist,
+    /// Terrain label, when the robot knows what it drives on.
+    #[serde(default)]
+    pub terrain: Option<String>,
+}
+
+/// A velocity command: planned (`cmd`) or applied to the wheels (`cmd_applied`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Twist {
+    pub schema_version: u32,
+    pub robot: String,
+    pub stamp: f64,
+    /// Forward speed (m/s).
+    pub linear: f64,
+    /// Yaw rate (rad/s).
+    pub angular: f64,
+}
+
+/// One measurement for the estimator: the state at `stamp`, the command
+/// held over `dt`, and the state at `stamp + dt` in the start's body frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Transition {
+    pub schema_version: u32,
+    pub robot: String,
+    pub seq: u64,
+    pub stamp: f64,
+    pub dt: f64,
+    /// `[0, 0, 0, vx, vy, wz]` at the start.
+    pub state: Vec<f64>,
+    /// `[linear, angular]` held over the step (zero-order hold).
+    pub control: Vec<f64>,
+    /// `[dx, dy, dyaw, vx, vy, wz]` at the end, pose in the start's body frame.
+    pub next: Vec<f64>,
+    #[serde(default)]
+    pub terrain: Option<String>,
+}
+
+/// What an RLS update did with a transition.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum UpdateOutcome {
+    Accepted,
+    Gated,
+    /// A run of gated samples was taken as a regime change and replayed.
+    RegimeChange,
+}
+
+/// Where the estimator's current segment started from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SeedInfo {
+    pub terrain: String,
+    /// `label` (asked by terrain label) or `match` (best entry for recent data).
+    pub how: String,
+    pub revision: u64,
+}
+
+/// The estimator's coefficients after one transition (`coeffs`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CoeffEstimate {
+    pub schema_version: u32,
+    pub robot: String,
+    pub model_id: ModelId,
+    /// Sequence number of the transition this estimate has seen last.
+    pub seq: u64,
+    pub stamp: f64,
+    pub terrain: Option<String>,
+    pub alpha: Vec<f64>,
+    /// `k x k`, row-major.
+    pub covariance: Vec<f64>,
+    /// Squared norm of the one-step prediction error on this transition,
+    /// predicted before the update (in the model's state units).
+    pub prediction_error: f64,
+    /// Normalised innovation squared of this transition.
+    pub nis: f64,
+    pub outcome: UpdateOutcome,
+    /// Transitions since the current segment started.
+    pub segment_samples: u64,
+    pub seeded: Option<SeedInfo>,
+}
+
+/// Innovation statistics over recent transitions (exponential averages).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct InnovationStats {
+    pub last_nis: f64,
+    pub mean_nis: f64,
+    pub mean_prediction_error: f64,
+    /// Degrees of freedom of the NIS (the state dimension).
+    pub dof: u32,
+}
+
+/// Service health: `ok`, or `degraded` with a reason.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", tag = "status", content = "reason")]
+pub enum HealthStatus {
+    Ok,
+    Degraded(String),
+}
+
+/// Reply of every service's health query (`grip/<fleet>/health/<service>/<instance>`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Health {
+    pub schema_version: u32,
+    pub service: String,
+    pub instance: String,
+    pub uptime_s: f64,
+    pub status: HealthStatus,
+    /// Counters: received, rejected by reason, updates...
+    pub counters: BTreeMap<String, u64>,
+    /// Gauges: iteration times, rates...
+    pub gauges: BTreeMap<String, f64>,
+}
+
+/// Reply of the estimator's `state` query for one robot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorState {
+    pub schema_version: u32,
+    pub robot: String,
+    pub model_id: ModelId,
+    pub terrain: Option<String>,
+    pub alpha: Vec<f64>,
+    pub covariance: Vec<f64>,
+    pub covariance_trace: f64,
+    pub innovation: InnovationStats,
+    pub last_seq: Option<u64>,
+    pub segment: u64,
+    pub segment_samples: u64,
+    pub seeded: Option<SeedInfo>,
+    pub counters: BTreeMap<String, u64>,
+    pub status: HealthStatus,
+}
+
+/// What a robot learned on one terrain segment, sent to the registry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Contribution {
+    pub schema_version: u32,
+    pub model_id: ModelId,
+    pub terrain: String,
+    pub robot: String,
+    pub alpha: Vec<f64>,
+    pub covariance: Vec<f64>,
+    /// Transitions behind this estimate.
+    pub samples: u64,
+    pub stamp: f64,
+}
+
+/// The registry's fused knowledge of one (model, terrain).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RegistryEntry {
+    pub schema_version: u32,
+    pub model_id: ModelId,
+    pub terrain: String,
+    pub alpha: Vec<f64>,
+    pub covariance: Vec<f64>,
+    /// Bumped by every fused contribution.
+    pub revision: u64,
+    pub contributions: u64,
+    pub contributors: Vec<String>,
+    /// Unix seconds.
+    pub created: f64,
+    pub updated: f64,
+}
+
+/// What the registry did with a contribution.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", tag = "outcome", content = "reason")]
+pub enum ContributionOutcome {
+    Created,
+    Fused,
+    Rejected(String),
+}
+
+/// Reply to a contribution, sent only after the store has committed it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ContributionAck {
+    pub schema_version: u32,
+    pub outcome: ContributionOutcome,
+    pub entry: Option<RegistryEntry>,
+}
+
+/// One line of a registry entry's history: who sent what, when, and what
+/// came of it (rejected contributions are kept too).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ContributionRecord {
+    pub schema_version: u32,
+    pub contribution: Contribution,
+    /// Unix seconds at the registry.
+    pub received: f64,
+    pub outcome: ContributionOutcome,
+    pub revision_after: u64,
+}
+
+/// Ask the registry which entry of a model best explains recent data:
+/// `m` stacked measurements `y = Phi alpha + e`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MatchRequest {
+    pub schema_version: u32,
+    pub model_id: ModelId,
+    pub robot: String,
+    /// Number of coefficients.
+    pub k: u32,
+    /// Rows `m * n`, each `k` wide, row-major.
+    pub phi: Vec<f64>,
+    /// `m * n` measured increments (minus the average function's part).
+    pub y: Vec<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MatchScore {
+    pub terrain: String,
+    pub revision: u64,
+    /// Mean squared residual of the entry's alpha on the request's data.
+    pub mse: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MatchReply {
+    pub schema_version: u32,
+    /// Best first.
+    pub scores: Vec<MatchScore>,
+}
+
+/// Where a robot should go (`goal`): waypoints in the world frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Goal {
+    pub schema_version: u32,
+    pub robot: String,
+    pub waypoints: Vec<[f64; 2]>,
+    /// Distance (m) at which a waypoint counts as reached.
+    pub tolerance: f64,
+}
+
+/// What the planner is doing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", tag = "status", content = "reason")]
+pub enum PlanStatus {
+    Driving,
+    Reached,
+    /// Stopped, and why (stale odometry, no model, no goal).
+    Stopped(String),
+}
+
+/// One planner iteration (`plan`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanSummary {
+    pub schema_version: u32,
+    pub robot: String,
+    pub seq: u64,
+    pub stamp: f64,
+    pub status: PlanStatus,
+    /// `[linear, angular]` sent this iteration.
+    pub command: [f64; 2],
+    pub cost: f64,
+    pub iteration_ms: f64,
+    pub samples: u32,
+    pub horizon: u32,
+    /// Nominal path (world x, y) of the chosen control sequence.
+    pub nominal: Vec<[f64; 2]>,
+    pub waypoint: u32,
+    pub model_id: Option<ModelId>,
+}
