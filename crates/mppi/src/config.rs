@@ -1,0 +1,78 @@
+//! Planner configuration and its validation.
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// A configuration value that cannot work, named by its field.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[error("mppi config: {field}: {why}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub why: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MppiConfig {
+    /// Rollouts per iteration (K).
+    pub samples: usize,
+    /// Steps per rollout (H).
+    pub horizon: usize,
+    /// Step length (s); also the period at which `plan` should be called.
+    pub dt: f32,
+    /// Temperature of the softmin over rollout costs, in cost units.
+    pub lambda: f32,
+    /// Standard deviation of the exploration noise, one per control dimension.
+    pub noise_sigma: Vec<f32>,
+    pub control_min: Vec<f32>,
+    pub control_max: Vec<f32>,
+    /// Savitzky-Golay smoothing of the update along the horizon.
+    pub smoothing: bool,
+    pub seed: u64,
+}
+
+fn err(field: &'static str, why: impl Into<String>) -> Result<(), ConfigError> {
+    Err(ConfigError { field, why: why.into() })
+}
+
+impl MppiConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.samples < 2 {
+            return err("samples", format!("{} must be at least 2", self.samples));
+        }
+        if self.horizon == 0 {
+            return err("horizon", "must be at least 1");
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return err("dt", format!("{} must be finite and > 0", self.dt));
+        }
+        if !(self.lambda.is_finite() && self.lambda > 0.0) {
+            return err("lambda", format!("{} must be finite and > 0", self.lambda));
+        }
+        let m = self.noise_sigma.len();
+        if m == 0 {
+            return err("noise_sigma", "needs one value per control dimension");
+        }
+        if let Some(s) = self.noise_sigma.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+            return err("noise_sigma", format!("{s} must be finite and > 0"));
+        }
+        for (field, v) in [("control_min", &self.control_min), ("control_max", &self.control_max)] {
+            if v.len() != m {
+                return err(field, format!("has {} values, noise_sigma has {m}", v.len()));
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return err(field, "must be finite");
+            }
+        }
+        if let Some(j) = (0..m).find(|&j| self.control_min[j] > self.control_max[j]) {
+            return err("control_min", format!("element {j} is above control_max ({} > {})", self.control_min[j], self.control_max[j]));
+        }
+        Ok(())
+    }
+
+    /// Number of control dimensions the configuration describes.
+    pub fn control_dim(&self) -> usize {
+        self.noise_sigma.len()
+    }
+}

@@ -1,0 +1,293 @@
+//! From an odometry stream and a command stream to transitions.
+//!
+//! - The command is held between its messages (zero-order hold): a
+//!   transition carries the last command received before its start.
+//! - Odometry is taken at the model's dt: a transition ends at the first
+//!   sample at least `dt - tolerance` after its start, and its real
+//!   duration goes into the message (the model accepts any dt).
+//! - The pose increment is rotated into the start's body frame.
+//! - Duplicates, time going backwards and implausible jumps are dropped
+//!   and counted; a gap longer than `max_gap` ends the current transition
+//!   without one (never interpolated across).
+
+use grip_proto::msg::{Odometry, Transition, Twist, CONTROL_DIM, STATE_DIM};
+use grip_proto::SCHEMA_VERSION;
+use std::f64::consts::PI;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct BuilderConfig {
+    /// The model's time step (s).
+    pub dt: f64,
+    /// A transition may end this early (fraction of dt) to absorb jitter.
+    pub tolerance: f64,
+    /// Longer silences (s) break the stream.
+    pub max_gap: f64,
+    /// Faster apparent motion (m/s, from pose differences or reported) is a jump.
+    pub max_speed: f64,
+    /// Faster yaw rate (rad/s) is a jump.
+    pub max_yaw_rate: f64,
+    /// A command older than this (s) at a transition's start is not used.
+    pub max_command_age: f64,
+}
+
+impl Default for BuilderConfig {
+    fn default() -> Self {
+        BuilderConfig { dt: 0.1, tolerance: 0.25, max_gap: 0.5, max_speed: 10.0, max_yaw_rate: 10.0, max_command_age: 1.0 }
+    }
+}
+
+/// Why a sample produced nothing. `reason()` labels the counter.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Reject {
+    DuplicateStamp,
+    TimeBackwards { by: f64 },
+    ImplausibleJump { speed: f64 },
+    WrongRobot { got: String },
+}
+
+impl Reject {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Reject::DuplicateStamp => "duplicate_stamp",
+            Reject::TimeBackwards { .. } => "time_backwards",
+            Reject::ImplausibleJump { .. } => "implausible_jump",
+            Reject::WrongRobot { .. } => "wrong_robot",
+        }
+    }
+}
+
+impl std::fmt::Display for Reject {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Reject::DuplicateStamp => write!(f, "odometry stamp equals the previous one"),
+            Reject::TimeBackwards { by } => write!(f, "odometry stamp went back by {by:.4} s"),
+            Reject::ImplausibleJump { speed } => write!(f, "odometry implies {speed:.1} (m/s or rad/s), over the plausible limit"),
+            Reject::WrongRobot { got } => write!(f, "message names robot {got:?}"),
+        }
+    }
+}
+
+/// What happened to an accepted odometry sample.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Accepted {
+    /// Completed a transition.
+    Transition(Transition),
+    /// Stored; no transition yet (waiting for dt to elapse).
+    Pending,
+    /// Started afresh after a gap longer than `max_gap` (counted).
+    AfterGap,
+    /// No command known yet, or too old: nothing to hold.
+    NoCommand,
+}
+
+#[derive(Clone, Debug)]
+struct Start {
+    odom: Odometry,
+    command: Option<[f64; CONTROL_DIM]>,
+}
+
+/// Per-robot state of the transition builder.
+#[derive(Clone, Debug)]
+pub struct TransitionBuilder {
+    robot: String,
+    config: BuilderConfig,
+    last: Option<Odometry>,
+    start: Option<Start>,
+    command: Option<(f64, [f64; CONTROL_DIM])>,
+    seq: u64,
+}
+
+fn wrap(angle: f64) -> f64 {
+    (angle + PI).rem_euclid(2.0 * PI) - PI
+}
+
+impl TransitionBuilder {
+    pub fn new(robot: &str, config: BuilderConfig) -> Self {
+        TransitionBuilder { robot: robot.to_owned(), config, last: None, start: None, command: None, seq: 0 }
+    }
+
+    /// Stamp of the last accepted odometry sample.
+    pub fn last_stamp(&self) -> Option<f64> {
+        self.last.as_ref().map(|o| o.stamp)
+    }
+
+    pub fn config(&self) -> &BuilderConfig {
+        &self.config
+    }
+
+    /// Records the applied command (held until the next one).
+    pub fn on_command(&mut self, cmd: &Twist) -> Result<(), Reject> {
+        if cmd.robot != self.robot {
+            return Err(Reject::WrongRobot { got: cmd.robot.clone() });
+        }
+        self.command = Some((cmd.stamp, [cmd.linear, cmd.angular]));
+        Ok(())
+    }
+
+    fn command_at(&self, stamp: f64) -> Option<[f64; CONTROL_DIM]> {
+        let (at, c) = self.command?;
+        (stamp - at <= self.config.max_command_age).then_some(c)
+    }
+
+    fn check(&self, odom: &Odometry) -> Result<(), Reject> {
+        if odom.robot != self.robot {
+            return Err(Reject::WrongRobot { got: odom.robot.clone() });
+        }
+        let c = &self.config;
+        let reported = odom.twist.vx.hypot(odom.twist.vy);
+        if reported > c.max_speed {
+            return Err(Reject::ImplausibleJump { speed: reported });
+        }
+        if odom.twist.wz.abs() > c.max_yaw_rate {
+            return Err(Reject::ImplausibleJump { speed: odom.twist.wz.abs() });
+        }
+        let Some(last) = &self.last else { return Ok(()) };
+        let dt = odom.stamp - last.stamp;
+        if dt == 0.0 {
+            return Err(Reject::DuplicateStamp);
+        }
+        if dt < 0.0 {
+            return Err(Reject::TimeBackwards { by: -dt });
+        }
+        if dt <= c.max_gap {
+            let speed = (odom.pose.x - last.pose.x).hypot(odom.pose.y - last.pose.y) / dt;
+            if speed > c.max_speed {
+                return Err(Reject::ImplausibleJump { speed });
+            }
+            let yaw_rate = wrap(odom.pose.yaw - last.pose.yaw).abs() / dt;
+            if yaw_rate > c.max_yaw_rate {
+                return Err(Reject::ImplausibleJump { speed: yaw_rate });
+            }
+        }
+        Ok(())
+    }
+
+    /// Takes one odometry sample; a rejected sample changes nothing.
+    pub fn on_odometry(&mut self, odom: &Odometry) -> Result<Accepted, Reject> {
+        self.check(odom)?;
+        let gap = self.last.as_ref().is_some_and(|l| odom.stamp - l.stamp > self.config.max_gap);
+        self.last = Some(odom.clone());
+        let start = match self.start.take() {
+            Some(s) if !gap => s,
+            _ => {
+                self.start = Some(Start { odom: odom.clone(), command: self.command_at(odom.stamp) });
+                return Ok(if gap { Accepted::AfterGap } else { Accepted::Pending });
+            }
+        };
+        let elapsed = odom.stamp - start.odom.stamp;
+        if elapsed < self.config.dt * (1.0 - self.config.tolerance) {
+            self.start = Some(start);
+            return Ok(Accepted::Pending);
+        }
+        self.start = Some(Start { odom: odom.clone(), command: self.command_at(odom.stamp) });
+        let Some(command) = start.command else { return Ok(Accepted::NoCommand) };
+        self.seq += 1;
+        Ok(Accepted::Transition(self.transition(&start.odom, odom, command, elapsed)))
+    }
+
+    fn transition(&self, a: &Odometry, b: &Odometry, command: [f64; CONTROL_DIM], dt: f64) -> Transition {
+        let (sin, cos) = a.pose.yaw.sin_cos();
+        let (dx, dy) = (b.pose.x - a.pose.x, b.pose.y - a.pose.y);
+        let state: [f64; STATE_DIM] = [0.0, 0.0, 0.0, a.twist.vx, a.twist.vy, a.twist.wz];
+        let next: [f64; STATE_DIM] =
+            [cos * dx + sin * dy, -sin * dx + cos * dy, wrap(b.pose.yaw - a.pose.yaw), b.twist.vx, b.twist.vy, b.twist.wz];
+        Transition {
+            schema_version: SCHEMA_VERSION,
+            robot: self.robot.clone(),
+            seq: self.seq,
+            stamp: a.stamp,
+            dt,
+            state: state.to_vec(),
+            control: command.to_vec(),
+            next: next.to_vec(),
+            terrain: a.terrain.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use grip_proto::msg::{BodyTwist, Pose2};
+
+    fn odom(t: f64, x: f64, y: f64, yaw: f64, vx: f64) -> Odometry {
+        Odometry {
+            schema_version: SCHEMA_VERSION,
+            robot: "r".into(),
+            seq: 0,
+            stamp: t,
+            pose: Pose2 { x, y, yaw },
+            twist: BodyTwist { vx, vy: 0.0, wz: 0.0 },
+            terrain: Some("grass".into()),
+        }
+    }
+
+    fn cmd(t: f64, v: f64) -> Twist {
+        Twist { schema_version: SCHEMA_VERSION, robot: "r".into(), stamp: t, linear: v, angular: 0.0 }
+    }
+
+    fn builder() -> TransitionBuilder {
+        let mut b = TransitionBuilder::new("r", BuilderConfig::default());
+        b.on_command(&cmd(0.0, 1.0)).unwrap();
+        b
+    }
+
+    #[test]
+    fn builds_body_frame_transitions_at_dt() {
+        let mut b = builder();
+        // Heading +90 degrees: moving +y in the world is +x in the body.
+        let yaw = PI / 2.0;
+        assert_eq!(b.on_odometry(&odom(0.00, 1.0, 1.0, yaw, 1.0)).unwrap(), Accepted::Pending);
+        assert_eq!(b.on_odometry(&odom(0.05, 1.0, 1.05, yaw, 1.0)).unwrap(), Accepted::Pending);
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.10, 1.0, 1.1, yaw, 1.0)).unwrap() else { panic!() };
+        assert!((t.dt - 0.1).abs() < 1e-12);
+        assert!((t.next[0] - 0.1).abs() < 1e-9 && t.next[1].abs() < 1e-9, "{:?}", t.next);
+        assert_eq!(t.control, vec![1.0, 0.0]);
+        assert_eq!(t.terrain.as_deref(), Some("grass"));
+        assert_eq!(t.seq, 1);
+    }
+
+    #[test]
+    fn command_is_held_from_the_transition_start() {
+        let mut b = builder();
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 0.0)).unwrap();
+        b.on_command(&cmd(0.05, -0.5)).unwrap();
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.1, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
+        assert_eq!(t.control[0], 1.0, "the command in effect at the start is held");
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.2, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
+        assert_eq!(t.control[0], -0.5);
+    }
+
+    #[test]
+    fn bad_samples_are_refused_without_changing_state() {
+        let mut b = builder();
+        b.on_odometry(&odom(1.0, 0.0, 0.0, 0.0, 1.0)).unwrap();
+        let before = format!("{b:?}");
+        assert_eq!(b.on_odometry(&odom(1.0, 0.0, 0.0, 0.0, 1.0)).unwrap_err(), Reject::DuplicateStamp);
+        assert_eq!(b.on_odometry(&odom(0.9, 0.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "time_backwards");
+        assert_eq!(b.on_odometry(&odom(1.05, 5.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "implausible_jump");
+        assert_eq!(b.on_odometry(&odom(1.05, 0.0, 0.0, 0.0, 50.0)).unwrap_err().reason(), "implausible_jump");
+        let mut other = odom(1.05, 0.0, 0.0, 0.0, 1.0);
+        other.robot = "s".into();
+        assert_eq!(b.on_odometry(&other).unwrap_err().reason(), "wrong_robot");
+        assert_eq!(format!("{b:?}"), before);
+    }
+
+    #[test]
+    fn gaps_are_not_bridged() {
+        let mut b = builder();
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 1.0)).unwrap();
+        b.on_command(&cmd(2.0, 1.0)).unwrap();
+        assert_eq!(b.on_odometry(&odom(2.0, 2.0, 0.0, 0.0, 1.0)).unwrap(), Accepted::AfterGap);
+        let Accepted::Transition(t) = b.on_odometry(&odom(2.1, 2.1, 0.0, 0.0, 1.0)).unwrap() else { panic!() };
+        assert!((t.stamp - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_transition_without_a_command() {
+        let mut b = TransitionBuilder::new("r", BuilderConfig::default());
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 0.0)).unwrap();
+        assert_eq!(b.on_odometry(&odom(0.1, 0.0, 0.0, 0.0, 0.0)).unwrap(), Accepted::NoCommand);
+    }
+}
