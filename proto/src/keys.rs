@@ -13,7 +13,7 @@
 //! grip/<fleet>/registry/entry/<model>/<terrain>      queryable: RegistryEntry
 //! grip/<fleet>/registry/contribute  query with payload: Contribution -> ContributionAck
 //! grip/<fleet>/registry/match       query with payload: MatchRequest -> MatchReply
-//! grip/<fleet>/registry/history/<model>/<terrain>    queryable: [ContributionRecord]
+//! grip/<fleet>/registry/history/<model>/<terrain>    queryable: ContributionRecord, one reply per record
 //! grip/<fleet>/alive/<service>/<instance>            liveliness tokens
 //! ```
 //!

@@ -7,7 +7,7 @@ const SG5: [f32; 5] = [-3.0 / 35.0, 12.0 / 35.0, 17.0 / 35.0, 12.0 / 35.0, -3.0 
 /// Rows beyond either end repeat the end row, so a constant sequence comes
 /// out unchanged and short horizons need no special case.
 pub fn savitzky_golay(input: &[f32], dim: usize, out: &mut [f32]) {
-    let steps = if dim == 0 { 0 } else { input.len() / dim };
+    let steps = input.len().checked_div(dim).unwrap_or(0);
     debug_assert_eq!(out.len(), input.len());
     for t in 0..steps {
         for j in 0..dim {

@@ -8,7 +8,7 @@ use grip_proto::{decode, encode, Keys, Message, SCHEMA_VERSION};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::bytes::Encoding;
-use zenoh::query::Query;
+use zenoh::query::{ConsolidationMode, Query};
 use zenoh::Session;
 
 pub async fn put_json<M: Message>(session: &Session, key: &str, msg: &M) -> Result<()> {
@@ -27,7 +27,8 @@ pub async fn get_all<M: Message>(
     payload: Option<Vec<u8>>,
     timeout: Duration,
 ) -> Result<Vec<Result<(String, M)>>> {
-    let mut get = session.get(selector).timeout(timeout);
+    // No consolidation: a history answers with many replies on one key.
+    let mut get = session.get(selector).timeout(timeout).consolidation(ConsolidationMode::None);
     if let Some(p) = payload {
         get = get.payload(p).encoding(Encoding::APPLICATION_JSON);
     }

@@ -123,7 +123,11 @@ pub fn normalization(arch: &Architecture, functions: &[FunctionData]) -> Result<
     }
     let c = count as f64;
     let mean: Vec<f64> = sum.iter().map(|s| s / c).collect();
-    let std: Vec<f32> = sq.iter().zip(&mean).map(|(s, mu)| ((s / c - mu * mu).max(0.0).sqrt().max(1e-6)) as f32).collect();
+    // An input that is constant in the data (the zeroed pose of a body-frame
+    // state) is left unscaled: dividing by its ~0 spread would blow up the
+    // non-zero values RK4's intermediate stages feed it.
+    let std: Vec<f32> =
+        sq.iter().zip(&mean).map(|(s, mu)| (s / c - mu * mu).max(0.0).sqrt()).map(|sd| if sd < 1e-6 { 1.0 } else { sd as f32 }).collect();
     Ok(Normalization {
         input_mean: mean.iter().map(|v| *v as f32).collect(),
         input_std: std,

@@ -20,6 +20,45 @@ enum Command {
     /// Run an evaluation and write its summary, CSV and plot.
     #[command(subcommand)]
     Eval(Eval),
+    /// Train a model.
+    #[command(subcommand)]
+    Train(Train),
+    /// Run or inspect a fleet.
+    #[command(subcommand)]
+    Fleet(crate::fleet::FleetCommand),
+    /// Live coefficients, covariance and health of one robot's estimator.
+    Query(crate::operator::QueryArgs),
+    /// A live terminal view of one robot: alpha, trace of P, innovation, terrain.
+    Watch(crate::operator::WatchArgs),
+    /// The fleet's coefficient registry.
+    #[command(subcommand)]
+    Registry(crate::operator::RegistryCommand),
+    /// Send a robot to (X, Y) in the world frame.
+    Goal(crate::operator::GoalArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum Train {
+    /// Function encoder for the analytic skid-steer plant, one function per
+    /// friction coefficient (the model the local fleet runs).
+    Skid(SkidArgs),
+}
+
+#[derive(Debug, Args)]
+struct SkidArgs {
+    /// Checkpoint directory to write.
+    #[arg(long, default_value = "models/skid-fe")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 1500)]
+    steps: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of basis functions k.
+    #[arg(long, default_value_t = 4)]
+    num_basis: usize,
+    /// Width of the two hidden layers.
+    #[arg(long, default_value_t = 32)]
+    width: usize,
 }
 
 #[derive(Debug, Subcommand)]
@@ -87,6 +126,12 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Train(Train::Skid(a)) => train_skid_cli(a),
+        Command::Fleet(c) => crate::fleet::run(c),
+        Command::Query(a) => crate::operator::query(a),
+        Command::Watch(a) => crate::operator::watch(a),
+        Command::Registry(c) => crate::operator::registry(c),
+        Command::Goal(a) => crate::operator::goal(a),
         Command::Eval(Eval::Vdp(a)) => {
             let mut opts = VdpOptions::new(a.quick, a.out);
             opts.seeds = a.seeds;
@@ -105,11 +150,31 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+fn train_skid_cli(a: SkidArgs) -> Result<()> {
+    let opts =
+        crate::train_skid::SkidOptions { seed: a.seed, steps: a.steps, num_basis: a.num_basis, width: a.width, ..Default::default() };
+    let bar = ProgressBar::new(opts.steps as u64).with_style(bar_style()).with_prefix("skid fe");
+    let checkpoint = crate::train_skid::train(&opts, &mut |p| {
+        bar.set_position(p.step as u64);
+        if let Some(v) = p.validation {
+            bar.set_message(format!("loss {:.2e} val {v:.2e}", p.loss));
+        }
+    })?;
+    bar.finish();
+    checkpoint.save(&a.out)?;
+    println!("wrote {} (model {}, residual variance {:?})", a.out.display(), checkpoint.id(), checkpoint.manifest.residual_variance);
+    Ok(())
+}
+
+pub(crate) fn bar_style() -> ProgressStyle {
+    ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} {msg} (eta {eta})")
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ")
+}
+
 fn eval_vdp_cli(opts: &VdpOptions) -> Result<()> {
     let bars = MultiProgress::new();
-    let style = ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} {msg} (eta {eta})")
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> ");
+    let style = bar_style();
     let mut current: Option<(String, ProgressBar)> = None;
     let mut bar_for = |label: String, total: usize| -> ProgressBar {
         match &current {

@@ -3,7 +3,11 @@
 
 pub mod cli;
 pub mod eval_vdp;
+pub mod fleet;
+pub mod fleet_log;
 pub mod models;
+pub mod operator;
 pub mod plot;
 pub mod report;
+pub mod train_skid;
 pub mod vdp;

@@ -16,7 +16,7 @@ pub struct ModelSet {
     pub maml: Checkpoint,
 }
 
-fn checkpoint(trained: &Trained, seconds: f64, config: &TrainConfig, dt: f64, data: serde_json::Value) -> Result<Checkpoint> {
+pub(crate) fn checkpoint(trained: &Trained, seconds: f64, config: &TrainConfig, dt: f64, data: serde_json::Value) -> Result<Checkpoint> {
     let residual_variance =
         if trained.residual_variance.is_empty() { vec![0.0; trained.model.state_dim()] } else { trained.residual_variance.clone() };
     let manifest = Manifest {

@@ -6,6 +6,9 @@
 //!   sample at least `dt - tolerance` after its start, and its real
 //!   duration goes into the message (the model accepts any dt).
 //! - The pose increment is rotated into the start's body frame.
+//! - A transition never spans a change of the applied command: when the
+//!   command changes before dt has elapsed, the transition restarts at that
+//!   sample (the new command applies from there on).
 //! - Duplicates, time going backwards and implausible jumps are dropped
 //!   and counted; a gap longer than `max_gap` ends the current transition
 //!   without one (never interpolated across).
@@ -78,6 +81,8 @@ pub enum Accepted {
     AfterGap,
     /// No command known yet, or too old: nothing to hold.
     NoCommand,
+    /// The applied command changed before dt elapsed: restarted here (counted).
+    CommandChanged,
 }
 
 #[derive(Clone, Debug)]
@@ -176,6 +181,11 @@ impl TransitionBuilder {
         };
         let elapsed = odom.stamp - start.odom.stamp;
         if elapsed < self.config.dt * (1.0 - self.config.tolerance) {
+            let now = self.command_at(odom.stamp);
+            if now != start.command {
+                self.start = Some(Start { odom: odom.clone(), command: now });
+                return Ok(Accepted::CommandChanged);
+            }
             self.start = Some(start);
             return Ok(Accepted::Pending);
         }
@@ -252,11 +262,23 @@ mod tests {
     fn command_is_held_from_the_transition_start() {
         let mut b = builder();
         b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 0.0)).unwrap();
-        b.on_command(&cmd(0.05, -0.5)).unwrap();
+        // A new command at the end sample applies after it: the transition stands.
+        b.on_command(&cmd(0.1, -0.5)).unwrap();
         let Accepted::Transition(t) = b.on_odometry(&odom(0.1, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
         assert_eq!(t.control[0], 1.0, "the command in effect at the start is held");
         let Accepted::Transition(t) = b.on_odometry(&odom(0.2, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
         assert_eq!(t.control[0], -0.5);
+    }
+
+    #[test]
+    fn a_command_change_inside_a_step_restarts_it() {
+        let mut b = builder();
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 0.0)).unwrap();
+        b.on_command(&cmd(0.05, 0.3)).unwrap();
+        assert_eq!(b.on_odometry(&odom(0.05, 0.0, 0.0, 0.0, 0.0)).unwrap(), Accepted::CommandChanged);
+        assert_eq!(b.on_odometry(&odom(0.10, 0.0, 0.0, 0.0, 0.0)).unwrap(), Accepted::Pending);
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.15, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
+        assert_eq!((t.stamp, t.control[0]), (0.05, 0.3));
     }
 
     #[test]

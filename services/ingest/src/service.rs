@@ -39,7 +39,7 @@ impl IngestOptions {
         if !(self.dt > 0.0 && self.dt <= 10.0) {
             bail!("--dt {} must be in (0, 10] s", self.dt);
         }
-        if !(self.max_gap > self.dt) {
+        if self.max_gap.is_nan() || self.max_gap <= self.dt {
             bail!("--max-gap {} must exceed --dt {}", self.max_gap, self.dt);
         }
         Ok(BuilderConfig { dt: self.dt, max_gap: self.max_gap, max_speed: self.max_speed, ..BuilderConfig::default() })
@@ -85,7 +85,8 @@ struct Ingest {
 impl Ingest {
     fn builder(&mut self, robot: &str) -> Option<&mut TransitionBuilder> {
         let known = self.builders.contains_key(robot);
-        let allowed = if self.allowed.is_empty() { known || self.builders.len() < self.max_robots } else { self.allowed.iter().any(|r| r == robot) };
+        let allowed =
+            if self.allowed.is_empty() { known || self.builders.len() < self.max_robots } else { self.allowed.iter().any(|r| r == robot) };
         if !allowed {
             return None;
         }
@@ -128,7 +129,10 @@ impl Ingest {
                             twist: BodyTwist { vx: o.linear[0], vy: o.linear[1], wz: o.angular[2] },
                             terrain: None,
                         };
-                        if [odom.pose.x, odom.pose.y, odom.pose.yaw, odom.twist.vx, odom.twist.vy, odom.twist.wz, odom.stamp].iter().any(|v| !v.is_finite()) {
+                        if [odom.pose.x, odom.pose.y, odom.pose.yaw, odom.twist.vx, odom.twist.vy, odom.twist.wz, odom.stamp]
+                            .iter()
+                            .any(|v| !v.is_finite())
+                        {
                             return self.rejects.reject("invalid_field", &key, &"non-finite field in nav_msgs/Odometry");
                         }
                         (Some(robot), Some(odom), None)
@@ -143,7 +147,13 @@ impl Ingest {
                     // so it is held from the latest odometry stamp of this robot.
                     Ok(t) if t.linear[0].is_finite() && t.angular[2].is_finite() => {
                         let stamp = self.builders.get(&robot).and_then(|b| b.last_stamp()).unwrap_or(0.0);
-                        let twist = Twist { schema_version: SCHEMA_VERSION, robot: robot.clone(), stamp, linear: t.linear[0], angular: t.angular[2] };
+                        let twist = Twist {
+                            schema_version: SCHEMA_VERSION,
+                            robot: robot.clone(),
+                            stamp,
+                            linear: t.linear[0],
+                            angular: t.angular[2],
+                        };
                         (Some(robot), None, Some(twist))
                     }
                     Ok(_) => return self.rejects.reject("invalid_field", &key, &"non-finite geometry_msgs/Twist"),
@@ -156,7 +166,9 @@ impl Ingest {
     }
 
     async fn step(&mut self, robot: String, key: String, odom: Option<Odometry>, cmd: Option<Twist>) {
-        let Some(builder) = self.builder(&robot) else { return self.rejects.reject("unknown_robot", &key, &format!("robot {robot:?} is not ingested here")) };
+        let Some(builder) = self.builder(&robot) else {
+            return self.rejects.reject("unknown_robot", &key, &format!("robot {robot:?} is not ingested here"));
+        };
         if let Some(cmd) = cmd {
             if let Err(e) = builder.on_command(&cmd) {
                 self.rejects.reject(e.reason(), &key, &e);
@@ -171,6 +183,7 @@ impl Ingest {
             Ok(Accepted::Pending) => {}
             Ok(Accepted::AfterGap) => c.incr("gaps"),
             Ok(Accepted::NoCommand) => c.incr("skipped.no_command"),
+            Ok(Accepted::CommandChanged) => c.incr("restarted.command_changed"),
             Ok(Accepted::Transition(t)) => match self.ctx.keys.transition(&robot) {
                 Ok(out) => match put_json(&self.ctx.session, &out, &t).await {
                     Ok(()) => c.incr("transitions.published"),

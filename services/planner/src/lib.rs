@@ -1,1 +1,34 @@
-//! grip-planner
+//! # grip-planner: MPPI over the adapted model, one loop per robot
+//!
+//! For each robot it drives, the planner keeps the latest odometry, the
+//! latest coefficient estimate alpha of its function-encoder model, and a
+//! goal (waypoints from the bus, or from the scenario after the robot's
+//! start delay). At a fixed rate it decides ([`decide()`]) whether to stop
+//! (stale or missing odometry, no goal, no usable coefficients), report the
+//! goal reached, or plan: one [`grip_mppi::Mppi`] iteration over
+//! [`FeDynamics`] (the model rolled out in the world frame with the current
+//! alpha) against [`GoalCost`]. It publishes the first command as a `Twist`
+//! on `cmd` and a `PlanSummary` on `plan` every tick, a zero command
+//! whenever it does not plan.
+//!
+//! Until the first estimate arrives alpha = 0, which is the model's average
+//! function alone: a usable mean model. Without an average function alpha
+//! = 0 predicts no motion, so the robot waits ("no coefficients yet").
+//! Estimates for another model (id or coefficient count) are refused.
+//!
+//! Counters: `odom.received`, `coeffs.received`, `goal.received`,
+//! `iterations`, `stopped.<reason>` (one per stopped tick), `rejected.<reason>`;
+//! gauges `iteration_ms.last`, `iteration_ms.max`. Health turns degraded
+//! when an iteration takes longer than the period.
+
+pub mod cost;
+pub mod decide;
+pub mod dynamics;
+pub mod options;
+mod service;
+
+pub use cost::{CostWeights, GoalCost};
+pub use decide::{decide, Decision, Situation, StopReason};
+pub use dynamics::FeDynamics;
+pub use options::PlannerOptions;
+pub use service::run;

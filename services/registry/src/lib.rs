@@ -1,1 +1,56 @@
-//! grip-registry
+//! The fleet registry: what robots have learned about each terrain, kept
+//! per (model id, terrain) as one fused estimate `(alpha, P)` so that a
+//! robot arriving on a terrain can start from what others learned there.
+//!
+//! A robot ends a terrain segment by sending a [`Contribution`] (its RLS
+//! coefficients `alpha` of length `k` and covariance `P`, `k x k`). The
+//! registry then, in one durable transaction ([`Store::apply`]):
+//!
+//! 1. refuses it if its model is not served, it rests on too few samples,
+//!    its `k` differs from the model's entries, or `P` is not positive
+//!    definite;
+//! 2. creates the entry if there is none;
+//! 3. otherwise gates it: with `d = a1 - a2`, the contribution is
+//!    *inconsistent* and refused when
+//!    `d^T (P1 + P2)^-1 d > chi2_quantile(p, k)` (default `p = 0.999`);
+//! 4. otherwise fuses it by covariance intersection ([`fusion`]), which
+//!    stays consistent whatever the unknown correlation between robots and
+//!    between repeats of the same data.
+//!
+//! Every contribution, refused or not, is kept in the entry's history, and
+//! the acknowledgement ([`ContributionAck`]) is sent only after the commit
+//! is on disk.
+//!
+//! # On the bus ([`run`])
+//!
+//! ```text
+//! grip/<fleet>/registry/entry/<model>/<terrain>    get: RegistryEntry (wildcards: one reply per entry)
+//! grip/<fleet>/registry/history/<model>/<terrain>  get: one ContributionRecord reply each, oldest first
+//! grip/<fleet>/registry/contribute                 get with Contribution -> ContributionAck
+//! grip/<fleet>/registry/match                      get with MatchRequest -> MatchReply
+//! ```
+//!
+//! History queries must switch Zenoh's consolidation off (as
+//! [`grip_node::get_all`] does): its default keeps one reply per key.
+//! Refused queries are answered with an error reply `"<reason>: <detail>"`.
+//! Health counters: `contributions.{received,created,fused}`,
+//! `contributions.rejected.<reason>` (decode reasons such as `bad_json`,
+//! `too_large`, `missing_payload`, and the store's `unknown_model`,
+//! `too_few_samples`, `dimension_mismatch`, `not_positive_definite`,
+//! `inconsistent`), `match.rejected.<reason>`, `rejected.<reason>` (every
+//! refusal, as in every grip service), `queries.{get,history,match}`,
+//! `queries.ignored_wildcard`, `errors.store`, `replies.failed`; gauge
+//! `store.last_call_ms`. Health turns `degraded` while the store fails.
+//!
+//! [`Contribution`]: grip_proto::msg::Contribution
+//! [`ContributionAck`]: grip_proto::msg::ContributionAck
+
+pub mod fusion;
+pub mod policy;
+pub mod service;
+pub mod store;
+
+pub use fusion::{consistency_gate, covariance_intersection, Estimate, FusionError};
+pub use policy::{Policy, Rejection};
+pub use service::{run, RegistryOptions};
+pub use store::{Store, StoreError};

@@ -1,0 +1,76 @@
+//! Small analytic models for tests, benchmarks and documentation.
+
+use crate::{BatchDynamics, Cost};
+use std::convert::Infallible;
+
+/// Unicycle `[x, y, yaw]` driven by `[v, w]`, explicit Euler: the
+/// differential-drive model of MPPI-Generic's CPU benchmark.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Unicycle;
+
+impl BatchDynamics for Unicycle {
+    type Error = Infallible;
+
+    fn state_dim(&self) -> usize {
+        3
+    }
+    fn control_dim(&self) -> usize {
+        2
+    }
+    #[inline]
+    fn step(&mut self, states: &[f32], controls: &[f32], dt: f32, next: &mut [f32]) -> Result<(), Infallible> {
+        debug_assert!(states.len() / 3 == controls.len() / 2 && states.len() == next.len());
+        for ((x, u), out) in states.chunks_exact(3).zip(controls.chunks_exact(2)).zip(next.chunks_exact_mut(3)) {
+            let (sin, cos) = x[2].sin_cos();
+            out[0] = x[0] + u[0] * cos * dt;
+            out[1] = x[1] + u[0] * sin * dt;
+            out[2] = x[2] + u[1] * dt;
+        }
+        Ok(())
+    }
+}
+
+/// A disc to keep out of.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Disc {
+    pub center: [f32; 2],
+    pub radius: f32,
+}
+
+/// Reach a point, stay out of discs: distance to the goal each step and at
+/// the end, a large constant inside a disc, and a little control effort.
+/// The state's first two entries are the position.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReachAvoid {
+    pub goal: [f32; 2],
+    pub obstacles: Vec<Disc>,
+    pub goal_weight: f32,
+    pub terminal_weight: f32,
+    pub collision_cost: f32,
+    pub control_weight: f32,
+}
+
+impl ReachAvoid {
+    pub fn new(goal: [f32; 2]) -> Self {
+        ReachAvoid { goal, obstacles: Vec::new(), goal_weight: 1.0, terminal_weight: 10.0, collision_cost: 1000.0, control_weight: 0.01 }
+    }
+
+    // sqrt of squares, not hypot: libm's hypotf was a sixth of an iteration.
+    fn distance(&self, state: &[f32]) -> f32 {
+        ((state[0] - self.goal[0]).powi(2) + (state[1] - self.goal[1]).powi(2)).sqrt()
+    }
+}
+
+impl Cost for ReachAvoid {
+    #[inline]
+    fn stage(&self, state: &[f32], control: &[f32], _t: usize) -> f32 {
+        let hit = self.obstacles.iter().any(|o| (state[0] - o.center[0]).powi(2) + (state[1] - o.center[1]).powi(2) < o.radius * o.radius);
+        let effort: f32 = control.iter().map(|u| u * u).sum();
+        self.goal_weight * self.distance(state) + if hit { self.collision_cost } else { 0.0 } + self.control_weight * effort
+    }
+
+    #[inline]
+    fn terminal(&self, state: &[f32]) -> f32 {
+        self.terminal_weight * self.distance(state)
+    }
+}

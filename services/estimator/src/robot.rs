@@ -1,0 +1,473 @@
+//! One robot's estimator: predict before update, RLS on alpha, terrain
+//! segments (from labels, or from a run of gated innovations when there
+//! are none), contributions for the registry and seeds from it.
+
+use grip_fe::{Checkpoint, PhiWorkspace};
+use grip_proto::msg::*;
+use grip_proto::{ModelId, SCHEMA_VERSION};
+use grip_rls::{Rls, RlsConfig, Update};
+use std::collections::VecDeque;
+use std::sync::Arc;
+use thiserror::Error;
+
+/// Weight of a new sample in the exponential innovation averages.
+const EMA_WEIGHT: f64 = 0.05;
+
+#[derive(Clone, Debug)]
+pub struct EstimatorConfig {
+    pub rls: RlsConfig,
+    /// Send the segment's estimate to the registry every this many transitions.
+    pub contribute_every: u64,
+    /// Segments shorter than this are not reported.
+    pub min_segment_samples: u64,
+    /// Transitions kept for a registry match request.
+    pub match_window: usize,
+}
+
+impl EstimatorConfig {
+    /// Paper RLS settings with the model's calibrated residual variance as R,
+    /// and the innovation gate on (it is how unlabelled terrain changes show).
+    pub fn for_model(checkpoint: &Checkpoint) -> Self {
+        let mut rls = RlsConfig::new(checkpoint.model.state_dim());
+        rls.measurement_noise = checkpoint.manifest.residual_variance.iter().map(|v| v.max(1e-10)).collect();
+        rls.gate_probability = Some(0.9999);
+        EstimatorConfig { rls, contribute_every: 30, min_segment_samples: 20, match_window: 30 }
+    }
+}
+
+#[derive(Debug, Error, PartialEq)]
+pub enum TransitionReject {
+    #[error("transition seq {got} is not after {last} (duplicate or reordered)")]
+    StaleSeq { got: u64, last: u64 },
+    #[error("transition is for robot {got:?}, this estimator is {want:?}")]
+    WrongRobot { got: String, want: String },
+    #[error("model rejected the transition: {0}")]
+    Model(String),
+    #[error("RLS rejected the transition: {0}")]
+    Rls(String),
+}
+
+impl TransitionReject {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            TransitionReject::StaleSeq { .. } => "stale_seq",
+            TransitionReject::WrongRobot { .. } => "wrong_robot",
+            TransitionReject::Model(_) => "model_error",
+            TransitionReject::Rls(_) => "rls_error",
+        }
+    }
+}
+
+/// What one transition produced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    pub estimate: CoeffEstimate,
+    /// Contributions to send (a segment that ended, or a periodic report).
+    pub contributions: Vec<Contribution>,
+    /// The robot's terrain label changed to this: ask the registry for a seed.
+    pub entered: Option<String>,
+    /// Unlabelled regime change: ask the registry which entry fits recent data.
+    pub unlabelled_change: bool,
+}
+
+#[derive(Clone)]
+pub struct RobotEstimator {
+    robot: String,
+    checkpoint: Arc<Checkpoint>,
+    config: EstimatorConfig,
+    rls: Rls,
+    ws: PhiWorkspace,
+    x: Vec<f32>,
+    u: Vec<f32>,
+    phi32: Vec<f32>,
+    avg: Vec<f32>,
+    phi: Vec<f64>,
+    y: Vec<f64>,
+    /// (Phi, y) of the last `match_window` transitions, oldest first.
+    recent: VecDeque<(Vec<f64>, Vec<f64>)>,
+    terrain: Option<String>,
+    segment: u64,
+    segment_samples: u64,
+    seeded: Option<SeedInfo>,
+    innovation: InnovationStats,
+    last_seq: Option<u64>,
+}
+
+impl std::fmt::Debug for RobotEstimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RobotEstimator")
+            .field("robot", &self.robot)
+            .field("terrain", &self.terrain)
+            .field("rls", &self.rls)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RobotEstimator {
+    pub fn new(robot: &str, checkpoint: Arc<Checkpoint>, config: EstimatorConfig) -> Result<Self, String> {
+        let m = &checkpoint.model;
+        let (n, k) = (m.state_dim(), m.num_basis());
+        if n != STATE_DIM || m.control_dim() != CONTROL_DIM {
+            return Err(format!("model has state/control dims {n}/{}, the fleet speaks {STATE_DIM}/{CONTROL_DIM}", m.control_dim()));
+        }
+        let rls = Rls::new(k, n, config.rls.clone()).map_err(|e| e.to_string())?;
+        let ws = PhiWorkspace::new(m);
+        Ok(RobotEstimator {
+            robot: robot.to_owned(),
+            config,
+            rls,
+            ws,
+            x: vec![0.0; n],
+            u: vec![0.0; CONTROL_DIM],
+            phi32: vec![0.0; n * k],
+            avg: vec![0.0; n],
+            phi: vec![0.0; n * k],
+            y: vec![0.0; n],
+            recent: VecDeque::new(),
+            terrain: None,
+            segment: 0,
+            segment_samples: 0,
+            seeded: None,
+            innovation: InnovationStats { dof: n as u32, ..Default::default() },
+            last_seq: None,
+            checkpoint,
+        })
+    }
+
+    pub fn model_id(&self) -> &ModelId {
+        self.checkpoint.id()
+    }
+    pub fn alpha(&self) -> &[f64] {
+        self.rls.coefficients()
+    }
+    pub fn terrain(&self) -> Option<&str> {
+        self.terrain.as_deref()
+    }
+
+    /// Phi and the measurement y = x' - x - average for a transition.
+    fn measure(&mut self, t: &Transition) -> Result<(), TransitionReject> {
+        for (d, s) in self.x.iter_mut().zip(&t.state) {
+            *d = *s as f32;
+        }
+        for (d, s) in self.u.iter_mut().zip(&t.control) {
+            *d = *s as f32;
+        }
+        let m = &self.checkpoint.model;
+        let err = |e: grip_fe::ModelError| TransitionReject::Model(e.to_string());
+        m.average_increment(&self.x, &self.u, t.dt as f32, &mut self.ws, &mut self.avg).map_err(err)?;
+        m.phi(&self.x, &self.u, t.dt as f32, &mut self.ws, &mut self.phi32).map_err(err)?;
+        for (d, s) in self.phi.iter_mut().zip(&self.phi32) {
+            *d = *s as f64;
+        }
+        for i in 0..self.y.len() {
+            self.y[i] = (t.next[i] - t.state[i]) - self.avg[i] as f64;
+        }
+        Ok(())
+    }
+
+    /// Squared norm of y - Phi alpha under the current alpha.
+    fn prior_error(&self) -> f64 {
+        let k = self.rls.num_coefficients();
+        let alpha = self.rls.coefficients();
+        (0..self.y.len()).map(|i| self.y[i] - (0..k).map(|j| self.phi[i * k + j] * alpha[j]).sum::<f64>()).map(|e| e * e).sum()
+    }
+
+    /// The segment's estimate for the registry. RLS's P assumes R is the
+    /// whole error; model error makes the innovations larger than that, so
+    /// P is inflated by the observed mean NIS per degree of freedom (never
+    /// shrunk) before others fuse it.
+    fn contribution(&self) -> Option<Contribution> {
+        let terrain = self.terrain.clone()?;
+        let inflation = (self.innovation.mean_nis / f64::from(self.innovation.dof.max(1))).max(1.0);
+        (self.segment_samples >= self.config.min_segment_samples).then(|| Contribution {
+            schema_version: SCHEMA_VERSION,
+            model_id: self.model_id().clone(),
+            terrain,
+            robot: self.robot.clone(),
+            alpha: self.rls.coefficients().to_vec(),
+            covariance: self.rls.covariance().iter().map(|p| p * inflation).collect(),
+            samples: self.segment_samples,
+            stamp: 0.0,
+        })
+    }
+
+    fn start_segment(&mut self, terrain: Option<String>) {
+        self.terrain = terrain;
+        self.segment += 1;
+        self.segment_samples = 0;
+        self.seeded = None;
+    }
+
+    /// Predicts, then updates. A rejected transition changes nothing.
+    pub fn observe(&mut self, t: &Transition) -> Result<Observation, TransitionReject> {
+        if t.robot != self.robot {
+            return Err(TransitionReject::WrongRobot { got: t.robot.clone(), want: self.robot.clone() });
+        }
+        if let Some(last) = self.last_seq {
+            if t.seq <= last {
+                return Err(TransitionReject::StaleSeq { got: t.seq, last });
+            }
+        }
+        self.measure(t)?;
+        let prediction_error = self.prior_error();
+        let regime_changes = self.rls.stats().regime_changes;
+        let update = self.rls.update(&self.phi, &self.y).map_err(|e| TransitionReject::Rls(e.to_string()))?;
+        // Committed from here on.
+        self.last_seq = Some(t.seq);
+        let mut contributions = Vec::new();
+        let mut entered = None;
+        if t.terrain.is_some() && t.terrain != self.terrain {
+            contributions.extend(self.contribution());
+            self.start_segment(t.terrain.clone());
+            entered = t.terrain.clone();
+        }
+        self.segment_samples += 1;
+        if self.segment_samples.is_multiple_of(self.config.contribute_every) {
+            contributions.extend(self.contribution());
+        }
+        let unlabelled_change = t.terrain.is_none() && self.rls.stats().regime_changes > regime_changes;
+        if unlabelled_change {
+            self.start_segment(None);
+        }
+        if self.recent.len() == self.config.match_window {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((self.phi.clone(), self.y.clone()));
+        let nis = update.nis();
+        let i = &mut self.innovation;
+        i.last_nis = nis;
+        i.mean_nis += EMA_WEIGHT * (nis - i.mean_nis);
+        i.mean_prediction_error += EMA_WEIGHT * (prediction_error - i.mean_prediction_error);
+        let outcome = match update {
+            Update::Accepted { .. } => UpdateOutcome::Accepted,
+            Update::Gated { .. } => UpdateOutcome::Gated,
+            Update::GateOverridden { .. } => UpdateOutcome::RegimeChange,
+        };
+        let estimate = CoeffEstimate {
+            schema_version: SCHEMA_VERSION,
+            robot: self.robot.clone(),
+            model_id: self.model_id().clone(),
+            seq: t.seq,
+            stamp: t.stamp + t.dt,
+            terrain: self.terrain.clone(),
+            alpha: self.rls.coefficients().to_vec(),
+            covariance: self.rls.covariance().to_vec(),
+            prediction_error,
+            nis,
+            outcome,
+            segment_samples: self.segment_samples,
+            seeded: self.seeded.clone(),
+        };
+        Ok(Observation { estimate, contributions, entered, unlabelled_change })
+    }
+
+    /// Starts the current segment from a registry entry. Refused (nothing
+    /// changes) when it is for another model, another terrain than the one
+    /// the robot is on now, or not a valid covariance.
+    pub fn seed(&mut self, entry: &RegistryEntry, how: &str) -> Result<(), String> {
+        if &entry.model_id != self.model_id() {
+            return Err(format!("entry is for model {}, this estimator runs {}", entry.model_id, self.model_id()));
+        }
+        if how == "label" && self.terrain.as_deref() != Some(entry.terrain.as_str()) {
+            return Err(format!("entry is for terrain {}, robot is now on {:?}", entry.terrain, self.terrain));
+        }
+        self.rls.seed(&entry.alpha, &entry.covariance).map_err(|e| e.to_string())?;
+        if how == "match" {
+            self.terrain = Some(entry.terrain.clone());
+        }
+        self.seeded = Some(SeedInfo { terrain: entry.terrain.clone(), how: how.to_owned(), revision: entry.revision });
+        Ok(())
+    }
+
+    /// The recent transitions as a registry match request.
+    pub fn match_request(&self) -> Option<MatchRequest> {
+        if self.recent.is_empty() {
+            return None;
+        }
+        Some(MatchRequest {
+            schema_version: SCHEMA_VERSION,
+            model_id: self.model_id().clone(),
+            robot: self.robot.clone(),
+            k: self.rls.num_coefficients() as u32,
+            phi: self.recent.iter().flat_map(|(p, _)| p.iter().copied()).collect(),
+            y: self.recent.iter().flat_map(|(_, y)| y.iter().copied()).collect(),
+        })
+    }
+
+    pub fn state(&self, counters: std::collections::BTreeMap<String, u64>) -> EstimatorState {
+        let s = self.rls.stats();
+        let mut counters = counters;
+        counters.insert("rls.accepted".into(), s.accepted);
+        counters.insert("rls.gated".into(), s.gated);
+        counters.insert("rls.gate_overrides".into(), s.gate_overrides);
+        counters.insert("rls.regime_changes".into(), s.regime_changes);
+        counters.insert("rls.numeric_failures".into(), s.numeric_failures);
+        let status = if s.numeric_failures > 0 {
+            HealthStatus::Degraded(format!("{} numeric failures", s.numeric_failures))
+        } else {
+            HealthStatus::Ok
+        };
+        EstimatorState {
+            schema_version: SCHEMA_VERSION,
+            robot: self.robot.clone(),
+            model_id: self.model_id().clone(),
+            terrain: self.terrain.clone(),
+            alpha: self.rls.coefficients().to_vec(),
+            covariance: self.rls.covariance().to_vec(),
+            covariance_trace: self.rls.covariance_trace(),
+            innovation: self.innovation.clone(),
+            last_seq: self.last_seq,
+            segment: self.segment,
+            segment_samples: self.segment_samples,
+            seeded: self.seeded.clone(),
+            counters,
+            status,
+        }
+    }
+}
+
+impl RobotEstimator {
+    /// Mean squared residual of `alpha` over the recent window (what a
+    /// registry match is compared against before it is applied).
+    pub fn window_mse(&self, alpha: &[f64]) -> f64 {
+        let k = self.rls.num_coefficients();
+        if alpha.len() != k || self.recent.is_empty() {
+            return f64::INFINITY;
+        }
+        let (mut sum, mut count) = (0.0, 0usize);
+        for (phi, y) in &self.recent {
+            for (i, yi) in y.iter().enumerate() {
+                let e = yi - (0..k).map(|j| phi[i * k + j] * alpha[j]).sum::<f64>();
+                sum += e * e;
+                count += 1;
+            }
+        }
+        sum / count as f64
+    }
+
+    pub fn segment(&self) -> u64 {
+        self.segment
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use grip_fe::{Activation, Architecture, Manifest, Model, ModelKind};
+
+    /// A tiny model whose bases are fixed non-zero functions.
+    fn checkpoint() -> Arc<Checkpoint> {
+        let arch = Architecture {
+            kind: ModelKind::FunctionEncoder,
+            state_dim: 6,
+            control_dim: 2,
+            num_basis: 2,
+            hidden: vec![8],
+            activation: Activation::Tanh,
+            average_function: true,
+        };
+        let mut model = Model::zeros(arch.clone()).unwrap();
+        for (m, mlp) in model.mlps_mut().enumerate() {
+            for layer in &mut mlp.layers {
+                for (i, w) in layer.weight.iter_mut().enumerate() {
+                    *w = (((i * 7 + m * 13) % 11) as f32 - 5.0) / 10.0;
+                }
+            }
+        }
+        let manifest = Manifest {
+            schema_version: SCHEMA_VERSION,
+            model_id: String::new(),
+            architecture: arch,
+            normalization: model.norm.clone(),
+            dt: 0.1,
+            residual_variance: vec![1e-4; 6],
+            training: serde_json::Value::Null,
+            data: serde_json::Value::Null,
+        };
+        Arc::new(Checkpoint::new(model, manifest).unwrap())
+    }
+
+    fn config() -> EstimatorConfig {
+        let mut c = EstimatorConfig::for_model(&checkpoint());
+        c.rls.gate_probability = None;
+        c.contribute_every = 10;
+        c.min_segment_samples = 5;
+        c
+    }
+
+    fn transition(seq: u64, terrain: &str) -> Transition {
+        let s = (seq as f64 * 0.7).sin();
+        Transition {
+            schema_version: SCHEMA_VERSION,
+            robot: "r".into(),
+            seq,
+            stamp: seq as f64 * 0.1,
+            dt: 0.1,
+            state: vec![0.0, 0.0, 0.0, s, 0.1 * s, 0.3],
+            control: vec![1.0 - s, 0.2],
+            next: vec![0.1, 0.01, 0.03, s + 0.05, 0.1 * s, 0.31],
+            terrain: Some(terrain.into()),
+        }
+    }
+
+    #[test]
+    fn predicts_before_updating_and_learns() {
+        let mut e = RobotEstimator::new("r", checkpoint(), config()).unwrap();
+        let first = e.observe(&transition(1, "grass")).unwrap();
+        assert_eq!(first.entered.as_deref(), Some("grass"));
+        let errors: Vec<f64> = (2..60).map(|s| e.observe(&transition(s, "grass")).unwrap().estimate.prediction_error).collect();
+        assert!(errors[50] < errors[0], "error did not fall: {} -> {}", errors[0], errors[50]);
+        assert!(e.alpha().iter().any(|a| *a != 0.0));
+    }
+
+    #[test]
+    fn terrain_change_reports_the_segment_and_asks_for_a_seed() {
+        let mut e = RobotEstimator::new("r", checkpoint(), config()).unwrap();
+        let mut periodic = 0;
+        for s in 1..=25 {
+            periodic += e.observe(&transition(s, "grass")).unwrap().contributions.len();
+        }
+        assert_eq!(periodic, 2, "one report every 10 transitions");
+        let obs = e.observe(&transition(26, "ice")).unwrap();
+        assert_eq!(obs.entered.as_deref(), Some("ice"));
+        assert_eq!(obs.contributions.len(), 1);
+        let c = &obs.contributions[0];
+        assert_eq!((c.terrain.as_str(), c.samples, &c.model_id), ("grass", 25, e.model_id()));
+        assert_eq!(obs.estimate.terrain.as_deref(), Some("ice"));
+        assert_eq!(obs.estimate.segment_samples, 1);
+    }
+
+    #[test]
+    fn rejected_transitions_and_seeds_change_nothing() {
+        let mut e = RobotEstimator::new("r", checkpoint(), config()).unwrap();
+        for s in 1..=5 {
+            e.observe(&transition(s, "grass")).unwrap();
+        }
+        let before = format!("{:?}", e.state(Default::default()));
+        assert_eq!(e.observe(&transition(5, "grass")).unwrap_err().reason(), "stale_seq");
+        let mut other = transition(6, "grass");
+        other.robot = "s".into();
+        assert_eq!(e.observe(&other).unwrap_err().reason(), "wrong_robot");
+        let entry = |model: ModelId, terrain: &str, cov: Vec<f64>| RegistryEntry {
+            schema_version: SCHEMA_VERSION,
+            model_id: model,
+            terrain: terrain.into(),
+            alpha: vec![1.0, 2.0],
+            covariance: cov,
+            revision: 1,
+            contributions: 1,
+            contributors: vec!["x".into()],
+            created: 0.0,
+            updated: 0.0,
+        };
+        let id = e.model_id().clone();
+        assert!(e.seed(&entry(ModelId::from_digest(&[9; 16]), "grass", vec![1.0, 0.0, 0.0, 1.0]), "label").is_err());
+        assert!(e.seed(&entry(id.clone(), "ice", vec![1.0, 0.0, 0.0, 1.0]), "label").is_err());
+        assert!(e.seed(&entry(id.clone(), "grass", vec![1.0, 2.0, 2.0, 1.0]), "label").is_err(), "not positive definite");
+        assert_eq!(format!("{:?}", e.state(Default::default())), before);
+        e.seed(&entry(id, "grass", vec![0.5, 0.0, 0.0, 0.5]), "label").unwrap();
+        assert_eq!(e.alpha(), &[1.0, 2.0]);
+        assert_eq!(e.state(Default::default()).seeded.unwrap().terrain, "grass");
+    }
+}

@@ -1,0 +1,324 @@
+//! `grip fleet up`: the whole local fleet in one process (plant, ingest,
+//! estimator, registry, planner sharing one Zenoh session; nothing else
+//! installed), with a live status line and, at the end, a summary, a CSV and
+//! a plot of each robot's one-step prediction error per terrain segment.
+//! `grip fleet status`: who is alive (liveliness tokens) and their health.
+
+use crate::fleet_log::{quantile, segments, Recorder, Segment};
+use crate::plot::{line_chart_png, LineChart, Series};
+use anyhow::{anyhow, bail, Context, Result};
+use clap::{Args, FromArgMatches, Parser, Subcommand};
+use grip_fe::Checkpoint;
+use grip_node::net::{open_session, Role};
+use grip_node::{get_all, CommonArgs, ServiceContext};
+use grip_proto::msg::Health;
+use grip_proto::Keys;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Subcommand)]
+pub enum FleetCommand {
+    /// Run plant, ingest, estimator, registry and planner for every robot of a
+    /// scenario in this process (default: two robots driving over grass onto ice).
+    Up(UpArgs),
+    /// Which services are alive, and their health counters.
+    Status(StatusArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct UpArgs {
+    /// Scenario file (JSON, see grip_world::Scenario); default: the built-in demo.
+    pub config: Option<PathBuf>,
+    /// Model checkpoint directory; default: the skid-steer model built into grip.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Stop after this many seconds and write the summary (default: until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Output folder: summary.json, coeffs.csv, error_over_time.png, registry.redb.
+    #[arg(long, default_value = "runs/fleet")]
+    pub out: PathBuf,
+    /// Robots adapt alone: no registry seeding (the paper's setting).
+    #[arg(long)]
+    pub no_registry: bool,
+    /// Keep the registry database from a previous run instead of starting empty.
+    #[arg(long)]
+    pub keep_registry: bool,
+    /// The plant sends no terrain labels: changes are found from innovations.
+    #[arg(long)]
+    pub no_terrain_labels: bool,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+const EMBEDDED_WEIGHTS: &[u8] = include_bytes!("../../../models/skid-fe/weights.safetensors");
+const EMBEDDED_MANIFEST: &str = include_str!("../../../models/skid-fe/manifest.json");
+
+/// The skid-steer model compiled into grip (models/skid-fe).
+pub fn embedded_model() -> Result<Checkpoint> {
+    Checkpoint::decode(EMBEDDED_WEIGHTS, EMBEDDED_MANIFEST).context("decoding the embedded skid-steer model")
+}
+
+/// Parses a service's clap options from flags, as its own binary would.
+fn options<T: Args>(argv: &[String]) -> Result<T> {
+    #[derive(Parser)]
+    struct Wrap<T: Args> {
+        #[command(flatten)]
+        inner: T,
+    }
+    let mut cmd = <Wrap<T> as clap::CommandFactory>::command().no_binary_name(true);
+    let matches = cmd.try_get_matches_from_mut(argv).map_err(|e| anyhow!("service options {argv:?}: {e}"))?;
+    Ok(Wrap::<T>::from_arg_matches(&matches).map_err(|e| anyhow!("{e}"))?.inner)
+}
+
+fn s(v: impl ToString) -> String {
+    v.to_string()
+}
+
+pub fn run(c: FleetCommand) -> Result<()> {
+    match c {
+        FleetCommand::Up(a) => up(a),
+        FleetCommand::Status(a) => status(a),
+    }
+}
+
+fn up(a: UpArgs) -> Result<()> {
+    if let Some(d) = a.duration {
+        if !(d > 0.0 && d.is_finite()) {
+            bail!("--duration {d} must be > 0 seconds");
+        }
+    }
+    let scenario = grip_plant::load_scenario(a.config.as_ref())?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let model_dir = match &a.model {
+        Some(m) => m.clone(),
+        None => {
+            let dir = a.out.join("model");
+            embedded_model()?.save(&dir)?;
+            dir
+        }
+    };
+    let checkpoint = Checkpoint::load(&model_dir).with_context(|| format!("loading model {}", model_dir.display()))?;
+    let db = a.out.join("registry.redb");
+    if !a.keep_registry && db.exists() {
+        std::fs::remove_file(&db).with_context(|| format!("removing the previous registry {}", db.display()))?;
+    }
+    let scenario_flag: Vec<String> = a.config.iter().flat_map(|p| [s("--scenario"), p.display().to_string()]).collect();
+    let model_flag = vec![s("--model"), model_dir.display().to_string()];
+    let robots: Vec<String> = scenario.robots.iter().flat_map(|r| [s("--robot"), r.name.clone()]).collect();
+
+    let mut plant_argv = scenario_flag.clone();
+    if a.no_terrain_labels {
+        plant_argv.push(s("--no-terrain-labels"));
+    }
+    let plant: grip_plant::PlantOptions = options(&plant_argv)?;
+    let ingest: grip_ingest::IngestOptions = options(&[robots.clone(), vec![s("--dt"), s(checkpoint.manifest.dt)]].concat())?;
+    let mut est_argv = [model_flag.clone(), robots.clone()].concat();
+    if a.no_registry {
+        est_argv.push(s("--no-registry"));
+    }
+    let estimator: grip_estimator::EstimatorOptions = options(&est_argv)?;
+    let registry: grip_registry::RegistryOptions =
+        options(&[s("--db"), db.display().to_string(), s("--model"), checkpoint.id().to_string()])?;
+    let planner: grip_planner::PlannerOptions = options(&[model_flag, robots, scenario_flag].concat())?;
+
+    grip_node::init_tracing();
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async move {
+        let keys = Keys::new(&a.common.fleet)?;
+        let session = open_session(&a.common.net, Role::Listen).await?;
+        let ctx = |name: &str| ServiceContext::new(session.clone(), keys.clone(), name);
+        let mut tasks = tokio::task::JoinSet::new();
+        tasks.spawn(named("registry", grip_registry::run(ctx("registry"), registry)));
+        // Let the registry open its database before anyone asks it.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        tasks.spawn(named("estimator", grip_estimator::run(ctx("estimator"), estimator)));
+        tasks.spawn(named("ingest", grip_ingest::run(ctx("ingest"), ingest)));
+        tasks.spawn(named("planner", grip_planner::run(ctx("planner"), planner)));
+        tasks.spawn(named("plant", grip_plant::run(ctx("plant"), plant)));
+        let recorder = Recorder::start(&session, &keys).await?;
+        println!(
+            "fleet {:?} up: scenario {:?}, {} robots, model {} (k = {}); operators connect to {}",
+            keys.fleet(),
+            scenario.name,
+            scenario.robots.len(),
+            checkpoint.id(),
+            checkpoint.model.num_basis(),
+            grip_node::net::DEFAULT_ENDPOINT
+        );
+        println!("try: grip query {0}   grip watch {0}   grip registry list   grip fleet status", scenario.robots[0].name);
+        let started = Instant::now();
+        let deadline = a.duration.map(Duration::from_secs_f64);
+        let mut tick = tokio::time::interval(Duration::from_secs(1));
+        let outcome: Result<()> = loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    status_line(&recorder, started.elapsed().as_secs_f64());
+                    if deadline.is_some_and(|d| started.elapsed() >= d) { break Ok(()); }
+                }
+                Some(done) = tasks.join_next() => {
+                    break match done {
+                        Ok((name, Ok(()))) => Err(anyhow!("the {name} service stopped")),
+                        Ok((name, Err(e))) => Err(e.context(format!("the {name} service failed"))),
+                        Err(e) => Err(anyhow!("a service panicked: {e}")),
+                    };
+                }
+                _ = grip_node::shutdown_signal() => break Ok(()),
+            }
+        };
+        println!();
+        let records = recorder.snapshot();
+        let lat = recorder.latencies_ms();
+        write_report(&a.out, &records, &segments(&records), &lat)?;
+        tasks.abort_all();
+        let _ = session.close().await;
+        outcome
+    })
+}
+
+async fn named(name: &'static str, f: impl std::future::Future<Output = Result<()>>) -> (&'static str, Result<()>) {
+    (name, f.await)
+}
+
+fn status_line(recorder: &Recorder, t: f64) {
+    let records = recorder.snapshot();
+    let mut robots: Vec<&str> = records.iter().map(|r| r.robot.as_str()).collect();
+    robots.sort_unstable();
+    robots.dedup();
+    let parts: Vec<String> = robots
+        .iter()
+        .filter_map(|name| records.iter().rev().find(|r| r.robot == *name))
+        .map(|r| {
+            format!("{} {} err {:.1e} trP {:.2e}", r.robot, r.terrain.as_deref().unwrap_or("?"), r.prediction_error, r.covariance_trace)
+        })
+        .collect();
+    print!("\r\x1b[2K{t:>5.0} s  {}", parts.join(" | "));
+    let _ = std::io::stdout().flush();
+}
+
+fn write_report(out: &Path, records: &[crate::fleet_log::Record], segs: &[Segment], latencies_ms: &[f64]) -> Result<()> {
+    let (p50, p99) = (quantile(latencies_ms, 0.5), quantile(latencies_ms, 0.99));
+    let mut csv = String::from("t,robot,seq,terrain,prediction_error,covariance_trace,nis,seeded_from\n");
+    for r in records {
+        csv.push_str(&format!(
+            "{:.3},{},{},{},{:.6e},{:.6e},{:.4},{}\n",
+            r.t,
+            r.robot,
+            r.seq,
+            r.terrain.as_deref().unwrap_or(""),
+            r.prediction_error,
+            r.covariance_trace,
+            r.nis,
+            r.seeded_from.as_deref().unwrap_or("")
+        ));
+    }
+    std::fs::write(out.join("coeffs.csv"), csv).context("writing coeffs.csv")?;
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "segments": segs,
+            "odometry_to_estimate_ms": { "p50": p50, "p99": p99, "count": latencies_ms.len() },
+        }))?,
+    )
+    .context("writing summary.json")?;
+    println!(
+        "{:<10} {:<8} {:>8} {:>8} {:>16} {:>14}  seeded from",
+        "robot", "terrain", "start s", "samples", "first 2 s error", "later error"
+    );
+    for g in segs {
+        println!(
+            "{:<10} {:<8} {:>8.1} {:>8} {:>16.3e} {:>14.3e}  {}",
+            g.robot,
+            g.terrain.as_deref().unwrap_or("?"),
+            g.start_t,
+            g.samples,
+            g.first_window_error,
+            g.later_error,
+            g.seeded_from.as_deref().unwrap_or("-")
+        );
+    }
+    let mut robots: Vec<&str> = records.iter().map(|r| r.robot.as_str()).collect();
+    robots.sort_unstable();
+    robots.dedup();
+    let series: Vec<Series> = robots
+        .iter()
+        .map(|name| Series {
+            label: name.to_string(),
+            points: records.iter().filter(|r| r.robot == *name && r.prediction_error > 0.0).map(|r| (r.t, r.prediction_error)).collect(),
+        })
+        .collect();
+    let markers: Vec<(f64, String)> = segs
+        .iter()
+        .filter(|g| g.start_t > 0.5)
+        .map(|g| (g.start_t, format!("{} -> {}", g.robot, g.terrain.as_deref().unwrap_or("?"))))
+        .collect();
+    if !records.is_empty() {
+        line_chart_png(
+            &out.join("error_over_time.png"),
+            &LineChart {
+                title: "one-step prediction error per robot (registry seeding on terrain change)",
+                x_label: "time (s)",
+                y_label: "squared error",
+                log_y: true,
+                series: &series,
+                markers: &markers,
+            },
+        )?;
+    }
+    println!("odometry -> estimate latency over Zenoh: p50 {p50:.2} ms, p99 {p99:.2} ms ({} estimates)", latencies_ms.len());
+    println!("wrote {}/summary.json, coeffs.csv, error_over_time.png", out.display());
+    Ok(())
+}
+
+fn status(a: StatusArgs) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async {
+        let keys = Keys::new(&a.common.fleet)?;
+        let session = open_session(&a.common.net, Role::Connect).await?;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let replies = session
+            .liveliness()
+            .get(keys.alive_all())
+            .timeout(Duration::from_secs(2))
+            .await
+            .map_err(|e| anyhow!("liveliness query: {e}"))?;
+        let mut alive = Vec::new();
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                alive.push(sample.key_expr().as_str().to_owned());
+            }
+        }
+        alive.sort();
+        let health = get_all::<Health>(&session, &keys.health_all(), None, Duration::from_secs(2)).await?;
+        let health: Vec<Health> = health.into_iter().filter_map(|h| h.ok().map(|(_, h)| h)).collect();
+        let _ = session.close().await;
+        if a.json {
+            println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "alive": alive, "health": health }))?);
+            return Ok(());
+        }
+        if alive.is_empty() {
+            println!("nothing alive in fleet {:?} (is `grip fleet up` running, and are you connected to it?)", keys.fleet());
+        }
+        for key in &alive {
+            let parts: Vec<&str> = key.rsplitn(3, '/').collect();
+            let (instance, service) = (parts[0], parts.get(1).copied().unwrap_or("?"));
+            let h = health.iter().find(|h| h.service == service && h.instance == instance);
+            let detail = h.map_or("no health reply".to_owned(), |h| {
+                let c: Vec<String> =
+                    h.counters.iter().filter(|(k, _)| !k.starts_with("queries")).take(6).map(|(k, v)| format!("{k}={v}")).collect();
+                format!("up {:.0} s, {:?}, {}", h.uptime_s, h.status, c.join(" "))
+            });
+            println!("{service:<10} {instance:<12} {detail}");
+        }
+        Ok(())
+    })
+}

@@ -1,0 +1,294 @@
+//! Operator commands: query, watch, registry, goal. Each opens a Zenoh
+//! peer that connects to the local fleet (or wherever --connect /
+//! --zenoh-config say), asks, prints and leaves.
+
+use anyhow::{anyhow, bail, Context, Result};
+use clap::{Args, Subcommand};
+use grip_node::net::{open_session, Role};
+use grip_node::zenoh::Session;
+use grip_node::{get_all, get_one, put_json, CommonArgs};
+use grip_proto::msg::{CoeffEstimate, ContributionRecord, EstimatorState, Goal, RegistryEntry};
+use grip_proto::{decode, Keys, Message, ModelId, SCHEMA_VERSION};
+use std::collections::VecDeque;
+use std::io::Write;
+use std::time::Duration;
+
+#[derive(Debug, Args)]
+pub struct QueryArgs {
+    pub robot: String,
+    /// Print the raw EstimatorState JSON (for scripts).
+    #[arg(long)]
+    pub json: bool,
+    /// Seconds to wait for the estimator.
+    #[arg(long, default_value_t = 3.0)]
+    pub timeout: f64,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct WatchArgs {
+    pub robot: String,
+    /// Stop after this many updates (default: until Ctrl-C).
+    #[arg(long)]
+    pub count: Option<usize>,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum RegistryCommand {
+    /// Every entry: model, terrain, revision, contributors, trace of P.
+    List {
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        common: CommonArgs,
+    },
+    /// One entry with alpha and P.
+    Show {
+        model: String,
+        terrain: String,
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        common: CommonArgs,
+    },
+    /// Who contributed what to an entry, and what came of it.
+    History {
+        model: String,
+        terrain: String,
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        common: CommonArgs,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct GoalArgs {
+    pub robot: String,
+    pub x: f64,
+    pub y: f64,
+    /// Distance (m) at which the goal counts as reached.
+    #[arg(long, default_value_t = 0.5)]
+    pub tolerance: f64,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+const TIMEOUT: Duration = Duration::from_secs(3);
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")
+}
+
+/// Opens a session, waits briefly for the link, runs `f`, closes.
+fn with_session<T>(common: &CommonArgs, f: impl AsyncFnOnce(&Session, &Keys) -> Result<T>) -> Result<T> {
+    runtime()?.block_on(async {
+        let keys = Keys::new(&common.fleet)?;
+        let session = open_session(&common.net, Role::Connect).await?;
+        // A peer's connect completes in the background; give it a moment.
+        for _ in 0..20 {
+            if session.info().peers_zid().await.next().is_some() || session.info().routers_zid().await.next().is_some() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let out = f(&session, &keys).await;
+        let _ = session.close().await;
+        out
+    })
+}
+
+fn json<M: Message>(m: &M) -> Result<String> {
+    serde_json::to_string_pretty(m).context("encoding JSON")
+}
+
+fn vector(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|x| format!("{x:>9.4}")).collect();
+    format!("[{}]", parts.join(" "))
+}
+
+fn matrix(p: &[f64], k: usize) -> String {
+    (0..k).map(|i| format!("    {}", vector(&p[i * k..(i + 1) * k]))).collect::<Vec<_>>().join("\n")
+}
+
+pub fn query(a: QueryArgs) -> Result<()> {
+    if !(a.timeout > 0.0 && a.timeout.is_finite()) {
+        bail!("--timeout {} must be > 0", a.timeout);
+    }
+    let state: EstimatorState = with_session(&a.common, async |s, keys| {
+        get_one(s, &keys.state(&a.robot)?, None, Duration::from_secs_f64(a.timeout))
+            .await
+            .with_context(|| format!("querying robot {}", a.robot))
+    })?;
+    if a.json {
+        println!("{}", json(&state)?);
+        return Ok(());
+    }
+    let k = state.alpha.len();
+    println!("robot {}   model {}   status {:?}", state.robot, state.model_id, state.status);
+    println!("terrain {:?}   segment {} ({} samples)   seeded {:?}", state.terrain, state.segment, state.segment_samples, state.seeded);
+    println!("alpha {}", vector(&state.alpha));
+    println!("P (trace {:.4e})\n{}", state.covariance_trace, matrix(&state.covariance, k));
+    let i = &state.innovation;
+    println!(
+        "innovation: last NIS {:.2}, mean NIS {:.2} (dof {}), mean one-step error {:.3e}",
+        i.last_nis, i.mean_nis, i.dof, i.mean_prediction_error
+    );
+    let counters: Vec<String> = state.counters.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    println!("counters: {}", counters.join(" "));
+    Ok(())
+}
+
+fn sparkline(values: &VecDeque<f64>) -> String {
+    const BARS: [char; 8] = ['▁', '▂', '▃', '▄', '▅', '▆', '▇', '█'];
+    let logs: Vec<f64> = values.iter().map(|v| v.max(1e-12).log10()).collect();
+    let (lo, hi) = logs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(*v), h.max(*v)));
+    logs.iter().map(|v| BARS[(((v - lo) / (hi - lo).max(1e-9)) * 7.0).round().clamp(0.0, 7.0) as usize]).collect()
+}
+
+pub fn watch(a: WatchArgs) -> Result<()> {
+    with_session(&a.common, async |s, keys| {
+        let sub = s.declare_subscriber(keys.coeffs(&a.robot)?).await.map_err(|e| anyhow!("subscribe: {e}"))?;
+        let mut errors = VecDeque::new();
+        let mut seen = 0usize;
+        let mut out = std::io::stdout();
+        println!("watching {} (Ctrl-C to stop)", a.robot);
+        loop {
+            let sample = tokio::select! {
+                s = sub.recv_async() => s.map_err(|e| anyhow!("subscription closed: {e}"))?,
+                _ = grip_node::shutdown_signal() => return Ok(()),
+            };
+            let Ok(c) = decode::<CoeffEstimate>(&sample.payload().to_bytes()) else { continue };
+            if errors.len() == 60 {
+                errors.pop_front();
+            }
+            errors.push_back(c.prediction_error);
+            let k = c.alpha.len();
+            let trace: f64 = (0..k).map(|i| c.covariance[i * k + i]).sum();
+            // Redraw the same five lines in place.
+            if seen > 0 {
+                write!(out, "\x1b[5A")?;
+            }
+            writeln!(
+                out,
+                "\x1b[2Kseq {:>6}  terrain {:<10} segment samples {:>5}  seeded {:?}",
+                c.seq,
+                c.terrain.as_deref().unwrap_or("?"),
+                c.segment_samples,
+                c.seeded.as_ref().map(|s| &s.terrain)
+            )?;
+            writeln!(out, "\x1b[2Kalpha {}", vector(&c.alpha))?;
+            writeln!(out, "\x1b[2Ktrace P {trace:>10.4e}   NIS {:>8.2}   outcome {:?}", c.nis, c.outcome)?;
+            writeln!(out, "\x1b[2Kone-step error {:>10.3e}", c.prediction_error)?;
+            writeln!(out, "\x1b[2Klast 60 (log) {}", sparkline(&errors))?;
+            out.flush()?;
+            seen += 1;
+            if a.count.is_some_and(|n| seen >= n) {
+                return Ok(());
+            }
+        }
+    })
+}
+
+fn model_id(s: &str) -> Result<ModelId> {
+    ModelId::try_from(s.to_owned()).map_err(|e| anyhow!("{e}"))
+}
+
+fn trace(e: &RegistryEntry) -> f64 {
+    let k = e.alpha.len();
+    (0..k).map(|i| e.covariance[i * k + i]).sum()
+}
+
+pub fn registry(c: RegistryCommand) -> Result<()> {
+    match c {
+        RegistryCommand::List { json: as_json, common } => {
+            let entries =
+                with_session(&common, async |s, keys| get_all::<RegistryEntry>(s, &keys.registry_entries(None), None, TIMEOUT).await)?;
+            let mut good: Vec<RegistryEntry> = Vec::new();
+            for e in entries {
+                match e {
+                    Ok((_, entry)) => good.push(entry),
+                    Err(e) => eprintln!("warning: {e:#}"),
+                }
+            }
+            good.sort_by(|a, b| (&a.model_id, &a.terrain).cmp(&(&b.model_id, &b.terrain)));
+            if as_json {
+                println!("{}", serde_json::to_string_pretty(&good)?);
+                return Ok(());
+            }
+            println!("{:<32}  {:<12} {:>4} {:>6} {:>11}  contributors", "model", "terrain", "rev", "contr", "trace P");
+            for e in &good {
+                println!(
+                    "{:<32}  {:<12} {:>4} {:>6} {:>11.4e}  {}",
+                    e.model_id,
+                    e.terrain,
+                    e.revision,
+                    e.contributions,
+                    trace(e),
+                    e.contributors.join(",")
+                );
+            }
+            if good.is_empty() {
+                println!("(no entries; is the registry running?)");
+            }
+            Ok(())
+        }
+        RegistryCommand::Show { model, terrain, json: as_json, common } => {
+            let model = model_id(&model)?;
+            let e: RegistryEntry =
+                with_session(&common, async |s, keys| get_one(s, &keys.registry_entry(&model, &terrain)?, None, TIMEOUT).await)?;
+            if as_json {
+                println!("{}", json(&e)?);
+                return Ok(());
+            }
+            println!(
+                "model {}   terrain {}   revision {}   contributions {} from {}",
+                e.model_id,
+                e.terrain,
+                e.revision,
+                e.contributions,
+                e.contributors.join(",")
+            );
+            println!("alpha {}", vector(&e.alpha));
+            println!("P (trace {:.4e})\n{}", trace(&e), matrix(&e.covariance, e.alpha.len()));
+            Ok(())
+        }
+        RegistryCommand::History { model, terrain, json: as_json, common } => {
+            let model = model_id(&model)?;
+            let records = with_session(&common, async |s, keys| history(s, &keys.registry_history(&model, &terrain)?).await)?;
+            if as_json {
+                println!("{}", serde_json::to_string_pretty(&records)?);
+                return Ok(());
+            }
+            println!("{:>14}  {:<12} {:>7} {:>5}  outcome", "received", "robot", "samples", "rev");
+            for r in &records {
+                println!(
+                    "{:>14.3}  {:<12} {:>7} {:>5}  {:?}",
+                    r.received, r.contribution.robot, r.contribution.samples, r.revision_after, r.outcome
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
+/// The registry answers a history query with one reply per record, oldest first.
+async fn history(session: &Session, selector: &str) -> Result<Vec<ContributionRecord>> {
+    get_all::<ContributionRecord>(session, selector, None, TIMEOUT).await?.into_iter().map(|r| r.map(|(_, rec)| rec)).collect()
+}
+
+pub fn goal(a: GoalArgs) -> Result<()> {
+    let goal = Goal { schema_version: SCHEMA_VERSION, robot: a.robot.clone(), waypoints: vec![[a.x, a.y]], tolerance: a.tolerance };
+    goal.validate().map_err(|(field, why)| anyhow!("goal {field}: {why}"))?;
+    with_session(&a.common, async |s, keys| {
+        put_json(s, &keys.goal(&a.robot)?, &goal).await?;
+        // Let the sample leave before the session closes.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        Ok(())
+    })?;
+    println!("sent goal ({}, {}) to {}", a.x, a.y, a.robot);
+    Ok(())
+}

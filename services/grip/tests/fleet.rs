@@ -1,0 +1,318 @@
+//! The fleet as separate OS processes on loopback: plant, ingest,
+//! estimator, registry and planner binaries, each its own Zenoh peer.
+//! Two robots drive over grass onto ice; robot-b reaches the ice after
+//! robot-a has reported it, is seeded from the registry, and predicts
+//! better in its first 2 s there than robot-a did. Then: bad input on every
+//! subscribed key changes nothing and kills nothing, and the registry
+//! keeps every acknowledged entry across kill -9.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use grip::fleet_log::{segments, Recorder};
+use grip_node::net::{zenoh_config, Role};
+use grip_node::{get_one, NetworkArgs};
+use grip_proto::msg::*;
+use grip_proto::{encode, Keys, SCHEMA_VERSION};
+use grip_world::{Region, RobotSpec, Scenario};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const FLEET: &str = "e2e";
+
+/// Kills every child on drop, so a failed assertion leaves no process behind.
+struct Procs(Vec<(String, Child)>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Procs {
+    /// Names of the children that have exited.
+    fn dead(&mut self) -> Vec<String> {
+        self.0.iter_mut().filter_map(|(n, c)| c.try_wait().unwrap().map(|_| n.clone())).collect()
+    }
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+fn scenario() -> Scenario {
+    let mut s = Scenario::demo();
+    s.name = "e2e".into();
+    s.regions = vec![Region { terrain: "ice".into(), friction: 0.08, min: [5.0, -20.0], max: [40.0, 20.0] }];
+    s.obstacles.clear();
+    // Weaving keeps the yaw rate changing, which is where ice shows.
+    let weave = |y0: f64| (1..=12).map(|i| [3.0 * i as f64, y0 + if i % 2 == 0 { 1.5 } else { -1.5 }]).collect::<Vec<_>>();
+    s.robots = vec![
+        RobotSpec { name: "robot-a".into(), start: [0.0, 0.0, 0.0], waypoints: weave(0.0), start_delay: 0.0 },
+        RobotSpec { name: "robot-b".into(), start: [0.0, 6.0, 0.0], waypoints: weave(6.0), start_delay: 14.0 },
+    ];
+    s
+}
+
+struct Fleet {
+    dir: tempfile::TempDir,
+    ports: Vec<u16>,
+    procs: Procs,
+}
+
+impl Fleet {
+    fn args(&self, me: usize) -> Vec<String> {
+        let mut a = vec!["--fleet".into(), FLEET.into(), "--listen".into(), endpoint(self.ports[me])];
+        for (i, p) in self.ports.iter().enumerate() {
+            if i != me {
+                a.extend(["--connect".into(), endpoint(*p)]);
+            }
+        }
+        a
+    }
+
+    fn spawn(&mut self, name: &str, me: usize, extra: &[String]) {
+        let exe = match name {
+            "registry" => env!("CARGO_BIN_EXE_grip-registry"),
+            "estimator" => env!("CARGO_BIN_EXE_grip-estimator"),
+            "ingest" => env!("CARGO_BIN_EXE_grip-ingest"),
+            "planner" => env!("CARGO_BIN_EXE_grip-planner"),
+            "plant" => env!("CARGO_BIN_EXE_grip-plant"),
+            _ => unreachable!(),
+        };
+        let log = std::fs::File::create(self.dir.path().join(format!("{name}.log"))).unwrap();
+        let child = Command::new(exe)
+            .args(self.args(me))
+            .args(extra)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
+        self.procs.0.retain(|(n, _)| n != name);
+        self.procs.0.push((name.to_owned(), child));
+    }
+
+    fn kill9(&mut self, name: &str) {
+        let (_, child) = self.procs.0.iter_mut().find(|(n, _)| n == name).unwrap();
+        // Child::kill sends SIGKILL on Unix: no destructor, no flush runs.
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+
+    fn logs(&self) -> String {
+        ["registry", "estimator", "ingest", "planner", "plant"]
+            .iter()
+            .map(|n| format!("--- {n}\n{}", std::fs::read_to_string(self.dir.path().join(format!("{n}.log"))).unwrap_or_default()))
+            .map(|s| s.lines().rev().take(15).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    fn grip(&self, args: &[&str]) -> String {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_grip"));
+        cmd.args(args).args(["--fleet", FLEET]);
+        for p in &self.ports {
+            cmd.args(["--connect", &endpoint(*p)]);
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "grip {args:?} failed: {}{}", String::from_utf8_lossy(&out.stderr), self.logs());
+        String::from_utf8(out.stdout).unwrap()
+    }
+}
+
+fn path_arg(p: &Path) -> String {
+    p.display().to_string()
+}
+
+async fn state(session: &zenoh::Session, keys: &Keys, robot: &str) -> EstimatorState {
+    get_one(session, &keys.state(robot).unwrap(), None, Duration::from_secs(3)).await.unwrap()
+}
+
+async fn health(session: &zenoh::Session, keys: &Keys, service: &str) -> Health {
+    get_one(session, &keys.health(service, service).unwrap(), None, Duration::from_secs(3)).await.unwrap()
+}
+
+fn rejected(h: &Health) -> u64 {
+    h.counters.iter().filter(|(k, _)| k.starts_with("rejected.")).map(|(_, v)| v).sum()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model");
+    let checkpoint = grip::fleet::embedded_model().unwrap();
+    checkpoint.save(&model).unwrap();
+    let scenario_path: PathBuf = dir.path().join("scenario.json");
+    std::fs::write(&scenario_path, serde_json::to_string(&scenario()).unwrap()).unwrap();
+    let db = dir.path().join("registry.redb");
+    let ports: Vec<u16> = (0..6).map(|_| free_port()).collect();
+    let mut fleet = Fleet { dir, ports, procs: Procs(Vec::new()) };
+    let (m, sc, robots) = (path_arg(&model), path_arg(&scenario_path), ["--robot", "robot-a", "--robot", "robot-b"].map(String::from));
+    let registry_args = vec!["--db".into(), path_arg(&db), "--model".into(), checkpoint.id().to_string()];
+    fleet.spawn("registry", 0, &registry_args);
+    fleet.spawn("estimator", 1, &[vec!["--model".into(), m.clone()], robots.to_vec()].concat());
+    fleet.spawn("ingest", 2, &robots);
+    fleet.spawn("planner", 3, &[vec!["--model".into(), m.clone(), "--scenario".into(), sc.clone()], robots.to_vec()].concat());
+
+    // This test is a peer too: it records estimates and sends bad input.
+    let net = NetworkArgs {
+        zenoh_config: None,
+        listen: vec![endpoint(fleet.ports[5])],
+        connect: fleet.ports[..5].iter().map(|p| endpoint(*p)).collect(),
+    };
+    let session = zenoh::open(zenoh_config(&net, Role::Listen).unwrap()).await.unwrap();
+    let keys = Keys::new(FLEET).unwrap();
+    let recorder = Recorder::start(&session, &keys).await.unwrap();
+    // Everyone up before the robots move.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    for service in ["registry", "estimator", "ingest", "planner"] {
+        while get_one::<Health>(&session, &keys.health(service, service).unwrap(), None, Duration::from_millis(500)).await.is_err() {
+            assert!(Instant::now() < deadline, "{service} never answered health\n{}", fleet.logs());
+        }
+    }
+    fleet.spawn("plant", 4, &["--scenario".into(), sc]);
+
+    // robot-a is on the ice from ~6 s and reports it every ~3 s; robot-b
+    // follows from ~19 s. Give it 4 s there.
+    tokio::time::sleep(Duration::from_secs(27)).await;
+    assert!(fleet.procs.dead().is_empty(), "died: {:?}\n{}", fleet.procs.dead(), fleet.logs());
+    let records = recorder.snapshot();
+    let segs = segments(&records);
+    let ice = |robot: &str| segs.iter().find(|s| s.robot == robot && s.terrain.as_deref() == Some("ice")).cloned();
+    let (a, b) = (ice("robot-a"), ice("robot-b"));
+    let (Some(a), Some(b)) = (a, b) else { panic!("a robot never reached the ice: {segs:#?}\n{}", fleet.logs()) };
+    assert!(a.samples > 40 && b.samples >= 20, "{segs:#?}");
+    assert!(a.later_error < a.first_window_error, "robot-a's error did not drop on ice: {a:?}");
+    assert!(a.seeded_from.is_none(), "robot-a was first on the ice and had nothing to be seeded from: {a:?}");
+    assert_eq!(b.seeded_from.as_deref(), Some("ice"), "robot-b was not seeded: {segs:#?}\n{}", fleet.logs());
+    assert!(
+        b.first_window_error < 0.7 * a.first_window_error,
+        "seeded robot-b's first 2 s on ice ({:.3e}) not measurably better than robot-a's ({:.3e})",
+        b.first_window_error,
+        a.first_window_error
+    );
+
+    // Operators see alpha and P of both robots.
+    let k = checkpoint.model.num_basis();
+    for robot in ["robot-a", "robot-b"] {
+        let out = fleet.grip(&["query", robot, "--json"]);
+        let st: EstimatorState = serde_json::from_str(&out).unwrap();
+        assert_eq!((st.alpha.len(), st.covariance.len()), (k, k * k), "{out}");
+        assert!(st.alpha.iter().any(|v| *v != 0.0));
+    }
+
+    // Freeze the fleet (no more odometry), then throw bad input at every key.
+    fleet.kill9("plant");
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let before_a = state(&session, &keys, "robot-a").await;
+    let entries_before = fleet.grip(&["registry", "list", "--json"]);
+    let before: Vec<RegistryEntry> = serde_json::from_str(&entries_before).unwrap();
+    assert!(before.iter().any(|e| e.terrain == "ice" && e.contributors.contains(&"robot-a".to_owned())), "{entries_before}");
+    let rejected_before: Vec<u64> =
+        futures_join(&session, &keys, &["ingest", "estimator", "registry", "planner"]).await.iter().map(rejected).collect();
+
+    let huge = vec![b'['; 2 << 20];
+    let nan_transition = String::from_utf8(encode(&Transition {
+        schema_version: SCHEMA_VERSION,
+        robot: "robot-a".into(),
+        seq: 1_000_000,
+        stamp: 1e9,
+        dt: 0.1,
+        state: vec![0.0; 6],
+        control: vec![0.0; 2],
+        next: vec![0.0; 6],
+        terrain: None,
+    }))
+    .unwrap()
+    .replace("\"dt\":0.1", "\"dt\":NaN");
+    let wrong_size = String::from_utf8(encode(&Transition {
+        schema_version: SCHEMA_VERSION,
+        robot: "robot-a".into(),
+        seq: 1_000_001,
+        stamp: 1e9,
+        dt: 0.1,
+        state: vec![0.0; 5],
+        control: vec![0.0; 2],
+        next: vec![0.0; 6],
+        terrain: None,
+    }))
+    .unwrap();
+    let garbage: Vec<Vec<u8>> =
+        vec![b"\x00\xffgarbage".to_vec(), b"{\"robot\": 3}".to_vec(), nan_transition.into_bytes(), wrong_size.into_bytes(), huge];
+    for leaf in ["odom", "cmd_applied", "transition", "cmd", "goal", "coeffs"] {
+        let key = keys.any_robot(leaf).replace('*', "robot-a");
+        for g in &garbage {
+            session.put(&key, g.clone()).await.unwrap();
+        }
+    }
+    let mut wrong_model = Contribution {
+        schema_version: SCHEMA_VERSION,
+        model_id: grip_proto::ModelId::from_digest(&[7; 16]),
+        terrain: "ice".into(),
+        robot: "intruder".into(),
+        alpha: before[0].alpha.clone(),
+        covariance: before[0].covariance.clone(),
+        samples: 100,
+        stamp: 0.0,
+    };
+    for g in garbage.iter().cloned().chain([encode(&wrong_model)]) {
+        let r = get_one::<ContributionAck>(&session, &keys.registry_contribute(), Some(g), Duration::from_secs(2)).await;
+        if let Ok(ack) = r {
+            assert!(matches!(ack.outcome, ContributionOutcome::Rejected(_)), "{ack:?}");
+        }
+    }
+    wrong_model.model_id = checkpoint.id().clone();
+    wrong_model.alpha.iter_mut().for_each(|a| *a += 1e6);
+    let ack = get_one::<ContributionAck>(&session, &keys.registry_contribute(), Some(encode(&wrong_model)), Duration::from_secs(2))
+        .await
+        .unwrap();
+    assert!(matches!(ack.outcome, ContributionOutcome::Rejected(_)), "an inconsistent contribution was fused: {ack:?}");
+    tokio::time::sleep(Duration::from_millis(800)).await;
+
+    assert!(fleet.procs.dead().iter().all(|n| n == "plant"), "bad input killed {:?}\n{}", fleet.procs.dead(), fleet.logs());
+    let after_a = state(&session, &keys, "robot-a").await;
+    assert_eq!((&after_a.alpha, &after_a.covariance, after_a.last_seq), (&before_a.alpha, &before_a.covariance, before_a.last_seq));
+    let entries_after: Vec<RegistryEntry> = serde_json::from_str(&fleet.grip(&["registry", "list", "--json"])).unwrap();
+    assert_eq!(entries_after, before, "bad input changed the registry");
+    let rejected_after: Vec<u64> =
+        futures_join(&session, &keys, &["ingest", "estimator", "registry", "planner"]).await.iter().map(rejected).collect();
+    for (i, service) in ["ingest", "estimator", "registry", "planner"].iter().enumerate() {
+        assert!(
+            rejected_after[i] >= rejected_before[i] + 4,
+            "{service} counted {} -> {} rejections",
+            rejected_before[i],
+            rejected_after[i]
+        );
+    }
+
+    // kill -9 the registry: every acknowledged entry survives the restart.
+    fleet.kill9("registry");
+    fleet.spawn("registry", 0, &registry_args);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let out = fleet.grip(&["registry", "list", "--json"]);
+        let entries: Vec<RegistryEntry> = serde_json::from_str(&out).unwrap();
+        if entries == before {
+            break;
+        }
+        assert!(Instant::now() < deadline, "registry after kill -9 lists {out}, expected {entries_before}");
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+    session.close().await.unwrap();
+}
+
+async fn futures_join(session: &zenoh::Session, keys: &Keys, services: &[&str]) -> Vec<Health> {
+    let mut out = Vec::new();
+    for s in services {
+        out.push(health(session, keys, s).await);
+    }
+    out
+}

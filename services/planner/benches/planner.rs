@@ -1,0 +1,66 @@
+//! One `Mppi::plan` iteration over the function-encoder adapter: a random
+//! model with k = 4 bases plus an average function, 2 hidden layers of 32,
+//! tanh, state 6, control 2 (weights uniform in +-1/sqrt(fan-in), seed 0),
+//! 256 samples x 20 steps, dt 0.1, lambda 0.1, sigma [0.5, 1.0], smoothing
+//! on, the demo scenario's obstacle in the cost. Also the adapter's step
+//! alone over 256 rows, which is 1/21 of an iteration's model work.
+#![allow(clippy::unwrap_used)]
+
+use std::hint::black_box;
+use std::sync::Arc;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use grip_fe::{Activation, Architecture, Model, ModelKind};
+use grip_mppi::{BatchDynamics, Mppi};
+use grip_planner::{FeDynamics, GoalCost, PlannerOptions};
+use grip_world::Scenario;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn random_model() -> Model {
+    let arch = Architecture {
+        kind: ModelKind::FunctionEncoder,
+        state_dim: 6,
+        control_dim: 2,
+        num_basis: 4,
+        hidden: vec![32, 32],
+        activation: Activation::Tanh,
+        average_function: true,
+    };
+    let mut model = Model::zeros(arch).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for mlp in model.mlps_mut() {
+        for layer in &mut mlp.layers {
+            let bound = 1.0 / (layer.inputs as f32).sqrt();
+            layer.weight.iter_mut().for_each(|w| *w = rng.random_range(-bound..bound));
+            layer.bias.iter_mut().for_each(|b| *b = rng.random_range(-bound..bound));
+        }
+    }
+    model
+}
+
+fn bench_fe(c: &mut Criterion) {
+    let model = Arc::new(random_model());
+    let opts = PlannerOptions::new("unused");
+    let config = opts.mppi_config(0).unwrap();
+    let (samples, horizon) = (config.samples, config.horizon);
+    let mut mppi = Mppi::new(config, 2).unwrap();
+    let mut dynamics = FeDynamics::new(model.clone(), samples).unwrap();
+    dynamics.set_alpha(&[0.5, -0.3, 0.2, 0.1]).unwrap();
+    let scenario = Scenario::demo();
+    let cost = GoalCost::new([24.0, 0.0], &scenario.obstacles, opts.cost_weights());
+    let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
+    c.bench_function(&format!("mppi_fe_k4_2x32_{samples}x{horizon}"), |b| {
+        b.iter(|| mppi.plan(black_box(&x0), &mut dynamics, &cost).unwrap().cost)
+    });
+
+    let states: Vec<f32> = (0..samples).flat_map(|i| [0.0, 0.0, 0.1 * i as f32, 0.5, 0.0, 0.1]).collect();
+    let controls: Vec<f32> = (0..samples).flat_map(|_| [1.0, 0.2]).collect();
+    let mut next = vec![0.0; states.len()];
+    c.bench_function(&format!("fe_dynamics_step_{samples}"), |b| {
+        b.iter(|| dynamics.step(black_box(&states), &controls, 0.1, &mut next).unwrap())
+    });
+}
+
+criterion_group!(benches, bench_fe);
+criterion_main!(benches);

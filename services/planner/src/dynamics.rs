@@ -1,0 +1,219 @@
+//! The function-encoder model as batched world-frame dynamics for MPPI.
+//!
+//! The model works in the body frame of each step's start: its input is
+//! `[0, 0, 0, vx, vy, wz]` (pose zeroed) and it predicts the body-frame pose
+//! increment and the velocity increment. A rollout keeps the world pose
+//! `[x, y, yaw]` and body velocities, so each step rotates the pose
+//! increment by the current yaw:
+//!
+//! ```text
+//! x' = x + cos(yaw) dx - sin(yaw) dy,   y' = y + sin(yaw) dx + cos(yaw) dy,
+//! yaw' = wrap(yaw + dyaw),              v' = v + dv
+//! ```
+
+use grip_fe::{BatchWorkspace, Model, ModelError};
+use grip_mppi::BatchDynamics;
+use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
+use std::f32::consts::PI;
+use std::sync::Arc;
+
+/// `grip_fe::Model` with a coefficient vector, stepping world-frame states.
+#[derive(Debug)]
+pub struct FeDynamics {
+    model: Arc<Model>,
+    alpha: Vec<f32>,
+    ws: BatchWorkspace,
+    input: Vec<f32>,
+    dt: Vec<f32>,
+    inc: Vec<f32>,
+}
+
+impl FeDynamics {
+    /// Buffers for `capacity` rows (the sample count); more rows grow them.
+    /// alpha starts at zero: the average function alone, if the model has one.
+    pub fn new(model: Arc<Model>, capacity: usize) -> Result<Self, ModelError> {
+        let a = &model.arch;
+        if a.state_dim != STATE_DIM {
+            return Err(ModelError::Shape { what: "model state_dim (planner state)", expected: STATE_DIM, got: a.state_dim });
+        }
+        if a.control_dim != CONTROL_DIM {
+            return Err(ModelError::Shape { what: "model control_dim (planner control)", expected: CONTROL_DIM, got: a.control_dim });
+        }
+        let capacity = capacity.max(1);
+        Ok(FeDynamics {
+            alpha: vec![0.0; a.num_basis],
+            ws: BatchWorkspace::new(&model, capacity),
+            input: vec![0.0; capacity * STATE_DIM],
+            dt: vec![0.0; capacity],
+            inc: vec![0.0; capacity * STATE_DIM],
+            model,
+        })
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    pub fn alpha(&self) -> &[f32] {
+        &self.alpha
+    }
+
+    /// Takes the estimator's coefficients (f64 on the wire).
+    pub fn set_alpha(&mut self, alpha: &[f64]) -> Result<(), ModelError> {
+        if alpha.len() != self.alpha.len() {
+            return Err(ModelError::Shape { what: "alpha", expected: self.alpha.len(), got: alpha.len() });
+        }
+        if alpha.iter().any(|a| !a.is_finite()) {
+            return Err(ModelError::NonFinite("alpha"));
+        }
+        for (dst, &a) in self.alpha.iter_mut().zip(alpha) {
+            *dst = a as f32;
+        }
+        Ok(())
+    }
+
+    fn grow(&mut self, rows: usize) {
+        if rows > self.ws.capacity() {
+            self.ws = BatchWorkspace::new(&self.model, rows);
+            self.input.resize(rows * STATE_DIM, 0.0);
+            self.dt.resize(rows, 0.0);
+            self.inc.resize(rows * STATE_DIM, 0.0);
+        }
+    }
+}
+
+fn wrap_angle(a: f32) -> f32 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+impl BatchDynamics for FeDynamics {
+    type Error = ModelError;
+
+    fn state_dim(&self) -> usize {
+        STATE_DIM
+    }
+
+    fn control_dim(&self) -> usize {
+        CONTROL_DIM
+    }
+
+    fn step(&mut self, states: &[f32], controls: &[f32], dt: f32, next: &mut [f32]) -> Result<(), ModelError> {
+        let (n, rows) = (STATE_DIM, states.len() / STATE_DIM);
+        for (what, got, expected) in
+            [("states", states.len(), rows * n), ("controls", controls.len(), rows * CONTROL_DIM), ("next", next.len(), rows * n)]
+        {
+            if got != expected {
+                return Err(ModelError::Shape { what, expected, got });
+            }
+        }
+        self.grow(rows);
+        for (input, s) in self.input.chunks_exact_mut(n).zip(states.chunks_exact(n)) {
+            input[..3].fill(0.0);
+            input[3..].copy_from_slice(&s[3..]);
+        }
+        self.dt[..rows].fill(dt);
+        self.model.predict_batch(
+            &self.alpha,
+            &self.input[..rows * n],
+            controls,
+            &self.dt[..rows],
+            &mut self.ws,
+            &mut self.inc[..rows * n],
+        )?;
+        for ((s, d), out) in states.chunks_exact(n).zip(self.inc.chunks_exact(n)).zip(next.chunks_exact_mut(n)) {
+            let (sin, cos) = s[2].sin_cos();
+            out[0] = s[0] + cos * d[0] - sin * d[1];
+            out[1] = s[1] + sin * d[0] + cos * d[1];
+            out[2] = wrap_angle(s[2] + d[2]);
+            for c in 3..n {
+                out[c] = s[c] + d[c];
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use grip_fe::{Activation, Architecture, ModelKind};
+
+    /// A linear model (no hidden layer) whose RK4 step is exact, since the
+    /// ODE is nilpotent: average g_0 = [vx, vy + yaw, wz, u_lin, -0.5, u_ang];
+    /// basis 1 adds 1 to dx/dt, basis 2 is zero.
+    fn linear_model() -> Model {
+        let arch = Architecture {
+            kind: ModelKind::FunctionEncoder,
+            state_dim: 6,
+            control_dim: 2,
+            num_basis: 2,
+            hidden: vec![],
+            activation: Activation::Tanh,
+            average_function: true,
+        };
+        let mut model = Model::zeros(arch).unwrap();
+        let avg = &mut model.average.as_mut().unwrap().layers[0];
+        // weight[input * outputs + output]; inputs [x, y, yaw, vx, vy, wz, u_lin, u_ang].
+        for (input, output) in [(3, 0), (4, 1), (2, 1), (5, 2), (6, 3), (7, 5)] {
+            avg.weight[input * 6 + output] = 1.0;
+        }
+        avg.bias[4] = -0.5;
+        model.bases[0].layers[0].bias[0] = 1.0;
+        model
+    }
+
+    #[test]
+    fn step_matches_a_hand_computation() {
+        let mut dynamics = FeDynamics::new(Arc::new(linear_model()), 1).unwrap();
+        dynamics.set_alpha(&[0.5, 3.0]).unwrap();
+        let states = [1.0, 2.0, 0.7, 0.8, 0.1, 0.3, -4.0, 5.0, -3.0, -0.2, 0.0, -0.6];
+        let controls = [1.2, 0.5, -0.4, -1.0];
+        let dt = 0.1f32;
+        let mut next = [0.0; 12];
+        // Two rows into a one-row workspace: it grows.
+        dynamics.step(&states, &controls, dt, &mut next).unwrap();
+        for r in 0..2 {
+            let s = &states[r * 6..r * 6 + 6];
+            let (ul, ua) = (controls[r * 2], controls[r * 2 + 1]);
+            let (vx, vy, wz) = (s[3], s[4], s[5]);
+            // Body frame, from a zero pose: y picks up the yaw turned within the step only.
+            let dx = vx * dt + ul * dt * dt / 2.0 + 0.5 * dt;
+            let dy = vy * dt - 0.25 * dt * dt + wz * dt * dt / 2.0 + ua * dt * dt * dt / 6.0;
+            let dyaw = wz * dt + ua * dt * dt / 2.0;
+            let (sin, cos) = s[2].sin_cos();
+            let want = [
+                s[0] + cos * dx - sin * dy,
+                s[1] + sin * dx + cos * dy,
+                wrap_angle(s[2] + dyaw),
+                vx + ul * dt,
+                vy - 0.5 * dt,
+                wz + ua * dt,
+            ];
+            for c in 0..6 {
+                assert!((next[r * 6 + c] - want[c]).abs() < 1e-5, "row {r} col {c}: {} vs {}", next[r * 6 + c], want[c]);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_shapes_and_alpha_are_refused() {
+        let mut dynamics = FeDynamics::new(Arc::new(linear_model()), 4).unwrap();
+        assert!(dynamics.set_alpha(&[1.0]).is_err());
+        assert!(dynamics.set_alpha(&[1.0, f64::NAN]).is_err());
+        assert_eq!(dynamics.alpha(), &[0.0, 0.0]);
+        let mut next = [0.0; 6];
+        assert!(dynamics.step(&[0.0; 6], &[0.0; 3], 0.1, &mut next).is_err());
+        assert!(dynamics.step(&[0.0; 6], &[0.0; 2], 0.1, &mut [0.0; 5]).is_err());
+        let mut arch = linear_model().arch;
+        arch.state_dim = 4;
+        assert!(FeDynamics::new(Arc::new(Model::zeros(arch).unwrap()), 4).is_err());
+    }
+
+    #[test]
+    fn angles_wrap_into_minus_pi_pi() {
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-5);
+        assert!((wrap_angle(-3.0 * PI / 2.0) - PI / 2.0).abs() < 1e-5);
+        assert!((wrap_angle(0.3) - 0.3).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,212 @@
+//! Command-line options of the planner and their validation.
+
+use crate::cost::CostWeights;
+use anyhow::{bail, Result};
+use clap::Args;
+use grip_mppi::MppiConfig;
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(Args, Clone, Debug)]
+pub struct PlannerOptions {
+    /// Checkpoint directory of the dynamics model (weights.safetensors + manifest.json).
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// A robot this planner drives (repeatable; default: every robot of the scenario).
+    #[arg(long = "robot", value_name = "NAME")]
+    pub robots: Vec<String>,
+    /// Scenario file (JSON) with obstacles and waypoints (default: the built-in demo).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Planning iterations per second, per robot.
+    #[arg(long, value_name = "HZ", default_value_t = 10.0)]
+    pub rate: f64,
+    /// MPPI rollouts per iteration.
+    #[arg(long, default_value_t = 256)]
+    pub samples: usize,
+    /// MPPI steps per rollout.
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// Length of one planning step (s); default 1 / rate, so that the warm
+    /// start shifts by exactly the time between iterations.
+    #[arg(long, value_name = "SECONDS")]
+    pub dt: Option<f64>,
+    /// Odometry older than this (local clock, since it arrived) stops the robot.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.5)]
+    pub stale_after: f64,
+    /// MPPI temperature, in cost units (one cost unit is about one metre
+    /// of distance to the waypoint for one step).
+    #[arg(long, default_value_t = 0.1)]
+    pub lambda: f32,
+    /// Standard deviation of the exploration noise on [linear, angular].
+    #[arg(long, value_name = "V,W", value_delimiter = ',', default_value = "0.5,1.0")]
+    pub noise: Vec<f32>,
+    /// Largest commanded forward speed (m/s), either direction.
+    #[arg(long, default_value_t = 2.0)]
+    pub max_speed: f32,
+    /// Largest commanded yaw rate (rad/s), either direction.
+    #[arg(long, default_value_t = 2.0)]
+    pub max_yaw_rate: f32,
+    /// Planar speed (m/s) above which predicted states are penalised.
+    #[arg(long, default_value_t = 1.5)]
+    pub speed_limit: f32,
+    /// Distance kept from obstacles beyond their radius (m).
+    #[arg(long, default_value_t = 0.3)]
+    pub obstacle_margin: f32,
+    /// Distance (m) at which a scenario waypoint counts as reached (goals
+    /// received on the bus carry their own).
+    #[arg(long, default_value_t = 0.5)]
+    pub tolerance: f64,
+    /// Turn off Savitzky-Golay smoothing of the MPPI update.
+    #[arg(long)]
+    pub no_smoothing: bool,
+    /// Seed of the sampling noise (each robot adds its index).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+impl PlannerOptions {
+    /// Options with every default, for `model`.
+    pub fn new(model: impl Into<PathBuf>) -> Self {
+        PlannerOptions {
+            model: model.into(),
+            robots: Vec::new(),
+            scenario: None,
+            rate: 10.0,
+            samples: 256,
+            horizon: 20,
+            dt: None,
+            stale_after: 0.5,
+            lambda: 0.1,
+            noise: vec![0.5, 1.0],
+            max_speed: 2.0,
+            max_yaw_rate: 2.0,
+            speed_limit: 1.5,
+            obstacle_margin: 0.3,
+            tolerance: 0.5,
+            no_smoothing: false,
+            seed: 0,
+        }
+    }
+
+    /// Checks every option; errors name the flag.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |flag: &str, v: f64| -> Result<()> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                bail!("{flag}: {v} must be finite and > 0")
+            }
+        };
+        positive("--rate", self.rate)?;
+        if self.rate > 1000.0 {
+            bail!("--rate: {} Hz is above the 1000 Hz a planner loop can keep", self.rate);
+        }
+        positive("--stale-after", self.stale_after)?;
+        if Duration::try_from_secs_f64(self.stale_after).is_err() {
+            bail!("--stale-after: {} s is not a duration", self.stale_after);
+        }
+        positive("--tolerance", self.tolerance)?;
+        positive("--max-speed", self.max_speed.into())?;
+        positive("--max-yaw-rate", self.max_yaw_rate.into())?;
+        positive("--speed-limit", self.speed_limit.into())?;
+        if !(self.obstacle_margin.is_finite() && self.obstacle_margin >= 0.0) {
+            bail!("--obstacle-margin: {} must be finite and >= 0", self.obstacle_margin);
+        }
+        if let Some(dt) = self.dt {
+            positive("--dt", dt)?;
+        }
+        self.mppi_config(0).map(|_| ())
+    }
+
+    /// Time between iterations (`validate` guarantees a usable value; the
+    /// fallbacks only keep an unvalidated value from panicking).
+    pub fn period(&self) -> Duration {
+        Duration::try_from_secs_f64(1.0 / self.rate).unwrap_or(Duration::from_millis(100)).max(Duration::from_millis(1))
+    }
+
+    pub fn stale_after(&self) -> Duration {
+        Duration::try_from_secs_f64(self.stale_after).unwrap_or(Duration::ZERO)
+    }
+
+    /// The MPPI configuration of the `index`-th robot (its own noise stream).
+    pub fn mppi_config(&self, index: u64) -> Result<MppiConfig> {
+        let config = MppiConfig {
+            samples: self.samples,
+            horizon: self.horizon,
+            dt: self.dt.unwrap_or(1.0 / self.rate) as f32,
+            lambda: self.lambda,
+            noise_sigma: self.noise.clone(),
+            control_min: vec![-self.max_speed, -self.max_yaw_rate],
+            control_max: vec![self.max_speed, self.max_yaw_rate],
+            smoothing: !self.no_smoothing,
+            seed: self.seed.wrapping_add(index),
+        };
+        if self.noise.len() != 2 {
+            bail!("--noise: needs 2 values (linear, angular), got {}", self.noise.len());
+        }
+        config.validate().map_err(|e| {
+            let flag = match e.field {
+                "samples" => "--samples",
+                "horizon" => "--horizon",
+                "dt" => "--dt (or --rate)",
+                "lambda" => "--lambda",
+                "noise_sigma" => "--noise",
+                _ => "--max-speed/--max-yaw-rate",
+            };
+            anyhow::anyhow!("{flag}: {}", e.why)
+        })?;
+        Ok(config)
+    }
+
+    pub fn cost_weights(&self) -> CostWeights {
+        CostWeights { obstacle_margin: self.obstacle_margin, speed_limit: self.speed_limit, ..CostWeights::default() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        planner: PlannerOptions,
+    }
+
+    #[test]
+    fn defaults_parse_and_match_new() {
+        let cli = Cli::try_parse_from(["planner", "--model", "m", "--robot", "a", "--robot", "b", "--noise", "0.3,0.6"]).unwrap();
+        let o = cli.planner;
+        assert_eq!(o.robots, ["a", "b"]);
+        assert_eq!(o.noise, [0.3, 0.6]);
+        let defaults = Cli::try_parse_from(["planner", "--model", "m"]).unwrap().planner;
+        assert_eq!(format!("{defaults:?}"), format!("{:?}", PlannerOptions::new("m")));
+        defaults.validate().unwrap();
+        let c = defaults.mppi_config(3).unwrap();
+        assert_eq!((c.samples, c.horizon, c.seed), (256, 20, 3));
+        assert!((c.dt - 0.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn bad_values_name_the_flag() {
+        type Breaker = fn(&mut PlannerOptions);
+        let cases: [(&str, Breaker); 7] = [
+            ("--rate", |o| o.rate = 0.0),
+            ("--stale-after", |o| o.stale_after = -1.0),
+            ("--noise", |o| o.noise = vec![0.5]),
+            ("--noise", |o| o.noise = vec![0.5, 0.0]),
+            ("--samples", |o| o.samples = 0),
+            ("--lambda", |o| o.lambda = -1.0),
+            ("--dt", |o| o.dt = Some(f64::NAN)),
+        ];
+        for (flag, break_it) in cases {
+            let mut o = PlannerOptions::new("m");
+            break_it(&mut o);
+            let err = o.validate().unwrap_err().to_string();
+            assert!(err.starts_with(flag), "{flag}: {err}");
+        }
+    }
+}

@@ -1,0 +1,379 @@
+//! The service: subscriptions, one fixed-rate loop per robot, publishing.
+//!
+//! Each robot's loop owns its state (latest odometry, accepted
+//! coefficients, goal) and selects over its three subscriptions, the
+//! scenario's goal timer and the tick; MPPI runs on a blocking thread while
+//! the loop waits, so messages queue in the subscribers meanwhile.
+
+use crate::cost::{CostWeights, GoalCost};
+use crate::decide::{decide, Decision, Situation, StopReason};
+use crate::dynamics::FeDynamics;
+use crate::options::PlannerOptions;
+use anyhow::{anyhow, bail, Context, Result};
+use grip_fe::{Checkpoint, Model, ModelId};
+use grip_mppi::Mppi;
+use grip_node::zenoh::sample::Sample;
+use grip_node::{put_json, unix_now, Counters, HealthSource, RejectLog, ServiceContext};
+use grip_proto::msg::{CoeffEstimate, Goal, HealthStatus, Odometry, PlanStatus, PlanSummary, Twist, CONTROL_DIM};
+use grip_proto::{decode, Message, SCHEMA_VERSION};
+use grip_world::Scenario;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::task::JoinSet;
+use tokio::time::MissedTickBehavior;
+
+/// What every robot loop shares.
+struct Shared {
+    ctx: ServiceContext,
+    model: Arc<Model>,
+    model_id: ModelId,
+    scenario: Scenario,
+    opts: PlannerOptions,
+    weights: CostWeights,
+    rejects: RejectLog,
+    /// Largest iteration time over all robots, as f64 bits: for
+    /// non-negative floats the bit patterns order like the values.
+    max_ms_bits: AtomicU64,
+}
+
+struct PlannerHealth {
+    counters: Counters,
+    period_ms: f64,
+}
+
+impl HealthSource for PlannerHealth {
+    fn counters(&self) -> &Counters {
+        &self.counters
+    }
+    fn status(&self) -> HealthStatus {
+        match self.counters.gauges().get("iteration_ms.last") {
+            Some(&ms) if ms > self.period_ms => {
+                HealthStatus::Degraded(format!("last iteration took {ms:.1} ms, more than the {:.0} ms period", self.period_ms))
+            }
+            _ => HealthStatus::Ok,
+        }
+    }
+}
+
+/// Runs the planner until the session closes (or the future is dropped).
+pub async fn run(ctx: ServiceContext, opts: PlannerOptions) -> Result<()> {
+    opts.validate()?;
+    let dir = opts.model.display().to_string();
+    let checkpoint = Checkpoint::load(&opts.model).with_context(|| format!("loading the model from {dir}"))?;
+    let model_id = checkpoint.id().clone();
+    let model = Arc::new(checkpoint.model);
+    FeDynamics::new(model.clone(), 1).with_context(|| format!("model {dir} cannot drive a planar robot"))?;
+    let scenario = match &opts.scenario {
+        Some(path) => Scenario::load(path)?,
+        None => Scenario::demo(),
+    };
+    let robots: Vec<String> =
+        if opts.robots.is_empty() { scenario.robots.iter().map(|r| r.name.clone()).collect() } else { opts.robots.clone() };
+    if robots.is_empty() {
+        bail!("no robots to drive: pass --robot or a scenario with robots");
+    }
+    let period_ms = opts.period().as_secs_f64() * 1e3;
+    ctx.spawn_health("planner", Arc::new(PlannerHealth { counters: ctx.counters.clone(), period_ms }));
+    tracing::info!(model = %model_id, ?robots, samples = opts.samples, horizon = opts.horizon, rate = opts.rate, "planner ready");
+    let shared = Arc::new(Shared {
+        rejects: RejectLog::new(ctx.counters.clone()),
+        weights: opts.cost_weights(),
+        ctx,
+        model,
+        model_id,
+        scenario,
+        opts,
+        max_ms_bits: AtomicU64::new(0),
+    });
+    let started = tokio::time::Instant::now();
+    let mut loops = JoinSet::new();
+    for (i, name) in robots.into_iter().enumerate() {
+        let robot = Robot::new(shared.clone(), name, i as u64)?;
+        loops.spawn(robot.run(started));
+    }
+    while let Some(done) = loops.join_next().await {
+        done.map_err(|e| anyhow!("a robot loop panicked: {e}"))??;
+    }
+    Ok(())
+}
+
+/// The CPU side of one robot, moved to a blocking thread for each plan.
+struct Worker {
+    mppi: Mppi,
+    dynamics: FeDynamics,
+}
+
+struct PlanOutput {
+    command: [f64; 2],
+    cost: f64,
+    nominal: Vec<[f64; 2]>,
+    ms: f64,
+}
+
+impl Worker {
+    fn plan(&mut self, x0: &[f32; 6], alpha: Option<&[f64]>, cost: &GoalCost, reset: bool) -> Result<PlanOutput> {
+        if reset {
+            self.mppi.reset();
+        }
+        if let Some(alpha) = alpha {
+            self.dynamics.set_alpha(alpha)?;
+        }
+        let started = Instant::now();
+        let plan = self.mppi.plan(x0, &mut self.dynamics, cost)?;
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        if !plan.cost.is_finite() {
+            bail!("the nominal rollout diverged");
+        }
+        let nominal = plan.states.chunks_exact(6).map(|s| [f64::from(s[0]), f64::from(s[1])]).collect();
+        Ok(PlanOutput { command: [f64::from(plan.command[0]), f64::from(plan.command[1])], cost: plan.cost.into(), nominal, ms })
+    }
+}
+
+struct Keys {
+    odom: String,
+    coeffs: String,
+    goal: String,
+    cmd: String,
+    plan: String,
+}
+
+struct Robot {
+    shared: Arc<Shared>,
+    name: String,
+    keys: Keys,
+    odom: Option<(Odometry, Instant)>,
+    alpha: Option<Vec<f64>>,
+    goal: Option<Goal>,
+    goal_from_bus: bool,
+    waypoint: usize,
+    /// The warm start is stale (stopped, new goal): reset before the next plan.
+    reset: bool,
+    failing: bool,
+    seq: u64,
+    worker: Option<Worker>,
+}
+
+impl Robot {
+    fn new(shared: Arc<Shared>, name: String, index: u64) -> Result<Self> {
+        let k = &shared.ctx.keys;
+        let keys = Keys { odom: k.odom(&name)?, coeffs: k.coeffs(&name)?, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
+        let mppi = Mppi::new(shared.opts.mppi_config(index)?, CONTROL_DIM)?;
+        let dynamics = FeDynamics::new(shared.model.clone(), shared.opts.samples)?;
+        Ok(Robot {
+            shared,
+            name,
+            keys,
+            odom: None,
+            alpha: None,
+            goal: None,
+            goal_from_bus: false,
+            waypoint: 0,
+            reset: true,
+            failing: false,
+            seq: 0,
+            worker: Some(Worker { mppi, dynamics }),
+        })
+    }
+
+    async fn run(mut self, started: tokio::time::Instant) -> Result<()> {
+        let session = self.shared.ctx.session.clone();
+        let subscribe = |key: String| {
+            let session = session.clone();
+            async move { session.declare_subscriber(&key).await.map_err(|e| anyhow!("subscribing to {key}: {e}")) }
+        };
+        let odom = subscribe(self.keys.odom.clone()).await?;
+        let coeffs = subscribe(self.keys.coeffs.clone()).await?;
+        let goals = subscribe(self.keys.goal.clone()).await?;
+
+        let mut scenario_goal = self.shared.scenario.robot(&self.name).map(|r| {
+            let goal = Goal {
+                schema_version: SCHEMA_VERSION,
+                robot: self.name.clone(),
+                waypoints: r.waypoints.clone(),
+                tolerance: self.shared.opts.tolerance,
+            };
+            // A delay that is no duration (negative, NaN) means now.
+            (goal, Duration::try_from_secs_f64(r.start_delay).unwrap_or(Duration::ZERO))
+        });
+        let delay = scenario_goal.as_ref().map_or(Duration::ZERO, |(_, d)| *d);
+        let goal_timer = tokio::time::sleep_until(started.checked_add(delay).unwrap_or(started));
+        tokio::pin!(goal_timer);
+        let mut tick = tokio::time::interval(self.shared.opts.period());
+        tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+        loop {
+            tokio::select! {
+                s = odom.recv_async() => match s { Ok(s) => self.on_odom(&s), Err(_) => break },
+                s = coeffs.recv_async() => match s { Ok(s) => self.on_coeffs(&s), Err(_) => break },
+                s = goals.recv_async() => match s { Ok(s) => self.on_goal(&s), Err(_) => break },
+                () = &mut goal_timer, if scenario_goal.is_some() => {
+                    // A goal sent on the bus before the scenario's time wins.
+                    if let Some((goal, _)) = scenario_goal.take().filter(|_| !self.goal_from_bus) {
+                        if goal.waypoints.is_empty() {
+                            tracing::info!(robot = self.name, "the scenario gives no waypoints");
+                        } else {
+                            self.set_goal(goal);
+                        }
+                    }
+                }
+                _ = tick.tick() => self.iterate().await?,
+            }
+        }
+        Ok(())
+    }
+
+    /// Decodes and validates, counting a refusal under its reason.
+    fn decode<M: Message>(&self, sample: &Sample) -> Option<M> {
+        match decode::<M>(&sample.payload().to_bytes()) {
+            Ok(m) => Some(m),
+            Err(e) => {
+                self.shared.rejects.reject(e.reason(), sample.key_expr().as_str(), &e);
+                None
+            }
+        }
+    }
+
+    fn right_robot(&self, sample: &Sample, robot: &str) -> bool {
+        if robot != self.name {
+            let detail = format!("message for robot {robot} on {}'s key", self.name);
+            self.shared.rejects.reject("wrong_robot", sample.key_expr().as_str(), &detail);
+        }
+        robot == self.name
+    }
+
+    fn on_odom(&mut self, sample: &Sample) {
+        let Some(odom) = self.decode::<Odometry>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return };
+        self.shared.ctx.counters.incr("odom.received");
+        self.odom = Some((odom, Instant::now()));
+    }
+
+    fn on_coeffs(&mut self, sample: &Sample) {
+        let Some(est) = self.decode::<CoeffEstimate>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return };
+        let k = self.shared.model.num_basis();
+        if est.model_id != self.shared.model_id || est.alpha.len() != k {
+            let detail = format!(
+                "estimate for model {} with {} coefficients; this planner runs {} with {k}",
+                est.model_id,
+                est.alpha.len(),
+                self.shared.model_id
+            );
+            self.shared.rejects.reject("wrong_model", sample.key_expr().as_str(), &detail);
+            return;
+        }
+        self.shared.ctx.counters.incr("coeffs.received");
+        self.alpha = Some(est.alpha);
+    }
+
+    fn on_goal(&mut self, sample: &Sample) {
+        let Some(goal) = self.decode::<Goal>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return };
+        self.shared.ctx.counters.incr("goal.received");
+        self.goal_from_bus = true;
+        self.set_goal(goal);
+    }
+
+    fn set_goal(&mut self, goal: Goal) {
+        tracing::info!(robot = self.name, waypoints = goal.waypoints.len(), "new goal");
+        self.goal = Some(goal);
+        self.waypoint = 0;
+        self.reset = true;
+    }
+
+    async fn iterate(&mut self) -> Result<()> {
+        let now = Instant::now();
+        let situation = Situation {
+            odom_age: self.odom.as_ref().map(|(_, at)| now.saturating_duration_since(*at)),
+            stale_after: self.shared.opts.stale_after(),
+            position: self.odom.as_ref().map_or([0.0; 2], |(o, _)| [o.pose.x, o.pose.y]),
+            goal: self.goal.as_ref(),
+            waypoint: self.waypoint,
+            coefficients_ready: self.alpha.is_some() || self.shared.model.average.is_some(),
+        };
+        match decide(&situation) {
+            Decision::Stop(reason) => self.stop(reason).await,
+            Decision::Reached { waypoint } => {
+                self.waypoint = waypoint;
+                self.reset = true;
+                self.publish(PlanStatus::Reached, None).await;
+            }
+            Decision::Drive { waypoint } => {
+                self.waypoint = waypoint;
+                self.drive().await?;
+            }
+        }
+        Ok(())
+    }
+
+    async fn stop(&mut self, reason: StopReason) {
+        self.shared.ctx.counters.incr(&format!("stopped.{}", reason.label()));
+        self.reset = true;
+        self.publish(PlanStatus::Stopped(reason.message().to_owned()), None).await;
+    }
+
+    async fn drive(&mut self) -> Result<()> {
+        let (Some((odom, _)), Some(goal)) = (&self.odom, &self.goal) else { return Ok(()) };
+        let (p, v) = (odom.pose, odom.twist);
+        let x0 = [p.x, p.y, p.yaw, v.vx, v.vy, v.wz].map(|s| s as f32);
+        let cost = GoalCost::new(goal.waypoints[self.waypoint], &self.shared.scenario.obstacles, self.shared.weights.clone());
+        let alpha = self.alpha.clone();
+        let reset = std::mem::take(&mut self.reset);
+        let mut worker = self.worker.take().ok_or_else(|| anyhow!("robot {}: planner state lost", self.name))?;
+        let (worker, result) = tokio::task::spawn_blocking(move || {
+            let result = worker.plan(&x0, alpha.as_deref(), &cost, reset);
+            (worker, result)
+        })
+        .await
+        .map_err(|e| anyhow!("robot {}: planning thread failed: {e}", self.name))?;
+        self.worker = Some(worker);
+        match result {
+            Ok(out) => {
+                self.failing = false;
+                let counters = &self.shared.ctx.counters;
+                counters.incr("iterations");
+                counters.set_gauge("iteration_ms.last", out.ms);
+                let max = self.shared.max_ms_bits.fetch_max(out.ms.to_bits(), Ordering::Relaxed).max(out.ms.to_bits());
+                counters.set_gauge("iteration_ms.max", f64::from_bits(max));
+                self.publish(PlanStatus::Driving, Some(out)).await;
+            }
+            Err(e) => {
+                if !self.failing {
+                    tracing::warn!(robot = self.name, "planning failed, stopping: {e:#}");
+                }
+                self.failing = true;
+                self.stop(StopReason::PlanFailed).await;
+            }
+        }
+        Ok(())
+    }
+
+    /// The command (zero without a plan) and its summary. A failed put is
+    /// logged, not fatal: the next tick sends a fresh command anyway.
+    async fn publish(&mut self, status: PlanStatus, plan: Option<PlanOutput>) {
+        let stamp = unix_now();
+        let command = plan.as_ref().map_or([0.0; 2], |p| p.command);
+        let twist = Twist { schema_version: SCHEMA_VERSION, robot: self.name.clone(), stamp, linear: command[0], angular: command[1] };
+        let session = &self.shared.ctx.session;
+        if let Err(e) = put_json(session, &self.keys.cmd, &twist).await {
+            tracing::warn!(robot = self.name, "{e:#}");
+        }
+        self.seq += 1;
+        let (cost, iteration_ms, nominal) = plan.map_or((0.0, 0.0, Vec::new()), |p| (p.cost, p.ms, p.nominal));
+        let summary = PlanSummary {
+            schema_version: SCHEMA_VERSION,
+            robot: self.name.clone(),
+            seq: self.seq,
+            stamp,
+            status,
+            command,
+            cost,
+            iteration_ms,
+            samples: self.shared.opts.samples as u32,
+            horizon: self.shared.opts.horizon as u32,
+            nominal,
+            waypoint: self.waypoint as u32,
+            model_id: Some(self.shared.model_id.clone()),
+        };
+        if let Err(e) = put_json(session, &self.keys.plan, &summary).await {
+            tracing::warn!(robot = self.name, "{e:#}");
+        }
+    }
+}

@@ -1,0 +1,212 @@
+//! The planner service in-process on a loopback Zenoh session: it stops for
+//! each missing input in turn, refuses bad and foreign input without a
+//! state change, drives once it has everything, stops on stale odometry and
+//! reports a reached goal.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use grip_node::zenoh::{self, Session};
+use grip_node::{get_one, put_json, ServiceContext};
+use grip_planner::PlannerOptions;
+use grip_proto::msg::{BodyTwist, CoeffEstimate, Goal, Health, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome};
+use grip_proto::{decode, Keys, ModelId, SCHEMA_VERSION};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+const ROBOT: &str = "r1";
+
+async fn session() -> Session {
+    let config = zenoh::Config::from_json5(
+        r#"{ mode: "peer", listen: { endpoints: ["tcp/127.0.0.1:0"] }, scouting: { multicast: { enabled: false } } }"#,
+    )
+    .unwrap();
+    zenoh::open(config).await.unwrap()
+}
+
+fn odometry(x: f64) -> Odometry {
+    Odometry {
+        schema_version: SCHEMA_VERSION,
+        robot: ROBOT.into(),
+        seq: 0,
+        stamp: 0.0,
+        pose: Pose2 { x, y: 0.0, yaw: 0.0 },
+        twist: BodyTwist { vx: 0.0, vy: 0.0, wz: 0.0 },
+        terrain: None,
+    }
+}
+
+fn estimate(model_id: ModelId, alpha: Vec<f64>) -> CoeffEstimate {
+    let k = alpha.len();
+    let covariance = (0..k * k).map(|i| if i % (k + 1) == 0 { 1.0 } else { 0.0 }).collect();
+    CoeffEstimate {
+        schema_version: SCHEMA_VERSION,
+        robot: ROBOT.into(),
+        model_id,
+        seq: 1,
+        stamp: 0.0,
+        terrain: None,
+        alpha,
+        covariance,
+        prediction_error: 0.0,
+        nis: 0.0,
+        outcome: UpdateOutcome::Accepted,
+        segment_samples: 1,
+        seeded: None,
+    }
+}
+
+/// Publishes odometry at `x` every 20 ms while `on` is set.
+fn odometry_feed(session: Session, key: String, x: f64, on: Arc<AtomicBool>) {
+    tokio::spawn(async move {
+        while on.load(Ordering::Relaxed) {
+            put_json(&session, &key, &odometry(x)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+}
+
+async fn wait_for<T>(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    what: &str,
+    mut pick: impl FnMut(&[u8]) -> Option<T>,
+) -> T {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let sample = tokio::time::timeout_at(deadline, sub.recv_async()).await.unwrap_or_else(|_| panic!("timed out waiting for {what}"));
+        if let Some(t) = pick(&sample.unwrap().payload().to_bytes()) {
+            return t;
+        }
+    }
+}
+
+async fn wait_status(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    want: PlanStatus,
+) -> PlanSummary {
+    wait_for(sub, &format!("{want:?}"), |b| decode::<PlanSummary>(b).ok().filter(|s| s.status == want)).await
+}
+
+fn stopped(why: &str) -> PlanStatus {
+    PlanStatus::Stopped(why.into())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stops_refuses_drives_and_arrives() {
+    let dir = tempfile::tempdir().unwrap();
+    // No average function: alpha = 0 predicts nothing, so it waits for an estimate.
+    let checkpoint = common::save(common::linear_vehicle(false), dir.path());
+    let session = session().await;
+    let keys = Keys::new("test").unwrap();
+    let ctx = ServiceContext::new(session.clone(), keys.clone(), "planner");
+    let counters = ctx.counters.clone();
+    let mut opts = PlannerOptions::new(dir.path());
+    opts.robots = vec![ROBOT.into()];
+    opts.rate = 20.0;
+    opts.stale_after = 0.3;
+    let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+    let cmds = session.declare_subscriber(keys.cmd(ROBOT).unwrap()).await.unwrap();
+    let service = tokio::spawn(grip_planner::run(ctx, opts));
+
+    let first = wait_status(&plans, stopped("no odometry yet")).await;
+    assert_eq!(first.model_id.as_ref(), Some(checkpoint.id()));
+    let zero = wait_for(&cmds, "zero command", |b| decode::<Twist>(b).ok()).await;
+    assert_eq!((zero.linear, zero.angular), (0.0, 0.0));
+
+    let odom_key = keys.odom(ROBOT).unwrap();
+    session.put(&odom_key, "not json").await.unwrap();
+    let feeding = Arc::new(AtomicBool::new(true));
+    odometry_feed(session.clone(), odom_key.clone(), 0.0, feeding.clone());
+    wait_status(&plans, stopped("no goal")).await;
+    assert_eq!(counters.get("rejected.bad_json"), 1);
+
+    let goal = Goal { schema_version: SCHEMA_VERSION, robot: ROBOT.into(), waypoints: vec![[3.0, 0.0]], tolerance: 0.3 };
+    put_json(&session, &keys.goal(ROBOT).unwrap(), &goal).await.unwrap();
+    wait_status(&plans, stopped("no coefficients yet")).await;
+
+    // Another model's estimate, then one of the wrong size: both refused.
+    let coeffs_key = keys.coeffs(ROBOT).unwrap();
+    let other = ModelId::from_digest(&[7; 16]);
+    put_json(&session, &coeffs_key, &estimate(other, vec![1.0])).await.unwrap();
+    put_json(&session, &coeffs_key, &estimate(checkpoint.id().clone(), vec![1.0, 0.0])).await.unwrap();
+    let mut wrong_robot = estimate(checkpoint.id().clone(), vec![1.0]);
+    wrong_robot.robot = "r2".into();
+    put_json(&session, &coeffs_key, &wrong_robot).await.unwrap();
+    wait_for(&plans, "refusals", |_| (counters.get("rejected.wrong_robot") == 1).then_some(())).await;
+    assert_eq!(counters.get("rejected.wrong_model"), 2);
+    wait_status(&plans, stopped("no coefficients yet")).await;
+
+    put_json(&session, &coeffs_key, &estimate(checkpoint.id().clone(), vec![1.0])).await.unwrap();
+    let driving = wait_status(&plans, PlanStatus::Driving).await;
+    assert_eq!(driving.nominal.len(), 21);
+    assert!(driving.command[0] > 0.0 && driving.cost > 0.0 && driving.iteration_ms > 0.0, "{driving:?}");
+    let nominal_end = driving.nominal[20];
+    assert!(nominal_end[0] > 0.1, "the nominal goes nowhere: {:?}", driving.nominal);
+    wait_for(&cmds, "a forward command", |b| decode::<Twist>(b).ok().filter(|t| t.linear > 0.0)).await;
+
+    feeding.store(false, Ordering::Relaxed);
+    wait_status(&plans, stopped("stale odometry")).await;
+
+    let at_goal = Arc::new(AtomicBool::new(true));
+    odometry_feed(session.clone(), odom_key, 2.9, at_goal.clone());
+    let reached = wait_status(&plans, PlanStatus::Reached).await;
+    assert_eq!(reached.command, [0.0, 0.0]);
+    at_goal.store(false, Ordering::Relaxed);
+
+    for name in ["odom.received", "coeffs.received", "goal.received", "iterations", "stopped.no_odometry", "stopped.stale_odometry"] {
+        assert!(counters.get(name) > 0, "{name} is zero");
+    }
+    let health_key = keys.health("planner", "planner").unwrap();
+    let health: Health = get_one(&session, &health_key, None, Duration::from_secs(5)).await.unwrap();
+    assert_eq!(health.counters.get("coeffs.received"), Some(&1));
+    assert!(health.gauges["iteration_ms.max"] >= health.gauges["iteration_ms.last"]);
+
+    service.abort();
+    session.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_scenario_gives_the_goal_after_the_delay_and_the_mean_model_drives() {
+    let dir = tempfile::tempdir().unwrap();
+    // With an average function, alpha = 0 is the mean model: no estimate needed.
+    common::save(common::linear_vehicle(true), dir.path());
+    let mut scenario = grip_world::Scenario::demo();
+    scenario.robots[0].name = ROBOT.into();
+    scenario.robots[0].waypoints = vec![[4.0, 0.0]];
+    scenario.robots[0].start_delay = 0.5;
+    let scenario_file = dir.path().join("scenario.json");
+    std::fs::write(&scenario_file, serde_json::to_string(&scenario).unwrap()).unwrap();
+
+    let session = session().await;
+    let keys = Keys::new("test2").unwrap();
+    let ctx = ServiceContext::new(session.clone(), keys.clone(), "planner");
+    let mut opts = PlannerOptions::new(dir.path());
+    opts.robots = vec![ROBOT.into()];
+    opts.scenario = Some(scenario_file);
+    opts.rate = 20.0;
+    let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+    let feeding = Arc::new(AtomicBool::new(true));
+    odometry_feed(session.clone(), keys.odom(ROBOT).unwrap(), 0.0, feeding.clone());
+    let started = tokio::time::Instant::now();
+    let service = tokio::spawn(grip_planner::run(ctx, opts));
+
+    wait_status(&plans, stopped("no goal")).await;
+    let driving = wait_status(&plans, PlanStatus::Driving).await;
+    assert!(started.elapsed() >= Duration::from_millis(500), "the goal came before its delay");
+    assert!(driving.command[0] > 0.0, "{driving:?}");
+
+    feeding.store(false, Ordering::Relaxed);
+    service.abort();
+    session.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_missing_model_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = session().await;
+    let ctx = ServiceContext::new(session.clone(), Keys::new("test").unwrap(), "planner");
+    let err = grip_planner::run(ctx, PlannerOptions::new(dir.path().join("nothing"))).await.unwrap_err();
+    assert!(format!("{err:#}").contains("loading the model"), "{err:#}");
+    session.close().await.unwrap();
+}

@@ -1,0 +1,353 @@
+//! The registry on the bus: four queryables over one [`Store`].
+//!
+//! Each queryable serves its queries one at a time; the four run
+//! concurrently. Store work runs on tokio's blocking pool, and every write
+//! is one redb transaction, so the store is never half-updated whatever
+//! the interleaving (redb serialises writers; readers see committed state).
+
+use crate::fusion::rank;
+use crate::policy::{Policy, Rejection};
+use crate::store::{Store, StoreError};
+use anyhow::{anyhow, Context, Result};
+use grip_node::zenoh::bytes::Encoding;
+use grip_node::zenoh::handlers::FifoChannelHandler;
+use grip_node::zenoh::key_expr::KeyExpr;
+use grip_node::zenoh::query::{Query, Queryable};
+use grip_node::{reply_json, Counters, HealthSource, RejectLog, ServiceContext};
+use grip_proto::msg::{Contribution, ContributionOutcome, HealthStatus, MatchReply, MatchRequest, MatchScore};
+use grip_proto::{check_name, decode, Keys, Message, ModelId, SCHEMA_VERSION};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// Command-line options of the registry service.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RegistryOptions {
+    /// Database file, created if missing.
+    #[arg(long, value_name = "PATH", default_value = "grip-registry.redb")]
+    pub db: PathBuf,
+    /// Accept contributions only for this model id (repeatable; none: any model).
+    #[arg(long = "model", value_name = "ID", value_parser = parse_model)]
+    pub models: Vec<ModelId>,
+    /// Chi-square probability of the consistency gate: a contribution whose
+    /// Mahalanobis distance to the entry exceeds this quantile is rejected.
+    #[arg(long, value_name = "P", default_value_t = 0.999, value_parser = parse_probability)]
+    pub gate_probability: f64,
+    /// Fewest transitions a contribution must be based on.
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    pub min_samples: u64,
+}
+
+fn parse_model(s: &str) -> Result<ModelId, String> {
+    ModelId::try_from(s.to_owned()).map_err(|e| e.to_string())
+}
+
+fn parse_probability(s: &str) -> Result<f64, String> {
+    let p: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if p > 0.0 && p < 1.0 {
+        Ok(p)
+    } else {
+        Err(format!("{p} is outside (0, 1)"))
+    }
+}
+
+impl RegistryOptions {
+    pub fn policy(&self) -> Policy {
+        Policy { models: self.models.clone(), gate_probability: self.gate_probability, min_samples: self.min_samples }
+    }
+}
+
+/// State shared by the queryables and the health reply.
+struct Shared {
+    store: Arc<Store>,
+    policy: Policy,
+    keys: Keys,
+    counters: Counters,
+    rejects: RejectLog,
+    /// The last store failure, until a store call succeeds again.
+    store_fault: Mutex<Option<String>>,
+}
+
+impl HealthSource for Shared {
+    fn status(&self) -> HealthStatus {
+        match &*self.store_fault.lock().unwrap_or_else(|p| p.into_inner()) {
+            None => HealthStatus::Ok,
+            Some(why) => HealthStatus::Degraded(why.clone()),
+        }
+    }
+    fn counters(&self) -> &Counters {
+        &self.counters
+    }
+}
+
+type Handler = Queryable<FifoChannelHandler<Query>>;
+
+/// Opens the store and answers registry queries until the session closes.
+pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
+    let policy = opts.policy();
+    policy.validate().map_err(|e| anyhow!(e))?;
+    let path = opts.db.clone();
+    let store = tokio::task::spawn_blocking(move || Store::open(&path))
+        .await
+        .context("opening the registry database")?
+        .with_context(|| format!("opening the registry database {}", opts.db.display()))?;
+    let entries = store.len().unwrap_or(0);
+    tracing::info!(db = %opts.db.display(), entries, models = policy.models.len(), "registry store open");
+    let shared = Arc::new(Shared {
+        store: Arc::new(store),
+        policy,
+        keys: ctx.keys.clone(),
+        counters: ctx.counters.clone(),
+        rejects: RejectLog::new(ctx.counters.clone()),
+        store_fault: Mutex::new(None),
+    });
+    let declare = |key: String| {
+        let session = ctx.session.clone();
+        async move { session.declare_queryable(&key).await.map_err(|e| anyhow!("queryable {key}: {e}")) }
+    };
+    let entries = declare(ctx.keys.registry_entries(None)).await?;
+    let history = declare(ctx.keys.registry_history_all()).await?;
+    let contribute = declare(ctx.keys.registry_contribute()).await?;
+    let matching = declare(ctx.keys.registry_match()).await?;
+    ctx.spawn_health("registry", shared.clone());
+    tokio::join!(
+        serve(entries, &shared, answer_entries),
+        serve(history, &shared, answer_history),
+        serve(contribute, &shared, answer_contribute),
+        serve(matching, &shared, answer_match),
+    );
+    Ok(())
+}
+
+async fn serve<F>(queryable: Handler, shared: &Shared, answer: F)
+where
+    F: AsyncFn(&Shared, &Query),
+{
+    while let Ok(query) = queryable.recv_async().await {
+        answer(shared, &query).await;
+    }
+}
+
+impl Shared {
+    /// Runs store work on the blocking pool and keeps the health status.
+    async fn blocking<T, F>(&self, f: F) -> Result<T, String>
+    where
+        T: Send + 'static,
+        F: FnOnce(&Store) -> Result<T, StoreError> + Send + 'static,
+    {
+        let store = self.store.clone();
+        let started = Instant::now();
+        let result = match tokio::task::spawn_blocking(move || f(&store)).await {
+            Ok(r) => r.map_err(|e| e.to_string()),
+            Err(e) => Err(format!("store task failed: {e}")),
+        };
+        self.counters.set_gauge("store.last_call_ms", started.elapsed().as_secs_f64() * 1e3);
+        let mut fault = self.store_fault.lock().unwrap_or_else(|p| p.into_inner());
+        match &result {
+            Ok(_) => *fault = None,
+            Err(e) => {
+                tracing::error!("registry store: {e}");
+                self.counters.incr("errors.store");
+                *fault = Some(e.clone());
+            }
+        }
+        result
+    }
+
+    /// Refuses a query: counted, logged at a limited rate, answered with `<reason>: <detail>`.
+    async fn refuse(&self, query: &Query, counter: &str, reason: &'static str, detail: &(dyn std::fmt::Display + Sync)) {
+        self.counters.incr(&format!("{counter}.{reason}"));
+        self.rejects.reject(reason, query.key_expr().as_str(), detail);
+        reply_err(self, query, &format!("{reason}: {detail}")).await;
+    }
+
+    /// The payload decoded as `M`, or the query refused with the reason.
+    async fn payload<M: Message>(&self, query: &Query, counter: &str) -> Option<M> {
+        let Some(payload) = query.payload() else {
+            self.refuse(query, counter, "missing_payload", &format!("a {} payload is required", M::NAME)).await;
+            return None;
+        };
+        match decode::<M>(&payload.to_bytes()) {
+            Ok(m) => Some(m),
+            Err(e) => {
+                self.refuse(query, counter, e.reason(), &e).await;
+                None
+            }
+        }
+    }
+}
+
+async fn reply_err(shared: &Shared, query: &Query, text: &str) {
+    if let Err(e) = query.reply_err(text.as_bytes().to_vec()).encoding(Encoding::TEXT_PLAIN).await {
+        shared.counters.incr("replies.failed");
+        tracing::debug!("error reply on {}: {e}", query.key_expr());
+    }
+}
+
+async fn reply<M: Message>(shared: &Shared, query: &Query, key: &str, msg: &M) {
+    if let Err(e) = reply_json(query, key, msg).await {
+        shared.counters.incr("replies.failed");
+        tracing::debug!("{e:#}");
+    }
+}
+
+fn intersects(key: &str, query: &Query) -> bool {
+    KeyExpr::try_from(key).is_ok_and(|k| k.intersects(query.key_expr()))
+}
+
+/// The (model, terrain) a query names exactly, if it names one.
+fn exact_parts(keys: &Keys, query: &Query) -> (Option<ModelId>, Option<String>) {
+    let Some((model, terrain)) = keys.registry_parts(query.key_expr().as_str()) else { return (None, None) };
+    let model = ModelId::try_from(model.to_owned()).ok();
+    let terrain = check_name("terrain", terrain).ok().map(|_| terrain.to_owned());
+    (model, terrain)
+}
+
+/// Every stored entry whose key intersects the query, one reply each.
+async fn answer_entries(shared: &Shared, query: &Query) {
+    shared.counters.incr("queries.get");
+    let (model, _) = exact_parts(&shared.keys, query);
+    let entries = match shared.blocking(move |s| s.list(model.as_ref())).await {
+        Ok(e) => e,
+        Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
+    };
+    for entry in entries {
+        match shared.keys.registry_entry(&entry.model_id, &entry.terrain) {
+            Ok(key) if intersects(&key, query) => reply(shared, query, &key, &entry).await,
+            Ok(_) => {}
+            Err(e) => tracing::warn!("stored entry with an unusable key: {e}"),
+        }
+    }
+}
+
+/// Each intersecting (model, terrain)'s history, one reply per
+/// [`ContributionRecord`](grip_proto::msg::ContributionRecord) on the
+/// history key, oldest first. Zenoh's default consolidation keeps only the
+/// last reply per key: clients query without it ([`grip_node::get_all`] does).
+async fn answer_history(shared: &Shared, query: &Query) {
+    shared.counters.incr("queries.history");
+    let exact = match exact_parts(&shared.keys, query) {
+        (Some(m), Some(t)) => Some((m, t)),
+        _ => None,
+    };
+    let keys = shared.keys.clone();
+    let found = shared
+        .blocking(move |s| {
+            let parts = match exact {
+                Some(part) => vec![part],
+                None => s.history_keys()?,
+            };
+            let mut found = Vec::new();
+            for (model, terrain) in parts {
+                // A stored terrain is a checked name, so the key builds.
+                let Ok(key) = keys.registry_history(&model, &terrain) else { continue };
+                found.push((key, model, terrain));
+            }
+            Ok(found)
+        })
+        .await;
+    let found = match found {
+        Ok(f) => f,
+        Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
+    };
+    for (key, model, terrain) in found.into_iter().filter(|(key, _, _)| intersects(key, query)) {
+        let records = match shared.blocking(move |s| s.history(&model, &terrain)).await {
+            Ok(r) => r,
+            Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
+        };
+        for record in &records {
+            reply(shared, query, &key, record).await;
+        }
+    }
+}
+
+/// Writes need their exact key: a wildcard query (an operator browsing
+/// `grip/<fleet>/registry/**`) must not reach them.
+fn addressed(shared: &Shared, query: &Query, key: &str) -> bool {
+    let exact = query.key_expr().as_str() == key;
+    if !exact {
+        shared.counters.incr("queries.ignored_wildcard");
+    }
+    exact
+}
+
+/// Decodes, applies and commits a contribution, then acknowledges it.
+async fn answer_contribute(shared: &Shared, query: &Query) {
+    let key = shared.keys.registry_contribute();
+    if !addressed(shared, query, &key) {
+        return;
+    }
+    shared.counters.incr("contributions.received");
+    let Some(contribution) = shared.payload::<Contribution>(query, "contributions.rejected").await else { return };
+    let policy = shared.policy.clone();
+    let ack = match shared.blocking(move |s| s.apply(&contribution, &policy)).await {
+        Ok(ack) => ack,
+        Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
+    };
+    match &ack.outcome {
+        ContributionOutcome::Created => shared.counters.incr("contributions.created"),
+        ContributionOutcome::Fused => shared.counters.incr("contributions.fused"),
+        ContributionOutcome::Rejected(why) => {
+            let label = Rejection::label_of(why).unwrap_or("other");
+            shared.counters.incr(&format!("contributions.rejected.{label}"));
+            shared.rejects.reject(label, &key, why);
+        }
+    }
+    reply(shared, query, &key, &ack).await;
+}
+
+/// Scores the model's entries on the request's data, best first.
+async fn answer_match(shared: &Shared, query: &Query) {
+    let key = shared.keys.registry_match();
+    if !addressed(shared, query, &key) {
+        return;
+    }
+    shared.counters.incr("queries.match");
+    let Some(request) = shared.payload::<MatchRequest>(query, "match.rejected").await else { return };
+    let model = request.model_id.clone();
+    let entries = match shared.blocking(move |s| s.list(Some(&model))).await {
+        Ok(e) => e,
+        Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
+    };
+    let candidates = entries.iter().map(|e| (e, e.alpha.as_slice()));
+    let scores = match rank(&request.phi, &request.y, request.k as usize, candidates) {
+        Ok(s) => s,
+        Err(e) => return shared.refuse(query, "match.rejected", "dimension_mismatch", &e).await,
+    };
+    let scores = scores.into_iter().map(|(e, mse)| MatchScore { terrain: e.terrain.clone(), revision: e.revision, mse }).collect();
+    reply(shared, query, &key, &MatchReply { schema_version: SCHEMA_VERSION, scores }).await;
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        opts: RegistryOptions,
+    }
+
+    /// `grip fleet up` spawns services on a multi-threaded runtime.
+    #[allow(dead_code)]
+    fn run_is_send(ctx: ServiceContext, opts: RegistryOptions) {
+        fn send<T: Send>(_: &T) {}
+        send(&run(ctx, opts));
+    }
+
+    #[test]
+    fn options_parse_with_defaults_and_refuse_bad_values() {
+        let cli = Cli::try_parse_from(["r"]).unwrap();
+        assert_eq!(cli.opts.policy(), Policy::default());
+        assert_eq!(cli.opts.db, PathBuf::from("grip-registry.redb"));
+        let m = ModelId::from_digest(&[3; 16]);
+        let cli = Cli::try_parse_from(["r", "--model", m.as_str(), "--gate-probability", "0.99", "--min-samples", "5"]).unwrap();
+        assert_eq!(cli.opts.policy(), Policy { models: vec![m], gate_probability: 0.99, min_samples: 5 });
+        let err = Cli::try_parse_from(["r", "--gate-probability", "1.5"]).err().unwrap().to_string();
+        assert!(err.contains("--gate-probability"), "{err}");
+        let err = Cli::try_parse_from(["r", "--model", "XYZ"]).err().unwrap().to_string();
+        assert!(err.contains("--model"), "{err}");
+    }
+}

@@ -1,0 +1,383 @@
+//! The registry's durable state: a redb file with two tables.
+//!
+//! ```text
+//! entries  "<model>/<terrain>"          -> RegistryEntry JSON
+//! history  ("<model>/<terrain>", seq)   -> ContributionRecord JSON   (seq from 0)
+//! ```
+//!
+//! [`Store::apply`] reads, decides, writes the entry and its history record
+//! and commits in one write transaction; redb's default durability fsyncs
+//! on commit, so an acknowledgement is only returned for a contribution
+//! that survives a crash (kill -9, power loss), and a crash before the
+//! commit leaves the previous state whole.
+
+use crate::fusion::FusionError;
+use crate::policy::{decide, Decision, Policy};
+use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, ContributionRecord, RegistryEntry};
+use grip_proto::{decode, encode, DecodeError, Message, ModelId, SCHEMA_VERSION};
+use redb::{Database, Durability, ReadableTable, ReadableTableMetadata, TableDefinition};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+const ENTRIES: TableDefinition<&str, &[u8]> = TableDefinition::new("entries");
+const HISTORY: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("history");
+
+/// What went wrong inside the store (never the contributor's fault: those
+/// are rejections inside a successful [`ContributionAck`]).
+#[derive(Debug, Error)]
+pub enum StoreError {
+    #[error("registry database {path}: {source}")]
+    Open {
+        path: PathBuf,
+        #[source]
+        source: Box<redb::Error>,
+    },
+    // Boxed: redb's error is large and most results here are small.
+    #[error("registry database: {0}")]
+    Db(#[source] Box<redb::Error>),
+    #[error("stored value at {key} is unreadable: {source}")]
+    Corrupt {
+        key: String,
+        #[source]
+        source: DecodeError,
+    },
+    #[error("stored key {0:?} is not <model>/<terrain>")]
+    BadKey(String),
+    #[error("stored entry {key} cannot be fused: {source}")]
+    Unusable {
+        key: String,
+        #[source]
+        source: FusionError,
+    },
+}
+
+type Result<T> = std::result::Result<T, StoreError>;
+
+fn db<E: Into<redb::Error>>(e: E) -> StoreError {
+    StoreError::Db(Box::new(e.into()))
+}
+
+/// `<model>/<terrain>`: the entry's key in both tables.
+pub fn entry_key(model: &ModelId, terrain: &str) -> String {
+    format!("{model}/{terrain}")
+}
+
+fn split_key(key: &str) -> Result<(ModelId, String)> {
+    let bad = || StoreError::BadKey(key.to_owned());
+    let (model, terrain) = key.split_once('/').ok_or_else(bad)?;
+    let model = ModelId::try_from(model.to_owned()).map_err(|_| bad())?;
+    Ok((model, terrain.to_owned()))
+}
+
+fn parse<M: Message>(key: &str, bytes: &[u8]) -> Result<M> {
+    decode::<M>(bytes).map_err(|source| StoreError::Corrupt { key: key.to_owned(), source })
+}
+
+/// The registry database. `Send + Sync`: readers run concurrently, writers
+/// one at a time (redb serialises write transactions).
+#[derive(Debug)]
+pub struct Store {
+    db: Database,
+}
+
+impl Store {
+    /// Opens the file, creating it (and both tables) if missing.
+    pub fn open(path: impl AsRef<Path>) -> Result<Store> {
+        let path = path.as_ref();
+        let open_err = |e: redb::Error| StoreError::Open { path: path.to_owned(), source: Box::new(e) };
+        let db = Database::create(path).map_err(|e| open_err(e.into()))?;
+        let txn = db.begin_write().map_err(|e| open_err(e.into()))?;
+        txn.open_table(ENTRIES).map_err(|e| open_err(e.into()))?;
+        txn.open_table(HISTORY).map_err(|e| open_err(e.into()))?;
+        txn.commit().map_err(|e| open_err(e.into()))?;
+        Ok(Store { db })
+    }
+
+    /// Decides about `c` and records the outcome durably, stamping it with
+    /// the current time. See [`Store::apply_at`].
+    pub fn apply(&self, c: &Contribution, policy: &Policy) -> Result<ContributionAck> {
+        self.apply_at(c, policy, grip_node::unix_now())
+    }
+
+    /// Reads the entry, decides (created / fused / rejected), writes the
+    /// entry (unless rejected) and a history record (always), and returns
+    /// only after the commit is on disk. A rejection leaves the entry's
+    /// stored bytes and revision as they were.
+    pub fn apply_at(&self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
+        let key = entry_key(&c.model_id, &c.terrain);
+        let mut txn = self.db.begin_write().map_err(db)?;
+        // redb's default, set anyway: the acknowledgement promises this.
+        txn.set_durability(Durability::Immediate);
+        let ack = {
+            let mut entries = txn.open_table(ENTRIES).map_err(db)?;
+            let mut history = txn.open_table(HISTORY).map_err(db)?;
+            let current: Option<RegistryEntry> = match entries.get(key.as_str()).map_err(db)? {
+                Some(v) => Some(parse(&key, v.value())?),
+                None => None,
+            };
+            let model_k = match &current {
+                Some(_) => None,
+                None => model_width(&entries, &c.model_id)?,
+            };
+            let decision =
+                decide(current.as_ref(), model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
+            let (outcome, entry) = match decision {
+                Decision::Create(e) => (ContributionOutcome::Created, Some(e)),
+                Decision::Fuse(e) => (ContributionOutcome::Fused, Some(e)),
+                Decision::Reject(r) => (ContributionOutcome::Rejected(r.to_string()), None),
+            };
+            if let Some(e) = &entry {
+                entries.insert(key.as_str(), encode(e).as_slice()).map_err(db)?;
+            }
+            let revision_after = entry.as_ref().or(current.as_ref()).map_or(0, |e| e.revision);
+            let record = ContributionRecord {
+                schema_version: SCHEMA_VERSION,
+                contribution: c.clone(),
+                received: now,
+                outcome: outcome.clone(),
+                revision_after,
+            };
+            let seq = match history.range((key.as_str(), 0)..=(key.as_str(), u64::MAX)).map_err(db)?.next_back() {
+                Some(last) => last.map_err(db)?.0.value().1 + 1,
+                None => 0,
+            };
+            history.insert((key.as_str(), seq), encode(&record).as_slice()).map_err(db)?;
+            ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(current) }
+        };
+        txn.commit().map_err(db)?;
+        Ok(ack)
+    }
+
+    pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
+        let key = entry_key(model, terrain);
+        let txn = self.db.begin_read().map_err(db)?;
+        let entries = txn.open_table(ENTRIES).map_err(db)?;
+        let value = entries.get(key.as_str()).map_err(db)?;
+        value.map(|v| parse(&key, v.value())).transpose()
+    }
+
+    /// Every entry, or every entry of one model, in key order.
+    pub fn list(&self, model: Option<&ModelId>) -> Result<Vec<RegistryEntry>> {
+        let txn = self.db.begin_read().map_err(db)?;
+        let entries = txn.open_table(ENTRIES).map_err(db)?;
+        let prefix = model.map(|m| format!("{m}/")).unwrap_or_default();
+        let mut out = Vec::new();
+        for item in entries.range(prefix.as_str()..).map_err(db)? {
+            let (k, v) = item.map_err(db)?;
+            if !k.value().starts_with(&prefix) {
+                break;
+            }
+            out.push(parse(k.value(), v.value())?);
+        }
+        Ok(out)
+    }
+
+    /// Every record of one (model, terrain), oldest first; rejected
+    /// contributions included.
+    pub fn history(&self, model: &ModelId, terrain: &str) -> Result<Vec<ContributionRecord>> {
+        let key = entry_key(model, terrain);
+        let txn = self.db.begin_read().map_err(db)?;
+        let history = txn.open_table(HISTORY).map_err(db)?;
+        let mut out = Vec::new();
+        for item in history.range((key.as_str(), 0)..=(key.as_str(), u64::MAX)).map_err(db)? {
+            let (k, v) = item.map_err(db)?;
+            out.push(parse(&format!("{key}#{}", k.value().1), v.value())?);
+        }
+        Ok(out)
+    }
+
+    /// Every (model, terrain) with a history, entry or not (a key that
+    /// only ever saw rejections has no entry).
+    pub fn history_keys(&self) -> Result<Vec<(ModelId, String)>> {
+        let txn = self.db.begin_read().map_err(db)?;
+        let history = txn.open_table(HISTORY).map_err(db)?;
+        let mut out: Vec<(ModelId, String)> = Vec::new();
+        let mut last = String::new();
+        for item in history.iter().map_err(db)? {
+            let (k, _) = item.map_err(db)?;
+            let key = k.value().0;
+            if key != last {
+                out.push(split_key(key)?);
+                last = key.to_owned();
+            }
+        }
+        Ok(out)
+    }
+
+    /// Number of entries.
+    pub fn len(&self) -> Result<u64> {
+        let txn = self.db.begin_read().map_err(db)?;
+        let entries = txn.open_table(ENTRIES).map_err(db)?;
+        entries.len().map_err(db)
+    }
+
+    pub fn is_empty(&self) -> Result<bool> {
+        Ok(self.len()? == 0)
+    }
+}
+
+/// Width of any stored entry of `model` (one model has one k).
+fn model_width(entries: &impl ReadableTable<&'static str, &'static [u8]>, model: &ModelId) -> Result<Option<usize>> {
+    let prefix = format!("{model}/");
+    match entries.range(prefix.as_str()..).map_err(db)?.next() {
+        Some(item) => {
+            let (k, v) = item.map_err(db)?;
+            if !k.value().starts_with(&prefix) {
+                return Ok(None);
+            }
+            let entry: RegistryEntry = parse(k.value(), v.value())?;
+            Ok(Some(entry.alpha.len()))
+        }
+        None => Ok(None),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn model() -> ModelId {
+        ModelId::from_digest(&[0x42; 16])
+    }
+
+    fn contribution(robot: &str, terrain: &str, alpha: Vec<f64>) -> Contribution {
+        let k = alpha.len();
+        let mut covariance = vec![0.0; k * k];
+        for i in 0..k {
+            covariance[i * k + i] = 0.04;
+        }
+        Contribution {
+            schema_version: SCHEMA_VERSION,
+            model_id: model(),
+            terrain: terrain.into(),
+            robot: robot.into(),
+            alpha,
+            covariance,
+            samples: 100,
+            stamp: 5.0,
+        }
+    }
+
+    fn raw_entry(store: &Store, key: &str) -> Option<Vec<u8>> {
+        let txn = store.db.begin_read().unwrap();
+        let t = txn.open_table(ENTRIES).unwrap();
+        t.get(key).unwrap().map(|v| v.value().to_vec())
+    }
+
+    fn rejected(ack: &ContributionAck) -> &str {
+        match &ack.outcome {
+            ContributionOutcome::Rejected(r) => r,
+            o => panic!("expected a rejection, got {o:?}"),
+        }
+    }
+
+    #[test]
+    fn created_fused_rejected_sequence() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path().join("r.redb")).unwrap();
+        let p = Policy::default();
+
+        let ack = store.apply_at(&contribution("a", "ice", vec![1.0, 2.0]), &p, 100.0).unwrap();
+        assert_eq!(ack.outcome, ContributionOutcome::Created);
+        assert_eq!(ack.entry.as_ref().unwrap().revision, 1);
+
+        let ack = store.apply_at(&contribution("b", "ice", vec![1.1, 2.0]), &p, 200.0).unwrap();
+        assert_eq!(ack.outcome, ContributionOutcome::Fused);
+        let fused = ack.entry.unwrap();
+        assert_eq!((fused.revision, fused.contributions, fused.created, fused.updated), (2, 2, 100.0, 200.0));
+        assert_eq!(fused.contributors, ["a", "b"]);
+
+        let ack = store.apply_at(&contribution("c", "ice", vec![9.0, 2.0]), &p, 300.0).unwrap();
+        let reason = rejected(&ack);
+        assert!(reason.starts_with("inconsistent: d2 = "), "{reason}");
+        assert_eq!(ack.entry.as_ref(), Some(&fused), "a rejection acknowledges the unchanged entry");
+
+        assert_eq!(store.get(&model(), "ice").unwrap(), Some(fused.clone()));
+        let history = store.history(&model(), "ice").unwrap();
+        let outcomes: Vec<_> = history.iter().map(|r| (r.contribution.robot.as_str(), r.revision_after, r.received)).collect();
+        assert_eq!(outcomes, [("a", 1, 100.0), ("b", 2, 200.0), ("c", 2, 300.0)]);
+        assert!(matches!(history[2].outcome, ContributionOutcome::Rejected(_)));
+    }
+
+    #[test]
+    fn bad_contributions_leave_the_entry_byte_identical() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path().join("r.redb")).unwrap();
+        let p = Policy { models: vec![model()], ..Policy::default() };
+        store.apply_at(&contribution("a", "ice", vec![1.0, 2.0]), &p, 1.0).unwrap();
+        let key = entry_key(&model(), "ice");
+        let before = raw_entry(&store, &key).unwrap();
+
+        let wide = contribution("b", "ice", vec![1.0, 2.0, 3.0]);
+        let far = contribution("b", "ice", vec![50.0, 2.0]);
+        let few = Contribution { samples: 2, ..contribution("b", "ice", vec![1.0, 2.0]) };
+        let other = Contribution { model_id: ModelId::from_digest(&[1; 16]), ..contribution("b", "ice", vec![1.0, 2.0]) };
+        for (c, label) in [(&wide, "dimension_mismatch"), (&far, "inconsistent"), (&few, "too_few_samples"), (&other, "unknown_model")] {
+            let ack = store.apply_at(c, &p, 2.0).unwrap();
+            assert!(rejected(&ack).starts_with(label), "{:?}", ack.outcome);
+            assert_eq!(raw_entry(&store, &key).unwrap(), before, "{label} changed the entry");
+        }
+        assert_eq!(store.history(&model(), "ice").unwrap().len(), 4);
+        // A new terrain of the same model must have the model's width too.
+        let ack = store.apply_at(&contribution("b", "mud", vec![1.0]), &p, 3.0).unwrap();
+        assert!(rejected(&ack).starts_with("dimension_mismatch"));
+        assert_eq!(ack.entry, None);
+        assert_eq!(store.len().unwrap(), 1);
+        let keys = store.history_keys().unwrap();
+        assert_eq!(keys.len(), 3, "{keys:?}"); // ice, mud, and the unknown model's ice
+    }
+
+    #[test]
+    fn acknowledged_entries_survive_reopening() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.redb");
+        let mut acked = Vec::new();
+        {
+            let store = Store::open(&path).unwrap();
+            for (i, terrain) in ["ice", "mud", "sand"].iter().enumerate() {
+                for robot in ["a", "b"] {
+                    let ack = store.apply_at(&contribution(robot, terrain, vec![i as f64, 1.0]), &Policy::default(), 1.0).unwrap();
+                    acked.push(ack.entry.unwrap());
+                }
+            }
+        }
+        let store = Store::open(&path).unwrap();
+        let listed = store.list(None).unwrap();
+        assert_eq!(listed.len(), 3);
+        for e in acked.chunks(2).map(|pair| &pair[1]) {
+            assert_eq!(store.get(&e.model_id, &e.terrain).unwrap().as_ref(), Some(e));
+        }
+        assert_eq!(store.list(Some(&model())).unwrap(), listed);
+        assert!(store.list(Some(&ModelId::from_digest(&[9; 16]))).unwrap().is_empty());
+        assert_eq!(store.history(&model(), "mud").unwrap().len(), 2);
+    }
+
+    #[test]
+    fn corrupt_values_are_errors_naming_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path().join("r.redb")).unwrap();
+        let key = entry_key(&model(), "ice");
+        {
+            let txn = store.db.begin_write().unwrap();
+            txn.open_table(ENTRIES).unwrap().insert(key.as_str(), b"{not json".as_slice()).unwrap();
+            txn.commit().unwrap();
+        }
+        let err = store.get(&model(), "ice").unwrap_err();
+        assert!(matches!(err, StoreError::Corrupt { .. }));
+        assert!(err.to_string().contains(&key), "{err}");
+        assert!(store.list(None).is_err());
+        let err = store.apply_at(&contribution("a", "ice", vec![1.0]), &Policy::default(), 1.0).unwrap_err();
+        assert!(err.to_string().contains(&key), "{err}");
+        assert!(store.history(&model(), "ice").unwrap().is_empty(), "the failed apply wrote nothing");
+    }
+
+    #[test]
+    fn a_second_open_of_the_same_file_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.redb");
+        let _first = Store::open(&path).unwrap();
+        let err = Store::open(&path).unwrap_err();
+        assert!(err.to_string().contains("r.redb"), "{err}");
+    }
+}
