@@ -411,14 +411,34 @@ mod tests {
         }
     }
 
+    /// A transition the model itself generates with coefficients `alpha`.
+    fn generated(ck: &Checkpoint, seq: u64, alpha: &[f32]) -> Transition {
+        let mut t = transition(seq, "grass");
+        let x: Vec<f32> = t.state.iter().map(|v| *v as f32).collect();
+        let u: Vec<f32> = t.control.iter().map(|v| *v as f32).collect();
+        let mut ws = PhiWorkspace::new(&ck.model);
+        let (mut phi, mut inc) = (vec![0.0; 12], vec![0.0; 6]);
+        ck.model.predict_increment(alpha, &x, &u, 0.1, &mut ws, &mut phi, &mut inc).unwrap();
+        t.next = t.state.iter().zip(&inc).map(|(s, d)| s + f64::from(*d)).collect();
+        t
+    }
+
     #[test]
     fn predicts_before_updating_and_learns() {
-        let mut e = RobotEstimator::new("r", checkpoint(), config()).unwrap();
-        let first = e.observe(&transition(1, "grass")).unwrap();
+        let ck = checkpoint();
+        let mut e = RobotEstimator::new("r", ck.clone(), config()).unwrap();
+        let truth = [0.7f32, -0.3];
+        let first = e.observe(&generated(&ck, 1, &truth)).unwrap();
         assert_eq!(first.entered.as_deref(), Some("grass"));
-        let errors: Vec<f64> = (2..60).map(|s| e.observe(&transition(s, "grass")).unwrap().estimate.prediction_error).collect();
-        assert!(errors[50] < errors[0], "error did not fall: {} -> {}", errors[0], errors[50]);
-        assert!(e.alpha().iter().any(|a| *a != 0.0));
+        assert!(first.estimate.prediction_error > 0.0, "predicted with alpha = 0 before the update");
+        for s in 2..60 {
+            e.observe(&generated(&ck, s, &truth)).unwrap();
+        }
+        let late = e.observe(&generated(&ck, 60, &truth)).unwrap().estimate.prediction_error;
+        assert!(late < 1e-3 * first.estimate.prediction_error, "error did not fall: {} -> {late}", first.estimate.prediction_error);
+        for (a, t) in e.alpha().iter().zip(truth) {
+            assert!((a - f64::from(t)).abs() < 0.05, "alpha {:?} vs {truth:?}", e.alpha());
+        }
     }
 
     #[test]
