@@ -65,6 +65,17 @@ pub struct Twist {
     pub angular: f64,
 }
 
+/// The terrain under a robot from `stamp` on, when something knows it: a
+/// plant's terrain map, or a dataset's labels (`triggers.csv`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainLabel {
+    pub schema_version: u32,
+    pub robot: String,
+    pub stamp: f64,
+    pub terrain: String,
+}
+
 /// One measurement for the estimator: the state at `stamp`, the command
 /// held over `dt`, and the state at `stamp + dt` in the start's body frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]

@@ -18,6 +18,7 @@ pub fn all() -> Vec<(&'static str, String)> {
     vec![
         schema_of::<Odometry>(),
         schema_of::<Twist>(),
+        schema_of::<TerrainLabel>(),
         schema_of::<Transition>(),
         schema_of::<CoeffEstimate>(),
         schema_of::<EstimatorState>(),

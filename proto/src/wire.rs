@@ -155,6 +155,12 @@ message!(Twist, "Twist", |m| {
     all_finite("linear/angular", &[m.linear, m.angular])
 });
 
+message!(TerrainLabel, "TerrainLabel", |m| {
+    name("robot", &m.robot)?;
+    finite("stamp", m.stamp)?;
+    name("terrain", &m.terrain)
+});
+
 message!(Transition, "Transition", |m| {
     name("robot", &m.robot)?;
     finite("stamp", m.stamp)?;

@@ -20,9 +20,12 @@ enum Command {
     /// Run an evaluation and write its summary, CSV and plot.
     #[command(subcommand)]
     Eval(Eval),
-    /// Train a model.
+    /// Train a model: `grip train --data a.mcap b.mcap ...` (robot logs,
+    /// one function per terrain), or `grip train skid` (the analytic plant).
+    Train(TrainArgs),
+    /// Robot logs: import into MCAP datasets, and inspect them.
     #[command(subcommand)]
-    Train(Train),
+    Data(crate::dataset::DataCommand),
     /// Run or inspect a fleet.
     #[command(subcommand)]
     Fleet(crate::fleet::FleetCommand),
@@ -35,6 +38,49 @@ enum Command {
     Registry(crate::operator::RegistryCommand),
     /// Send a robot to (X, Y) in the world frame.
     Goal(crate::operator::GoalArgs),
+}
+
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct TrainArgs {
+    #[command(subcommand)]
+    command: Option<Train>,
+    #[command(flatten)]
+    data: DataTrainArgs,
+}
+
+#[derive(Debug, Args)]
+struct DataTrainArgs {
+    /// Datasets from `grip data import`; each terrain of each file is one function.
+    #[arg(long, required = true, num_args = 1..)]
+    data: Vec<PathBuf>,
+    /// Output folder: split.json and seed-<s>/{fe,node,maml}.
+    #[arg(long, default_value = "runs/logs/models")]
+    out: PathBuf,
+    /// Number of seeds (each trains its own three models).
+    #[arg(long, default_value_t = 1)]
+    seeds: usize,
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
+    /// Number of basis functions k.
+    #[arg(long, default_value_t = 8)]
+    num_basis: usize,
+    /// Width of the two hidden layers.
+    #[arg(long, default_value_t = 32)]
+    width: usize,
+    #[arg(long, default_value_t = 2000)]
+    steps: usize,
+    #[arg(long, default_value_t = 3e-3)]
+    learning_rate: f64,
+    /// Fraction of each terrain's transitions, at its end, held out for the evaluations.
+    #[arg(long, default_value_t = 0.2)]
+    holdout: f64,
+    /// Length (s) of the time blocks the rest is cut into for validation.
+    #[arg(long, default_value_t = 10.0)]
+    block_seconds: f64,
+    /// Every this-many-th block validates (early stopping); the others train.
+    #[arg(long, default_value_t = 5)]
+    val_every: usize,
 }
 
 #[derive(Debug, Subcommand)]
@@ -66,6 +112,84 @@ enum Eval {
     /// Van der Pol with mu switching (1.0 -> 2.8 -> 0.7): FE+RLS vs batch-FE
     /// oracle, static neural ODE and online MAML, as in the seed paper.
     Vdp(VdpArgs),
+    /// One-step prediction error over robot logs: FE-RLS from zero, batch-FE
+    /// oracle, static NODE, online MAML; on each terrain's held-out block,
+    /// or whole files with terrain switches marked (--whole).
+    Stream(StreamArgs),
+    /// k-step prediction from random starts in each terrain's held-out block,
+    /// integrating the recorded commands; median and 10th-90th percentile.
+    Kstep(KstepArgs),
+}
+
+#[derive(Debug, Args)]
+struct OnlineArgs {
+    /// RLS forgetting factor gamma.
+    #[arg(long, default_value_t = 0.95)]
+    forgetting: f64,
+    /// RLS innovation-gate probability (chi-square); 0 turns the gate off.
+    #[arg(long, default_value_t = 0.999)]
+    gate: f64,
+    /// Scale on the model's residual variance used as RLS noise R.
+    #[arg(long, default_value_t = 1.0)]
+    noise_scale: f64,
+    /// Recent samples MAML adapts on before each prediction.
+    #[arg(long, default_value_t = 50)]
+    maml_buffer: usize,
+}
+
+impl OnlineArgs {
+    fn config(&self) -> crate::online::OnlineConfig {
+        crate::online::OnlineConfig {
+            forgetting: self.forgetting,
+            gate_probability: (self.gate > 0.0).then_some(self.gate),
+            noise_scale: self.noise_scale,
+            maml_buffer: self.maml_buffer,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+struct StreamArgs {
+    /// Datasets to stream (the ones the models were trained on: their held-out blocks).
+    #[arg(long, required = true, num_args = 1..)]
+    data: Vec<PathBuf>,
+    /// Folder written by `grip train --data` (split.json, seed-<s>/).
+    #[arg(long, default_value = "runs/logs/models")]
+    models: PathBuf,
+    #[arg(long, default_value = "runs/logs/stream")]
+    out: PathBuf,
+    /// Stream whole files in time order (terrain switches marked) instead of the held-out blocks.
+    #[arg(long)]
+    whole: bool,
+    /// Window (s) over which "within 1.5x of the oracle" is judged.
+    #[arg(long, default_value_t = 2.0)]
+    window: f64,
+    #[command(flatten)]
+    online: OnlineArgs,
+}
+
+#[derive(Debug, Args)]
+struct KstepArgs {
+    #[arg(long, required = true, num_args = 1..)]
+    data: Vec<PathBuf>,
+    #[arg(long, default_value = "runs/logs/models")]
+    models: PathBuf,
+    #[arg(long, default_value = "runs/logs/kstep")]
+    out: PathBuf,
+    /// Random start times per terrain.
+    #[arg(long, default_value_t = 30)]
+    starts: usize,
+    /// Steps integrated ahead from each start.
+    #[arg(long, default_value_t = 15)]
+    horizon: usize,
+    /// Starts lie at least this far (s) into the block.
+    #[arg(long, default_value_t = 5.0)]
+    warmup: f64,
+    /// Seed of the start times.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    online: OnlineArgs,
 }
 
 #[derive(Debug, Args)]
@@ -126,7 +250,11 @@ pub fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Train(Train::Skid(a)) => train_skid_cli(a),
+        Command::Train(TrainArgs { command: Some(Train::Skid(a)), .. }) => train_skid_cli(a),
+        Command::Train(TrainArgs { command: None, data }) => train_data_cli(data),
+        Command::Data(c) => crate::dataset::run(c),
+        Command::Eval(Eval::Stream(a)) => eval_stream_cli(a),
+        Command::Eval(Eval::Kstep(a)) => eval_kstep_cli(a),
         Command::Fleet(c) => crate::fleet::run(c),
         Command::Query(a) => crate::operator::query(a),
         Command::Watch(a) => crate::operator::watch(a),
@@ -163,6 +291,138 @@ fn train_skid_cli(a: SkidArgs) -> Result<()> {
     bar.finish();
     checkpoint.save(&a.out)?;
     println!("wrote {} (model {}, residual variance {:?})", a.out.display(), checkpoint.id(), checkpoint.manifest.residual_variance);
+    Ok(())
+}
+
+fn train_data_cli(a: DataTrainArgs) -> Result<()> {
+    let opts = crate::train_data::DataTrainOptions {
+        data: a.data,
+        out: a.out,
+        seeds: a.seeds,
+        first_seed: a.first_seed,
+        num_basis: a.num_basis,
+        width: a.width,
+        steps: a.steps,
+        learning_rate: a.learning_rate,
+        holdout: a.holdout,
+        block_seconds: a.block_seconds,
+        val_every: a.val_every,
+        min_transitions: 50,
+    };
+    let bars = MultiProgress::new();
+    let mut current: Option<(String, ProgressBar)> = None;
+    let sets = crate::train_data::train(&opts, &mut |seed, p| {
+        let label = format!("seed {seed} {}", p.model);
+        if current.as_ref().is_none_or(|(l, _)| *l != label) {
+            if let Some((_, b)) = current.take() {
+                b.finish();
+            }
+            let b = bars.add(ProgressBar::new(p.total as u64).with_style(bar_style()).with_prefix(label.clone()));
+            current = Some((label, b));
+        }
+        if let Some((_, b)) = &current {
+            b.set_position(p.step as u64);
+            if let Some(v) = p.validation {
+                b.set_message(format!("loss {:.2e} val {v:.2e}", p.loss));
+            }
+        }
+    })?;
+    if let Some((_, b)) = current.take() {
+        b.finish();
+    }
+    for (s, set) in sets.iter().enumerate() {
+        let val = |c: &grip_fe::Checkpoint| c.manifest.training["best_validation_relative_mse"].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "seed {}: fe {} (validation relative MSE {:.4}), node {:.4}, maml {:.4}",
+            opts.first_seed + s as u64,
+            set.fe.id(),
+            val(&set.fe),
+            val(&set.node),
+            val(&set.maml)
+        );
+    }
+    println!("wrote {}/split.json and seed-<s>/{{fe,node,maml}}", opts.out.display());
+    Ok(())
+}
+
+fn spinner(prefix: &str) -> ProgressBar {
+    let b = ProgressBar::new_spinner().with_prefix(prefix.to_owned());
+    b.set_style(
+        ProgressStyle::with_template("{prefix:>8} {spinner} {msg} ({elapsed})").unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    b.enable_steady_tick(std::time::Duration::from_millis(200));
+    b
+}
+
+fn seconds(v: Option<f64>) -> String {
+    v.map_or("never".into(), |s| format!("{s:.1} s"))
+}
+
+fn eval_stream_cli(a: StreamArgs) -> Result<()> {
+    let opts = crate::eval_stream::LogEvalOptions {
+        models: a.models,
+        data: a.data,
+        out: a.out,
+        whole: a.whole,
+        online: a.online.config(),
+        window_seconds: a.window,
+        factor: crate::eval_vdp::ORACLE_FACTOR,
+    };
+    let bar = spinner("stream");
+    let summary = crate::eval_stream::run(&opts, &mut |m| bar.set_message(m.to_owned()))?;
+    bar.finish_and_clear();
+    println!(
+        "{:<34} {:>9} {:>7} {:>10} {:>10} {:>10} {:>10} {:>11} {:>9} {:>11}",
+        "stream", "terrain", "seconds", "FE-RLS", "oracle", "NODE", "MAML", "FE to 1.5x", "FE/NODE", "MAML 1.5x"
+    );
+    for r in &summary.table {
+        println!(
+            "{:<34} {:>9} {:>7.1} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e} {:>11} {:>9.3} {:>11}",
+            r.file,
+            r.terrain.as_deref().unwrap_or("-"),
+            r.seconds,
+            r.mse[0],
+            r.mse[1],
+            r.mse[2],
+            r.mse[3],
+            seconds(r.fe_rls_seconds_to_oracle),
+            r.fe_rls_over_node,
+            seconds(r.maml_seconds_to_oracle)
+        );
+    }
+    println!("(MSE: mean one-step squared error; medians over {} seed(s))", summary.table.first().map_or(0, |r| r.seeds));
+    println!("wrote {}/summary.json, errors.csv and one PNG per stream", opts.out.display());
+    Ok(())
+}
+
+fn eval_kstep_cli(a: KstepArgs) -> Result<()> {
+    let opts = crate::eval_kstep::KstepOptions {
+        models: a.models,
+        data: a.data,
+        out: a.out,
+        starts: a.starts,
+        horizon: a.horizon,
+        warmup_seconds: a.warmup,
+        seed: a.seed,
+        online: a.online.config(),
+    };
+    let bar = spinner("kstep");
+    let summary = crate::eval_kstep::run(&opts, &mut |m| bar.set_message(m.to_owned()))?;
+    bar.finish_and_clear();
+    println!("{}-step accumulated MSE, median [10th, 90th percentile] over starts and seeds", opts.horizon);
+    println!("{:<30} {:>30} {:>30} {:>30} {:>30}", "terrain", "FE-RLS", "oracle", "NODE", "MAML");
+    for r in &summary.table {
+        let cell = |v: [f64; 3]| format!("{:.2e} [{:.1e}, {:.1e}]", v[1], v[0], v[2]);
+        println!(
+            "{:<30} {:>30} {:>30} {:>30} {:>30}",
+            r.function,
+            cell(r.accumulated[0]),
+            cell(r.accumulated[1]),
+            cell(r.accumulated[2]),
+            cell(r.accumulated[3])
+        );
+    }
+    println!("wrote {}/summary.json, kstep.csv, kstep.png", opts.out.display());
     Ok(())
 }
 

@@ -5,18 +5,17 @@
 //! before it sees it, then updates.
 
 use crate::models::ModelSet;
+use crate::online::{self, Online, OnlineConfig};
 use crate::vdp;
 use anyhow::{ensure, Context, Result};
-use grip_fe::{Architecture, ModelKind, NormalEquations, PhiWorkspace};
-use grip_rls::{Rls, RlsConfig};
+use grip_fe::{Architecture, ModelKind};
 use grip_train::{Progress, TrainConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::PathBuf;
-use std::time::Instant;
 
-pub const METHODS: [&str; 4] = ["fe_rls", "oracle", "node", "maml"];
+pub use crate::online::METHODS;
 /// Window for "within 1.5x of the oracle" (samples, 2 s at dt = 0.1).
 pub const WINDOW: usize = 20;
 /// "Within 1.5x of the oracle".
@@ -172,86 +171,34 @@ fn models_for_seed(opts: &VdpOptions, seed: u64, report: &mut dyn FnMut(Event<'_
 
 /// Per-sample squared errors of every method on the switching stream.
 fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(Event<'_>)) -> Result<SeedResult> {
-    let fe = &set.fe.model;
-    let (n, k) = (fe.state_dim(), fe.num_basis());
     let traj = vdp::switching_trajectory(&opts.mus, opts.segment_steps, opts.dt, [1.0, 0.0]);
     let dt = opts.dt as f32;
 
     // Oracle: batch least squares on oracle_points of each segment's function.
-    let mut ws = PhiWorkspace::new(fe);
-    let mut phi = vec![0f32; n * k];
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0ac1e);
     let mut oracle_alpha = Vec::new();
     for &mu in &opts.mus {
         let f = vdp::function(mu, opts.oracle_points, opts.dt, &mut rng);
-        let mut ne = NormalEquations::new(k, n);
-        for r in 0..f.len() {
-            let (x, _, d, y) = f.row(r);
-            fe.phi(x, &[], d, &mut ws, &mut phi)?;
-            ne.add(&phi, y)?;
-        }
-        let lambda = serde_json::from_value::<TrainConfig>(set.fe.manifest.training["config"].clone()).map(|c| c.lambda).unwrap_or(1e-3);
-        oracle_alpha.push(ne.solve(lambda)?.iter().map(|a| *a as f32).collect::<Vec<_>>());
+        oracle_alpha.push(online::oracle_alpha(&set.fe, (0..f.len()).map(|r| f.row(r)))?);
     }
-
-    let mut rls_config = RlsConfig::new(n);
-    rls_config.forgetting = opts.forgetting;
-    rls_config.measurement_noise = set.fe.manifest.residual_variance.iter().map(|v| (v * opts.noise_scale).max(1e-12)).collect();
-    rls_config.gate_probability = opts.gate_probability;
-    let mut rls = Rls::new(k, n, rls_config).context("RLS configuration")?;
-    let mut maml = set.maml_adapter(opts.maml_buffer)?;
-    let node = &set.node.model;
-    let mut node_ws = PhiWorkspace::new(node);
-    let mut node_phi = vec![0f32; n];
-
+    let config = OnlineConfig {
+        forgetting: opts.forgetting,
+        gate_probability: opts.gate_probability,
+        noise_scale: opts.noise_scale,
+        maml_buffer: opts.maml_buffer,
+    };
+    let mut methods = Online::new(set, &config)?;
     let mut errors = vec![Vec::with_capacity(traj.len()); METHODS.len()];
-    let mut micros = [0f64; 4];
-    let (mut pred, mut phi64, mut y64) = (vec![0f32; n], vec![0f64; n * k], vec![0f64; n]);
-    let mut alpha = vec![0f32; k];
-    let sq =
-        |p: &[f32], s: &vdp::StreamSample| -> f64 { (0..n).map(|i| f64::from(s.x[i] + p[i] - s.next[i]).powi(2)).sum::<f64>() / n as f64 };
     for (t, s) in traj.iter().enumerate() {
-        // FE-RLS: predict with the current alpha, then update on the truth.
-        let clock = Instant::now();
-        alpha.iter_mut().zip(rls.coefficients()).for_each(|(a, c)| *a = *c as f32);
-        fe.predict_increment(&alpha, &s.x, &[], dt, &mut ws, &mut phi, &mut pred)?;
-        errors[0].push(sq(&pred, s));
-        for (d, p) in phi64.iter_mut().zip(&phi) {
-            *d = f64::from(*p);
+        let e = methods.step(&s.x, &[], dt, &s.next, &oracle_alpha[s.segment])?;
+        for (m, v) in e.iter().enumerate() {
+            errors[m].push(*v);
         }
-        for i in 0..n {
-            y64[i] = f64::from(s.next[i] - s.x[i]);
-        }
-        match rls.update(&phi64, &y64) {
-            // Counted in the stats; the state is untouched, the stream goes on.
-            Ok(_) | Err(grip_rls::RlsError::NumericFailure(_)) => {}
-            Err(e) => return Err(e).context("RLS update"),
-        }
-        micros[0] += clock.elapsed().as_secs_f64() * 1e6;
-
-        let clock = Instant::now();
-        fe.predict_increment(&oracle_alpha[s.segment], &s.x, &[], dt, &mut ws, &mut phi, &mut pred)?;
-        errors[1].push(sq(&pred, s));
-        micros[1] += clock.elapsed().as_secs_f64() * 1e6;
-
-        let clock = Instant::now();
-        node.predict_increment(&[1.0], &s.x, &[], dt, &mut node_ws, &mut node_phi, &mut pred)?;
-        errors[2].push(sq(&pred, s));
-        micros[2] += clock.elapsed().as_secs_f64() * 1e6;
-
-        let clock = Instant::now();
-        let adapted = maml.adapted()?;
-        let mut aws = PhiWorkspace::new(&adapted);
-        adapted.predict_increment(&[1.0], &s.x, &[], dt, &mut aws, &mut node_phi, &mut pred)?;
-        errors[3].push(sq(&pred, s));
-        let y: Vec<f32> = (0..n).map(|i| s.next[i] - s.x[i]).collect();
-        maml.observe(&s.x, &[], dt, &y);
-        micros[3] += clock.elapsed().as_secs_f64() * 1e6;
         report(Event::Streaming { seed, step: t + 1, total: traj.len() });
     }
-
+    let micros = methods.micros;
     let seg_len = opts.segment_steps;
-    let methods = METHODS
+    let results = METHODS
         .iter()
         .enumerate()
         .map(|(mi, name)| MethodResult {
@@ -275,7 +222,7 @@ fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(E
                 .collect(),
         })
         .collect();
-    Ok(SeedResult { seed, fe_model_id: set.fe.id().to_string(), methods, rls_stats: *rls.stats(), errors, stream: traj })
+    Ok(SeedResult { seed, fe_model_id: set.fe.id().to_string(), methods: results, rls_stats: *methods.rls().stats(), errors, stream: traj })
 }
 
 pub fn mean(v: &[f64]) -> f64 {

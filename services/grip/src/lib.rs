@@ -2,12 +2,18 @@
 //! and tests drive the same functions in-process.
 
 pub mod cli;
+pub mod dataset;
+pub mod eval_kstep;
+pub mod eval_stream;
 pub mod eval_vdp;
 pub mod fleet;
 pub mod fleet_log;
 pub mod models;
+pub mod online;
 pub mod operator;
 pub mod plot;
+pub mod plot_intervals;
 pub mod report;
+pub mod train_data;
 pub mod train_skid;
 pub mod vdp;

@@ -29,8 +29,8 @@ pub struct LineChart<'a> {
     pub markers: &'a [(f64, String)],
 }
 
-const SIZE: (u32, u32) = (1200, 700);
-const FONT: &str = "sans-serif";
+pub(crate) const SIZE: (u32, u32) = (1200, 700);
+pub(crate) const FONT: &str = "sans-serif";
 /// Debian paths of fonts-dejavu-core and fonts-liberation(2).
 const FONT_PATHS: &[&str] = &[
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -38,7 +38,7 @@ const FONT_PATHS: &[&str] = &[
     "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
 ];
 /// Tableau 10 (0xRRGGBB), minus the grey and olive that wash out on white.
-const PALETTE: [u32; 8] = [0x1f77b4, 0xff7f0e, 0x2ca02c, 0xd62728, 0x9467bd, 0x8c564b, 0xe377c2, 0x17becf];
+pub(crate) const PALETTE: [u32; 8] = [0x1f77b4, 0xff7f0e, 0x2ca02c, 0xd62728, 0x9467bd, 0x8c564b, 0xe377c2, 0x17becf];
 
 /// Writes `chart` as a 1200x700 PNG at `path`, atomically (temp file + rename).
 pub fn line_chart_png(path: &Path, chart: &LineChart<'_>) -> Result<()> {
@@ -87,14 +87,14 @@ fn usable(log_y: bool, (x, y): (f64, f64)) -> bool {
 }
 
 /// `lo..hi` widened by `frac` of its span each side; a flat range gets a unit-ish span.
-fn pad(lo: f64, hi: f64, frac: f64) -> Range<f64> {
+pub(crate) fn pad(lo: f64, hi: f64, frac: f64) -> Range<f64> {
     let m = (hi - lo) * frac;
     let m = if m > 0.0 { m } else { lo.abs().max(1.0) / 2.0 };
     (lo - m)..(hi + m)
 }
 
 /// Labelled and minor ticks for a log axis over `r`, denser when it spans few decades.
-fn log_ticks(r: &Range<f64>) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn log_ticks(r: &Range<f64>) -> (Vec<f64>, Vec<f64>) {
     let (k0, k1) = (r.start.log10().floor() as i32, r.end.log10().ceil() as i32);
     let decades = k1 - k0;
     let mants: &[f64] = match decades {
@@ -113,7 +113,7 @@ fn log_ticks(r: &Range<f64>) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// Compact tick text: plain up to 4 decimals, scientific outside [1e-3, 1e5).
-fn tick(v: &f64) -> String {
+pub(crate) fn tick(v: &f64) -> String {
     let a = v.abs();
     if a != 0.0 && !(1e-3..1e5).contains(&a) {
         // Round to 3 significant digits, then print without trailing zeros.
@@ -187,7 +187,7 @@ where
 }
 
 /// Registers a TTF as "sans-serif" once per process; the error is cached too.
-fn ensure_font() -> Result<()> {
+pub(crate) fn ensure_font() -> Result<()> {
     static FONT_OK: OnceLock<Result<(), String>> = OnceLock::new();
     let loaded = FONT_OK.get_or_init(load_font);
     loaded.clone().map_err(anyhow::Error::msg)

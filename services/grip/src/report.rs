@@ -49,7 +49,7 @@ pub struct Summary<'a> {
     pub seeds: &'a [SeedResult],
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     match v.len() {
         0 => f64::NAN,
@@ -91,7 +91,7 @@ pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'
     Summary { options: opts, window: WINDOW, oracle_factor: ORACLE_FACTOR, adapt_budget: ADAPT_BUDGET, checks, aggregate, seeds }
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
     let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     f.write_all(bytes)?;

@@ -2,11 +2,11 @@
 //! (native JSON or ROS 2 CDR), refuses bad samples with a counted reason,
 //! and publishes transitions at the model's dt for the estimator.
 //!
-//! [`builder`] is the pure part (validation and transition building);
-//! [`service`] is the Zenoh loop around it.
+//! The pure part (validation and transition building) is
+//! [`grip_data::transitions`], shared with dataset import; [`service`] is
+//! the Zenoh loop around it.
 
-pub mod builder;
 pub mod service;
 
-pub use builder::{BuilderConfig, Reject, TransitionBuilder};
+pub use grip_data::transitions::{BuilderConfig, Reject, TransitionBuilder};
 pub use service::{run, IngestOptions};

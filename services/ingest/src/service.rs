@@ -1,8 +1,8 @@
 //! The Zenoh side of ingest: one task per process, any number of robots.
 
-use crate::builder::{Accepted, BuilderConfig, TransitionBuilder};
 use anyhow::{anyhow, bail, Result};
 use clap::Args;
+use grip_data::transitions::{Accepted, BuilderConfig, TransitionBuilder};
 use grip_node::{put_json, HealthSource, RejectLog, ServiceContext};
 use grip_proto::cdr;
 use grip_proto::msg::{BodyTwist, Odometry, Pose2, Twist};
@@ -184,6 +184,7 @@ impl Ingest {
             Ok(Accepted::AfterGap) => c.incr("gaps"),
             Ok(Accepted::NoCommand) => c.incr("skipped.no_command"),
             Ok(Accepted::CommandChanged) => c.incr("restarted.command_changed"),
+            Ok(Accepted::PoseJump { .. }) => c.incr("dropped.pose_jump"),
             Ok(Accepted::Transition(t)) => match self.ctx.keys.transition(&robot) {
                 Ok(out) => match put_json(&self.ctx.session, &out, &t).await {
                     Ok(()) => c.incr("transitions.published"),

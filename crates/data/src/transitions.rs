@@ -6,18 +6,27 @@
 //!   sample at least `dt - tolerance` after its start, and its real
 //!   duration goes into the message (the model accepts any dt).
 //! - The pose increment is rotated into the start's body frame.
-//! - A transition never spans a change of the applied command: when the
-//!   command changes before dt has elapsed, the transition restarts at that
-//!   sample (the new command applies from there on).
-//! - Duplicates, time going backwards and implausible jumps are dropped
-//!   and counted; a gap longer than `max_gap` ends the current transition
-//!   without one (never interpolated across).
+//! - Online (`restart_on_command_change`), a transition never spans a change
+//!   of the applied command: when the command changes before dt has
+//!   elapsed, the transition restarts at that sample. Recorded logs whose
+//!   commands come faster than dt (a joystick at ~30 Hz) turn this off and
+//!   hold the command in effect at the start.
+//! - Duplicates, time going backwards and implausible reported velocities
+//!   are dropped and counted; a gap longer than `max_gap` ends the current
+//!   transition without one (never interpolated across).
+//! - A pose jump (a localisation correction) is judged over a whole
+//!   transition, not between neighbouring samples: at 100 Hz a millimetre
+//!   of pose noise already reads as metres per second, and a sample-level
+//!   check would then refuse every sample after a genuine correction. A
+//!   transition whose pose increment implies more than `max_speed` or
+//!   `max_yaw_rate` is dropped (counted) and the next one starts there.
 
 use grip_proto::msg::{Odometry, Transition, Twist, CONTROL_DIM, STATE_DIM};
 use grip_proto::SCHEMA_VERSION;
+use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BuilderConfig {
     /// The model's time step (s).
     pub dt: f64,
@@ -31,11 +40,21 @@ pub struct BuilderConfig {
     pub max_yaw_rate: f64,
     /// A command older than this (s) at a transition's start is not used.
     pub max_command_age: f64,
+    /// Restart a transition when the command changes inside it.
+    pub restart_on_command_change: bool,
 }
 
 impl Default for BuilderConfig {
     fn default() -> Self {
-        BuilderConfig { dt: 0.1, tolerance: 0.25, max_gap: 0.5, max_speed: 10.0, max_yaw_rate: 10.0, max_command_age: 1.0 }
+        BuilderConfig {
+            dt: 0.1,
+            tolerance: 0.25,
+            max_gap: 0.5,
+            max_speed: 10.0,
+            max_yaw_rate: 10.0,
+            max_command_age: 1.0,
+            restart_on_command_change: true,
+        }
     }
 }
 
@@ -83,6 +102,9 @@ pub enum Accepted {
     NoCommand,
     /// The applied command changed before dt elapsed: restarted here (counted).
     CommandChanged,
+    /// The transition ending here moved implausibly fast (m/s or rad/s):
+    /// dropped, the next one starts here (counted).
+    PoseJump { speed: f64 },
 }
 
 #[derive(Clone, Debug)]
@@ -154,16 +176,6 @@ impl TransitionBuilder {
         if dt < 0.0 {
             return Err(Reject::TimeBackwards { by: -dt });
         }
-        if dt <= c.max_gap {
-            let speed = (odom.pose.x - last.pose.x).hypot(odom.pose.y - last.pose.y) / dt;
-            if speed > c.max_speed {
-                return Err(Reject::ImplausibleJump { speed });
-            }
-            let yaw_rate = wrap(odom.pose.yaw - last.pose.yaw).abs() / dt;
-            if yaw_rate > c.max_yaw_rate {
-                return Err(Reject::ImplausibleJump { speed: yaw_rate });
-            }
-        }
         Ok(())
     }
 
@@ -182,7 +194,7 @@ impl TransitionBuilder {
         let elapsed = odom.stamp - start.odom.stamp;
         if elapsed < self.config.dt * (1.0 - self.config.tolerance) {
             let now = self.command_at(odom.stamp);
-            if now != start.command {
+            if self.config.restart_on_command_change && now != start.command {
                 self.start = Some(Start { odom: odom.clone(), command: now });
                 return Ok(Accepted::CommandChanged);
             }
@@ -191,6 +203,12 @@ impl TransitionBuilder {
         }
         self.start = Some(Start { odom: odom.clone(), command: self.command_at(odom.stamp) });
         let Some(command) = start.command else { return Ok(Accepted::NoCommand) };
+        let a = &start.odom;
+        let speed = (odom.pose.x - a.pose.x).hypot(odom.pose.y - a.pose.y) / elapsed;
+        let yaw_rate = wrap(odom.pose.yaw - a.pose.yaw).abs() / elapsed;
+        if speed > self.config.max_speed || yaw_rate > self.config.max_yaw_rate {
+            return Ok(Accepted::PoseJump { speed: speed.max(yaw_rate) });
+        }
         self.seq += 1;
         Ok(Accepted::Transition(self.transition(&start.odom, odom, command, elapsed)))
     }
@@ -282,18 +300,41 @@ mod tests {
     }
 
     #[test]
+    fn offline_logs_hold_the_start_command_across_changes() {
+        let mut b = TransitionBuilder::new("r", BuilderConfig { restart_on_command_change: false, ..BuilderConfig::default() });
+        b.on_command(&cmd(0.0, 1.0)).unwrap();
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 0.0)).unwrap();
+        b.on_command(&cmd(0.05, 0.3)).unwrap();
+        assert_eq!(b.on_odometry(&odom(0.05, 0.0, 0.0, 0.0, 0.0)).unwrap(), Accepted::Pending);
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.10, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
+        assert_eq!((t.stamp, t.control[0]), (0.0, 1.0));
+    }
+
+    #[test]
     fn bad_samples_are_refused_without_changing_state() {
         let mut b = builder();
         b.on_odometry(&odom(1.0, 0.0, 0.0, 0.0, 1.0)).unwrap();
         let before = format!("{b:?}");
         assert_eq!(b.on_odometry(&odom(1.0, 0.0, 0.0, 0.0, 1.0)).unwrap_err(), Reject::DuplicateStamp);
         assert_eq!(b.on_odometry(&odom(0.9, 0.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "time_backwards");
-        assert_eq!(b.on_odometry(&odom(1.05, 5.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "implausible_jump");
         assert_eq!(b.on_odometry(&odom(1.05, 0.0, 0.0, 0.0, 50.0)).unwrap_err().reason(), "implausible_jump");
         let mut other = odom(1.05, 0.0, 0.0, 0.0, 1.0);
         other.robot = "s".into();
         assert_eq!(b.on_odometry(&other).unwrap_err().reason(), "wrong_robot");
         assert_eq!(format!("{b:?}"), before);
+    }
+
+    #[test]
+    fn a_pose_jump_drops_its_transition_only() {
+        let mut b = builder();
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 1.0)).unwrap();
+        // Pose noise between 100 Hz neighbours is not judged on its own.
+        assert_eq!(b.on_odometry(&odom(0.01, 0.05, 0.0, 0.0, 1.0)).unwrap(), Accepted::Pending);
+        let Accepted::PoseJump { speed } = b.on_odometry(&odom(0.1, 2.0, 0.0, 0.0, 1.0)).unwrap() else { panic!() };
+        assert!((speed - 20.0).abs() < 1e-9);
+        // The stream goes on from the corrected pose.
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.2, 2.1, 0.0, 0.0, 1.0)).unwrap() else { panic!() };
+        assert!((t.next[0] - 0.1).abs() < 1e-9);
     }
 
     #[test]

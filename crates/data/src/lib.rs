@@ -1,0 +1,25 @@
+//! # grip-data: robot logs in, datasets out
+//!
+//! One dataset format, [MCAP](https://mcap.dev) (what Foxglove opens), with
+//! four JSON channels whose schemas are the generated `proto/schemas`:
+//! odometry as recorded, the applied commands, terrain labels, and the
+//! transitions built from them at the model's dt. Importers read the seed
+//! paper's CSV layout ([`csv_log`]) and ROS 2 bags ([`ros2`]); [`info`]
+//! summarises a dataset, warts included.
+//!
+//! No process, no logging: functions from bytes and files to values, and
+//! errors that name the file, line or message, and field.
+
+pub mod csv_log;
+pub mod error;
+pub mod info;
+pub mod log;
+pub mod mcap_io;
+pub mod ros2;
+pub mod transitions;
+
+pub use error::DataError;
+pub use log::{build_transitions, BuildReport, RobotLog};
+pub use mcap_io::{read_dataset, write_dataset, Dataset, DatasetMeta};
+pub use ros2::{read_bag, Ros2Options};
+pub use transitions::{Accepted, BuilderConfig, Reject, TransitionBuilder};

@@ -1,0 +1,256 @@
+//! The dataset file: MCAP with zstd chunks, one JSON channel per stream,
+//! each with the message's generated JSON Schema (so Foxglove shows fields
+//! by name), and a `grip.dataset` metadata record saying where the data
+//! came from and how the transitions were built.
+
+use crate::error::DataError;
+use crate::log::{BuildReport, RobotLog};
+use crate::transitions::BuilderConfig;
+use grip_proto::msg::{Odometry, TerrainLabel, Transition, Twist};
+use grip_proto::Message;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+pub const PROFILE: &str = "grip";
+pub const METADATA_NAME: &str = "grip.dataset";
+
+/// Channel topics of a dataset.
+pub mod topic {
+    pub const ODOMETRY: &str = "/odom";
+    pub const COMMAND: &str = "/cmd_applied";
+    pub const TERRAIN: &str = "/terrain";
+    pub const TRANSITION: &str = "/transition";
+}
+
+/// Where a dataset came from and how its transitions were built.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DatasetMeta {
+    /// `csv`, `ros2` or `recording`.
+    pub format: String,
+    /// The imported path, as given.
+    pub source: String,
+    pub robot: String,
+    pub builder: BuilderConfig,
+    pub report: BuildReport,
+    /// `grip <version>`.
+    pub created_by: String,
+}
+
+/// Everything a dataset file holds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dataset {
+    pub meta: DatasetMeta,
+    pub log: RobotLog,
+    pub transitions: Vec<Transition>,
+}
+
+fn schema_text(name: &str) -> String {
+    grip_proto::schema::all().into_iter().find(|(n, _)| *n == name).map(|(_, s)| s).unwrap_or_default()
+}
+
+fn nanos(stamp: f64) -> u64 {
+    // MCAP times are unsigned; logs that start before 0 s clamp to 0.
+    (stamp.max(0.0) * 1e9) as u64
+}
+
+struct Channels<W: Write + std::io::Seek> {
+    writer: mcap::Writer<W>,
+    sequence: u32,
+}
+
+impl<W: Write + std::io::Seek> Channels<W> {
+    fn channel<M: Message>(&mut self, topic: &str) -> Result<u16, mcap::McapError> {
+        let schema = self.writer.add_schema(&format!("grip.{}", M::NAME), "jsonschema", schema_text(M::NAME).as_bytes())?;
+        self.writer.add_channel(schema, topic, "json", &BTreeMap::new())
+    }
+
+    fn put<M: Message>(&mut self, channel: u16, stamp: f64, m: &M) -> Result<(), mcap::McapError> {
+        self.sequence = self.sequence.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: nanos(stamp),
+            publish_time: nanos(stamp),
+        };
+        self.writer.write_to_known_channel(&header, &grip_proto::encode(m))
+    }
+}
+
+/// Writes `ds` to `path` atomically: into a temporary file beside it,
+/// renamed over `path` only when complete, so a failed write leaves nothing.
+pub fn write_dataset(path: &Path, ds: &Dataset, compress: bool) -> Result<u64, DataError> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let tmp = tempfile::Builder::new().prefix(".grip-dataset-").suffix(".part").tempfile_in(dir).map_err(|e| DataError::io(dir, e))?;
+    let mcap_err = |e: mcap::McapError| DataError::Mcap { path: path.to_owned(), why: e.to_string() };
+    let compression = compress.then_some(mcap::Compression::Zstd);
+    let writer = mcap::WriteOptions::new()
+        .profile(PROFILE)
+        .library(concat!("grip-data ", env!("CARGO_PKG_VERSION")))
+        .compression(compression)
+        .create(BufWriter::new(tmp.as_file()))
+        .map_err(mcap_err)?;
+    let mut out = Channels { writer, sequence: 0 };
+    let odom = out.channel::<Odometry>(topic::ODOMETRY).map_err(mcap_err)?;
+    let cmd = out.channel::<Twist>(topic::COMMAND).map_err(mcap_err)?;
+    let terrain = out.channel::<TerrainLabel>(topic::TERRAIN).map_err(mcap_err)?;
+    let transition = out.channel::<Transition>(topic::TRANSITION).map_err(mcap_err)?;
+    for l in &ds.log.labels {
+        out.put(terrain, l.stamp, l).map_err(mcap_err)?;
+    }
+    for o in &ds.log.odometry {
+        out.put(odom, o.stamp, o).map_err(mcap_err)?;
+    }
+    for c in &ds.log.commands {
+        out.put(cmd, c.stamp, c).map_err(mcap_err)?;
+    }
+    for t in &ds.transitions {
+        out.put(transition, t.stamp, t).map_err(mcap_err)?;
+    }
+    let meta = serde_json::to_string(&ds.meta).map_err(|e| DataError::invalid(path, format!("metadata: {e}")))?;
+    let record = mcap::records::Metadata { name: METADATA_NAME.into(), metadata: BTreeMap::from([("json".to_owned(), meta)]) };
+    out.writer.write_metadata(&record).map_err(mcap_err)?;
+    out.writer.finish().map_err(mcap_err)?;
+    drop(out);
+    tmp.as_file().sync_all().map_err(|e| DataError::io(path, e))?;
+    // A temporary file is private (0600); a dataset is an ordinary file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644));
+    }
+    let file = tmp.persist(path).map_err(|e| DataError::io(path, e.error))?;
+    Ok(file.metadata().map(|m| m.len()).unwrap_or(0))
+}
+
+fn decode_into<M: Message>(bytes: &[u8], into: &mut Vec<M>, path: &Path, topic: &str) -> Result<(), DataError> {
+    let m = grip_proto::decode::<M>(bytes).map_err(|e| DataError::Message {
+        path: path.to_owned(),
+        topic: topic.to_owned(),
+        schema: format!("grip.{}", M::NAME),
+        index: into.len(),
+        why: e.to_string(),
+    })?;
+    into.push(m);
+    Ok(())
+}
+
+/// Reads a dataset written by [`write_dataset`] (or by a recorder with the
+/// same channels). Every message is decoded and validated.
+pub fn read_dataset(path: &Path) -> Result<Dataset, DataError> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let mcap_err = |e: mcap::McapError| DataError::Mcap { path: path.to_owned(), why: e.to_string() };
+    let mut log = RobotLog::default();
+    let mut transitions = Vec::new();
+    for (messages, message) in mcap::MessageStream::new(&bytes).map_err(mcap_err)?.enumerate() {
+        let message = message.map_err(|e| DataError::Mcap { path: path.to_owned(), why: format!("after {messages} messages: {e}") })?;
+        let (topic, data) = (message.channel.topic.as_str(), &message.data[..]);
+        match topic {
+            topic::ODOMETRY => decode_into(data, &mut log.odometry, path, topic)?,
+            topic::COMMAND => decode_into(data, &mut log.commands, path, topic)?,
+            topic::TERRAIN => decode_into(data, &mut log.labels, path, topic)?,
+            topic::TRANSITION => decode_into(data, &mut transitions, path, topic)?,
+            _ => {} // other channels (a recorder's extras) are not the dataset's
+        }
+    }
+    let meta = read_meta(&bytes).map_err(|why| DataError::Mcap { path: path.to_owned(), why })?;
+    let Some(meta) = meta else {
+        return Err(DataError::invalid(
+            path,
+            format!("no {METADATA_NAME:?} metadata: not a grip dataset (ROS 2 bags go through `grip data import`)"),
+        ));
+    };
+    log.robot = meta.robot.clone();
+    log.labels.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
+    Ok(Dataset { meta, log, transitions })
+}
+
+fn read_meta(bytes: &[u8]) -> Result<Option<DatasetMeta>, String> {
+    let summary = mcap::Summary::read(bytes).map_err(|e| e.to_string())?.ok_or("no summary section")?;
+    let Some(index) = summary.metadata_indexes.iter().find(|i| i.name == METADATA_NAME) else { return Ok(None) };
+    let record = mcap::read::metadata(bytes, index).map_err(|e| e.to_string())?;
+    let json = record.metadata.get("json").ok_or("metadata has no \"json\" entry")?;
+    serde_json::from_str(json).map(Some).map_err(|e| format!("metadata: {e}"))
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::log::build_transitions;
+    use grip_proto::msg::{BodyTwist, Pose2};
+    use grip_proto::SCHEMA_VERSION;
+
+    pub(crate) fn dataset() -> Dataset {
+        let mut log = RobotLog { robot: "r".into(), ..Default::default() };
+        for i in 0..200 {
+            let t = f64::from(i) * 0.02;
+            log.odometry.push(Odometry {
+                schema_version: SCHEMA_VERSION,
+                robot: "r".into(),
+                seq: i as u64,
+                stamp: t,
+                pose: Pose2 { x: t, y: 0.0, yaw: 0.0 },
+                twist: BodyTwist { vx: 1.0, vy: 0.0, wz: 0.0 },
+                terrain: None,
+            });
+            if i % 3 == 0 {
+                log.commands.push(Twist { schema_version: SCHEMA_VERSION, robot: "r".into(), stamp: t, linear: 1.0, angular: 0.0 });
+            }
+        }
+        log.labels.push(TerrainLabel { schema_version: SCHEMA_VERSION, robot: "r".into(), stamp: 0.0, terrain: "grass".into() });
+        let builder = BuilderConfig { restart_on_command_change: false, ..BuilderConfig::default() };
+        let (transitions, report) = build_transitions(&log, &builder);
+        let meta =
+            DatasetMeta { format: "csv".into(), source: "test".into(), robot: "r".into(), builder, report, created_by: "test".into() };
+        Dataset { meta, log, transitions }
+    }
+
+    #[test]
+    fn round_trips_every_channel_and_the_metadata() {
+        let dir = tempfile::tempdir().unwrap();
+        let ds = dataset();
+        for compress in [true, false] {
+            let path = dir.path().join(format!("d-{compress}.mcap"));
+            write_dataset(&path, &ds, compress).unwrap();
+            assert_eq!(read_dataset(&path).unwrap(), ds);
+        }
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2, "no temporary file is left behind");
+    }
+
+    #[test]
+    fn truncated_and_foreign_files_are_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.mcap");
+        write_dataset(&path, &dataset(), true).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        let e = read_dataset(&cut).unwrap_err().to_string();
+        assert!(e.contains("cut.mcap: not a readable MCAP file"), "{e}");
+        let text = dir.path().join("text.mcap");
+        std::fs::write(&text, "Time,xPos\n").unwrap();
+        let e = read_dataset(&text).unwrap_err().to_string();
+        assert!(e.contains("text.mcap: not a readable MCAP file"), "{e}");
+    }
+
+    #[test]
+    fn a_bad_message_is_named_by_topic_index_and_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut ds = dataset();
+        ds.log.odometry[7].robot = "R/*".into();
+        let path = dir.path().join("d.mcap");
+        write_dataset(&path, &ds, true).unwrap();
+        let e = read_dataset(&path).unwrap_err().to_string();
+        assert!(e.contains("message 7 on \"/odom\" (grip.Odometry)") && e.contains("robot"), "{e}");
+    }
+
+    #[test]
+    fn a_write_into_a_missing_folder_fails_and_leaves_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("no/such/d.mcap");
+        assert!(write_dataset(&path, &dataset(), true).is_err());
+        assert!(!path.exists());
+    }
+}

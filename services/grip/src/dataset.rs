@@ -1,0 +1,204 @@
+//! `grip data import | info`: robot logs into MCAP datasets, and what a
+//! dataset holds.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use grip_data::csv_log::{self, CsvOptions};
+use grip_data::ros2::{self, Ros2Options};
+use grip_data::{build_transitions, BuilderConfig, Dataset, DatasetMeta, RobotLog};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Subcommand)]
+pub enum DataCommand {
+    /// Import a robot log (the seed paper's CSV folder, or a ROS 2 bag in
+    /// MCAP) into a grip dataset: raw streams plus transitions at dt.
+    Import(Box<ImportArgs>),
+    /// Duration, rates, gaps, dropped samples, and speed and yaw-rate
+    /// ranges per terrain, warts included.
+    Info(InfoArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// A folder is CSV, a .mcap file is a ROS 2 bag.
+    Auto,
+    Csv,
+    Ros2,
+}
+
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// A folder with odom.csv and cmd_vel.csv (triggers.csv optional), or a ROS 2 bag (.mcap).
+    pub source: PathBuf,
+    /// Dataset file to write (.mcap); written whole or not at all.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    #[arg(long, value_enum, default_value = "auto")]
+    pub format: Format,
+    /// Robot name in the dataset's messages.
+    #[arg(long, default_value = "robot")]
+    pub robot: String,
+    /// Terrain label of the whole log [default: the folder or file name].
+    /// Ignored when triggers.csv labels the log.
+    #[arg(long)]
+    pub terrain: Option<String>,
+    /// Terrain before the first switch in triggers.csv.
+    #[arg(long)]
+    pub initial_terrain: Option<String>,
+    /// Rename a trigger scene, e.g. `--rename scene_1=ice` (repeatable).
+    #[arg(long, value_name = "FROM=TO", value_parser = parse_rename)]
+    pub rename: Vec<(String, String)>,
+    /// The model's time step (s): transitions end at the first odometry sample this long after their start.
+    #[arg(long, default_value_t = 0.1)]
+    pub dt: f64,
+    /// A transition may end this fraction of dt early (absorbs odometry jitter).
+    #[arg(long, default_value_t = 0.05)]
+    pub tolerance: f64,
+    /// Odometry silences longer than this (s) cut the stream; never interpolated across.
+    #[arg(long, default_value_t = 0.5)]
+    pub max_gap: f64,
+    /// Reported or pose-implied speed (m/s) above this is a jump and dropped
+    /// [default: 1.5 x the largest commanded speed + 0.5].
+    #[arg(long)]
+    pub max_speed: Option<f64>,
+    /// Yaw rate (rad/s) above this is a jump and dropped [default: 1.5 x the largest commanded yaw rate + 0.5].
+    #[arg(long)]
+    pub max_yaw_rate: Option<f64>,
+    /// A command older than this (s) is not held (the robot was not being driven).
+    #[arg(long, default_value_t = 1.0)]
+    pub max_command_age: f64,
+    /// ROS 2 bag: odometry topic [default: the one nav_msgs/msg/Odometry channel].
+    #[arg(long)]
+    pub odom_topic: Option<String>,
+    /// ROS 2 bag: command topic [default: the one geometry_msgs Twist or TwistStamped channel].
+    #[arg(long)]
+    pub cmd_topic: Option<String>,
+    /// Write uncompressed chunks (zstd is the default).
+    #[arg(long)]
+    pub no_compression: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// Dataset files (.mcap) written by `grip data import`.
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Intervals longer than this (s) count as gaps.
+    #[arg(long, default_value_t = 0.2)]
+    pub gap: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_rename(s: &str) -> Result<(String, String), String> {
+    let (a, b) = s.split_once('=').ok_or_else(|| format!("{s:?} is not FROM=TO"))?;
+    Ok((a.to_owned(), b.to_owned()))
+}
+
+/// A name usable as a label: lowercase, other characters as `_`.
+pub fn label_from(path: &Path) -> String {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name: String =
+        stem.to_lowercase().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).take(64).collect();
+    if name.is_empty() {
+        "unknown".into()
+    } else {
+        name
+    }
+}
+
+fn default_limit(values: impl Iterator<Item = f64>) -> f64 {
+    let largest = values.fold(0.0f64, |m, v| m.max(v.abs()));
+    if largest > 0.0 {
+        1.5 * largest + 0.5
+    } else {
+        BuilderConfig::default().max_speed
+    }
+}
+
+/// Reads the source and builds its transitions (nothing written).
+pub fn import(a: &ImportArgs) -> Result<Dataset> {
+    grip_proto::check_name("robot", &a.robot)?;
+    anyhow::ensure!(a.dt.is_finite() && a.dt > 0.0, "--dt must be positive, got {}", a.dt);
+    anyhow::ensure!((0.0..1.0).contains(&a.tolerance), "--tolerance must be in [0, 1), got {}", a.tolerance);
+    let format = match a.format {
+        Format::Auto if a.source.is_dir() => Format::Csv,
+        Format::Auto if a.source.extension().is_some_and(|e| e == "mcap") => Format::Ros2,
+        Format::Auto => bail!("{}: neither a folder of CSV files nor a .mcap bag; pass --format", a.source.display()),
+        f => f,
+    };
+    let terrain = Some(a.terrain.clone().unwrap_or_else(|| label_from(&a.source)));
+    let log: RobotLog = match format {
+        Format::Csv => {
+            let opts = CsvOptions { terrain, initial_terrain: a.initial_terrain.clone(), rename: a.rename.clone() };
+            csv_log::read_folder(&a.source, &a.robot, &opts)?
+        }
+        _ => {
+            let opts = Ros2Options { odometry_topic: a.odom_topic.clone(), command_topic: a.cmd_topic.clone(), terrain };
+            ros2::read_bag(&a.source, &a.robot, &opts)?
+        }
+    };
+    let builder = BuilderConfig {
+        dt: a.dt,
+        tolerance: a.tolerance,
+        max_gap: a.max_gap,
+        max_speed: a.max_speed.unwrap_or_else(|| default_limit(log.commands.iter().map(|c| c.linear))),
+        max_yaw_rate: a.max_yaw_rate.unwrap_or_else(|| default_limit(log.commands.iter().map(|c| c.angular))),
+        max_command_age: a.max_command_age,
+        restart_on_command_change: false,
+    };
+    let (transitions, report) = build_transitions(&log, &builder);
+    let meta = DatasetMeta {
+        format: if format == Format::Csv { "csv" } else { "ros2" }.into(),
+        source: a.source.display().to_string(),
+        robot: a.robot.clone(),
+        builder,
+        report,
+        created_by: concat!("grip ", env!("CARGO_PKG_VERSION")).into(),
+    };
+    Ok(Dataset { meta, log, transitions })
+}
+
+pub fn run(c: DataCommand) -> Result<()> {
+    match c {
+        DataCommand::Import(a) => {
+            let ds = import(&a).with_context(|| format!("importing {}", a.source.display()))?;
+            anyhow::ensure!(
+                !ds.transitions.is_empty(),
+                "{}: no transitions could be built (see `grip data info` on a partial import)",
+                a.source.display()
+            );
+            let bytes = grip_data::write_dataset(&a.out, &ds, !a.no_compression)?;
+            let r = &ds.meta.report;
+            println!(
+                "wrote {} ({:.1} MB): {} odometry, {} commands, {} labels, {} transitions at dt {} s; dropped {:?}, cut {:?}",
+                a.out.display(),
+                bytes as f64 / 1e6,
+                r.odometry,
+                r.commands,
+                ds.log.labels.len(),
+                r.transitions,
+                ds.meta.builder.dt,
+                r.dropped,
+                r.breaks
+            );
+            Ok(())
+        }
+        DataCommand::Info(a) => {
+            for (i, f) in a.files.iter().enumerate() {
+                let ds = grip_data::read_dataset(f)?;
+                let info = grip_data::info::info(&ds, a.gap);
+                if a.json {
+                    println!("{}", serde_json::to_string_pretty(&info)?);
+                } else {
+                    if i > 0 {
+                        println!();
+                    }
+                    println!("== {}\n{info}", f.display());
+                }
+            }
+            Ok(())
+        }
+    }
+}

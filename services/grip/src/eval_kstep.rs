@@ -1,0 +1,214 @@
+//! `grip eval kstep`: k-step prediction as in the seed paper. In each
+//! terrain's held-out test block, at random start times, every method
+//! integrates `horizon` steps ahead with the recorded commands from the
+//! recorded start state; the error accumulates over the horizon. FE-RLS and
+//! MAML use what they have adapted from the block up to the start (they
+//! stream it sample by sample, starting from zero at the block's start).
+
+use crate::eval_stream::{seed_dirs, spread};
+use crate::models::ModelSet;
+use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
+use crate::report::write_atomic;
+use crate::train_data::{by_terrain, row, test_start, Split};
+use anyhow::{ensure, Context, Result};
+use grip_fe::{Model, PhiWorkspace};
+use grip_proto::msg::Transition;
+use rand::seq::index::sample;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::f64::consts::PI;
+use std::path::PathBuf;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct KstepOptions {
+    pub models: PathBuf,
+    pub data: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub starts: usize,
+    pub horizon: usize,
+    /// Starts lie at least this far (s) into the block, so the adaptive
+    /// methods have seen some data.
+    pub warmup_seconds: f64,
+    pub seed: u64,
+    pub online: OnlineConfig,
+}
+
+/// One start of one seed on one terrain.
+#[derive(Clone, Debug, Serialize)]
+pub struct Start {
+    pub seed: u64,
+    pub function: String,
+    pub at: f64,
+    /// Sum over the horizon of the mean squared state error, per method.
+    pub accumulated: [f64; 4],
+    /// Position error (m) at the end of the horizon, per method.
+    pub final_position: [f64; 4],
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+/// `pose` followed by a body-frame increment `d`.
+fn compose(pose: [f64; 3], d: &[f64]) -> [f64; 3] {
+    let (s, c) = pose[2].sin_cos();
+    [pose[0] + c * d[0] - s * d[1], pose[1] + s * d[0] + c * d[1], wrap(pose[2] + d[2])]
+}
+
+/// Rolls `model` (coefficients `alpha`) over `window` from its first state.
+fn rollout(model: &Model, alpha: &[f32], window: &[&Transition]) -> Result<(f64, f64)> {
+    let n = model.state_dim();
+    let mut ws = PhiWorkspace::new(model);
+    let (mut phi, mut inc) = (vec![0f32; n * model.num_basis()], vec![0f32; n]);
+    let (mut pose, mut truth) = ([0f64; 3], [0f64; 3]);
+    let mut v = [window[0].state[3], window[0].state[4], window[0].state[5]];
+    let (mut accumulated, mut last) = (0.0, 0.0);
+    for t in window {
+        let x = [0.0, 0.0, 0.0, v[0] as f32, v[1] as f32, v[2] as f32];
+        let u = [t.control[0] as f32, t.control[1] as f32];
+        model.predict_increment(alpha, &x, &u, t.dt as f32, &mut ws, &mut phi, &mut inc)?;
+        let d: Vec<f64> = inc.iter().map(|v| f64::from(*v)).collect();
+        pose = compose(pose, &d[..3]);
+        for i in 0..3 {
+            v[i] += d[3 + i];
+        }
+        truth = compose(truth, &t.next[..3]);
+        let err = [pose[0] - truth[0], pose[1] - truth[1], wrap(pose[2] - truth[2]), v[0] - t.next[3], v[1] - t.next[4], v[2] - t.next[5]];
+        accumulated += err.iter().map(|e| e * e).sum::<f64>() / 6.0;
+        last = err[0].hypot(err[1]);
+    }
+    Ok((accumulated, last))
+}
+
+/// Transition i..i+len is one unbroken stretch of time.
+fn contiguous(ts: &[&Transition], i: usize, len: usize) -> bool {
+    (i..i + len - 1).all(|j| (ts[j].stamp + ts[j].dt - ts[j + 1].stamp).abs() < 1e-6)
+}
+
+fn starts_for(set: &ModelSet, opts: &KstepOptions, seed: u64, name: &str, block: &[&Transition]) -> Result<Vec<Start>> {
+    let h = opts.horizon;
+    let mean_dt = block.iter().map(|t| t.dt).sum::<f64>() / block.len().max(1) as f64;
+    let warmup = (opts.warmup_seconds / mean_dt).ceil() as usize;
+    let valid: Vec<usize> = (warmup..block.len().saturating_sub(h)).filter(|&i| contiguous(block, i, h)).collect();
+    ensure!(
+        valid.len() >= opts.starts,
+        "{name}: only {} unbroken {h}-step windows after {} s of warm-up, need {}",
+        valid.len(),
+        opts.warmup_seconds,
+        opts.starts
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut chosen: Vec<usize> = sample(&mut rng, valid.len(), opts.starts).into_iter().map(|i| valid[i]).collect();
+    chosen.sort();
+
+    let rows: Vec<_> = block.iter().map(|t| row(t)).collect();
+    let oracle = online::oracle_alpha(&set.fe, rows.iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..])))?;
+    let mut methods = Online::new(set, &opts.online)?;
+    let mut out = Vec::new();
+    let mut next = chosen.iter().peekable();
+    for (i, (x, u, dt, _, nx)) in rows.iter().enumerate() {
+        if next.peek() == Some(&&i) {
+            next.next();
+            let window = &block[i..i + h];
+            let maml = methods.maml_model()?;
+            let r = [
+                rollout(&set.fe.model, &methods.alpha(), window)?,
+                rollout(&set.fe.model, &oracle, window)?,
+                rollout(&set.node.model, &[1.0], window)?,
+                rollout(&maml, &[1.0], window)?,
+            ];
+            out.push(Start {
+                seed,
+                function: name.to_owned(),
+                at: block[i].stamp - block[0].stamp,
+                accumulated: r.map(|p| p.0),
+                final_position: r.map(|p| p.1),
+            });
+        }
+        methods.step(x, u, *dt, nx, &oracle)?;
+    }
+    Ok(out)
+}
+
+#[derive(Debug, Serialize)]
+pub struct KstepRow {
+    pub function: String,
+    pub starts: usize,
+    /// [p10, median, p90] over starts and seeds, per method.
+    pub accumulated: [[f64; 3]; 4],
+    pub final_position: [[f64; 3]; 4],
+}
+
+#[derive(Debug, Serialize)]
+pub struct KstepSummary {
+    pub options: KstepOptions,
+    pub methods: [&'static str; 4],
+    pub table: Vec<KstepRow>,
+    pub starts: Vec<Start>,
+}
+
+pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepSummary> {
+    ensure!(opts.starts >= 1 && opts.horizon >= 1, "--starts and --horizon must be at least 1");
+    let split = Split::load(&opts.models)?;
+    let seeds = seed_dirs(&opts.models)?;
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let data: Vec<_> = opts.data.iter().map(|p| grip_data::read_dataset(p).map(|d| (p, d))).collect::<Result<_, _>>()?;
+    let mut starts = Vec::new();
+    let mut functions = Vec::new();
+    for (seed, dir) in &seeds {
+        let set = ModelSet::load(dir)?;
+        for (path, ds) in &data {
+            let label = crate::dataset::label_from(path);
+            for (terrain, ts) in by_terrain(&ds.transitions) {
+                let name = format!("{label}:{}", terrain.as_deref().unwrap_or("unlabelled"));
+                ensure!(split.functions.iter().any(|f| f.name == name), "{}: {name} is not in split.json", path.display());
+                progress(&format!("seed {seed}: {name}"));
+                let block = &ts[test_start(ts.len(), split.holdout)..];
+                starts.extend(starts_for(&set, opts, *seed, &name, block)?);
+                if !functions.contains(&name) {
+                    functions.push(name);
+                }
+            }
+        }
+    }
+    let table = functions
+        .iter()
+        .map(|f| {
+            let mine: Vec<&Start> = starts.iter().filter(|s| &s.function == f).collect();
+            let col = |m: usize, pick: fn(&Start) -> [f64; 4]| spread(&mine.iter().map(|s| pick(s)[m]).collect::<Vec<_>>());
+            KstepRow {
+                function: f.clone(),
+                starts: mine.len(),
+                accumulated: [FE_RLS, ORACLE, NODE, MAML].map(|m| col(m, |s| s.accumulated)),
+                final_position: [FE_RLS, ORACLE, NODE, MAML].map(|m| col(m, |s| s.final_position)),
+            }
+        })
+        .collect();
+    let summary = KstepSummary { options: opts.clone(), methods: METHODS, table, starts };
+    let mut csv = format!(
+        "seed,function,start_s,{}\n",
+        METHODS.iter().map(|m| format!("{m}_accumulated,{m}_final_position_m")).collect::<Vec<_>>().join(",")
+    );
+    for s in &summary.starts {
+        let cells: Vec<String> = (0..4).map(|m| format!("{:.6e},{:.4}", s.accumulated[m], s.final_position[m])).collect();
+        csv.push_str(&format!("{},{},{:.2},{}\n", s.seed, s.function, s.at, cells.join(",")));
+    }
+    write_atomic(&opts.out.join("kstep.csv"), csv.as_bytes())?;
+    write_atomic(&opts.out.join("summary.json"), &serde_json::to_vec_pretty(&summary)?)?;
+    let categories: Vec<String> = summary.table.iter().map(|r| r.function.clone()).collect();
+    let values: Vec<Vec<[f64; 3]>> = summary.table.iter().map(|r| r.accumulated.to_vec()).collect();
+    let title =
+        format!("{}-step error from {} random starts per terrain (dot: median, bar: 10th-90th percentile)", opts.horizon, opts.starts);
+    crate::plot_intervals::interval_chart_png(
+        &opts.out.join("kstep.png"),
+        &crate::plot_intervals::IntervalChart {
+            title: &title,
+            y_label: "accumulated MSE over the horizon",
+            categories: &categories,
+            methods: &METHODS,
+            values: &values,
+        },
+    )?;
+    Ok(summary)
+}

@@ -1,0 +1,313 @@
+//! `grip eval stream`: one-step prediction error over a robot log while
+//! FE-RLS (from zero), MAML (online), the static NODE and the batch-FE
+//! oracle see it sample by sample, as in the seed paper.
+//!
+//! By default each terrain's held-out test block (see [`crate::train_data`])
+//! is streamed on its own, every method starting fresh; `--whole` streams
+//! whole files in time order instead, and the oracle refits per terrain
+//! label, so each terrain switch shows how fast FE-RLS recovers.
+
+use crate::eval_vdp::samples_to_reach;
+use crate::fleet_log::quantile;
+use crate::models::ModelSet;
+use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
+use crate::plot::{line_chart_png, LineChart, Series};
+use crate::report::{median, write_atomic};
+use crate::train_data::{by_terrain, row, test_start, Split};
+use anyhow::{ensure, Context, Result};
+use grip_proto::msg::Transition;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Serialize)]
+pub struct LogEvalOptions {
+    /// Folder written by `grip train --data`: split.json and seed-<s>/.
+    pub models: PathBuf,
+    pub data: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub whole: bool,
+    pub online: OnlineConfig,
+    /// Window (s) over which "within 1.5x of the oracle" is judged.
+    pub window_seconds: f64,
+    pub factor: f64,
+}
+
+/// The seed folders under `models`, in seed order.
+pub fn seed_dirs(models: &Path) -> Result<Vec<(u64, PathBuf)>> {
+    let mut seeds = Vec::new();
+    for entry in std::fs::read_dir(models).with_context(|| format!("reading {}", models.display()))? {
+        let entry = entry?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if let Some(s) = name.strip_prefix("seed-").and_then(|s| s.parse::<u64>().ok()) {
+            seeds.push((s, entry.path()));
+        }
+    }
+    seeds.sort();
+    ensure!(!seeds.is_empty(), "{} has no seed-<n> folders (train with `grip train --data`)", models.display());
+    Ok(seeds)
+}
+
+/// One streamed stretch: a test block, or one terrain run of a whole file.
+#[derive(Clone, Debug, Serialize)]
+pub struct Segment {
+    pub seed: u64,
+    pub file: String,
+    pub terrain: Option<String>,
+    /// Seconds from the start of the stream to this stretch.
+    pub starts_at: f64,
+    pub samples: usize,
+    pub seconds: f64,
+    /// Mean squared one-step error per method (METHODS order).
+    pub mse: [f64; 4],
+    /// Seconds of data until the method is within `factor` of the oracle
+    /// (over the next window and the rest of the stretch); None: never.
+    pub seconds_to_oracle: [Option<f64>; 4],
+    /// Whether this stretch follows a terrain switch (whole-file mode).
+    pub after_switch: bool,
+}
+
+/// Per-sample errors of one stream, for the CSV and the plot.
+#[derive(Clone, Debug)]
+pub struct Trace {
+    pub seed: u64,
+    pub name: String,
+    pub time: Vec<f64>,
+    pub terrain: Vec<Option<String>>,
+    pub errors: [Vec<f64>; 4],
+}
+
+/// Streams `ts` through fresh predictors; `segments` splits it into runs
+/// with their own oracle fit.
+fn stream(
+    set: &ModelSet,
+    opts: &LogEvalOptions,
+    seed: u64,
+    name: &str,
+    ts: &[&Transition],
+    runs: &[(usize, usize)],
+) -> Result<(Trace, Vec<Segment>)> {
+    let mut oracle = Vec::new();
+    for &(a, b) in runs {
+        let rows: Vec<_> = ts[a..b].iter().map(|t| row(t)).collect();
+        oracle.push(online::oracle_alpha(&set.fe, rows.iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..])))?);
+    }
+    let mut methods = Online::new(set, &opts.online)?;
+    let mut trace = Trace { seed, name: name.to_owned(), time: vec![], terrain: vec![], errors: Default::default() };
+    let t0 = ts.first().map_or(0.0, |t| t.stamp);
+    for (r, &(a, b)) in runs.iter().enumerate() {
+        for t in &ts[a..b] {
+            let (x, u, dt, _, next) = row(t);
+            let e = methods.step(&x, &u, dt, &next, &oracle[r])?;
+            for m in 0..4 {
+                trace.errors[m].push(e[m]);
+            }
+            trace.time.push(t.stamp - t0);
+            trace.terrain.push(t.terrain.clone());
+        }
+    }
+    let mut segments = Vec::new();
+    for (r, &(a, b)) in runs.iter().enumerate() {
+        let dts: Vec<f64> = ts[a..b].iter().map(|t| t.dt).collect();
+        let seconds: f64 = dts.iter().sum();
+        let window = ((opts.window_seconds / (seconds / dts.len() as f64)).round() as usize).max(1);
+        let reference = &trace.errors[ORACLE][a..b];
+        let reach =
+            |m: usize| samples_to_reach(&trace.errors[m][a..b], reference, opts.factor, window).map(|i| dts[..i].iter().sum::<f64>());
+        segments.push(Segment {
+            seed,
+            file: name.to_owned(),
+            terrain: ts[a].terrain.clone(),
+            starts_at: ts[a].stamp - t0,
+            samples: b - a,
+            seconds,
+            mse: [0, 1, 2, 3].map(|m| crate::eval_vdp::mean(&trace.errors[m][a..b])),
+            seconds_to_oracle: [reach(FE_RLS), Some(0.0), reach(NODE), reach(MAML)],
+            after_switch: r > 0,
+        });
+    }
+    Ok((trace, segments))
+}
+
+/// Maximal runs of equal terrain labels.
+fn runs_of(ts: &[&Transition]) -> Vec<(usize, usize)> {
+    let mut runs = Vec::new();
+    let mut start = 0;
+    for i in 1..=ts.len() {
+        if i == ts.len() || ts[i].terrain != ts[start].terrain {
+            runs.push((start, i));
+            start = i;
+        }
+    }
+    runs
+}
+
+#[derive(Debug, Serialize)]
+pub struct StreamSummary {
+    pub options: LogEvalOptions,
+    pub segments: Vec<Segment>,
+    /// Median over seeds, per (file, terrain, stretch).
+    pub table: Vec<TableRow>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct TableRow {
+    pub file: String,
+    pub terrain: Option<String>,
+    pub starts_at: f64,
+    pub seconds: f64,
+    pub mse: [f64; 4],
+    /// Median over seeds; None when a seed never reached the oracle.
+    pub fe_rls_seconds_to_oracle: Option<f64>,
+    pub maml_seconds_to_oracle: Option<f64>,
+    pub fe_rls_over_node: f64,
+    pub seeds: usize,
+}
+
+fn table(segments: &[Segment]) -> Vec<TableRow> {
+    let mut rows: Vec<TableRow> = Vec::new();
+    let keys: Vec<(String, Option<String>, u64)> = {
+        let mut k: Vec<_> = segments.iter().map(|s| (s.file.clone(), s.terrain.clone(), (s.starts_at * 1000.0) as u64)).collect();
+        k.dedup();
+        k.sort();
+        k.dedup();
+        k
+    };
+    for (file, terrain, at) in keys {
+        let group: Vec<&Segment> =
+            segments.iter().filter(|s| s.file == file && s.terrain == terrain && (s.starts_at * 1000.0) as u64 == at).collect();
+        let reach = |m: usize| -> Option<f64> {
+            let v: Option<Vec<f64>> = group.iter().map(|s| s.seconds_to_oracle[m]).collect();
+            v.map(median)
+        };
+        let mse = [0, 1, 2, 3].map(|m| median(group.iter().map(|s| s.mse[m]).collect()));
+        rows.push(TableRow {
+            file,
+            terrain,
+            starts_at: at as f64 / 1000.0,
+            seconds: group[0].seconds,
+            mse,
+            fe_rls_seconds_to_oracle: reach(FE_RLS),
+            maml_seconds_to_oracle: reach(MAML),
+            fe_rls_over_node: mse[FE_RLS] / mse[NODE],
+            seeds: group.len(),
+        });
+    }
+    rows.sort_by(|a, b| (a.file.as_str(), a.starts_at).partial_cmp(&(b.file.as_str(), b.starts_at)).unwrap_or(std::cmp::Ordering::Equal));
+    rows
+}
+
+/// Runs the evaluation and writes summary.json, errors.csv and one PNG per stream.
+pub fn run(opts: &LogEvalOptions, progress: &mut dyn FnMut(&str)) -> Result<StreamSummary> {
+    let split = Split::load(&opts.models)?;
+    let seeds = seed_dirs(&opts.models)?;
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let mut segments = Vec::new();
+    let mut traces = Vec::new();
+    let data: Vec<_> = opts.data.iter().map(|p| grip_data::read_dataset(p).map(|d| (p, d))).collect::<Result<_, _>>()?;
+    for (seed, dir) in &seeds {
+        let set = ModelSet::load(dir)?;
+        for (path, ds) in &data {
+            let label = crate::dataset::label_from(path);
+            if opts.whole {
+                progress(&format!("seed {seed}: {label} (whole)"));
+                let ts: Vec<&Transition> = ds.transitions.iter().collect();
+                let (trace, segs) = stream(&set, opts, *seed, &label, &ts, &runs_of(&ts))?;
+                traces.push(trace);
+                segments.extend(segs);
+                continue;
+            }
+            for (terrain, ts) in by_terrain(&ds.transitions) {
+                let name = format!("{label}:{}", terrain.as_deref().unwrap_or("unlabelled"));
+                let f = split.functions.iter().find(|f| f.name == name).with_context(|| {
+                    format!(
+                        "{}: terrain {terrain:?} is not in {}/split.json (was the model trained on this file?)",
+                        path.display(),
+                        opts.models.display()
+                    )
+                })?;
+                let block = &ts[test_start(ts.len(), split.holdout)..];
+                ensure!(
+                    block.len() == f.test,
+                    "{}: the test block of {name} has {} transitions, split.json says {}: re-imported since training?",
+                    path.display(),
+                    block.len(),
+                    f.test
+                );
+                progress(&format!("seed {seed}: {name} (held-out {:.0} s)", block.iter().map(|t| t.dt).sum::<f64>()));
+                let (trace, segs) = stream(&set, opts, *seed, &name, block, &[(0, block.len())])?;
+                traces.push(trace);
+                segments.extend(segs);
+            }
+        }
+    }
+    write_outputs(opts, &traces)?;
+    let summary = StreamSummary { options: opts.clone(), table: table(&segments), segments };
+    write_atomic(&opts.out.join("summary.json"), &serde_json::to_vec_pretty(&summary)?)?;
+    Ok(summary)
+}
+
+fn write_outputs(opts: &LogEvalOptions, traces: &[Trace]) -> Result<()> {
+    let mut csv = format!("seed,stream,time_s,terrain,{}\n", METHODS.join(","));
+    for tr in traces {
+        for i in 0..tr.time.len() {
+            let e = [0, 1, 2, 3].map(|m| format!("{:.6e}", tr.errors[m][i]));
+            csv.push_str(&format!(
+                "{},{},{:.3},{},{}\n",
+                tr.seed,
+                tr.name,
+                tr.time[i],
+                tr.terrain[i].as_deref().unwrap_or(""),
+                e.join(",")
+            ));
+        }
+    }
+    write_atomic(&opts.out.join("errors.csv"), csv.as_bytes())?;
+    // One chart per stream: the median over seeds of a trailing 1 s mean.
+    let names: Vec<&str> = {
+        let mut n: Vec<&str> = traces.iter().map(|t| t.name.as_str()).collect();
+        n.sort();
+        n.dedup();
+        n
+    };
+    for name in names {
+        let group: Vec<&Trace> = traces.iter().filter(|t| t.name == name).collect();
+        let first = group[0];
+        let len = first.time.len();
+        let w = 10;
+        let series: Vec<Series> = [FE_RLS, ORACLE, NODE, MAML]
+            .iter()
+            .map(|&m| Series {
+                label: ["FE + RLS (from zero)", "batch FE oracle", "static neural ODE", "MAML (online)"][m].into(),
+                points: (0..len)
+                    .map(|i| {
+                        let lo = i.saturating_sub(w - 1);
+                        (first.time[i], median(group.iter().map(|t| crate::eval_vdp::mean(&t.errors[m][lo..=i])).collect()))
+                    })
+                    .collect(),
+            })
+            .collect();
+        let markers: Vec<(f64, String)> = (1..len)
+            .filter(|&i| first.terrain[i] != first.terrain[i - 1])
+            .map(|i| (first.time[i], first.terrain[i].clone().unwrap_or_default()))
+            .collect();
+        let title = format!("{name}: one-step prediction error (median of {} seed(s))", group.len());
+        let file = opts.out.join(format!("{}.png", name.replace(':', "-")));
+        line_chart_png(
+            &file,
+            &LineChart {
+                title: &title,
+                x_label: "time (s)",
+                y_label: "MSE, trailing 10 samples",
+                log_y: true,
+                series: &series,
+                markers: &markers,
+            },
+        )?;
+    }
+    Ok(())
+}
+
+/// The 10th, 50th and 90th percentile of `v`.
+pub fn spread(v: &[f64]) -> [f64; 3] {
+    [quantile(v, 0.1), quantile(v, 0.5), quantile(v, 0.9)]
+}
