@@ -60,6 +60,7 @@ struct DataTrainArgs {
     /// Number of seeds (each trains its own three models).
     #[arg(long, default_value_t = 1)]
     seeds: usize,
+    /// The first seed (seeds first..first+N).
     #[arg(long, default_value_t = 0)]
     first_seed: u64,
     /// Number of basis functions k.
@@ -68,8 +69,10 @@ struct DataTrainArgs {
     /// Width of the two hidden layers.
     #[arg(long, default_value_t = 32)]
     width: usize,
+    /// Adam steps per model (about 20 min per seed for all three models on two cores).
     #[arg(long, default_value_t = 2000)]
     steps: usize,
+    /// Adam learning rate.
     #[arg(long, default_value_t = 3e-3)]
     learning_rate: f64,
     /// Fraction of each terrain's transitions, at its end, held out for the evaluations.
@@ -161,9 +164,12 @@ struct StreamArgs {
     /// Stream whole files in time order (terrain switches marked) instead of the held-out blocks.
     #[arg(long)]
     whole: bool,
-    /// Window (s) over which "within 1.5x of the oracle" is judged.
+    /// Window (s) over which "within FACTOR of the oracle" is judged.
     #[arg(long, default_value_t = 2.0)]
     window: f64,
+    /// "Reached the oracle" means a mean error within this factor of the oracle's.
+    #[arg(long, default_value_t = 1.5)]
+    factor: f64,
     #[command(flatten)]
     online: OnlineArgs,
 }
@@ -221,18 +227,8 @@ struct VdpArgs {
     /// Samples per segment (dt = 0.1 s each).
     #[arg(long, default_value_t = 200)]
     segment_steps: usize,
-    /// RLS forgetting factor gamma.
-    #[arg(long, default_value_t = 0.95)]
-    forgetting: f64,
-    /// RLS innovation-gate probability (chi-square); 0 turns the gate off.
-    #[arg(long, default_value_t = 0.999)]
-    gate: f64,
-    /// Scale on the model's residual variance used as RLS noise R.
-    #[arg(long, default_value_t = 1.0)]
-    noise_scale: f64,
-    /// Recent samples MAML adapts on before each prediction.
-    #[arg(long, default_value_t = 50)]
-    maml_buffer: usize,
+    #[command(flatten)]
+    online: OnlineArgs,
 }
 
 /// Parses, runs, prints an error once; exit code 1 on failure.
@@ -267,11 +263,12 @@ fn run(cli: Cli) -> Result<()> {
             opts.models = a.models;
             opts.mus = a.mus;
             opts.segment_steps = a.segment_steps;
-            opts.forgetting = a.forgetting;
-            opts.maml_buffer = a.maml_buffer;
+            let online = a.online.config();
+            opts.forgetting = online.forgetting;
+            opts.maml_buffer = online.maml_buffer;
             opts.steps = a.steps;
-            opts.gate_probability = (a.gate > 0.0).then_some(a.gate);
-            opts.noise_scale = a.noise_scale;
+            opts.gate_probability = online.gate_probability;
+            opts.noise_scale = online.noise_scale;
             opts.learning_rate = a.learning_rate;
             eval_vdp_cli(&opts)
         }
@@ -366,7 +363,7 @@ fn eval_stream_cli(a: StreamArgs) -> Result<()> {
         whole: a.whole,
         online: a.online.config(),
         window_seconds: a.window,
-        factor: crate::eval_vdp::ORACLE_FACTOR,
+        factor: a.factor,
     };
     let bar = spinner("stream");
     let summary = crate::eval_stream::run(&opts, &mut |m| bar.set_message(m.to_owned()))?;
@@ -377,7 +374,7 @@ fn eval_stream_cli(a: StreamArgs) -> Result<()> {
     );
     for r in &summary.table {
         println!(
-            "{:<34} {:>9} {:>7.1} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e} {:>11} {:>9.3} {:>11}",
+            "{:<34} {:>11} {:>7.1} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e} {:>11} {:>9.3} {:>11}",
             r.file,
             r.terrain.as_deref().unwrap_or("-"),
             r.seconds,
@@ -385,6 +382,7 @@ fn eval_stream_cli(a: StreamArgs) -> Result<()> {
             r.mse[1],
             r.mse[2],
             r.mse[3],
+            r.mse_alpha_zero,
             seconds(r.fe_rls_seconds_to_oracle),
             r.fe_rls_over_node,
             seconds(r.maml_seconds_to_oracle)

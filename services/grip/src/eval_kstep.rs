@@ -148,6 +148,8 @@ pub struct KstepSummary {
     pub starts: Vec<Start>,
 }
 
+const LABELS: [&str; 4] = ["FE + RLS", "batch FE oracle", "static neural ODE", "MAML (online)"];
+
 pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepSummary> {
     ensure!(opts.starts >= 1 && opts.horizon >= 1, "--starts and --horizon must be at least 1");
     let split = Split::load(&opts.models)?;
@@ -196,7 +198,15 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
     }
     write_atomic(&opts.out.join("kstep.csv"), csv.as_bytes())?;
     write_atomic(&opts.out.join("summary.json"), &serde_json::to_vec_pretty(&summary)?)?;
-    let categories: Vec<String> = summary.table.iter().map(|r| r.function.clone()).collect();
+    // "file:terrain", or the file alone when its name already says the terrain.
+    let categories: Vec<String> = summary
+        .table
+        .iter()
+        .map(|r| match r.function.split_once(':') {
+            Some((file, terrain)) if file.ends_with(terrain) => file.to_owned(),
+            _ => r.function.clone(),
+        })
+        .collect();
     let values: Vec<Vec<[f64; 3]>> = summary.table.iter().map(|r| r.accumulated.to_vec()).collect();
     let title =
         format!("{}-step error from {} random starts per terrain (dot: median, bar: 10th-90th percentile)", opts.horizon, opts.starts);
@@ -206,7 +216,7 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
             title: &title,
             y_label: "accumulated MSE over the horizon",
             categories: &categories,
-            methods: &METHODS,
+            methods: &LABELS,
             values: &values,
         },
     )?;

@@ -59,6 +59,8 @@ pub struct Segment {
     pub seconds: f64,
     /// Mean squared one-step error per method (METHODS order).
     pub mse: [f64; 4],
+    /// The FE with alpha = 0 (average function only): what adaptation starts from.
+    pub mse_alpha_zero: f64,
     /// Seconds of data until the method is within `factor` of the oracle
     /// (over the next window and the rest of the stretch); None: never.
     pub seconds_to_oracle: [Option<f64>; 4],
@@ -74,6 +76,7 @@ pub struct Trace {
     pub time: Vec<f64>,
     pub terrain: Vec<Option<String>>,
     pub errors: [Vec<f64>; 4],
+    pub alpha_zero: Vec<f64>,
 }
 
 /// Streams `ts` through fresh predictors; `segments` splits it into runs
@@ -92,7 +95,7 @@ fn stream(
         oracle.push(online::oracle_alpha(&set.fe, rows.iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..])))?);
     }
     let mut methods = Online::new(set, &opts.online)?;
-    let mut trace = Trace { seed, name: name.to_owned(), time: vec![], terrain: vec![], errors: Default::default() };
+    let mut trace = Trace { seed, name: name.to_owned(), time: vec![], terrain: vec![], errors: Default::default(), alpha_zero: vec![] };
     let t0 = ts.first().map_or(0.0, |t| t.stamp);
     for (r, &(a, b)) in runs.iter().enumerate() {
         for t in &ts[a..b] {
@@ -101,6 +104,7 @@ fn stream(
             for m in 0..4 {
                 trace.errors[m].push(e[m]);
             }
+            trace.alpha_zero.push(methods.average_only_error);
             trace.time.push(t.stamp - t0);
             trace.terrain.push(t.terrain.clone());
         }
@@ -121,6 +125,7 @@ fn stream(
             samples: b - a,
             seconds,
             mse: [0, 1, 2, 3].map(|m| crate::eval_vdp::mean(&trace.errors[m][a..b])),
+            mse_alpha_zero: crate::eval_vdp::mean(&trace.alpha_zero[a..b]),
             seconds_to_oracle: [reach(FE_RLS), Some(0.0), reach(NODE), reach(MAML)],
             after_switch: r > 0,
         });
@@ -156,6 +161,7 @@ pub struct TableRow {
     pub starts_at: f64,
     pub seconds: f64,
     pub mse: [f64; 4],
+    pub mse_alpha_zero: f64,
     /// Median over seeds; None when a seed never reached the oracle.
     pub fe_rls_seconds_to_oracle: Option<f64>,
     pub maml_seconds_to_oracle: Option<f64>,
@@ -186,6 +192,7 @@ fn table(segments: &[Segment]) -> Vec<TableRow> {
             starts_at: at as f64 / 1000.0,
             seconds: group[0].seconds,
             mse,
+            mse_alpha_zero: median(group.iter().map(|s| s.mse_alpha_zero).collect()),
             fe_rls_seconds_to_oracle: reach(FE_RLS),
             maml_seconds_to_oracle: reach(MAML),
             fe_rls_over_node: mse[FE_RLS] / mse[NODE],
@@ -198,6 +205,8 @@ fn table(segments: &[Segment]) -> Vec<TableRow> {
 
 /// Runs the evaluation and writes summary.json, errors.csv and one PNG per stream.
 pub fn run(opts: &LogEvalOptions, progress: &mut dyn FnMut(&str)) -> Result<StreamSummary> {
+    ensure!(opts.factor >= 1.0 && opts.factor.is_finite(), "--factor must be at least 1, got {}", opts.factor);
+    ensure!(opts.window_seconds > 0.0, "--window must be positive, got {}", opts.window_seconds);
     let split = Split::load(&opts.models)?;
     let seeds = seed_dirs(&opts.models)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;

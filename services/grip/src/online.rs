@@ -69,6 +69,9 @@ pub struct Online<'m> {
     alpha: Vec<f32>,
     /// Wall time spent per method (us).
     pub micros: [f64; 4],
+    /// The last step's error of the FE with alpha = 0 (its average function
+    /// alone): the reference for what the coefficients add.
+    pub average_only_error: f64,
 }
 
 fn squared_error(x: &[f32], pred: &[f32], next: &[f32]) -> f64 {
@@ -98,6 +101,7 @@ impl<'m> Online<'m> {
             y64: vec![0f64; n],
             alpha: vec![0f32; k],
             micros: [0.0; 4],
+            average_only_error: f64::NAN,
         })
     }
 
@@ -129,6 +133,7 @@ impl<'m> Online<'m> {
         fe.predict_increment(&self.alpha, x, u, dt, &mut self.ws, &mut self.phi, &mut self.pred)?;
         errors[FE_RLS] = squared_error(x, &self.pred, next);
         fe.average_increment(x, u, dt, &mut self.ws, &mut self.avg)?;
+        self.average_only_error = squared_error(x, &self.avg, next);
         for (d, p) in self.phi64.iter_mut().zip(&self.phi) {
             *d = f64::from(*p);
         }

@@ -4,6 +4,7 @@
 use crate::plot::{ensure_font, log_ticks, pad, tick, FONT, PALETTE, SIZE};
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 #[derive(Debug, Clone)]
@@ -40,20 +41,20 @@ pub fn interval_chart_png(path: &Path, c: &IntervalChart<'_>) -> Result<()> {
             .build_cartesian_2d(-0.5..n - 0.5, yr.clone().log_scale().with_key_points(bold).with_light_points(light))?;
         ch.configure_mesh()
             .y_desc(c.y_label)
-            .x_labels(c.categories.len().max(1))
-            .x_label_formatter(&|x: &f64| {
-                let i = x.round();
-                if (x - i).abs() < 1e-6 && i >= 0.0 {
-                    names.get(i as usize).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&|_| String::new())
             .y_label_formatter(&tick)
             .label_style((FONT, 14))
             .axis_desc_style((FONT, 18))
             .disable_x_mesh()
             .draw()?;
+        // Category names below the axis, on two alternating rows so long
+        // names do not overprint.
+        let below = yr.start;
+        let style = TextStyle::from((FONT, 14).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+        for (i, name) in names.iter().enumerate() {
+            let label = EmptyElement::at((i as f64, below)) + Text::new(name.clone(), (0, 8 + 18 * (i as i32 % 2)), style.clone());
+            ch.plotting_area().draw(&label)?;
+        }
         let width = 0.6 / c.methods.len().max(1) as f64;
         for (m, name) in c.methods.iter().enumerate() {
             let rgb = PALETTE[m % PALETTE.len()];

@@ -10,7 +10,6 @@
 
 use crate::models::ModelSet;
 use anyhow::{ensure, Context, Result};
-use grip_fe::{Activation, Architecture, ModelKind};
 use grip_proto::msg::{Transition, CONTROL_DIM, STATE_DIM};
 use grip_train::{FunctionData, Progress, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -154,18 +153,6 @@ pub fn split(opts: &DataTrainOptions) -> Result<(Vec<FunctionData>, Vec<Function
     Ok((train, validation, split))
 }
 
-pub fn architecture(opts: &DataTrainOptions) -> Architecture {
-    Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: STATE_DIM,
-        control_dim: CONTROL_DIM,
-        num_basis: opts.num_basis,
-        hidden: vec![opts.width, opts.width],
-        activation: Activation::Tanh,
-        average_function: true,
-    }
-}
-
 /// Trains every seed into `out/seed-<s>/{fe,node,maml}` and writes `out/split.json`.
 pub fn train(opts: &DataTrainOptions, progress: &mut dyn FnMut(u64, &Progress)) -> Result<Vec<ModelSet>> {
     ensure!(!opts.data.is_empty(), "--data needs at least one dataset");
@@ -173,7 +160,7 @@ pub fn train(opts: &DataTrainOptions, progress: &mut dyn FnMut(u64, &Progress)) 
     ensure!(opts.block_seconds > 0.0 && opts.val_every >= 2, "--block-seconds must be > 0 and --val-every >= 2");
     let (train, validation, split) = split(opts)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
-    let arch = architecture(opts);
+    let arch = crate::train_skid::vehicle_architecture(opts.num_basis, opts.width);
     let mut sets = Vec::new();
     for s in 0..opts.seeds {
         let seed = opts.first_seed + s as u64;

@@ -58,6 +58,20 @@ fn frictions(count: usize, range: (f64, f64), rng: &mut impl Rng) -> Vec<f64> {
     (0..count).map(|_| (rng.random_range(range.0.ln()..range.1.ln())).exp()).collect()
 }
 
+/// The ground-vehicle function encoder: k bases of two tanh layers over
+/// the body-frame state and (v, w), plus an average function.
+pub fn vehicle_architecture(num_basis: usize, width: usize) -> Architecture {
+    Architecture {
+        kind: ModelKind::FunctionEncoder,
+        state_dim: STATE_DIM,
+        control_dim: CONTROL_DIM,
+        num_basis,
+        hidden: vec![width, width],
+        activation: Activation::Tanh,
+        average_function: true,
+    }
+}
+
 pub fn train(opts: &SkidOptions, progress: &mut dyn FnMut(&Progress)) -> Result<Checkpoint> {
     let plant = SkidSteer::new(SkidParams::default());
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
@@ -67,15 +81,7 @@ pub fn train(opts: &SkidOptions, progress: &mut dyn FnMut(&Progress)) -> Result<
         .into_iter()
         .map(|mu| function(&plant, mu, opts.points, &mut rng))
         .collect();
-    let arch = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: STATE_DIM,
-        control_dim: CONTROL_DIM,
-        num_basis: opts.num_basis,
-        hidden: vec![opts.width, opts.width],
-        activation: Activation::Tanh,
-        average_function: true,
-    };
+    let arch = vehicle_architecture(opts.num_basis, opts.width);
     let config = TrainConfig {
         seed: opts.seed,
         steps: opts.steps,
