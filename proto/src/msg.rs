@@ -332,4 +332,10 @@ pub struct PlanSummary {
     pub nominal: Vec<[f64; 2]>,
     pub waypoint: u32,
     pub model_id: Option<ModelId>,
+    /// Stamp of the odometry sample the plan started from (the plant's
+    /// clock, as in `Odometry.stamp`), so the command can be traced back
+    /// to it; null when no plan ran (stopped, waypoint reached) or from
+    /// a planner that does not say.
+    #[serde(default)]
+    pub odometry_stamp: Option<f64>,
 }

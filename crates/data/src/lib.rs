@@ -15,6 +15,7 @@ pub mod error;
 pub mod info;
 pub mod log;
 pub mod mcap_io;
+pub mod record;
 pub mod ros2;
 pub mod transitions;
 

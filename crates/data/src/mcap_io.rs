@@ -55,18 +55,18 @@ fn nanos(stamp: f64) -> u64 {
     (stamp.max(0.0) * 1e9) as u64
 }
 
-struct Channels<W: Write + std::io::Seek> {
-    writer: mcap::Writer<W>,
-    sequence: u32,
+pub(crate) struct Channels<W: Write + std::io::Seek> {
+    pub(crate) writer: mcap::Writer<W>,
+    pub(crate) sequence: u32,
 }
 
 impl<W: Write + std::io::Seek> Channels<W> {
-    fn channel<M: Message>(&mut self, topic: &str) -> Result<u16, mcap::McapError> {
+    pub(crate) fn channel<M: Message>(&mut self, topic: &str) -> Result<u16, mcap::McapError> {
         let schema = self.writer.add_schema(&format!("grip.{}", M::NAME), "jsonschema", schema_text(M::NAME).as_bytes())?;
         self.writer.add_channel(schema, topic, "json", &BTreeMap::new())
     }
 
-    fn put<M: Message>(&mut self, channel: u16, stamp: f64, m: &M) -> Result<(), mcap::McapError> {
+    pub(crate) fn put<M: Message>(&mut self, channel: u16, stamp: f64, m: &M) -> Result<(), mcap::McapError> {
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id: channel,

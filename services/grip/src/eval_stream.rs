@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, Serialize)]
 pub struct LogEvalOptions {
-    /// Folder written by `grip train --data`: split.json and seed-<s>/.
+    /// Folder written by `grip train --data`: `split.json` and `seed-<s>/`.
     pub models: PathBuf,
     pub data: Vec<PathBuf>,
     pub out: PathBuf,

@@ -4,7 +4,7 @@
 //! a plot of each robot's one-step prediction error per terrain segment.
 //! `grip fleet status`: who is alive (liveliness tokens) and their health.
 
-use crate::fleet_log::{quantile, segments, Recorder, Segment};
+use crate::fleet_log::{quantile, segments, CommandLatency, Recorder, Segment};
 use crate::plot::{line_chart_png, LineChart, Series};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, FromArgMatches, Parser, Subcommand};
@@ -178,7 +178,8 @@ fn up(a: UpArgs) -> Result<()> {
         println!();
         let records = recorder.snapshot();
         let lat = recorder.latencies_ms();
-        write_report(&a.out, &records, &segments(&records), &lat)?;
+        let cmd_lat = recorder.command_latencies();
+        write_report(&a.out, &records, &segments(&records), &lat, &cmd_lat)?;
         tasks.abort_all();
         let _ = session.close().await;
         outcome
@@ -205,8 +206,22 @@ fn status_line(recorder: &Recorder, t: f64) {
     let _ = std::io::stdout().flush();
 }
 
-fn write_report(out: &Path, records: &[crate::fleet_log::Record], segs: &[Segment], latencies_ms: &[f64]) -> Result<()> {
+/// p50, p99 and count, as summary.json holds them.
+fn percentiles(v: &[f64]) -> serde_json::Value {
+    serde_json::json!({ "p50": quantile(v, 0.5), "p99": quantile(v, 0.99), "count": v.len() })
+}
+
+fn write_report(
+    out: &Path,
+    records: &[crate::fleet_log::Record],
+    segs: &[Segment],
+    latencies_ms: &[f64],
+    commands: &[CommandLatency],
+) -> Result<()> {
     let (p50, p99) = (quantile(latencies_ms, 0.5), quantile(latencies_ms, 0.99));
+    let total: Vec<f64> = commands.iter().map(|c| c.total_ms).collect();
+    let compute: Vec<f64> = commands.iter().map(|c| c.compute_ms).collect();
+    let rest: Vec<f64> = commands.iter().map(|c| c.total_ms - c.compute_ms).collect();
     let mut csv = String::from("t,robot,seq,terrain,prediction_error,covariance_trace,nis,seeded_from\n");
     for r in records {
         csv.push_str(&format!(
@@ -226,7 +241,12 @@ fn write_report(out: &Path, records: &[crate::fleet_log::Record], segs: &[Segmen
         out.join("summary.json"),
         serde_json::to_string_pretty(&serde_json::json!({
             "segments": segs,
-            "odometry_to_estimate_ms": { "p50": p50, "p99": p99, "count": latencies_ms.len() },
+            "odometry_to_estimate_ms": percentiles(latencies_ms),
+            // Odometry published -> the command of the plan that started from it published.
+            "odometry_to_command_ms": percentiles(&total),
+            // Of it: the MPPI iteration, and the rest (waiting for the 10 Hz tick, handing over, publishing).
+            "odometry_to_command_compute_ms": percentiles(&compute),
+            "odometry_to_command_rest_ms": percentiles(&rest),
         }))?,
     )
     .context("writing summary.json")?;
@@ -275,6 +295,13 @@ fn write_report(out: &Path, records: &[crate::fleet_log::Record], segs: &[Segmen
         )?;
     }
     println!("odometry -> estimate latency over Zenoh: p50 {p50:.2} ms, p99 {p99:.2} ms ({} estimates)", latencies_ms.len());
+    let q = |v: &[f64]| (quantile(v, 0.5), quantile(v, 0.99));
+    let ((t50, t99), (c50, c99), (r50, r99)) = (q(&total), q(&compute), q(&rest));
+    println!(
+        "odometry -> command latency over Zenoh: p50 {t50:.1} ms, p99 {t99:.1} ms ({} commands); \
+         of it MPPI p50 {c50:.1} ms, p99 {c99:.1} ms, waiting for the tick and the rest p50 {r50:.1} ms, p99 {r99:.1} ms",
+        commands.len()
+    );
     println!("wrote {}/summary.json, coeffs.csv, error_over_time.png", out.display());
     Ok(())
 }

@@ -1,15 +1,17 @@
 //! What a fleet run shows: every coefficient estimate recorded, cut into
 //! terrain segments per robot, with the one-step prediction error at the
-//! start of each segment (the first 2 s) against the rest of it.
+//! start of each segment (the first 2 s) against the rest of it; and the
+//! latency from odometry to the estimate and to the command it led to.
 
 use anyhow::{anyhow, Result};
+use grip_node::zenoh::sample::Sample;
 use grip_node::zenoh::Session;
-use grip_proto::msg::{CoeffEstimate, Odometry};
+use grip_proto::msg::{CoeffEstimate, Odometry, PlanSummary, Twist};
 use grip_proto::{decode, Keys};
 use serde::Serialize;
 use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 
 /// Transitions in the "first 2 s" of a segment at the model's 0.1 s step.
 pub const FIRST_WINDOW: usize = 20;
@@ -79,13 +81,91 @@ pub fn segments(records: &[Record]) -> Vec<Segment> {
     out
 }
 
-/// Records every robot's estimates in the background, and how long each
-/// took from the odometry sample that ended its transition (plant -> ingest
-/// -> estimator -> here, all over Zenoh).
+/// One command traced to the odometry sample its plan started from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CommandLatency {
+    /// Odometry published (plant) -> command published (planner), ms:
+    /// waiting for the planner's next tick, the MPPI iteration, publishing.
+    pub total_ms: f64,
+    /// The MPPI iteration alone (`PlanSummary::iteration_ms`).
+    pub compute_ms: f64,
+}
+
+/// Entries older than this are dropped once a map holds more than
+/// [`MAX_PENDING`]: estimates and commands follow their odometry well
+/// within it.
+const KEEP_FOR: Duration = Duration::from_secs(5);
+const MAX_PENDING: usize = 10_000;
+
+/// Matches what arrives to the odometry it came from, by robot and stamp;
+/// every arrival time is taken where Zenoh delivers the sample (in the
+/// publisher's put when publisher and observer share a process), so the
+/// differences are publication to publication on one clock.
+#[derive(Debug, Default)]
+pub struct Tracer {
+    odometry: HashMap<(String, i64), Instant>,
+    commands: HashMap<(String, i64), Instant>,
+}
+
+fn prune(map: &mut HashMap<(String, i64), Instant>, now: Instant) {
+    if map.len() > MAX_PENDING {
+        map.retain(|_, at| now.saturating_duration_since(*at) < KEEP_FOR);
+    }
+}
+
+fn ms(from: Instant, to: Instant) -> f64 {
+    to.saturating_duration_since(from).as_secs_f64() * 1e3
+}
+
+impl Tracer {
+    pub fn on_odometry(&mut self, robot: &str, stamp: f64, at: Instant) {
+        prune(&mut self.odometry, at);
+        self.odometry.insert(stamp_key(robot, stamp), at);
+    }
+
+    /// The odometry -> estimate latency (ms) of an estimate whose transition
+    /// ended at odometry `stamp`, if that odometry was seen.
+    pub fn on_estimate(&self, robot: &str, stamp: f64, at: Instant) -> Option<f64> {
+        self.odometry.get(&stamp_key(robot, stamp)).map(|&o| ms(o, at))
+    }
+
+    /// A command (`Twist` on `<robot>/cmd`); its plan summary, published
+    /// right after it with the same stamp, says which odometry it used.
+    pub fn on_command(&mut self, robot: &str, stamp: f64, at: Instant) {
+        prune(&mut self.commands, at);
+        self.commands.insert(stamp_key(robot, stamp), at);
+    }
+
+    /// The latency of the command `plan` summarises, if the plan names its
+    /// odometry and both it and the command were seen.
+    pub fn on_plan(&mut self, plan: &PlanSummary) -> Option<CommandLatency> {
+        let odometry = *self.odometry.get(&stamp_key(&plan.robot, plan.odometry_stamp?))?;
+        let command = self.commands.remove(&stamp_key(&plan.robot, plan.stamp))?;
+        Some(CommandLatency { total_ms: ms(odometry, command), compute_ms: plan.iteration_ms })
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// What the recorder subscribes to, tagged in the one queue it reads.
+enum Arrival {
+    Odometry(Sample),
+    Estimate(Sample),
+    Command(Sample),
+    Plan(Sample),
+}
+
+/// Records every robot's estimates in the background, how long each took
+/// from the odometry sample that ended its transition (plant -> ingest ->
+/// estimator -> here, all over Zenoh), and how long each planner command
+/// took from the odometry sample its plan started from (plant -> planner).
 #[derive(Clone, Debug, Default)]
 pub struct Recorder {
     records: Arc<Mutex<Vec<Record>>>,
     latencies_ms: Arc<Mutex<Vec<f64>>>,
+    command_latencies: Arc<Mutex<Vec<CommandLatency>>>,
 }
 
 /// Odometry stamps are matched to estimates at microsecond resolution.
@@ -105,62 +185,134 @@ pub fn quantile(v: &[f64], p: f64) -> f64 {
 
 impl Recorder {
     pub async fn start(session: &Session, keys: &Keys) -> Result<Recorder> {
-        let sub = session.declare_subscriber(keys.any_robot("coeffs")).await.map_err(|e| anyhow!("subscribe coeffs: {e}"))?;
-        let odom = session.declare_subscriber(keys.any_robot("odom")).await.map_err(|e| anyhow!("subscribe odom: {e}"))?;
+        // Each sample is stamped in Zenoh's delivery callback and queued, in
+        // delivery order, for one task: a command is therefore handled
+        // before the plan summary published after it.
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(Instant, Arrival)>();
+        for (leaf, tag) in [
+            ("odom", Arrival::Odometry as fn(Sample) -> Arrival),
+            ("coeffs", Arrival::Estimate),
+            ("cmd", Arrival::Command),
+            ("plan", Arrival::Plan),
+        ] {
+            let tx = tx.clone();
+            session
+                .declare_subscriber(keys.any_robot(leaf))
+                .callback(move |s| {
+                    let _ = tx.send((Instant::now(), tag(s)));
+                })
+                .background()
+                .await
+                .map_err(|e| anyhow!("subscribe {leaf}: {e}"))?;
+        }
         let rec = Recorder::default();
-        let (records, latencies) = (rec.records.clone(), rec.latencies_ms.clone());
+        let (records, latencies, commands) = (rec.records.clone(), rec.latencies_ms.clone(), rec.command_latencies.clone());
         let started = Instant::now();
-        let arrivals: Arc<Mutex<HashMap<(String, i64), Instant>>> = Arc::default();
-        let odom_arrivals = arrivals.clone();
         tokio::spawn(async move {
-            while let Ok(s) = odom.recv_async().await {
-                let Ok(o) = decode::<Odometry>(&s.payload().to_bytes()) else { continue };
-                let mut a = odom_arrivals.lock().unwrap_or_else(|p| p.into_inner());
-                // Keep memory flat on long runs: estimates arrive within a second.
-                if a.len() > 10_000 {
-                    a.clear();
+            let mut tracer = Tracer::default();
+            while let Some((at, arrival)) = rx.recv().await {
+                match arrival {
+                    Arrival::Odometry(s) => {
+                        if let Ok(o) = decode::<Odometry>(&s.payload().to_bytes()) {
+                            tracer.on_odometry(&o.robot, o.stamp, at);
+                        }
+                    }
+                    Arrival::Command(s) => {
+                        if let Ok(t) = decode::<Twist>(&s.payload().to_bytes()) {
+                            tracer.on_command(&t.robot, t.stamp, at);
+                        }
+                    }
+                    Arrival::Plan(s) => {
+                        if let Some(l) = decode::<PlanSummary>(&s.payload().to_bytes()).ok().and_then(|p| tracer.on_plan(&p)) {
+                            lock(&commands).push(l);
+                        }
+                    }
+                    Arrival::Estimate(s) => {
+                        let Ok(c) = decode::<CoeffEstimate>(&s.payload().to_bytes()) else { continue };
+                        if let Some(ms) = tracer.on_estimate(&c.robot, c.stamp, at) {
+                            lock(&latencies).push(ms);
+                        }
+                        let k = c.alpha.len();
+                        let record = Record {
+                            t: at.saturating_duration_since(started).as_secs_f64(),
+                            covariance_trace: (0..k).map(|i| c.covariance[i * k + i]).sum(),
+                            robot: c.robot,
+                            seq: c.seq,
+                            terrain: c.terrain,
+                            prediction_error: c.prediction_error,
+                            nis: c.nis,
+                            alpha: c.alpha,
+                            seeded_from: c.seeded.map(|s| s.terrain),
+                        };
+                        lock(&records).push(record);
+                    }
                 }
-                a.insert(stamp_key(&o.robot, o.stamp), Instant::now());
-            }
-        });
-        tokio::spawn(async move {
-            while let Ok(s) = sub.recv_async().await {
-                let Ok(c) = decode::<CoeffEstimate>(&s.payload().to_bytes()) else { continue };
-                let at = arrivals.lock().unwrap_or_else(|p| p.into_inner()).remove(&stamp_key(&c.robot, c.stamp));
-                if let Some(at) = at {
-                    latencies.lock().unwrap_or_else(|p| p.into_inner()).push(at.elapsed().as_secs_f64() * 1e3);
-                }
-                let k = c.alpha.len();
-                let record = Record {
-                    t: started.elapsed().as_secs_f64(),
-                    covariance_trace: (0..k).map(|i| c.covariance[i * k + i]).sum(),
-                    robot: c.robot,
-                    seq: c.seq,
-                    terrain: c.terrain,
-                    prediction_error: c.prediction_error,
-                    nis: c.nis,
-                    alpha: c.alpha,
-                    seeded_from: c.seeded.map(|s| s.terrain),
-                };
-                records.lock().unwrap_or_else(|p| p.into_inner()).push(record);
             }
         });
         Ok(rec)
     }
 
     pub fn snapshot(&self) -> Vec<Record> {
-        self.records.lock().unwrap_or_else(|p| p.into_inner()).clone()
+        lock(&self.records).clone()
     }
 
     /// Odometry -> coefficient estimate latencies (ms) seen so far.
     pub fn latencies_ms(&self) -> Vec<f64> {
-        self.latencies_ms.lock().unwrap_or_else(|p| p.into_inner()).clone()
+        lock(&self.latencies_ms).clone()
+    }
+
+    /// Odometry -> command latencies seen so far (commands of plans that ran).
+    pub fn command_latencies(&self) -> Vec<CommandLatency> {
+        lock(&self.command_latencies).clone()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use grip_proto::msg::PlanStatus;
+    use grip_proto::SCHEMA_VERSION;
+
+    fn plan(robot: &str, stamp: f64, odometry_stamp: Option<f64>) -> PlanSummary {
+        PlanSummary {
+            schema_version: SCHEMA_VERSION,
+            robot: robot.into(),
+            seq: 1,
+            stamp,
+            status: PlanStatus::Driving,
+            command: [0.5, 0.0],
+            cost: 1.0,
+            iteration_ms: 14.0,
+            samples: 256,
+            horizon: 20,
+            nominal: vec![],
+            waypoint: 0,
+            model_id: None,
+            odometry_stamp,
+        }
+    }
+
+    #[test]
+    fn commands_are_traced_to_the_odometry_their_plan_started_from() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
+        let mut tracer = Tracer::default();
+        tracer.on_odometry("a", 1.25, at(0));
+        tracer.on_odometry("b", 1.25, at(10));
+        assert!(tracer.on_estimate("a", 1.25, at(1)).is_some_and(|ms| close(ms, 1.0)));
+        assert!(tracer.on_estimate("a", 9.0, at(1)).is_none(), "unseen odometry");
+        // The same odometry stamp of another robot is another sample.
+        tracer.on_command("a", 1000.5, at(70));
+        tracer.on_command("b", 1000.5, at(95));
+        let l = tracer.on_plan(&plan("a", 1000.5, Some(1.25))).unwrap_or_else(|| panic!("a's command is traced"));
+        assert!(close(l.total_ms, 70.0) && l.compute_ms == 14.0, "{l:?}");
+        assert!(tracer.on_plan(&plan("a", 1000.5, Some(1.25))).is_none(), "a command counts once");
+        assert!(tracer.on_plan(&plan("b", 1000.5, None)).is_none(), "no plan ran (stopped): nothing to trace");
+        tracer.on_command("b", 1000.6, at(120));
+        let l = tracer.on_plan(&plan("b", 1000.6, Some(1.25))).unwrap_or_else(|| panic!("b's command is traced"));
+        assert!(close(l.total_ms, 110.0), "{l:?}");
+    }
 
     fn rec(t: f64, robot: &str, terrain: &str, err: f64) -> Record {
         Record {

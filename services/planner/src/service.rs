@@ -293,7 +293,7 @@ impl Robot {
             Decision::Reached { waypoint } => {
                 self.waypoint = waypoint;
                 self.reset = true;
-                self.publish(PlanStatus::Reached, None).await;
+                self.publish(PlanStatus::Reached, None, None).await;
             }
             Decision::Drive { waypoint } => {
                 self.waypoint = waypoint;
@@ -306,12 +306,12 @@ impl Robot {
     async fn stop(&mut self, reason: StopReason) {
         self.shared.ctx.counters.incr(&format!("stopped.{}", reason.label()));
         self.reset = true;
-        self.publish(PlanStatus::Stopped(reason.message().to_owned()), None).await;
+        self.publish(PlanStatus::Stopped(reason.message().to_owned()), None, None).await;
     }
 
     async fn drive(&mut self) -> Result<()> {
         let (Some((odom, _)), Some(goal)) = (&self.odom, &self.goal) else { return Ok(()) };
-        let (p, v) = (odom.pose, odom.twist);
+        let (p, v, odometry_stamp) = (odom.pose, odom.twist, odom.stamp);
         let x0 = [p.x, p.y, p.yaw, v.vx, v.vy, v.wz].map(|s| s as f32);
         let cost = GoalCost::new(goal.waypoints[self.waypoint], &self.shared.scenario.obstacles, self.shared.weights.clone());
         let alpha = self.alpha.clone();
@@ -332,7 +332,7 @@ impl Robot {
                 counters.set_gauge("iteration_ms.last", out.ms);
                 let max = self.shared.max_ms_bits.fetch_max(out.ms.to_bits(), Ordering::Relaxed).max(out.ms.to_bits());
                 counters.set_gauge("iteration_ms.max", f64::from_bits(max));
-                self.publish(PlanStatus::Driving, Some(out)).await;
+                self.publish(PlanStatus::Driving, Some(out), Some(odometry_stamp)).await;
             }
             Err(e) => {
                 if !self.failing {
@@ -345,9 +345,11 @@ impl Robot {
         Ok(())
     }
 
-    /// The command (zero without a plan) and its summary. A failed put is
-    /// logged, not fatal: the next tick sends a fresh command anyway.
-    async fn publish(&mut self, status: PlanStatus, plan: Option<PlanOutput>) {
+    /// The command (zero without a plan) and its summary, which names the
+    /// odometry sample the plan started from (so the command can be traced
+    /// to it). A failed put is logged, not fatal: the next tick sends a
+    /// fresh command anyway.
+    async fn publish(&mut self, status: PlanStatus, plan: Option<PlanOutput>, odometry_stamp: Option<f64>) {
         let stamp = unix_now();
         let command = plan.as_ref().map_or([0.0; 2], |p| p.command);
         let twist = Twist { schema_version: SCHEMA_VERSION, robot: self.name.clone(), stamp, linear: command[0], angular: command[1] };
@@ -371,6 +373,7 @@ impl Robot {
             nominal,
             waypoint: self.waypoint as u32,
             model_id: Some(self.shared.model_id.clone()),
+            odometry_stamp,
         };
         if let Err(e) = put_json(session, &self.keys.plan, &summary).await {
             tracing::warn!(robot = self.name, "{e:#}");
