@@ -20,7 +20,7 @@ pub enum DataCommand {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Format {
-    /// A folder is CSV, a .mcap file is a ROS 2 bag.
+    /// A folder with odom.csv is CSV; a .mcap file, or a rosbag2 folder, is a ROS 2 bag.
     Auto,
     Csv,
     Ros2,
@@ -123,9 +123,10 @@ pub fn import(a: &ImportArgs) -> Result<Dataset> {
     anyhow::ensure!(a.dt.is_finite() && a.dt > 0.0, "--dt must be positive, got {}", a.dt);
     anyhow::ensure!((0.0..1.0).contains(&a.tolerance), "--tolerance must be in [0, 1), got {}", a.tolerance);
     let format = match a.format {
-        Format::Auto if a.source.is_dir() => Format::Csv,
-        Format::Auto if a.source.extension().is_some_and(|e| e == "mcap") => Format::Ros2,
-        Format::Auto => bail!("{}: neither a folder of CSV files nor a .mcap bag; pass --format", a.source.display()),
+        Format::Auto if [csv_log::ODOMETRY_FILE, csv_log::COMMAND_FILE].iter().any(|f| a.source.join(f).is_file()) => Format::Csv,
+        // A .mcap bag, or a rosbag2 folder holding one.
+        Format::Auto if a.source.is_dir() || a.source.extension().is_some_and(|e| e == "mcap") => Format::Ros2,
+        Format::Auto => bail!("{}: neither a folder with {} nor a .mcap bag; pass --format", a.source.display(), csv_log::ODOMETRY_FILE),
         f => f,
     };
     let terrain = Some(a.terrain.clone().unwrap_or_else(|| label_from(&a.source)));

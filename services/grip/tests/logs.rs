@@ -169,6 +169,11 @@ fn bad_logs_fail_naming_the_place_and_leave_nothing_behind() {
     assert!(!out.exists());
     assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 1, "no temporary file is left behind");
 
+    // A CSV folder that lost its odometry says so, not "no bag".
+    std::fs::remove_file(dir.join("odom.csv")).unwrap();
+    let (success, text) = grip(&["data", "import", p(&dir), "--out", p(&out)]);
+    assert!(!success && text.contains("odom.csv"), "{text}");
+
     std::fs::write(dir.join("odom.csv"), &odom).unwrap();
     ok(&["data", "import", p(&dir), "--out", p(&out)]);
     let bytes = std::fs::read(&out).unwrap();
