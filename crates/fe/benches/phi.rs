@@ -11,7 +11,7 @@ use grip_rls::{Rls, RlsConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn paper_model(rng: &mut ChaCha8Rng) -> Model {
+fn paper_model() -> Model {
     let arch = Architecture {
         kind: ModelKind::FunctionEncoder,
         state_dim: 6,
@@ -21,20 +21,12 @@ fn paper_model(rng: &mut ChaCha8Rng) -> Model {
         activation: Activation::Tanh,
         average_function: false,
     };
-    let mut model = Model::zeros(arch).unwrap();
-    for mlp in model.mlps_mut() {
-        for layer in &mut mlp.layers {
-            let bound = 1.0 / (layer.inputs as f32).sqrt();
-            layer.weight.iter_mut().for_each(|w| *w = rng.random_range(-bound..bound));
-            layer.bias.iter_mut().for_each(|b| *b = rng.random_range(-bound..bound));
-        }
-    }
-    model
+    Model::seeded_uniform(arch, 0).unwrap()
 }
 
 fn benches(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let model = paper_model(&mut rng);
+    let model = paper_model();
     let x = [0.0, 0.0, 0.0, 1.2, -0.1, 0.3];
     let u = [1.0, 0.2];
     let mut phi = vec![0f32; 48];

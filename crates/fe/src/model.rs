@@ -195,6 +195,32 @@ impl Model {
         Ok(Model { arch, norm, bases, average })
     }
 
+    /// Weights and biases drawn uniformly from +-1/sqrt(fan-in) (PyTorch's
+    /// `nn.Linear` default), reproducible from `seed`, identity
+    /// normalisation: an untrained model of the right size for benchmarks
+    /// and kernel tests, where only the shape matters.
+    pub fn seeded_uniform(arch: Architecture, seed: u64) -> Result<Self, ModelError> {
+        let mut model = Model::zeros(arch)?;
+        // splitmix64: good enough to spread weights, and no rand dependency.
+        let mut state = seed;
+        let mut next = move || {
+            state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for mlp in model.mlps_mut() {
+            for layer in &mut mlp.layers {
+                let bound = 1.0 / (layer.inputs as f32).sqrt();
+                for w in layer.weight.iter_mut().chain(layer.bias.iter_mut()) {
+                    *w = (2.0 * next() - 1.0) * bound;
+                }
+            }
+        }
+        Ok(model)
+    }
+
     /// Checks that every tensor has the shape the architecture says and
     /// every number is finite: run on anything loaded from outside.
     pub fn validate(&self) -> Result<(), ModelError> {
@@ -260,5 +286,36 @@ impl Model {
         let k3 = self.derivative_reference(mlp, &shifted(&k2, 0.5 * dt), u);
         let k4 = self.derivative_reference(mlp, &shifted(&k3, dt), u);
         (0..x.len()).map(|i| dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn seeded_uniform_is_reproducible_bounded_and_valid() {
+        let arch = Architecture {
+            kind: ModelKind::FunctionEncoder,
+            state_dim: 6,
+            control_dim: 2,
+            num_basis: 3,
+            hidden: vec![16, 16],
+            activation: Activation::Tanh,
+            average_function: true,
+        };
+        let a = Model::seeded_uniform(arch.clone(), 7).unwrap();
+        assert_eq!(a, Model::seeded_uniform(arch.clone(), 7).unwrap());
+        assert_ne!(a, Model::seeded_uniform(arch, 8).unwrap());
+        a.validate().unwrap();
+        for layer in a.mlps().flat_map(|m| &m.layers) {
+            let bound = 1.0 / (layer.inputs as f32).sqrt();
+            let w = &layer.weight;
+            assert!(w.iter().chain(&layer.bias).all(|v| v.abs() <= bound), "outside +-{bound}");
+            // Spread over the range, not stuck near zero.
+            let mean_abs = w.iter().map(|v| v.abs()).sum::<f32>() / w.len() as f32;
+            assert!((mean_abs / bound - 0.5).abs() < 0.15, "{mean_abs} vs {bound}");
+        }
     }
 }

@@ -16,7 +16,6 @@ use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
 fn paper_checkpoint() -> Checkpoint {
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
     let arch = Architecture {
         kind: ModelKind::FunctionEncoder,
         state_dim: 6,
@@ -26,14 +25,7 @@ fn paper_checkpoint() -> Checkpoint {
         activation: Activation::Tanh,
         average_function: false,
     };
-    let mut model = Model::zeros(arch.clone()).unwrap();
-    for mlp in model.mlps_mut() {
-        for layer in &mut mlp.layers {
-            let bound = 1.0 / (layer.inputs as f32).sqrt();
-            layer.weight.iter_mut().for_each(|w| *w = rng.random_range(-bound..bound));
-            layer.bias.iter_mut().for_each(|b| *b = rng.random_range(-bound..bound));
-        }
-    }
+    let model = Model::seeded_uniform(arch.clone(), 0).unwrap();
     let manifest = Manifest {
         schema_version: SCHEMA_VERSION,
         model_id: String::new(),

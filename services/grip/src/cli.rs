@@ -306,27 +306,15 @@ fn train_data_cli(a: DataTrainArgs) -> Result<()> {
         val_every: a.val_every,
         min_transitions: 50,
     };
-    let bars = MultiProgress::new();
-    let mut current: Option<(String, ProgressBar)> = None;
+    let mut stages = Stages::default();
     let sets = crate::train_data::train(&opts, &mut |seed, p| {
-        let label = format!("seed {seed} {}", p.model);
-        if current.as_ref().is_none_or(|(l, _)| *l != label) {
-            if let Some((_, b)) = current.take() {
-                b.finish();
-            }
-            let b = bars.add(ProgressBar::new(p.total as u64).with_style(bar_style()).with_prefix(label.clone()));
-            current = Some((label, b));
-        }
-        if let Some((_, b)) = &current {
-            b.set_position(p.step as u64);
-            if let Some(v) = p.validation {
-                b.set_message(format!("loss {:.2e} val {v:.2e}", p.loss));
-            }
+        let b = stages.bar(format!("seed {seed} {}", p.model), p.total);
+        b.set_position(p.step as u64);
+        if let Some(v) = p.validation {
+            b.set_message(format!("loss {:.2e} val {v:.2e}", p.loss));
         }
     })?;
-    if let Some((_, b)) = current.take() {
-        b.finish();
-    }
+    stages.finish();
     for (s, set) in sets.iter().enumerate() {
         let val = |c: &grip_fe::Checkpoint| c.manifest.training["best_validation_relative_mse"].as_f64().unwrap_or(f64::NAN);
         println!(
@@ -424,6 +412,35 @@ fn eval_kstep_cli(a: KstepArgs) -> Result<()> {
     Ok(())
 }
 
+/// One progress bar per stage of a long run (seed x model, stream), each
+/// finished when the next begins.
+#[derive(Default)]
+struct Stages {
+    bars: MultiProgress,
+    current: Option<(String, ProgressBar)>,
+}
+
+impl Stages {
+    /// The bar of stage `label`, started (and the previous one finished) on its first call.
+    fn bar(&mut self, label: String, total: usize) -> ProgressBar {
+        match &self.current {
+            Some((l, b)) if *l == label => b.clone(),
+            _ => {
+                self.finish();
+                let b = self.bars.add(ProgressBar::new(total as u64).with_style(bar_style()).with_prefix(label.clone()));
+                self.current = Some((label, b.clone()));
+                b
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some((_, b)) = self.current.take() {
+            b.finish();
+        }
+    }
+}
+
 pub(crate) fn bar_style() -> ProgressStyle {
     ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} {msg} (eta {eta})")
         .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -431,25 +448,10 @@ pub(crate) fn bar_style() -> ProgressStyle {
 }
 
 fn eval_vdp_cli(opts: &VdpOptions) -> Result<()> {
-    let bars = MultiProgress::new();
-    let style = bar_style();
-    let mut current: Option<(String, ProgressBar)> = None;
-    let mut bar_for = |label: String, total: usize| -> ProgressBar {
-        match &current {
-            Some((l, b)) if *l == label => b.clone(),
-            _ => {
-                if let Some((_, b)) = current.take() {
-                    b.finish();
-                }
-                let b = bars.add(ProgressBar::new(total as u64).with_style(style.clone()).with_prefix(label.clone()));
-                current = Some((label, b.clone()));
-                b
-            }
-        }
-    };
+    let mut stages = Stages::default();
     let results = eval_vdp::run(opts, &mut |event| match event {
         Event::Training { seed, progress } => {
-            let b = bar_for(format!("seed {seed} {}", progress.model), progress.total);
+            let b = stages.bar(format!("seed {seed} {}", progress.model), progress.total);
             b.set_position(progress.step as u64);
             if progress.step % 10 == 0 || progress.validation.is_some() {
                 let val = progress.validation.map(|v| format!(" val {v:.2e}")).unwrap_or_default();
@@ -457,12 +459,10 @@ fn eval_vdp_cli(opts: &VdpOptions) -> Result<()> {
             }
         }
         Event::Streaming { seed, step, total } => {
-            bar_for(format!("seed {seed} stream"), total).set_position(step as u64);
+            stages.bar(format!("seed {seed} stream"), total).set_position(step as u64);
         }
     })?;
-    if let Some((_, b)) = current.take() {
-        b.finish();
-    }
+    stages.finish();
     report::write_all(opts, &results)?;
     let summary = report::summarize(opts, &results);
     println!("\nVan der Pol, mu = {:?}, {} samples per segment, {} seed(s)", opts.mus, opts.segment_steps, opts.seeds);

@@ -130,9 +130,15 @@ impl<'m> Online<'m> {
         for (a, c) in self.alpha.iter_mut().zip(self.rls.coefficients()) {
             *a = *c as f32;
         }
-        fe.predict_increment(&self.alpha, x, u, dt, &mut self.ws, &mut self.phi, &mut self.pred)?;
-        errors[FE_RLS] = squared_error(x, &self.pred, next);
+        // Phi and the average once: they give the prediction, the alpha = 0
+        // reference and the RLS measurement alike.
         fe.average_increment(x, u, dt, &mut self.ws, &mut self.avg)?;
+        fe.phi(x, u, dt, &mut self.ws, &mut self.phi)?;
+        let k = self.alpha.len();
+        for i in 0..n {
+            self.pred[i] = self.avg[i] + self.phi[i * k..(i + 1) * k].iter().zip(&self.alpha).map(|(p, a)| p * a).sum::<f32>();
+        }
+        errors[FE_RLS] = squared_error(x, &self.pred, next);
         self.average_only_error = squared_error(x, &self.avg, next);
         for (d, p) in self.phi64.iter_mut().zip(&self.phi) {
             *d = f64::from(*p);

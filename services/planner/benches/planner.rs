@@ -14,8 +14,6 @@ use grip_fe::{Activation, Architecture, Model, ModelKind};
 use grip_mppi::{BatchDynamics, Mppi};
 use grip_planner::{FeDynamics, GoalCost, PlannerOptions};
 use grip_world::Scenario;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 fn random_model() -> Model {
     let arch = Architecture {
@@ -27,16 +25,7 @@ fn random_model() -> Model {
         activation: Activation::Tanh,
         average_function: true,
     };
-    let mut model = Model::zeros(arch).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    for mlp in model.mlps_mut() {
-        for layer in &mut mlp.layers {
-            let bound = 1.0 / (layer.inputs as f32).sqrt();
-            layer.weight.iter_mut().for_each(|w| *w = rng.random_range(-bound..bound));
-            layer.bias.iter_mut().for_each(|b| *b = rng.random_range(-bound..bound));
-        }
-    }
-    model
+    Model::seeded_uniform(arch, 0).unwrap()
 }
 
 fn bench_fe(c: &mut Criterion) {
