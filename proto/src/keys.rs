@@ -9,6 +9,7 @@
 //! grip/<fleet>/<robot>/plan         planner -> operators     PlanSummary
 //! grip/<fleet>/<robot>/goal         operators -> planner     Goal
 //! grip/<fleet>/<robot>/state        queryable (estimator)    EstimatorState
+//! grip/<fleet>/<robot>/collision    plant -> operators       Collision
 //! grip/<fleet>/health/<service>/<robot-or-instance>  queryable: Health
 //! grip/<fleet>/registry/entry/<model>/<terrain>      queryable: RegistryEntry
 //! grip/<fleet>/registry/contribute  query with payload: Contribution -> ContributionAck
@@ -16,6 +17,9 @@
 //! grip/<fleet>/registry/history/<model>/<terrain>    queryable: ContributionRecord, one reply per record
 //! grip/<fleet>/alive/<service>/<instance>            liveliness tokens
 //! ```
+//!
+//! [`catalog`] writes this table as JSON (`proto/keys.json`, checked by a
+//! test) for processes outside Rust: the Python plant builds its keys from it.
 //!
 //! ROS 2 robots bridged by zenoh-bridge-ros2dds publish `/odom` and take
 //! `/cmd_vel` under their own namespace: see [`Keys::ros2_odom`].
@@ -31,6 +35,39 @@ pub struct Keys {
 
 /// The services that hold liveliness tokens and answer health queries.
 pub const SERVICES: [&str; 5] = ["ingest", "estimator", "registry", "planner", "plant"];
+
+/// Per-robot keys `grip/<fleet>/<robot>/<leaf>`: (leaf, message, who talks to whom).
+pub const ROBOT_KEYS: [(&str, &str, &str); 9] = [
+    ("odom", "Odometry", "plant -> ingest, planner"),
+    ("cmd", "Twist", "planner -> plant"),
+    ("cmd_applied", "Twist", "plant -> ingest"),
+    ("transition", "Transition", "ingest -> estimator"),
+    ("coeffs", "CoeffEstimate", "estimator -> planner, operators"),
+    ("plan", "PlanSummary", "planner -> operators"),
+    ("goal", "Goal", "operators -> planner"),
+    ("state", "EstimatorState", "queryable: estimator"),
+    ("collision", "Collision", "plant -> operators"),
+];
+
+/// The key templates as JSON, with `{fleet}`, `{robot}`, `{service}` and
+/// `{instance}` as placeholders and the name rule they must satisfy.
+pub fn catalog() -> serde_json::Value {
+    let robot: serde_json::Map<String, serde_json::Value> = ROBOT_KEYS
+        .iter()
+        .map(|(leaf, message, flow)| {
+            let entry = serde_json::json!({ "key": format!("grip/{{fleet}}/{{robot}}/{leaf}"), "message": message, "flow": flow });
+            (leaf.to_string(), entry)
+        })
+        .collect();
+    serde_json::json!({
+        "schema_version": crate::SCHEMA_VERSION,
+        "name": { "pattern": "^[a-z0-9_-]+$", "max_len": crate::names::MAX_NAME_LEN },
+        "robot": robot,
+        "health": { "key": "grip/{fleet}/health/{service}/{instance}", "message": "Health" },
+        "alive": { "key": "grip/{fleet}/alive/{service}/{instance}" },
+        "services": SERVICES,
+    })
+}
 
 impl Keys {
     pub fn new(fleet: &str) -> Result<Self, NameError> {
@@ -70,6 +107,9 @@ impl Keys {
     }
     pub fn state(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "state")
+    }
+    pub fn collision(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "collision")
     }
 
     /// All robots' keys of one kind, for a service hosting many robots:
@@ -166,5 +206,35 @@ mod tests {
         let e = k.registry_entry(&m, "ice").unwrap();
         assert_eq!(k.registry_parts(&e), Some((m.as_str(), "ice")));
         assert!(k.registry_entry(&m, "**").is_err());
+    }
+
+    #[test]
+    fn the_catalog_matches_the_builders_and_is_checked_in() {
+        let k = Keys::new("f").unwrap();
+        let built = [
+            k.odom("r"),
+            k.cmd("r"),
+            k.cmd_applied("r"),
+            k.transition("r"),
+            k.coeffs("r"),
+            k.plan("r"),
+            k.goal("r"),
+            k.state("r"),
+            k.collision("r"),
+        ];
+        for ((leaf, message, _), key) in ROBOT_KEYS.iter().zip(built) {
+            assert_eq!(key.unwrap(), format!("grip/f/r/{leaf}"));
+            let schema = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("schemas/{message}.json"));
+            assert!(schema.exists(), "{leaf}: no schema for {message}");
+        }
+        assert_eq!(k.health("plant", "sim").unwrap(), "grip/f/health/plant/sim");
+        let mut text = serde_json::to_string_pretty(&catalog()).unwrap();
+        text.push('\n');
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("keys.json");
+        if std::env::var_os("GRIP_BLESS").is_some() {
+            std::fs::write(&path, &text).unwrap();
+        }
+        let stale = std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str());
+        assert!(!stale, "proto/keys.json is stale: run GRIP_BLESS=1 cargo nextest run -p grip-proto");
     }
 }

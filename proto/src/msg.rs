@@ -76,6 +76,22 @@ pub struct TerrainLabel {
     pub terrain: String,
 }
 
+/// A robot touched an obstacle (`grip/<fleet>/<robot>/collision`): sent
+/// once when a contact begins, by a plant that can see contacts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Collision {
+    pub schema_version: u32,
+    pub robot: String,
+    pub stamp: f64,
+    /// Index of the obstacle in the scenario's `obstacles` list.
+    pub obstacle: u32,
+    /// Contact point in the world frame.
+    pub position: [f64; 2],
+    /// Robot speed when the contact began (m/s).
+    pub speed: f64,
+}
+
 /// One measurement for the estimator: the state at `stamp`, the command
 /// held over `dt`, and the state at `stamp + dt` in the start's body frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]

@@ -19,6 +19,7 @@ pub fn all() -> Vec<(&'static str, String)> {
         schema_of::<Odometry>(),
         schema_of::<Twist>(),
         schema_of::<TerrainLabel>(),
+        schema_of::<Collision>(),
         schema_of::<Transition>(),
         schema_of::<CoeffEstimate>(),
         schema_of::<EstimatorState>(),

@@ -161,6 +161,11 @@ message!(TerrainLabel, "TerrainLabel", |m| {
     name("terrain", &m.terrain)
 });
 
+message!(Collision, "Collision", |m| {
+    name("robot", &m.robot)?;
+    all_finite("stamp/position/speed", &[m.stamp, m.position[0], m.position[1], m.speed])
+});
+
 message!(Transition, "Transition", |m| {
     name("robot", &m.robot)?;
     finite("stamp", m.stamp)?;

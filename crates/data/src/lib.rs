@@ -4,8 +4,9 @@
 //! four JSON channels whose schemas are the generated `proto/schemas`:
 //! odometry as recorded, the applied commands, terrain labels, and the
 //! transitions built from them at the model's dt. Importers read the seed
-//! paper's CSV layout ([`csv_log`]) and ROS 2 bags ([`ros2`]); [`info`]
-//! summarises a dataset, warts included.
+//! paper's CSV layout ([`csv_log`]), ROS 2 bags ([`ros2`]) and a plant's
+//! MCAP recordings ([`plant_log`]); [`info`] summarises a dataset, warts
+//! included.
 //!
 //! No process, no logging: functions from bytes and files to values, and
 //! errors that name the file, line or message, and field.
@@ -15,6 +16,7 @@ pub mod error;
 pub mod info;
 pub mod log;
 pub mod mcap_io;
+pub mod plant_log;
 pub mod record;
 pub mod ros2;
 pub mod transitions;
@@ -22,5 +24,6 @@ pub mod transitions;
 pub use error::DataError;
 pub use log::{build_transitions, BuildReport, RobotLog};
 pub use mcap_io::{read_dataset, write_dataset, Dataset, DatasetMeta};
+pub use plant_log::{is_recording, read_recording, Recording, RecordingOptions};
 pub use ros2::{read_bag, Ros2Options};
 pub use transitions::{Accepted, BuilderConfig, Reject, TransitionBuilder};

@@ -27,7 +27,9 @@ pub mod topic {
 /// Where a dataset came from and how its transitions were built.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DatasetMeta {
-    /// `csv`, `ros2` or `recording`.
+    /// `csv`, `ros2` or `recording`: recorded live, by `ingest --record`
+    /// or by a plant (an MCAP run imported with `grip data import`, see
+    /// [`plant_log`](crate::plant_log)).
     pub format: String,
     /// The imported path, as given.
     pub source: String,
@@ -136,33 +138,87 @@ fn decode_into<M: Message>(bytes: &[u8], into: &mut Vec<M>, path: &Path, topic: 
     Ok(())
 }
 
+/// A dataset topic's channel must carry JSON of its grip schema: anything
+/// else (a ROS 2 bag's CDR `/odom`) is named as such, not as a message
+/// that failed to parse.
+fn check_channel<M: Message>(channel: &mcap::Channel<'_>, path: &Path) -> Result<(), DataError> {
+    let schema = channel.schema.as_ref().map_or("no schema", |s| s.name.as_str());
+    let expected = format!("grip.{}", M::NAME);
+    if channel.message_encoding == "json" && schema == expected {
+        return Ok(());
+    }
+    Err(DataError::invalid(
+        path,
+        format!(
+            "channel {:?} carries {:?}-encoded {schema}, not JSON {expected} (a ROS 2 bag? `grip data import --format ros2` reads it)",
+            channel.topic, channel.message_encoding
+        ),
+    ))
+}
+
+/// The dataset channels of the MCAP file `bytes` (read from `path`):
+/// odometry, commands and labels (sorted by stamp) as a log without a
+/// robot name, and the transitions. Every message is decoded and validated
+/// with [`grip_proto::decode`]; a bad one is named by file, topic, index on
+/// its topic and field. Other channels (a recorder's extras) are skipped.
+/// [`read_dataset`] and [`read_recording`](crate::plant_log::read_recording)
+/// both read through here.
+pub(crate) fn read_channels(path: &Path, bytes: &[u8]) -> Result<(RobotLog, Vec<Transition>), DataError> {
+    let mcap_err = |e: mcap::McapError| DataError::Mcap { path: path.to_owned(), why: e.to_string() };
+    let mut log = RobotLog::default();
+    let mut transitions = Vec::new();
+    // Channels already checked (ids are per file).
+    let mut checked = std::collections::BTreeSet::new();
+    for (messages, message) in mcap::MessageStream::new(bytes).map_err(mcap_err)?.enumerate() {
+        let message = message.map_err(|e| DataError::Mcap { path: path.to_owned(), why: format!("after {messages} messages: {e}") })?;
+        let (channel, data) = (&*message.channel, &message.data[..]);
+        let topic = channel.topic.as_str();
+        let fresh = checked.insert(channel.id);
+        match topic {
+            topic::ODOMETRY => {
+                if fresh {
+                    check_channel::<Odometry>(channel, path)?;
+                }
+                decode_into(data, &mut log.odometry, path, topic)?;
+            }
+            topic::COMMAND => {
+                if fresh {
+                    check_channel::<Twist>(channel, path)?;
+                }
+                decode_into(data, &mut log.commands, path, topic)?;
+            }
+            topic::TERRAIN => {
+                if fresh {
+                    check_channel::<TerrainLabel>(channel, path)?;
+                }
+                decode_into(data, &mut log.labels, path, topic)?;
+            }
+            topic::TRANSITION => {
+                if fresh {
+                    check_channel::<Transition>(channel, path)?;
+                }
+                decode_into(data, &mut transitions, path, topic)?;
+            }
+            _ => {} // other channels (a recorder's extras) are not the dataset's
+        }
+    }
+    log.labels.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
+    Ok((log, transitions))
+}
+
 /// Reads a dataset written by [`write_dataset`] (or by a recorder with the
 /// same channels). Every message is decoded and validated.
 pub fn read_dataset(path: &Path) -> Result<Dataset, DataError> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    let mcap_err = |e: mcap::McapError| DataError::Mcap { path: path.to_owned(), why: e.to_string() };
-    let mut log = RobotLog::default();
-    let mut transitions = Vec::new();
-    for (messages, message) in mcap::MessageStream::new(&bytes).map_err(mcap_err)?.enumerate() {
-        let message = message.map_err(|e| DataError::Mcap { path: path.to_owned(), why: format!("after {messages} messages: {e}") })?;
-        let (topic, data) = (message.channel.topic.as_str(), &message.data[..]);
-        match topic {
-            topic::ODOMETRY => decode_into(data, &mut log.odometry, path, topic)?,
-            topic::COMMAND => decode_into(data, &mut log.commands, path, topic)?,
-            topic::TERRAIN => decode_into(data, &mut log.labels, path, topic)?,
-            topic::TRANSITION => decode_into(data, &mut transitions, path, topic)?,
-            _ => {} // other channels (a recorder's extras) are not the dataset's
-        }
-    }
+    let (mut log, transitions) = read_channels(path, &bytes)?;
     let meta = read_meta(&bytes).map_err(|why| DataError::Mcap { path: path.to_owned(), why })?;
     let Some(meta) = meta else {
         return Err(DataError::invalid(
             path,
-            format!("no {METADATA_NAME:?} metadata: not a grip dataset (ROS 2 bags go through `grip data import`)"),
+            format!("no {METADATA_NAME:?} metadata: not a grip dataset (ROS 2 bags and plant recordings go through `grip data import`)"),
         ));
     };
     log.robot = meta.robot.clone();
-    log.labels.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
     Ok(Dataset { meta, log, transitions })
 }
 

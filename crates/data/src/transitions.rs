@@ -11,6 +11,9 @@
 //!   elapsed, the transition restarts at that sample. Recorded logs whose
 //!   commands come faster than dt (a joystick at ~30 Hz) turn this off and
 //!   hold the command in effect at the start.
+//! - A command stamped exactly at the current start sample but arriving
+//!   after it (a lockstep plant: odometry out, command back, then the
+//!   step) is the command of the transition starting there.
 //! - Duplicates, time going backwards and implausible reported velocities
 //!   are dropped and counted; a gap longer than `max_gap` ends the current
 //!   transition without one (never interpolated across).
@@ -147,7 +150,14 @@ impl TransitionBuilder {
         if cmd.robot != self.robot {
             return Err(Reject::WrongRobot { got: cmd.robot.clone() });
         }
-        self.command = Some((cmd.stamp, [cmd.linear, cmd.angular]));
+        let c = [cmd.linear, cmd.angular];
+        self.command = Some((cmd.stamp, c));
+        // A lockstep plant learns the command only after it published the
+        // odometry that starts the step: a command with the start's own
+        // stamp is the one held from that start.
+        if let Some(start) = self.start.as_mut().filter(|s| s.odom.stamp == cmd.stamp) {
+            start.command = Some(c);
+        }
         Ok(())
     }
 
@@ -286,6 +296,18 @@ mod tests {
         assert_eq!(t.control[0], 1.0, "the command in effect at the start is held");
         let Accepted::Transition(t) = b.on_odometry(&odom(0.2, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
         assert_eq!(t.control[0], -0.5);
+    }
+
+    #[test]
+    fn a_command_stamped_at_the_start_but_arriving_after_it_is_held() {
+        let mut b = builder();
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 0.0)).unwrap();
+        b.on_command(&cmd(0.0, 0.7)).unwrap();
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.1, 0.0, 0.0, 0.0, 0.0)).unwrap() else { panic!() };
+        assert_eq!(t.control[0], 0.7);
+        // Stamped after the start: a change inside the step, which restarts it.
+        b.on_command(&cmd(0.15, 0.2)).unwrap();
+        assert_eq!(b.on_odometry(&odom(0.15, 0.0, 0.0, 0.0, 0.0)).unwrap(), Accepted::CommandChanged);
     }
 
     #[test]

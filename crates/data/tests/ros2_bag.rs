@@ -3,8 +3,9 @@
 //! file), read back by `grip_data::read_bag`: every value the script wrote
 //! must come back, and transitions must build from the log.
 //!
-//! Needs `python3` with `pip install mcap-ros2-support` (`.ci/run` installs
-//! it); without them this test fails, it does not skip.
+//! The test makes its own Python environment (`simulator/ensure_env.py`:
+//! a venv under target/ with the simulator's `test` extras, which pin
+//! mcap-ros2-support); without python3 it fails, it does not skip.
 
 #![allow(clippy::unwrap_used)]
 
@@ -15,7 +16,7 @@ use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const INSTALL: &str = "pip install mcap-ros2-support==0.6.0 (the version .ci/run installs)";
+const INSTALL: &str = "simulator/ensure_env.py installs mcap-ros2-support (the simulator's test extras)";
 // The drive the script writes: a circle of radius V / W.
 const V: f64 = 0.5;
 const W: f64 = 0.25;
@@ -35,10 +36,19 @@ impl Bags {
     }
 }
 
+/// The interpreter of the test environment, made on first use.
+fn python() -> PathBuf {
+    let ensure = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../simulator/ensure_env.py");
+    let env = Path::new(env!("CARGO_TARGET_TMPDIR")).join("grip-pyenv");
+    let out = Command::new("python3").arg(&ensure).arg(&env).output().unwrap_or_else(|e| panic!("cannot run python3 ({e})"));
+    assert!(out.status.success(), "{} failed:\n{}", ensure.display(), String::from_utf8_lossy(&out.stderr));
+    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
 fn write_bags() -> Bags {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/write_ros2_bag.py");
     let dir = tempfile::tempdir().unwrap();
-    let out = match Command::new("python3").arg(&script).arg(dir.path()).output() {
+    let out = match Command::new(python()).arg(&script).arg(dir.path()).output() {
         Ok(out) => out,
         Err(e) => panic!("cannot run python3 ({e}): this test needs Python 3 with the mcap-ros2-support package: {INSTALL}"),
     };

@@ -10,5 +10,5 @@
 pub mod scenario;
 pub mod skid;
 
-pub use scenario::{Obstacle, Region, RobotSpec, Scenario, ScenarioError};
+pub use scenario::{FrictionChange, Obstacle, Region, RobotSpec, Scenario, ScenarioError};
 pub use skid::{SkidParams, SkidSteer, VehicleState};

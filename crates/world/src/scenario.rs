@@ -15,21 +15,98 @@ pub enum ScenarioError {
     Invalid(String),
 }
 
-/// An axis-aligned rectangle of terrain; later regions win where they overlap.
+/// An area of one terrain: an axis-aligned rectangle (`min`, `max`), a
+/// simple polygon (`polygon`, any orientation), or, for the ground only,
+/// neither (everywhere; a shape given to the ground is checked and
+/// ignored). Later regions win where they overlap.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Region {
     pub terrain: String,
     /// Coulomb friction coefficient of wheel on ground.
     pub friction: f64,
-    pub min: [f64; 2],
-    pub max: [f64; 2],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub polygon: Option<Vec<[f64; 2]>>,
 }
 
 impl Region {
-    pub fn contains(&self, x: f64, y: f64) -> bool {
-        x >= self.min[0] && x <= self.max[0] && y >= self.min[1] && y <= self.max[1]
+    pub fn rect(terrain: &str, friction: f64, min: [f64; 2], max: [f64; 2]) -> Self {
+        Region { terrain: terrain.into(), friction, min: Some(min), max: Some(max), polygon: None }
     }
+
+    pub fn everywhere(terrain: &str, friction: f64) -> Self {
+        Region { terrain: terrain.into(), friction, min: None, max: None, polygon: None }
+    }
+
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        match (&self.min, &self.max, &self.polygon) {
+            (Some(lo), Some(hi), _) => x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1],
+            (_, _, Some(poly)) => inside_polygon(poly, x, y),
+            _ => true,
+        }
+    }
+
+    /// `what` names the region in errors (`regions[2]`).
+    fn validate(&self, what: &str, may_be_everywhere: bool) -> Result<(), ScenarioError> {
+        let bad = |m: String| Err(ScenarioError::Invalid(format!("{what}.{m} (terrain {})", self.terrain)));
+        check_name("terrain", &self.terrain).map_err(|e| ScenarioError::Invalid(format!("{what}.terrain: {e}")))?;
+        if !(self.friction > 0.0 && self.friction <= 2.0) {
+            return bad(format!("friction: {} is outside (0, 2]", self.friction));
+        }
+        match (&self.min, &self.max, &self.polygon) {
+            (Some(lo), Some(hi), None) => {
+                if lo.iter().chain(hi).any(|v| !v.is_finite()) {
+                    return bad("min/max: must be finite".into());
+                }
+                if lo[0] > hi[0] || lo[1] > hi[1] {
+                    return bad(format!("min: {lo:?} is not below max {hi:?}"));
+                }
+            }
+            (None, None, Some(poly)) => {
+                if poly.len() < 3 {
+                    return bad(format!("polygon: has {} vertices, needs at least 3", poly.len()));
+                }
+                if poly.iter().flatten().any(|v| !v.is_finite()) {
+                    return bad("polygon: vertices must be finite".into());
+                }
+            }
+            (None, None, None) if may_be_everywhere => {}
+            (None, None, None) => return bad("min: a region needs min and max, or a polygon".into()),
+            _ => return bad("polygon: give either min and max, or a polygon".into()),
+        }
+        Ok(())
+    }
+}
+
+/// Even-odd rule: a ray towards +x crosses the boundary an odd number of times.
+fn inside_polygon(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
+    if poly.len() < 3 {
+        return false;
+    }
+    let mut inside = false;
+    let mut j = poly.len() - 1;
+    for i in 0..poly.len() {
+        let ([xi, yi], [xj, yj]) = (poly[i], poly[j]);
+        if (yi > y) != (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
+/// From sim time `at` on, every region of `terrain` has this friction (the
+/// paper's simulator changed friction in place mid-run).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionChange {
+    pub at: f64,
+    pub terrain: String,
+    pub friction: f64,
 }
 
 /// A disc the planner must keep out of.
@@ -63,6 +140,8 @@ pub struct Scenario {
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
     pub robots: Vec<RobotSpec>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub friction_changes: Vec<FrictionChange>,
 }
 
 impl Scenario {
@@ -78,29 +157,49 @@ impl Scenario {
         Self::from_json(&text, &p)
     }
 
+    /// Checks what serde cannot; errors name the field (`robots[1].start`).
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let bad = |m: String| Err(ScenarioError::Invalid(m));
-        for r in std::iter::once(&self.ground).chain(&self.regions) {
-            check_name("terrain", &r.terrain).map_err(|e| ScenarioError::Invalid(e.to_string()))?;
-            if !(r.friction > 0.0 && r.friction <= 2.0) {
-                return bad(format!("terrain {}: friction {} outside (0, 2]", r.terrain, r.friction));
-            }
+        check_name("scenario", &self.name).map_err(|e| ScenarioError::Invalid(format!("name: {e}")))?;
+        self.ground.validate("ground", true)?;
+        for (i, r) in self.regions.iter().enumerate() {
+            r.validate(&format!("regions[{i}]"), false)?;
         }
         if self.robots.is_empty() {
-            return bad("no robots".into());
+            return bad("robots: the list is empty".into());
         }
         for (i, r) in self.robots.iter().enumerate() {
-            check_name("robot", &r.name).map_err(|e| ScenarioError::Invalid(e.to_string()))?;
+            check_name("robot", &r.name).map_err(|e| ScenarioError::Invalid(format!("robots[{i}].name: {e}")))?;
             if self.robots[..i].iter().any(|o| o.name == r.name) {
-                return bad(format!("robot {} listed twice", r.name));
+                return bad(format!("robots[{i}].name: robot {} listed twice", r.name));
             }
-            if r.start.iter().chain(r.waypoints.iter().flatten()).any(|v| !v.is_finite()) {
-                return bad(format!("robot {}: non-finite start or waypoint", r.name));
+            if r.start.iter().any(|v| !v.is_finite()) {
+                return bad(format!("robots[{i}].start: must be finite"));
+            }
+            if r.waypoints.iter().flatten().any(|v| !v.is_finite()) {
+                return bad(format!("robots[{i}].waypoints: must be finite"));
+            }
+            if !(r.start_delay >= 0.0 && r.start_delay.is_finite()) {
+                return bad(format!("robots[{i}].start_delay: {} must be >= 0", r.start_delay));
             }
         }
-        for o in &self.obstacles {
-            if o.radius.is_nan() || o.radius <= 0.0 {
-                return bad(format!("obstacle at {:?}: radius must be > 0", o.center));
+        for (i, o) in self.obstacles.iter().enumerate() {
+            if o.center.iter().any(|v| !v.is_finite()) {
+                return bad(format!("obstacles[{i}].center: must be finite"));
+            }
+            if !(o.radius > 0.0 && o.radius.is_finite()) {
+                return bad(format!("obstacles[{i}].radius: {} must be > 0", o.radius));
+            }
+        }
+        for (i, c) in self.friction_changes.iter().enumerate() {
+            if !(c.at >= 0.0 && c.at.is_finite()) {
+                return bad(format!("friction_changes[{i}].at: {} must be >= 0", c.at));
+            }
+            if !(c.friction > 0.0 && c.friction <= 2.0) {
+                return bad(format!("friction_changes[{i}].friction: {} is outside (0, 2]", c.friction));
+            }
+            if !std::iter::once(&self.ground).chain(&self.regions).any(|r| r.terrain == c.terrain) {
+                return bad(format!("friction_changes[{i}].terrain: no region is {:?}", c.terrain));
             }
         }
         Ok(())
@@ -109,6 +208,13 @@ impl Scenario {
     /// The region under (x, y): the last listed region containing it, else the ground.
     pub fn region_at(&self, x: f64, y: f64) -> &Region {
         self.regions.iter().rev().find(|r| r.contains(x, y)).unwrap_or(&self.ground)
+    }
+
+    /// Friction under (x, y) at sim time `t`, after the friction changes due by then.
+    pub fn friction_at(&self, x: f64, y: f64, t: f64) -> f64 {
+        let region = self.region_at(x, y);
+        let changed = self.friction_changes.iter().filter(|c| c.terrain == region.terrain && c.at <= t);
+        changed.max_by(|a, b| a.at.total_cmp(&b.at)).map_or(region.friction, |c| c.friction)
     }
 
     pub fn robot(&self, name: &str) -> Option<&RobotSpec> {
@@ -120,13 +226,14 @@ impl Scenario {
     pub fn demo() -> Scenario {
         Scenario {
             name: "grass-ice-grass".into(),
-            ground: Region { terrain: "grass".into(), friction: 0.9, min: [f64::MIN, f64::MIN], max: [f64::MAX, f64::MAX] },
-            regions: vec![Region { terrain: "ice".into(), friction: 0.08, min: [6.0, -20.0], max: [16.0, 20.0] }],
+            ground: Region::everywhere("grass", 0.9),
+            regions: vec![Region::rect("ice", 0.08, [6.0, -20.0], [16.0, 20.0])],
             obstacles: vec![Obstacle { center: [20.0, 2.5], radius: 1.0 }],
             robots: vec![
                 RobotSpec { name: "robot-a".into(), start: [0.0, 0.0, 0.0], waypoints: vec![[24.0, 0.0]], start_delay: 0.0 },
                 RobotSpec { name: "robot-b".into(), start: [0.0, 5.0, 0.0], waypoints: vec![[24.0, 5.0]], start_delay: 8.0 },
             ],
+            friction_changes: Vec::new(),
         }
     }
 }
@@ -150,11 +257,39 @@ mod tests {
     fn bad_scenarios_name_the_problem() {
         let mut s = Scenario::demo();
         s.regions[0].friction = -1.0;
-        assert!(s.validate().unwrap_err().to_string().contains("ice"));
+        let err = s.validate().unwrap_err().to_string();
+        assert!(err.contains("regions[0].friction") && err.contains("ice"), "{err}");
         let mut s = Scenario::demo();
         s.robots[1].name = "robot-a".into();
         assert!(s.validate().unwrap_err().to_string().contains("twice"));
         let err = Scenario::from_json("{\"name\": 1}", "x.json").unwrap_err();
         assert!(err.to_string().contains("x.json"));
+        let mut s = Scenario::demo();
+        s.regions[0].polygon = Some(vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
+        assert!(s.validate().unwrap_err().to_string().contains("regions[0].polygon"));
+        let mut s = Scenario::demo();
+        s.obstacles[0].radius = 0.0;
+        assert!(s.validate().unwrap_err().to_string().contains("obstacles[0].radius"));
+        let mut s = Scenario::demo();
+        s.friction_changes.push(FrictionChange { at: 1.0, terrain: "mud".into(), friction: 0.3 });
+        assert!(s.validate().unwrap_err().to_string().contains("friction_changes[0].terrain"));
+        let unknown = serde_json::to_string(&Scenario::demo()).unwrap().replacen("\"radius\"", "\"radius\":1,\"radios\"", 1);
+        assert!(Scenario::from_json(&unknown, "y.json").unwrap_err().to_string().contains("radios"));
+    }
+
+    #[test]
+    fn polygons_and_friction_changes_resolve() {
+        let mut s = Scenario::demo();
+        // A concave L: the notch at (1.5, 1.5) is outside.
+        let l = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [1.0, 2.0], [0.0, 2.0]];
+        s.regions = vec![Region { terrain: "turf".into(), friction: 0.45, min: None, max: None, polygon: Some(l) }];
+        s.friction_changes = vec![FrictionChange { at: 5.0, terrain: "turf".into(), friction: 0.2 }];
+        s.validate().unwrap();
+        assert_eq!(s.region_at(0.5, 1.5).terrain, "turf");
+        assert_eq!(s.region_at(1.5, 0.5).terrain, "turf");
+        assert_eq!(s.region_at(1.5, 1.5).terrain, "grass");
+        assert_eq!(s.friction_at(0.5, 0.5, 4.9), 0.45);
+        assert_eq!(s.friction_at(0.5, 0.5, 5.0), 0.2);
+        assert_eq!(s.friction_at(1.5, 1.5, 9.0), 0.9);
     }
 }

@@ -122,6 +122,65 @@ enum Eval {
     /// k-step prediction from random starts in each terrain's held-out block,
     /// integrating the recorded commands; median and 10th-90th percentile.
     Kstep(KstepArgs),
+    /// The MuJoCo plant in lockstep with ingest, estimator, registry and a
+    /// lockstep planner, once per model and run: completion, collisions,
+    /// time to finish, tracking error, prediction error around terrain changes.
+    ClosedLoop(ClosedLoopArgs),
+    /// Fleet seeding: the same loop with FE-RLS, registry on against off;
+    /// what a robot gains on a terrain another robot crossed first.
+    Seeding(SeedingArgs),
+}
+
+#[derive(Debug, Args)]
+struct SimArgs {
+    /// Python interpreter with grip-sim installed (`pip install ./simulator`);
+    /// default: $GRIP_PYTHON, else python3.
+    #[arg(long, value_name = "PATH")]
+    python: Option<PathBuf>,
+    /// Sim seconds before a run is cut off (counted as not finished).
+    #[arg(long, default_value_t = 120.0)]
+    max_time: f64,
+    /// MPPI samples per planner iteration.
+    #[arg(long, default_value_t = 256)]
+    samples: usize,
+    /// Function-encoder checkpoint (FE-RLS).
+    #[arg(long, default_value = "models/sim-fe")]
+    fe: PathBuf,
+}
+
+#[derive(Debug, Args)]
+struct ClosedLoopArgs {
+    #[arg(long, default_value = "simulator/scenarios/obstacle-course.json")]
+    scenario: PathBuf,
+    /// Models behind the planner, comma-separated: fe-rls, node.
+    #[arg(long, value_delimiter = ',', default_value = "fe-rls,node")]
+    models: Vec<String>,
+    #[arg(long, default_value_t = 10)]
+    runs: usize,
+    /// Static neural ODE checkpoint.
+    #[arg(long, default_value = "models/sim-node")]
+    node: PathBuf,
+    #[arg(long, default_value = "runs/closed-loop")]
+    out: PathBuf,
+    #[command(flatten)]
+    sim: SimArgs,
+}
+
+#[derive(Debug, Args)]
+struct SeedingArgs {
+    #[arg(long, default_value = "simulator/scenarios/fleet-ice.json")]
+    scenario: PathBuf,
+    /// The robot that reaches the terrain second.
+    #[arg(long, default_value = "robot-b")]
+    robot: String,
+    #[arg(long, default_value = "ice")]
+    terrain: String,
+    #[arg(long, default_value_t = 10)]
+    runs: usize,
+    #[arg(long, default_value = "runs/seeding")]
+    out: PathBuf,
+    #[command(flatten)]
+    sim: SimArgs,
 }
 
 #[derive(Debug, Args)]
@@ -251,6 +310,37 @@ fn run(cli: Cli) -> Result<()> {
         Command::Data(c) => crate::dataset::run(c),
         Command::Eval(Eval::Stream(a)) => eval_stream_cli(a),
         Command::Eval(Eval::Kstep(a)) => eval_kstep_cli(a),
+        Command::Eval(Eval::ClosedLoop(a)) => {
+            let drivers = a.models.iter().map(|m| crate::closed_loop::Driver::parse(m)).collect::<Result<Vec<_>>>()?;
+            let s = a.sim;
+            check_max_time(s.max_time)?;
+            crate::eval_closed_loop::closed_loop(&crate::eval_closed_loop::ClosedLoopOptions {
+                scenario: a.scenario,
+                drivers,
+                runs: a.runs,
+                fe: s.fe,
+                node: a.node,
+                python: crate::closed_loop::python(s.python.as_deref()),
+                max_time: s.max_time,
+                samples: s.samples,
+                out: a.out,
+            })
+        }
+        Command::Eval(Eval::Seeding(a)) => {
+            let s = a.sim;
+            check_max_time(s.max_time)?;
+            crate::eval_closed_loop::seeding(&crate::eval_closed_loop::SeedingOptions {
+                scenario: a.scenario,
+                robot: a.robot,
+                terrain: a.terrain,
+                runs: a.runs,
+                fe: s.fe,
+                python: crate::closed_loop::python(s.python.as_deref()),
+                max_time: s.max_time,
+                samples: s.samples,
+                out: a.out,
+            })
+        }
         Command::Fleet(c) => crate::fleet::run(c),
         Command::Query(a) => crate::operator::query(a),
         Command::Watch(a) => crate::operator::watch(a),
@@ -439,6 +529,18 @@ impl Stages {
             b.finish();
         }
     }
+}
+
+fn check_max_time(t: f64) -> Result<()> {
+    if !(t > 0.0 && t <= 3600.0) {
+        anyhow::bail!("--max-time {t}: must be in (0, 3600] sim seconds");
+    }
+    Ok(())
+}
+
+/// A bar over `total` items of `unit`, with the current item as its message.
+pub(crate) fn progress(total: u64, unit: &str) -> ProgressBar {
+    ProgressBar::new(total).with_style(bar_style()).with_prefix(unit.to_owned())
 }
 
 pub(crate) fn bar_style() -> ProgressStyle {

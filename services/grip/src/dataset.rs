@@ -4,14 +4,16 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use grip_data::csv_log::{self, CsvOptions};
+use grip_data::plant_log::{self, RecordingOptions};
 use grip_data::ros2::{self, Ros2Options};
 use grip_data::{build_transitions, BuilderConfig, Dataset, DatasetMeta, RobotLog};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Subcommand)]
 pub enum DataCommand {
-    /// Import a robot log (the seed paper's CSV folder, or a ROS 2 bag in
-    /// MCAP) into a grip dataset: raw streams plus transitions at dt.
+    /// Import a robot log (the seed paper's CSV folder, a ROS 2 bag in MCAP,
+    /// or a plant's MCAP recording) into a grip dataset: raw streams plus
+    /// transitions at dt.
     Import(Box<ImportArgs>),
     /// Duration, rates, gaps, dropped samples, and speed and yaw-rate
     /// ranges per terrain, warts included.
@@ -20,26 +22,30 @@ pub enum DataCommand {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Format {
-    /// A folder with odom.csv is CSV; a .mcap file, or a rosbag2 folder, is a ROS 2 bag.
+    /// A folder with odom.csv is CSV; a .mcap file with a JSON grip.Odometry /odom channel is a
+    /// recording; any other .mcap file, or a rosbag2 folder, is a ROS 2 bag.
     Auto,
     Csv,
     Ros2,
+    /// A plant's MCAP recording (JSON /odom, /cmd_applied, /terrain; also `ingest --record` output).
+    Recording,
 }
 
 #[derive(Debug, Args)]
 pub struct ImportArgs {
-    /// A folder with odom.csv and cmd_vel.csv (triggers.csv optional), or a ROS 2 bag (.mcap).
+    /// A folder with odom.csv and cmd_vel.csv (triggers.csv optional), a ROS 2 bag (.mcap), or a plant recording (.mcap).
     pub source: PathBuf,
     /// Dataset file to write (.mcap); written whole or not at all.
     #[arg(long, short)]
     pub out: PathBuf,
     #[arg(long, value_enum, default_value = "auto")]
     pub format: Format,
-    /// Robot name in the dataset's messages.
-    #[arg(long, default_value = "robot")]
-    pub robot: String,
-    /// Terrain label of the whole log [default: the folder or file name].
-    /// Ignored when triggers.csv labels the log.
+    /// Robot name in the dataset's messages [default: `robot`; a recording's own robot].
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Terrain label of the whole log [default: the folder or file name; a
+    /// recording's grip.recording terrain]. Ignored when triggers.csv, or a
+    /// recording's /terrain, labels the log.
     #[arg(long)]
     pub terrain: Option<String>,
     /// Terrain before the first switch in triggers.csv.
@@ -117,27 +123,43 @@ fn default_limit(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+fn is_mcap(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e == "mcap")
+}
+
 /// Reads the source and builds its transitions (nothing written).
 pub fn import(a: &ImportArgs) -> Result<Dataset> {
-    grip_proto::check_name("robot", &a.robot)?;
+    if let Some(robot) = &a.robot {
+        grip_proto::check_name("robot", robot)?;
+    }
     anyhow::ensure!(a.dt.is_finite() && a.dt > 0.0, "--dt must be positive, got {}", a.dt);
     anyhow::ensure!((0.0..1.0).contains(&a.tolerance), "--tolerance must be in [0, 1), got {}", a.tolerance);
     let format = match a.format {
         Format::Auto if [csv_log::ODOMETRY_FILE, csv_log::COMMAND_FILE].iter().any(|f| a.source.join(f).is_file()) => Format::Csv,
+        // A file that cannot be read as MCAP is left to the bag reader, which names what is wrong.
+        Format::Auto if a.source.is_file() && is_mcap(&a.source) && plant_log::is_recording(&a.source).unwrap_or(false) => {
+            Format::Recording
+        }
         // A .mcap bag, or a rosbag2 folder holding one.
-        Format::Auto if a.source.is_dir() || a.source.extension().is_some_and(|e| e == "mcap") => Format::Ros2,
-        Format::Auto => bail!("{}: neither a folder with {} nor a .mcap bag; pass --format", a.source.display(), csv_log::ODOMETRY_FILE),
+        Format::Auto if a.source.is_dir() || is_mcap(&a.source) => Format::Ros2,
+        Format::Auto => bail!("{}: neither a folder with {} nor a .mcap file; pass --format", a.source.display(), csv_log::ODOMETRY_FILE),
         f => f,
     };
     let terrain = Some(a.terrain.clone().unwrap_or_else(|| label_from(&a.source)));
+    let robot = a.robot.as_deref().unwrap_or("robot");
     let log: RobotLog = match format {
         Format::Csv => {
             let opts = CsvOptions { terrain, initial_terrain: a.initial_terrain.clone(), rename: a.rename.clone() };
-            csv_log::read_folder(&a.source, &a.robot, &opts)?
+            csv_log::read_folder(&a.source, robot, &opts)?
+        }
+        Format::Recording => {
+            // The recording's own labels, else --terrain, else its metadata's terrain.
+            let opts = RecordingOptions { robot: a.robot.clone(), terrain: a.terrain.clone() };
+            plant_log::read_recording(&a.source, &opts)?.log
         }
         _ => {
             let opts = Ros2Options { odometry_topic: a.odom_topic.clone(), command_topic: a.cmd_topic.clone(), terrain };
-            ros2::read_bag(&a.source, &a.robot, &opts)?
+            ros2::read_bag(&a.source, robot, &opts)?
         }
     };
     let builder = BuilderConfig {
@@ -147,13 +169,24 @@ pub fn import(a: &ImportArgs) -> Result<Dataset> {
         max_speed: a.max_speed.unwrap_or_else(|| default_limit(log.commands.iter().map(|c| c.linear))),
         max_yaw_rate: a.max_yaw_rate.unwrap_or_else(|| default_limit(log.commands.iter().map(|c| c.angular))),
         max_command_age: a.max_command_age,
+        // Hold the command in effect at a transition's start. Recorded
+        // joysticks command faster than dt; a plant recording holds each
+        // command for one control period and stamps it with the odometry
+        // that starts the period, so at dt = the period no step spans a
+        // change and restarting would change nothing, while at a dt of
+        // several periods it would restart at nearly every sample.
         restart_on_command_change: false,
     };
     let (transitions, report) = build_transitions(&log, &builder);
     let meta = DatasetMeta {
-        format: if format == Format::Csv { "csv" } else { "ros2" }.into(),
+        format: match format {
+            Format::Csv => "csv",
+            Format::Recording => plant_log::FORMAT,
+            _ => "ros2",
+        }
+        .into(),
         source: a.source.display().to_string(),
-        robot: a.robot.clone(),
+        robot: log.robot.clone(),
         builder,
         report,
         created_by: concat!("grip ", env!("CARGO_PKG_VERSION")).into(),

@@ -69,7 +69,7 @@ pub fn embedded_model() -> Result<Checkpoint> {
 }
 
 /// Parses a service's clap options from flags, as its own binary would.
-fn options<T: Args>(argv: &[String]) -> Result<T> {
+pub(crate) fn options<T: Args>(argv: &[String]) -> Result<T> {
     #[derive(Parser)]
     struct Wrap<T: Args> {
         #[command(flatten)]

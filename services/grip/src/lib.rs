@@ -2,7 +2,9 @@
 //! and tests drive the same functions in-process.
 
 pub mod cli;
+pub mod closed_loop;
 pub mod dataset;
+pub mod eval_closed_loop;
 pub mod eval_kstep;
 pub mod eval_stream;
 pub mod eval_vdp;
@@ -13,6 +15,7 @@ pub mod online;
 pub mod operator;
 pub mod plot;
 pub mod plot_intervals;
+pub mod plot_map;
 pub mod report;
 pub mod train_data;
 pub mod train_skid;

@@ -50,7 +50,7 @@ fn endpoint(port: u16) -> String {
 fn scenario() -> Scenario {
     let mut s = Scenario::demo();
     s.name = "e2e".into();
-    s.regions = vec![Region { terrain: "ice".into(), friction: 0.08, min: [5.0, -20.0], max: [40.0, 20.0] }];
+    s.regions = vec![Region::rect("ice", 0.08, [5.0, -20.0], [40.0, 20.0])];
     s.obstacles.clear();
     // Weaving keeps the yaw rate changing, which is where ice shows.
     let weave = |y0: f64| (1..=12).map(|i| [3.0 * i as f64, y0 + if i % 2 == 0 { 1.5 } else { -1.5 }]).collect::<Vec<_>>();

@@ -63,6 +63,15 @@ pub struct PlannerOptions {
     /// Seed of the sampling noise (each robot adds its index).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Lockstep with a simulated plant: plan once per odometry sample (no
+    /// timer), stamp the command with that sample's stamp, and give the
+    /// scenario's goals by the plant's clock.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// In lockstep, wait up to this long (s, wall clock) for the estimate of
+    /// the step that just ended before planning, once an estimator has been heard.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.5)]
+    pub lockstep_wait: f64,
 }
 
 impl PlannerOptions {
@@ -86,6 +95,8 @@ impl PlannerOptions {
             tolerance: 0.5,
             no_smoothing: false,
             seed: 0,
+            lockstep: false,
+            lockstep_wait: 0.5,
         }
     }
 
@@ -116,6 +127,9 @@ impl PlannerOptions {
         if let Some(dt) = self.dt {
             positive("--dt", dt)?;
         }
+        if !(self.lockstep_wait >= 0.0 && self.lockstep_wait <= 60.0) {
+            bail!("--lockstep-wait: {} must be in [0, 60] s", self.lockstep_wait);
+        }
         self.mppi_config(0).map(|_| ())
     }
 
@@ -123,6 +137,10 @@ impl PlannerOptions {
     /// fallbacks only keep an unvalidated value from panicking).
     pub fn period(&self) -> Duration {
         Duration::try_from_secs_f64(1.0 / self.rate).unwrap_or(Duration::from_millis(100)).max(Duration::from_millis(1))
+    }
+
+    pub fn lockstep_wait(&self) -> Duration {
+        Duration::try_from_secs_f64(self.lockstep_wait).unwrap_or(Duration::ZERO)
     }
 
     pub fn stale_after(&self) -> Duration {

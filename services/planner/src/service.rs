@@ -4,13 +4,18 @@
 //! coefficients, goal) and selects over its three subscriptions, the
 //! scenario's goal timer and the tick; MPPI runs on a blocking thread while
 //! the loop waits, so messages queue in the subscribers meanwhile.
+//!
+//! In lockstep (`--lockstep`) there is no tick: each odometry sample is
+//! planned once, after the estimate of the step it ends (when an estimator
+//! is there), and the command carries the sample's stamp, which is what
+//! the simulated plant waits for before it steps.
 
 use crate::cost::{CostWeights, GoalCost};
 use crate::decide::{decide, Decision, Situation, StopReason};
 use crate::dynamics::FeDynamics;
 use crate::options::PlannerOptions;
 use anyhow::{anyhow, bail, Context, Result};
-use grip_fe::{Checkpoint, Model, ModelId};
+use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
 use grip_mppi::Mppi;
 use grip_node::zenoh::sample::Sample;
 use grip_node::{put_json, unix_now, Counters, HealthSource, RejectLog, ServiceContext};
@@ -144,6 +149,15 @@ struct Robot {
     keys: Keys,
     odom: Option<(Odometry, Instant)>,
     alpha: Option<Vec<f64>>,
+    /// Stamp of the estimate `alpha` came from.
+    alpha_stamp: Option<f64>,
+    /// A static model (neural ODE, MAML meta weights) runs with alpha = [1]
+    /// from the start and ignores estimates (counted `coeffs.ignored`).
+    fixed_alpha: bool,
+    /// The first odometry stamp: the plant's time zero, for lockstep goals.
+    first_stamp: Option<f64>,
+    /// Lockstep: the last odometry stamp planned; a resent sample is not planned twice.
+    last_planned: Option<f64>,
     goal: Option<Goal>,
     goal_from_bus: bool,
     waypoint: usize,
@@ -160,12 +174,17 @@ impl Robot {
         let keys = Keys { odom: k.odom(&name)?, coeffs: k.coeffs(&name)?, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
         let mppi = Mppi::new(shared.opts.mppi_config(index)?, CONTROL_DIM)?;
         let dynamics = FeDynamics::new(shared.model.clone(), shared.opts.samples)?;
+        let fixed_alpha = shared.model.arch.kind != ModelKind::FunctionEncoder;
         Ok(Robot {
             shared,
             name,
             keys,
             odom: None,
-            alpha: None,
+            alpha: fixed_alpha.then(|| vec![1.0]),
+            alpha_stamp: None,
+            fixed_alpha,
+            first_stamp: None,
+            last_planned: None,
             goal: None,
             goal_from_bus: false,
             waypoint: 0,
@@ -201,25 +220,89 @@ impl Robot {
         tokio::pin!(goal_timer);
         let mut tick = tokio::time::interval(self.shared.opts.period());
         tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+        let lockstep = self.shared.opts.lockstep;
         loop {
             tokio::select! {
-                s = odom.recv_async() => match s { Ok(s) => self.on_odom(&s), Err(_) => break },
-                s = coeffs.recv_async() => match s { Ok(s) => self.on_coeffs(&s), Err(_) => break },
-                s = goals.recv_async() => match s { Ok(s) => self.on_goal(&s), Err(_) => break },
-                () = &mut goal_timer, if scenario_goal.is_some() => {
-                    // A goal sent on the bus before the scenario's time wins.
-                    if let Some((goal, _)) = scenario_goal.take().filter(|_| !self.goal_from_bus) {
-                        if goal.waypoints.is_empty() {
-                            tracing::info!(robot = self.name, "the scenario gives no waypoints");
-                        } else {
-                            self.set_goal(goal);
+                s = odom.recv_async() => match s {
+                    Ok(s) => {
+                        if self.on_odom(&s) && lockstep && self.not_planned_yet() {
+                            self.lockstep_goal(&mut scenario_goal);
+                            self.await_estimate(&coeffs).await;
+                            self.iterate().await?;
                         }
                     }
+                    Err(_) => break,
+                },
+                s = coeffs.recv_async() => match s { Ok(s) => self.on_coeffs(&s), Err(_) => break },
+                s = goals.recv_async() => match s { Ok(s) => self.on_goal(&s), Err(_) => break },
+                () = &mut goal_timer, if scenario_goal.is_some() && !lockstep => {
+                    if let Some((goal, _)) = scenario_goal.take() {
+                        self.scenario_goal(goal);
+                    }
                 }
-                _ = tick.tick() => self.iterate().await?,
+                _ = tick.tick(), if !lockstep => self.iterate().await?,
             }
         }
         Ok(())
+    }
+
+    /// Lockstep: true once per odometry stamp (the plant resends a sample
+    /// whose command is late; that one is already being answered).
+    fn not_planned_yet(&mut self) -> bool {
+        let Some((odom, _)) = &self.odom else { return false };
+        if self.last_planned.is_some_and(|t| odom.stamp <= t) {
+            self.shared.ctx.counters.incr("lockstep.duplicates");
+            return false;
+        }
+        self.last_planned = Some(odom.stamp);
+        true
+    }
+
+    /// A goal sent on the bus before the scenario's time wins.
+    fn scenario_goal(&mut self, goal: Goal) {
+        if self.goal_from_bus {
+            return;
+        }
+        if goal.waypoints.is_empty() {
+            tracing::info!(robot = self.name, "the scenario gives no waypoints");
+        } else {
+            self.set_goal(goal);
+        }
+    }
+
+    /// Lockstep: the scenario's start delay counts on the plant's clock.
+    fn lockstep_goal(&mut self, pending: &mut Option<(Goal, Duration)>) {
+        let (Some((odom, _)), Some(first)) = (&self.odom, self.first_stamp) else { return };
+        let due = pending.as_ref().is_some_and(|(_, delay)| odom.stamp - first >= delay.as_secs_f64());
+        if let Some((goal, _)) = pending.take_if(|_| due) {
+            self.scenario_goal(goal);
+        }
+    }
+
+    /// Lockstep: waits (bounded) for the estimate of the step that ended at
+    /// the current odometry, so the plan uses it whatever the message order.
+    /// Only once an estimator has been heard from: without one there is
+    /// nothing to wait for.
+    async fn await_estimate(
+        &mut self,
+        coeffs: &grip_node::zenoh::pubsub::Subscriber<grip_node::zenoh::handlers::FifoChannelHandler<Sample>>,
+    ) {
+        let Some((odom, _)) = &self.odom else { return };
+        let stamp = odom.stamp;
+        if self.fixed_alpha || self.alpha_stamp.is_none() {
+            return;
+        }
+        let deadline = tokio::time::Instant::now() + self.shared.opts.lockstep_wait();
+        while self.alpha_stamp.is_some_and(|a| a < stamp - 1e-9) {
+            match tokio::time::timeout_at(deadline, coeffs.recv_async()).await {
+                Ok(Ok(s)) => self.on_coeffs(&s),
+                Ok(Err(_)) => return,
+                Err(_) => {
+                    self.shared.ctx.counters.incr("lockstep.estimate_timeouts");
+                    return;
+                }
+            }
+        }
     }
 
     /// Decodes and validates, counting a refusal under its reason.
@@ -241,10 +324,13 @@ impl Robot {
         robot == self.name
     }
 
-    fn on_odom(&mut self, sample: &Sample) {
-        let Some(odom) = self.decode::<Odometry>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return };
+    /// True when the sample was accepted.
+    fn on_odom(&mut self, sample: &Sample) -> bool {
+        let Some(odom) = self.decode::<Odometry>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return false };
         self.shared.ctx.counters.incr("odom.received");
+        self.first_stamp.get_or_insert(odom.stamp);
         self.odom = Some((odom, Instant::now()));
+        true
     }
 
     fn on_coeffs(&mut self, sample: &Sample) {
@@ -260,8 +346,13 @@ impl Robot {
             self.shared.rejects.reject("wrong_model", sample.key_expr().as_str(), &detail);
             return;
         }
+        if self.fixed_alpha {
+            self.shared.ctx.counters.incr("coeffs.ignored");
+            return;
+        }
         self.shared.ctx.counters.incr("coeffs.received");
         self.alpha = Some(est.alpha);
+        self.alpha_stamp = Some(est.stamp);
     }
 
     fn on_goal(&mut self, sample: &Sample) {
@@ -280,8 +371,10 @@ impl Robot {
 
     async fn iterate(&mut self) -> Result<()> {
         let now = Instant::now();
+        // In lockstep the sample is current by construction: the plant waits for its answer.
+        let lockstep = self.shared.opts.lockstep;
         let situation = Situation {
-            odom_age: self.odom.as_ref().map(|(_, at)| now.saturating_duration_since(*at)),
+            odom_age: self.odom.as_ref().map(|(_, at)| if lockstep { Duration::ZERO } else { now.saturating_duration_since(*at) }),
             stale_after: self.shared.opts.stale_after(),
             position: self.odom.as_ref().map_or([0.0; 2], |(o, _)| [o.pose.x, o.pose.y]),
             goal: self.goal.as_ref(),
@@ -350,7 +443,11 @@ impl Robot {
     /// to it). A failed put is logged, not fatal: the next tick sends a
     /// fresh command anyway.
     async fn publish(&mut self, status: PlanStatus, plan: Option<PlanOutput>, odometry_stamp: Option<f64>) {
-        let stamp = unix_now();
+        // In lockstep the plant matches the command to its step by this stamp.
+        let stamp = match (&self.odom, self.shared.opts.lockstep) {
+            (Some((odom, _)), true) => odom.stamp,
+            _ => unix_now(),
+        };
         let command = plan.as_ref().map_or([0.0; 2], |p| p.command);
         let twist = Twist { schema_version: SCHEMA_VERSION, robot: self.name.clone(), stamp, linear: command[0], angular: command[1] };
         let session = &self.shared.ctx.session;

@@ -127,7 +127,7 @@ pub async fn run(ctx: ServiceContext, opts: PlantOptions) -> Result<()> {
                 for r in &mut robots {
                     // The command chosen at the last tick drove the wheels since then.
                     if dt > 0.0 {
-                        let mu = scenario.region_at(r.state.x, r.state.y).friction;
+                        let mu = scenario.friction_at(r.state.x, r.state.y, stamp);
                         r.state = plant.step(&r.state, r.applied.0, r.applied.1, mu, dt);
                     }
                     let region = scenario.region_at(r.state.x, r.state.y);

@@ -1,0 +1,317 @@
+//! One closed-loop run: the MuJoCo plant (Python, lockstep) with ingest,
+//! estimator, registry and planner in this process on a private loopback
+//! port, everything over Zenoh as in a fleet. What the run shows is
+//! recorded from the bus: odometry, transitions, estimates, plans,
+//! collisions.
+
+use anyhow::{anyhow, bail, Context, Result};
+use grip_node::net::{open_session, NetworkArgs, Role};
+use grip_node::zenoh::Session;
+use grip_node::ServiceContext;
+use grip_proto::msg::{CoeffEstimate, Collision, Odometry, PlanStatus, PlanSummary, Transition};
+use grip_proto::{decode, Keys, Message};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Which model drives the planner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Driver {
+    /// The function encoder, coefficients estimated online by the estimator.
+    FeRls,
+    /// The static neural ODE: no adaptation.
+    Node,
+}
+
+impl Driver {
+    pub fn label(self) -> &'static str {
+        match self {
+            Driver::FeRls => "fe-rls",
+            Driver::Node => "node",
+        }
+    }
+
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "fe-rls" => Ok(Driver::FeRls),
+            "node" => Ok(Driver::Node),
+            "maml" => bail!("--models maml: MAML behind the planner (online gradient steps in the loop) is not built yet"),
+            other => bail!("--models: unknown model {other:?} (fe-rls, node)"),
+        }
+    }
+}
+
+/// How to run one closed loop.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    pub scenario: PathBuf,
+    pub driver: Driver,
+    /// The checkpoint behind the planner (and the estimator, for FE-RLS).
+    pub model: PathBuf,
+    pub seed: u64,
+    /// Registry seeding between robots (FE-RLS only).
+    pub registry: bool,
+    /// Sim seconds before the run is cut off.
+    pub max_time: f64,
+    /// The interpreter with grip_sim installed.
+    pub python: PathBuf,
+    /// MPPI samples per iteration.
+    pub samples: usize,
+    pub dir: PathBuf,
+}
+
+/// Everything a run recorded, per robot.
+#[derive(Debug, Default)]
+pub struct LoopRecording {
+    pub odometry: BTreeMap<String, Vec<Odometry>>,
+    pub transitions: BTreeMap<String, Vec<Transition>>,
+    pub estimates: BTreeMap<String, Vec<CoeffEstimate>>,
+    /// Sim stamp at which the planner reported the last waypoint reached.
+    pub finished: BTreeMap<String, f64>,
+    pub collisions: Vec<Collision>,
+    pub wall_seconds: f64,
+    /// What the plant printed on exit (its summary line).
+    pub plant_summary: String,
+}
+
+fn s(v: impl ToString) -> String {
+    v.to_string()
+}
+
+/// A port the OS says is free now (it could be taken before we bind it; the
+/// listen would then fail loudly).
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
+    Ok(l.local_addr()?.port())
+}
+
+fn record<M: Message>(bytes: &[u8]) -> Option<M> {
+    decode::<M>(bytes).ok()
+}
+
+/// Stops the plant when dropped, whatever path the run takes.
+struct PlantProcess(Child);
+
+impl Drop for PlantProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl PlantProcess {
+    /// SIGTERM, so the plant writes its trace and summary, then wait.
+    fn stop(&mut self, grace: Duration) -> Result<()> {
+        let pid = libc::pid_t::try_from(self.0.id()).map_err(|_| anyhow!("plant pid out of range"))?;
+        // SAFETY: kill(2) on our own child's pid; no memory is involved.
+        unsafe { libc::kill(pid, libc::SIGTERM) };
+        let until = Instant::now() + grace;
+        while Instant::now() < until {
+            if self.0.try_wait()?.is_some() {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Ok(())
+    }
+}
+
+pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
+    std::fs::create_dir_all(&spec.dir).with_context(|| format!("creating {}", spec.dir.display()))?;
+    let checkpoint = grip_fe::Checkpoint::load(&spec.model).with_context(|| format!("loading model {}", spec.model.display()))?;
+    let port = free_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let robot_flags: Vec<String> = robots.iter().flat_map(|r| [s("--robot"), r.clone()]).collect();
+    let model_flag = vec![s("--model"), spec.model.display().to_string()];
+    let scenario_flag = vec![s("--scenario"), spec.scenario.display().to_string()];
+    let ingest: grip_ingest::IngestOptions =
+        crate::fleet::options(&[robot_flags.clone(), vec![s("--dt"), s(checkpoint.manifest.dt)]].concat())?;
+    let mut est_argv = [model_flag.clone(), robot_flags.clone()].concat();
+    if !spec.registry {
+        est_argv.push(s("--no-registry"));
+    }
+    let estimator: grip_estimator::EstimatorOptions = crate::fleet::options(&est_argv)?;
+    let db = spec.dir.join("registry.redb");
+    let _ = std::fs::remove_file(&db);
+    let registry: grip_registry::RegistryOptions =
+        crate::fleet::options(&[s("--db"), db.display().to_string(), s("--model"), checkpoint.id().to_string()])?;
+    let planner_argv =
+        [model_flag, robot_flags, scenario_flag, vec![s("--lockstep"), s("--seed"), s(spec.seed), s("--samples"), s(spec.samples)]]
+            .concat();
+    let planner: grip_planner::PlannerOptions = crate::fleet::options(&planner_argv)?;
+
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async move {
+        let keys = Keys::new("eval")?;
+        let net = NetworkArgs { listen: vec![endpoint.clone()], ..NetworkArgs::default() };
+        let session = open_session(&net, Role::Listen).await?;
+        let ctx = |name: &str| ServiceContext::new(session.clone(), keys.clone(), name);
+        let mut tasks = tokio::task::JoinSet::new();
+        if spec.driver == Driver::FeRls {
+            if spec.registry {
+                tasks.spawn(grip_registry::run(ctx("registry"), registry));
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            tasks.spawn(grip_estimator::run(ctx("estimator"), estimator));
+        }
+        tasks.spawn(grip_ingest::run(ctx("ingest"), ingest));
+        let rec = Arc::new(Mutex::new(LoopRecording::default()));
+        let _subs = subscribe(&session, &keys, rec.clone()).await?;
+        tasks.spawn(grip_planner::run(ctx("planner"), planner));
+
+        let trace = spec.dir.join("trace.csv");
+        let log = std::fs::File::create(spec.dir.join("plant.log")).context("creating plant.log")?;
+        let child = Command::new(&spec.python)
+            .args(["-m", "grip_sim", "run", "--clock", "lockstep", "--fleet", "eval", "--connect", &endpoint])
+            .arg("--scenario")
+            .arg(&spec.scenario)
+            // The plant steps at the model's dt, so every odometry sample ends a transition.
+            .args(["--rate", &s(1.0 / checkpoint.manifest.dt)])
+            .args(["--duration", &s(spec.max_time), "--trace"])
+            .arg(&trace)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting the plant with {}", spec.python.display()))?;
+        let mut plant = PlantProcess(child);
+        let started = Instant::now();
+        // Wall-clock guard: lockstep runs faster than real time; a stuck loop must not hang the eval.
+        let wall_limit =
+            Duration::try_from_secs_f64(60.0 + spec.max_time * 3.0).map_err(|_| anyhow!("max_time {} is not a duration", spec.max_time))?;
+        let outcome: Result<()> = loop {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            let all_done = {
+                let r = rec.lock().map_err(|_| anyhow!("recording lock poisoned"))?;
+                robots.iter().all(|name| r.finished.contains_key(name))
+            };
+            if all_done {
+                plant.stop(Duration::from_secs(10))?;
+                break Ok(());
+            }
+            if let Some(status) = plant.0.try_wait()? {
+                break if status.success() {
+                    Ok(())
+                } else {
+                    let tail = std::fs::read_to_string(spec.dir.join("plant.log")).unwrap_or_default();
+                    let tail: String = tail.lines().rev().take(8).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n");
+                    Err(anyhow!("the plant exited with {status}:\n{tail}"))
+                };
+            }
+            if let Some(done) = tasks.try_join_next() {
+                break match done {
+                    Ok(Ok(())) => Err(anyhow!("a service stopped")),
+                    Ok(Err(e)) => Err(e.context("a service failed")),
+                    Err(e) => Err(anyhow!("a service panicked: {e}")),
+                };
+            }
+            if started.elapsed() > wall_limit {
+                break Err(anyhow!("the run took longer than {:.0} s of wall time", wall_limit.as_secs_f64()));
+            }
+        };
+        drop(plant);
+        tasks.abort_all();
+        // Let late samples land before the session closes.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let _ = session.close().await;
+        outcome?;
+        let mut r = std::mem::take(&mut *rec.lock().map_err(|_| anyhow!("recording lock poisoned"))?);
+        r.wall_seconds = started.elapsed().as_secs_f64();
+        let log = std::fs::read_to_string(spec.dir.join("plant.log")).unwrap_or_default();
+        r.plant_summary = log.lines().rfind(|l| l.contains("real-time")).unwrap_or_default().to_owned();
+        for list in r.odometry.values_mut() {
+            list.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
+            list.dedup_by(|a, b| a.seq == b.seq);
+        }
+        Ok(r)
+    })
+}
+
+type Subs = Vec<grip_node::zenoh::pubsub::Subscriber<()>>;
+/// Files one decoded sample into the recording.
+type Handler = Box<dyn Fn(&mut LoopRecording, &[u8]) + Send + Sync>;
+
+async fn subscribe(session: &Session, keys: &Keys, rec: Arc<Mutex<LoopRecording>>) -> Result<Subs> {
+    let mut subs = Vec::new();
+    let on = |leaf: &str, f: Handler| {
+        let rec = rec.clone();
+        let key = keys.any_robot(leaf);
+        async move {
+            session
+                .declare_subscriber(&key)
+                .callback(move |sample| {
+                    if let Ok(mut r) = rec.lock() {
+                        f(&mut r, &sample.payload().to_bytes());
+                    }
+                })
+                .await
+                .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+        }
+    };
+    subs.push(
+        on(
+            "odom",
+            Box::new(|r, b| {
+                if let Some(m) = record::<Odometry>(b) {
+                    r.odometry.entry(m.robot.clone()).or_default().push(m);
+                }
+            }),
+        )
+        .await?,
+    );
+    subs.push(
+        on(
+            "transition",
+            Box::new(|r, b| {
+                if let Some(m) = record::<Transition>(b) {
+                    r.transitions.entry(m.robot.clone()).or_default().push(m);
+                }
+            }),
+        )
+        .await?,
+    );
+    subs.push(
+        on(
+            "coeffs",
+            Box::new(|r, b| {
+                if let Some(m) = record::<CoeffEstimate>(b) {
+                    r.estimates.entry(m.robot.clone()).or_default().push(m);
+                }
+            }),
+        )
+        .await?,
+    );
+    subs.push(
+        on(
+            "plan",
+            Box::new(|r, b| {
+                if let Some(m) = record::<PlanSummary>(b) {
+                    if m.status == PlanStatus::Reached {
+                        r.finished.entry(m.robot.clone()).or_insert(m.stamp);
+                    }
+                }
+            }),
+        )
+        .await?,
+    );
+    subs.push(
+        on(
+            "collision",
+            Box::new(|r, b| {
+                if let Some(m) = record::<Collision>(b) {
+                    r.collisions.push(m);
+                }
+            }),
+        )
+        .await?,
+    );
+    Ok(subs)
+}
+
+/// The interpreter to run the plant with: `--python`, else `GRIP_PYTHON`,
+/// else `python3` (which then needs grip_sim installed).
+pub fn python(flag: Option<&Path>) -> PathBuf {
+    flag.map(Path::to_path_buf).or_else(|| std::env::var_os("GRIP_PYTHON").map(PathBuf::from)).unwrap_or_else(|| PathBuf::from("python3"))
+}

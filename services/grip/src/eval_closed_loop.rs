@@ -1,0 +1,503 @@
+//! `grip eval closed-loop`: the scenario driven in lockstep with each model
+//! behind the planner, `runs` times each (the MPPI seed changes per run);
+//! per model: completion, collisions, time to finish, tracking error and the
+//! one-step prediction error before and after each terrain change.
+//! `grip eval seeding`: the same loop with FE-RLS, registry on against off,
+//! measuring what a robot gains from what another learned (the first 2 s on
+//! a terrain, and the time until it is within 1.5x of the oracle).
+
+use crate::closed_loop::{self, Driver, LoopRecording, RunSpec};
+use crate::online::oracle_alpha;
+use crate::plot_map::{map_png, Track};
+use anyhow::{bail, Context, Result};
+use grip_fe::{Checkpoint, PhiWorkspace};
+use grip_proto::msg::Transition;
+use grip_world::Scenario;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Transitions in a 2 s window at the 0.1 s step of the shipped models
+/// (the plant runs at the model's dt; a model with another dt changes the
+/// window's length in seconds, not its count).
+const WINDOW: usize = 20;
+
+#[derive(Clone, Debug)]
+pub struct ClosedLoopOptions {
+    pub scenario: PathBuf,
+    pub drivers: Vec<Driver>,
+    pub runs: usize,
+    pub fe: PathBuf,
+    pub node: PathBuf,
+    pub python: PathBuf,
+    pub max_time: f64,
+    pub samples: usize,
+    pub out: PathBuf,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TerrainChange {
+    pub robot: String,
+    pub from: Option<String>,
+    pub to: Option<String>,
+    pub stamp: f64,
+    /// Mean one-step prediction error over the 2 s before and after.
+    pub before: f64,
+    pub after: f64,
+    /// FE-RLS: how far alpha moved over the 2 s after the change (Euclidean
+    /// norm); 0 for a static model.
+    pub coefficient_shift: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RunResult {
+    pub model: String,
+    pub run: usize,
+    pub completed: bool,
+    pub collisions: usize,
+    /// Sim seconds from the robot's start to its last waypoint (the slowest robot).
+    pub time_to_finish: Option<f64>,
+    /// Mean distance from the waypoint polyline (m).
+    pub tracking_error: f64,
+    pub prediction_error: f64,
+    pub changes: Vec<TerrainChange>,
+    pub wall_seconds: f64,
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+/// Distance from `p` to the polyline through `pts`.
+fn polyline_distance(p: [f64; 2], pts: &[[f64; 2]]) -> f64 {
+    let seg = |a: [f64; 2], b: [f64; 2]| {
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = dx * dx + dy * dy;
+        let t = if len2 > 0.0 { (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+    };
+    pts.windows(2).map(|w| seg(w[0], w[1])).fold(f64::INFINITY, f64::min)
+}
+
+/// One-step prediction error of each transition, as the estimator defines
+/// it (squared norm of the increment error): FE-RLS as the estimator
+/// reported it before its update; a static model computed here.
+fn prediction_errors(driver: Driver, model: &Checkpoint, rec: &LoopRecording, robot: &str) -> Result<Vec<(Transition, f64)>> {
+    let Some(ts) = rec.transitions.get(robot) else { return Ok(Vec::new()) };
+    match driver {
+        Driver::FeRls => {
+            let by_seq: BTreeMap<u64, f64> = rec.estimates.get(robot).into_iter().flatten().map(|e| (e.seq, e.prediction_error)).collect();
+            Ok(ts.iter().filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e))).collect())
+        }
+        Driver::Node => ts.iter().map(|t| Ok((t.clone(), static_error(model, &[1.0], t)?))).collect(),
+    }
+}
+
+fn static_error(model: &Checkpoint, alpha: &[f32], t: &Transition) -> Result<f64> {
+    let m = &model.model;
+    let (n, k) = (m.state_dim(), m.num_basis());
+    let mut ws = PhiWorkspace::new(m);
+    let (mut phi, mut out) = (vec![0f32; n * k], vec![0f32; n]);
+    let x: Vec<f32> = t.state.iter().map(|v| *v as f32).collect();
+    let u: Vec<f32> = t.control.iter().map(|v| *v as f32).collect();
+    m.predict_increment(alpha, &x, &u, t.dt as f32, &mut ws, &mut phi, &mut out)?;
+    Ok((0..n).map(|i| (t.next[i] - t.state[i]) - f64::from(out[i])).map(|e| e * e).sum())
+}
+
+fn changes(robot: &str, errors: &[(Transition, f64)], alpha: &BTreeMap<u64, Vec<f64>>) -> Vec<TerrainChange> {
+    let mut out = Vec::new();
+    let shift = |a: u64, b: u64| match (alpha.get(&a), alpha.get(&b)) {
+        (Some(a), Some(b)) => a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt(),
+        _ => 0.0,
+    };
+    for i in 1..errors.len() {
+        if errors[i].0.terrain != errors[i - 1].0.terrain {
+            let e = |r: std::ops::Range<usize>| mean(&errors[r].iter().map(|(_, e)| *e).collect::<Vec<_>>());
+            out.push(TerrainChange {
+                robot: robot.to_owned(),
+                from: errors[i - 1].0.terrain.clone(),
+                to: errors[i].0.terrain.clone(),
+                stamp: errors[i].0.stamp,
+                before: e(i.saturating_sub(WINDOW)..i),
+                after: e(i..(i + WINDOW).min(errors.len())),
+                coefficient_shift: shift(errors[i - 1].0.seq, errors[(i + WINDOW).min(errors.len()) - 1].0.seq),
+            });
+        }
+    }
+    out
+}
+
+fn evaluate(scenario: &Scenario, driver: Driver, model: &Checkpoint, run: usize, rec: &LoopRecording) -> Result<RunResult> {
+    let mut tracking = Vec::new();
+    let mut errors = Vec::new();
+    let mut all_changes = Vec::new();
+    let mut finish = Vec::new();
+    for spec in &scenario.robots {
+        let path: Vec<[f64; 2]> = std::iter::once([spec.start[0], spec.start[1]]).chain(spec.waypoints.iter().copied()).collect();
+        // While driving: from its start delay to its finish (or the cut-off).
+        let end = rec.finished.get(&spec.name).copied().unwrap_or(f64::INFINITY);
+        for o in rec.odometry.get(&spec.name).into_iter().flatten().filter(|o| o.stamp >= spec.start_delay && o.stamp <= end) {
+            tracking.push(polyline_distance([o.pose.x, o.pose.y], &path));
+        }
+        let e = prediction_errors(driver, model, rec, &spec.name)?;
+        errors.extend(e.iter().map(|(_, v)| *v));
+        let alpha: BTreeMap<u64, Vec<f64>> =
+            rec.estimates.get(&spec.name).into_iter().flatten().map(|e| (e.seq, e.alpha.clone())).collect();
+        all_changes.extend(changes(&spec.name, &e, &alpha));
+        finish.push(rec.finished.get(&spec.name).map(|t| t - spec.start_delay));
+    }
+    let completed = finish.iter().all(Option::is_some);
+    Ok(RunResult {
+        model: driver.label().to_owned(),
+        run,
+        completed,
+        collisions: rec.collisions.len(),
+        time_to_finish: if completed { finish.into_iter().flatten().reduce(f64::max) } else { None },
+        tracking_error: mean(&tracking),
+        prediction_error: mean(&errors),
+        changes: all_changes,
+        wall_seconds: rec.wall_seconds,
+    })
+}
+
+/// A line above the bar, or on stdout when there is no terminal to draw on.
+fn say(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        println!("{line}");
+    } else {
+        bar.println(line);
+    }
+}
+
+/// Median of the finite values (NaN when there are none).
+pub fn median(v: impl IntoIterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = v.into_iter().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct ModelSummary {
+    model: String,
+    runs: usize,
+    completed: usize,
+    runs_with_collisions: usize,
+    collisions: usize,
+    time_to_finish_median: f64,
+    tracking_error_median: f64,
+    prediction_error_median: f64,
+    /// Median over runs of the mean error in the 2 s before / after a terrain change.
+    before_change_median: f64,
+    after_change_median: f64,
+}
+
+fn summarize(model: &str, results: &[&RunResult]) -> ModelSummary {
+    let per_run = |f: &dyn Fn(&TerrainChange) -> f64| median(results.iter().map(|r| mean(&r.changes.iter().map(f).collect::<Vec<_>>())));
+    ModelSummary {
+        model: model.to_owned(),
+        runs: results.len(),
+        completed: results.iter().filter(|r| r.completed).count(),
+        runs_with_collisions: results.iter().filter(|r| r.collisions > 0).count(),
+        collisions: results.iter().map(|r| r.collisions).sum(),
+        time_to_finish_median: median(results.iter().filter_map(|r| r.time_to_finish)),
+        tracking_error_median: median(results.iter().map(|r| r.tracking_error)),
+        prediction_error_median: median(results.iter().map(|r| r.prediction_error)),
+        before_change_median: per_run(&|c| c.before),
+        after_change_median: per_run(&|c| c.after),
+    }
+}
+
+fn markdown(scenario: &str, rows: &[ModelSummary]) -> String {
+    let mut md = format!(
+        "Closed loop on `{scenario}` (lockstep, medians over runs)\n\n\
+         | model | completed | runs with collisions | time to finish (s) | tracking error (m) | prediction error | 2 s before change | 2 s after change |\n\
+         |---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        md.push_str(&format!(
+            "| {} | {}/{} | {} | {:.1} | {:.3} | {:.2e} | {:.2e} | {:.2e} |\n",
+            r.model,
+            r.completed,
+            r.runs,
+            r.runs_with_collisions,
+            r.time_to_finish_median,
+            r.tracking_error_median,
+            r.prediction_error_median,
+            r.before_change_median,
+            r.after_change_median
+        ));
+    }
+    md
+}
+
+fn checkpoint_for(opts: &ClosedLoopOptions, d: Driver) -> &Path {
+    match d {
+        Driver::FeRls => &opts.fe,
+        Driver::Node => &opts.node,
+    }
+}
+
+pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
+    if opts.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let scenario = Scenario::load(&opts.scenario)?;
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let robots: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
+    let total = (opts.drivers.len() * opts.runs) as u64;
+    let bar = crate::cli::progress(total, "runs");
+    let mut results = Vec::new();
+    let mut tracks = Vec::new();
+    let mut collisions = Vec::new();
+    for &driver in &opts.drivers {
+        let model_dir = checkpoint_for(opts, driver);
+        let model = Checkpoint::load(model_dir).with_context(|| format!("loading {}", model_dir.display()))?;
+        for run in 0..opts.runs {
+            bar.set_message(format!("{} run {}", driver.label(), run + 1));
+            let spec = RunSpec {
+                scenario: opts.scenario.clone(),
+                driver,
+                model: model_dir.to_path_buf(),
+                seed: run as u64,
+                registry: true,
+                max_time: opts.max_time,
+                python: opts.python.clone(),
+                samples: opts.samples,
+                dir: opts.out.join(format!("{}-{run:02}", driver.label())),
+            };
+            let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{} run {run}", driver.label()))?;
+            let r = evaluate(&scenario, driver, &model, run, &rec)?;
+            say(
+                &bar,
+                format!(
+                    "{} run {run}: {} in {:.1} s sim ({:.1} s wall), {} collisions, tracking {:.3} m",
+                    r.model,
+                    if r.completed { "finished" } else { "did not finish" },
+                    r.time_to_finish.unwrap_or(f64::NAN),
+                    r.wall_seconds,
+                    r.collisions,
+                    r.tracking_error
+                ),
+            );
+            for (robot, odom) in &rec.odometry {
+                tracks.push(Track {
+                    label: driver.label().to_owned(),
+                    robot: robot.clone(),
+                    points: odom.iter().map(|o| (o.pose.x, o.pose.y)).collect(),
+                });
+            }
+            collisions.extend(rec.collisions.iter().map(|c| (c.position[0], c.position[1])));
+            results.push(r);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let rows: Vec<ModelSummary> =
+        opts.drivers.iter().map(|d| summarize(d.label(), &results.iter().filter(|r| r.model == d.label()).collect::<Vec<_>>())).collect();
+    let md = markdown(&scenario.name, &rows);
+    print!("{md}");
+    std::fs::write(opts.out.join("summary.md"), &md).context("writing summary.md")?;
+    let json = serde_json::json!({ "scenario": scenario.name, "models": rows, "runs": results });
+    std::fs::write(opts.out.join("summary.json"), serde_json::to_string_pretty(&json)?).context("writing summary.json")?;
+    map_png(
+        &opts.out.join("trajectories.png"),
+        &format!("{}: trajectories over the terrain map", scenario.name),
+        &scenario,
+        &tracks,
+        &collisions,
+    )?;
+    println!("wrote {}/summary.json, summary.md, trajectories.png", opts.out.display());
+    Ok(())
+}
+
+// ---------------------------------------------------------------- seeding
+
+#[derive(Clone, Debug)]
+pub struct SeedingOptions {
+    pub scenario: PathBuf,
+    /// The robot that arrives second, and the terrain it learns.
+    pub robot: String,
+    pub terrain: String,
+    pub runs: usize,
+    pub fe: PathBuf,
+    pub python: PathBuf,
+    pub max_time: f64,
+    pub samples: usize,
+    pub out: PathBuf,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SeedingRun {
+    pub registry: bool,
+    pub run: usize,
+    /// Mean one-step error over the first 2 s on the terrain.
+    pub first_window_error: f64,
+    /// Seconds on the terrain until the error over the next 1 s is within
+    /// 1.5x of the oracle's over the same samples (None: never).
+    pub time_to_oracle: Option<f64>,
+    pub oracle_error: f64,
+    pub seeded: bool,
+}
+
+/// (x, u, dt, x' - x) in f32, as the model takes them.
+type Sample32 = (Vec<f32>, Vec<f32>, f32, Vec<f32>);
+
+/// The robot's transitions on `terrain` (its first visit) with FE-RLS's errors.
+fn terrain_errors(rec: &LoopRecording, robot: &str, terrain: &str) -> Vec<(Transition, f64)> {
+    let by_seq: BTreeMap<u64, f64> = rec.estimates.get(robot).into_iter().flatten().map(|e| (e.seq, e.prediction_error)).collect();
+    let ts = rec.transitions.get(robot).map(Vec::as_slice).unwrap_or_default();
+    let on: Vec<(Transition, f64)> = ts
+        .iter()
+        .skip_while(|t| t.terrain.as_deref() != Some(terrain))
+        .take_while(|t| t.terrain.as_deref() == Some(terrain))
+        .filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e)))
+        .collect();
+    on
+}
+
+fn seeding_run(fe: &Checkpoint, registry: bool, run: usize, rec: &LoopRecording, robot: &str, terrain: &str) -> Result<SeedingRun> {
+    let on = terrain_errors(rec, robot, terrain);
+    if on.len() < 2 * WINDOW {
+        bail!("run {run}: {robot} spent only {} transitions on {terrain}; the scenario must keep it there longer", on.len());
+    }
+    let xs: Vec<Sample32> = on
+        .iter()
+        .map(|(t, _)| {
+            let f = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<f32>>();
+            let inc: Vec<f32> = t.next.iter().zip(&t.state).map(|(n, s)| (n - s) as f32).collect();
+            (f(&t.state), f(&t.control), t.dt as f32, inc)
+        })
+        .collect();
+    let alpha = oracle_alpha(fe, xs.iter().map(|(x, u, dt, y)| (x.as_slice(), u.as_slice(), *dt, y.as_slice())))?;
+    let oracle: Vec<f64> = on.iter().map(|(t, _)| static_error(fe, &alpha, t)).collect::<Result<_>>()?;
+    let err: Vec<f64> = on.iter().map(|(_, e)| *e).collect();
+    let start = on[0].0.stamp;
+    let half = WINDOW / 2;
+    let time_to_oracle =
+        (0..err.len() - half).find(|&i| mean(&err[i..i + half]) <= 1.5 * mean(&oracle[i..i + half])).map(|i| on[i].0.stamp - start);
+    let seeded = rec.estimates.get(robot).into_iter().flatten().any(|e| e.seeded.as_ref().is_some_and(|s| s.terrain == terrain));
+    Ok(SeedingRun { registry, run, first_window_error: mean(&err[..WINDOW]), time_to_oracle, oracle_error: mean(&oracle), seeded })
+}
+
+fn spread(v: &[f64]) -> serde_json::Value {
+    let m = mean(v);
+    let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt();
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    serde_json::json!({ "mean": m, "std": sd, "median": median(v.iter().copied()), "min": s.first(), "max": s.last(), "n": v.len() })
+}
+
+pub fn seeding(opts: &SeedingOptions) -> Result<()> {
+    if opts.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let scenario = Scenario::load(&opts.scenario)?;
+    if scenario.robot(&opts.robot).is_none() {
+        bail!("--robot {}: not in scenario {}", opts.robot, scenario.name);
+    }
+    if !scenario.regions.iter().chain(std::iter::once(&scenario.ground)).any(|r| r.terrain == opts.terrain) {
+        bail!("--terrain {}: no region of scenario {} has it", opts.terrain, scenario.name);
+    }
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let fe = Checkpoint::load(&opts.fe).with_context(|| format!("loading {}", opts.fe.display()))?;
+    let robots: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
+    let bar = crate::cli::progress((2 * opts.runs) as u64, "runs");
+    let mut runs = Vec::new();
+    for run in 0..opts.runs {
+        for registry in [true, false] {
+            let tag = if registry { "seeded" } else { "zero" };
+            bar.set_message(format!("{tag} run {}", run + 1));
+            let spec = RunSpec {
+                scenario: opts.scenario.clone(),
+                driver: Driver::FeRls,
+                model: opts.fe.clone(),
+                seed: run as u64,
+                registry,
+                max_time: opts.max_time,
+                python: opts.python.clone(),
+                samples: opts.samples,
+                dir: opts.out.join(format!("{tag}-{run:02}")),
+            };
+            let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{tag} run {run}"))?;
+            let r = seeding_run(&fe, registry, run, &rec, &opts.robot, &opts.terrain)?;
+            say(
+                &bar,
+                format!(
+                    "{tag} run {run}: first 2 s error {:.3e}, within 1.5x of the oracle after {} (seeded: {})",
+                    r.first_window_error,
+                    r.time_to_oracle.map_or("never".into(), |t| format!("{t:.1} s")),
+                    r.seeded
+                ),
+            );
+            runs.push(r);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let pick = |reg: bool, f: &dyn Fn(&SeedingRun) -> Option<f64>| -> Vec<f64> {
+        runs.iter().filter(|r| r.registry == reg).filter_map(f).collect()
+    };
+    let never = |reg: bool| runs.iter().filter(|r| r.registry == reg && r.time_to_oracle.is_none()).count();
+    let mut md = format!(
+        "Fleet seeding on `{}`: {} on {} ({} runs each)\n\n| start | first 2 s error: mean ± sd (median) | time to 1.5x oracle (s): mean ± sd (median) | never reached | seeded runs |\n|---|---|---|---|---|\n",
+        scenario.name, opts.robot, opts.terrain, opts.runs
+    );
+    let mut json = serde_json::Map::new();
+    for (reg, name) in [(true, "registry"), (false, "zero")] {
+        let first = pick(reg, &|r| Some(r.first_window_error));
+        let time = pick(reg, &|r| r.time_to_oracle);
+        let seeded = runs.iter().filter(|r| r.registry == reg && r.seeded).count();
+        let (f, t) = (spread(&first), spread(&time));
+        md.push_str(&format!(
+            "| {name} | {:.3e} ± {:.1e} ({:.3e}) | {:.2} ± {:.2} ({:.2}) | {} | {seeded} |\n",
+            f["mean"].as_f64().unwrap_or(f64::NAN),
+            f["std"].as_f64().unwrap_or(f64::NAN),
+            f["median"].as_f64().unwrap_or(f64::NAN),
+            t["mean"].as_f64().unwrap_or(f64::NAN),
+            t["std"].as_f64().unwrap_or(f64::NAN),
+            t["median"].as_f64().unwrap_or(f64::NAN),
+            never(reg)
+        ));
+        json.insert(
+            name.into(),
+            serde_json::json!({ "first_window_error": f, "time_to_oracle": t, "never": never(reg), "seeded_runs": seeded }),
+        );
+    }
+    print!("{md}");
+    std::fs::write(opts.out.join("seeding.md"), &md).context("writing seeding.md")?;
+    json.insert("runs".into(), serde_json::to_value(&runs)?);
+    std::fs::write(opts.out.join("seeding.json"), serde_json::to_string_pretty(&json)?).context("writing seeding.json")?;
+    println!("wrote {}/seeding.json, seeding.md", opts.out.display());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn polyline_distance_is_to_the_nearest_segment() {
+        let pts = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]];
+        assert!((polyline_distance([5.0, 2.0], &pts) - 2.0).abs() < 1e-12);
+        assert!((polyline_distance([12.0, 5.0], &pts) - 2.0).abs() < 1e-12);
+        assert!((polyline_distance([-3.0, 4.0], &pts) - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn median_skips_non_finite() {
+        assert_eq!(median([3.0, f64::NAN, 1.0, 2.0]), 2.0);
+        assert!(median([f64::NAN]).is_nan());
+    }
+}

@@ -1,0 +1,79 @@
+//! The MuJoCo plant (Python, `simulator/`) in the loop. The test makes its
+//! own Python environment on first use (`simulator/ensure_env.py`: a venv
+//! under target/ with grip-sim installed editable), so the README's test
+//! command needs nothing installed by hand.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+}
+
+/// The interpreter of the test environment, made on first use.
+fn python() -> PathBuf {
+    let ensure = repo().join("simulator/ensure_env.py");
+    let env = Path::new(env!("CARGO_TARGET_TMPDIR")).join("grip-pyenv");
+    let out = Command::new("python3").arg(&ensure).arg(&env).output().unwrap_or_else(|e| panic!("cannot run python3 ({e})"));
+    assert!(out.status.success(), "{} failed:\n{}", ensure.display(), String::from_utf8_lossy(&out.stderr));
+    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
+#[test]
+fn the_simulator_unit_tests_pass() {
+    let out = Command::new(python()).args(["-m", "unittest", "discover", "-s", "simulator/tests"]).current_dir(repo()).output().unwrap();
+    assert!(out.status.success(), "python unit tests failed:\n{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// Lockstep, the shipped model, the obstacle course: the loop closes, the
+/// robot reaches its goal without touching an obstacle, and the
+/// coefficients move once it is on ice.
+#[test]
+fn the_lockstep_loop_closes_on_the_obstacle_course() {
+    let out = tempfile::tempdir().unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_grip"))
+        .current_dir(repo())
+        .args(["eval", "closed-loop", "--models", "fe-rls", "--runs", "1", "--max-time", "90", "--python"])
+        .arg(python())
+        .arg("--out")
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "closed loop failed:\n{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap()).unwrap();
+    let r = &summary["runs"][0];
+    assert_eq!(r["completed"], true, "{r}");
+    assert_eq!(r["collisions"], 0, "{r}");
+    let changes = r["changes"].as_array().unwrap();
+    let onto_ice = changes.iter().find(|c| c["to"] == "ice").unwrap_or_else(|| panic!("never reached ice: {r}"));
+    assert!(onto_ice["coefficient_shift"].as_f64().unwrap() > 0.05, "coefficients did not move on ice: {onto_ice}");
+    assert!(out.path().join("trajectories.png").exists());
+}
+
+#[test]
+fn a_malformed_scenario_names_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("simulator/scenarios/obstacle-course.json")).unwrap();
+    let bad = text.replacen("\"radius\": 0.5", "\"radius\": -0.5", 1);
+    assert_ne!(bad, text, "the scenario no longer has the radius this test breaks");
+    let path = dir.path().join("bad.json");
+    std::fs::write(&path, bad).unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_grip"))
+        .args(["eval", "closed-loop", "--runs", "1", "--scenario"])
+        .arg(&path)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("obstacles[0].radius"), "{err}");
+    // And the plant says the same about the same file.
+    let check = Command::new(python()).args(["-m", "grip_sim", "check"]).arg(&path).current_dir(repo()).output().unwrap();
+    assert!(!check.status.success());
+    let msg = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    assert!(msg.contains("obstacles[0].radius"), "{msg}");
+}
