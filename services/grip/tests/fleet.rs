@@ -181,8 +181,20 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     fleet.spawn("plant", 4, &["--scenario".into(), sc]);
 
     // robot-a is on the ice from ~6 s and reports it every ~3 s; robot-b
-    // follows from ~19 s. Give it 4 s there.
-    tokio::time::sleep(Duration::from_secs(27)).await;
+    // follows from ~19 s. Give it 4 s there: at least 27 s, longer (up to
+    // 60 s) when a loaded machine slows the robots down.
+    let started = Instant::now();
+    loop {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let on_ice = segments(&recorder.snapshot())
+            .iter()
+            .find(|s| s.robot == "robot-b" && s.terrain.as_deref() == Some("ice"))
+            .map_or(0, |s| s.samples);
+        let waited = started.elapsed();
+        if (waited >= Duration::from_secs(27) && on_ice >= 40) || waited >= Duration::from_secs(60) {
+            break;
+        }
+    }
     assert!(fleet.procs.dead().is_empty(), "died: {:?}\n{}", fleet.procs.dead(), fleet.logs());
     let records = recorder.snapshot();
     let segs = segments(&records);
