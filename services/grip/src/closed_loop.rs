@@ -87,10 +87,6 @@ fn free_port() -> Result<u16> {
     Ok(l.local_addr()?.port())
 }
 
-fn record<M: Message>(bytes: &[u8]) -> Option<M> {
-    decode::<M>(bytes).ok()
-}
-
 /// Stops the plant when dropped, whatever path the run takes.
 struct PlantProcess(Child);
 
@@ -230,84 +226,42 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
 }
 
 type Subs = Vec<grip_node::zenoh::pubsub::Subscriber<()>>;
-/// Files one decoded sample into the recording.
-type Handler = Box<dyn Fn(&mut LoopRecording, &[u8]) + Send + Sync>;
+
+/// Subscribes `grip/<fleet>/*/<leaf>`; every sample that decodes as `M`
+/// is filed into the recording by `file` (others are not this run's).
+async fn on<M: Message + 'static>(
+    session: &Session,
+    keys: &Keys,
+    rec: &Arc<Mutex<LoopRecording>>,
+    leaf: &str,
+    file: impl Fn(&mut LoopRecording, M) + Send + Sync + 'static,
+) -> Result<grip_node::zenoh::pubsub::Subscriber<()>> {
+    let rec = rec.clone();
+    let key = keys.any_robot(leaf);
+    session
+        .declare_subscriber(&key)
+        .callback(move |sample| {
+            if let (Some(m), Ok(mut r)) = (decode::<M>(&sample.payload().to_bytes()).ok(), rec.lock()) {
+                file(&mut r, m);
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
 
 async fn subscribe(session: &Session, keys: &Keys, rec: Arc<Mutex<LoopRecording>>) -> Result<Subs> {
-    let mut subs = Vec::new();
-    let on = |leaf: &str, f: Handler| {
-        let rec = rec.clone();
-        let key = keys.any_robot(leaf);
-        async move {
-            session
-                .declare_subscriber(&key)
-                .callback(move |sample| {
-                    if let Ok(mut r) = rec.lock() {
-                        f(&mut r, &sample.payload().to_bytes());
-                    }
-                })
-                .await
-                .map_err(|e| anyhow!("subscribing to {key}: {e}"))
-        }
-    };
-    subs.push(
-        on(
-            "odom",
-            Box::new(|r, b| {
-                if let Some(m) = record::<Odometry>(b) {
-                    r.odometry.entry(m.robot.clone()).or_default().push(m);
-                }
-            }),
-        )
+    Ok(vec![
+        on(session, keys, &rec, "odom", |r, m: Odometry| r.odometry.entry(m.robot.clone()).or_default().push(m)).await?,
+        on(session, keys, &rec, "transition", |r, m: Transition| r.transitions.entry(m.robot.clone()).or_default().push(m)).await?,
+        on(session, keys, &rec, "coeffs", |r, m: CoeffEstimate| r.estimates.entry(m.robot.clone()).or_default().push(m)).await?,
+        on(session, keys, &rec, "plan", |r, m: PlanSummary| {
+            if m.status == PlanStatus::Reached {
+                r.finished.entry(m.robot.clone()).or_insert(m.stamp);
+            }
+        })
         .await?,
-    );
-    subs.push(
-        on(
-            "transition",
-            Box::new(|r, b| {
-                if let Some(m) = record::<Transition>(b) {
-                    r.transitions.entry(m.robot.clone()).or_default().push(m);
-                }
-            }),
-        )
-        .await?,
-    );
-    subs.push(
-        on(
-            "coeffs",
-            Box::new(|r, b| {
-                if let Some(m) = record::<CoeffEstimate>(b) {
-                    r.estimates.entry(m.robot.clone()).or_default().push(m);
-                }
-            }),
-        )
-        .await?,
-    );
-    subs.push(
-        on(
-            "plan",
-            Box::new(|r, b| {
-                if let Some(m) = record::<PlanSummary>(b) {
-                    if m.status == PlanStatus::Reached {
-                        r.finished.entry(m.robot.clone()).or_insert(m.stamp);
-                    }
-                }
-            }),
-        )
-        .await?,
-    );
-    subs.push(
-        on(
-            "collision",
-            Box::new(|r, b| {
-                if let Some(m) = record::<Collision>(b) {
-                    r.collisions.push(m);
-                }
-            }),
-        )
-        .await?,
-    );
-    Ok(subs)
+        on(session, keys, &rec, "collision", |r, m: Collision| r.collisions.push(m)).await?,
+    ])
 }
 
 /// The interpreter to run the plant with: `--python`, else `GRIP_PYTHON`,
