@@ -6,6 +6,7 @@
 //! grip/<fleet>/<robot>/cmd_applied  plant -> ingest          Twist (what the wheels got)
 //! grip/<fleet>/<robot>/transition   ingest -> estimator      Transition
 //! grip/<fleet>/<robot>/coeffs       estimator -> planner...  CoeffEstimate
+//! grip/<fleet>/<robot>/weights      adapter -> planner       AdaptedWeights (MAML baseline)
 //! grip/<fleet>/<robot>/plan         planner -> operators     PlanSummary
 //! grip/<fleet>/<robot>/goal         operators -> planner     Goal
 //! grip/<fleet>/<robot>/state        queryable (estimator)    EstimatorState
@@ -34,15 +35,16 @@ pub struct Keys {
 }
 
 /// The services that hold liveliness tokens and answer health queries.
-pub const SERVICES: [&str; 5] = ["ingest", "estimator", "registry", "planner", "plant"];
+pub const SERVICES: [&str; 6] = ["ingest", "estimator", "adapter", "registry", "planner", "plant"];
 
 /// Per-robot keys `grip/<fleet>/<robot>/<leaf>`: (leaf, message, who talks to whom).
-pub const ROBOT_KEYS: [(&str, &str, &str); 9] = [
+pub const ROBOT_KEYS: [(&str, &str, &str); 10] = [
     ("odom", "Odometry", "plant -> ingest, planner"),
     ("cmd", "Twist", "planner -> plant"),
     ("cmd_applied", "Twist", "plant -> ingest"),
     ("transition", "Transition", "ingest -> estimator"),
     ("coeffs", "CoeffEstimate", "estimator -> planner, operators"),
+    ("weights", "AdaptedWeights", "adapter -> planner (the MAML baseline)"),
     ("plan", "PlanSummary", "planner -> operators"),
     ("goal", "Goal", "operators -> planner"),
     ("state", "EstimatorState", "queryable: estimator"),
@@ -98,6 +100,9 @@ impl Keys {
     }
     pub fn coeffs(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "coeffs")
+    }
+    pub fn weights(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "weights")
     }
     pub fn plan(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "plan")
@@ -217,11 +222,13 @@ mod tests {
             k.cmd_applied("r"),
             k.transition("r"),
             k.coeffs("r"),
+            k.weights("r"),
             k.plan("r"),
             k.goal("r"),
             k.state("r"),
             k.collision("r"),
         ];
+        assert_eq!(built.len(), ROBOT_KEYS.len());
         for ((leaf, message, _), key) in ROBOT_KEYS.iter().zip(built) {
             assert_eq!(key.unwrap(), format!("grip/f/r/{leaf}"));
             let schema = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("schemas/{message}.json"));

@@ -157,6 +157,32 @@ pub struct CoeffEstimate {
     pub seeded: Option<SeedInfo>,
 }
 
+/// A model adapted online by gradient steps (the MAML baseline): what the
+/// adapter publishes after each transition, for the planner to drive with.
+/// `params` are the weights of the model `model_id` names, in the order of
+/// `grip_fe::Model::params` (each layer's weights, then its bias, MLP by
+/// MLP): the receiver needs that checkpoint for the architecture.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptedWeights {
+    pub schema_version: u32,
+    pub robot: String,
+    /// The meta-trained checkpoint these weights were adapted from.
+    pub model_id: ModelId,
+    /// Sequence number of the transition adapted on last.
+    pub seq: u64,
+    /// End stamp of that transition.
+    pub stamp: f64,
+    /// Squared norm of the one-step prediction error on that transition,
+    /// predicted before adapting on it (as in `CoeffEstimate`).
+    pub prediction_error: f64,
+    /// Transitions in the buffer the weights were adapted on.
+    pub samples: u32,
+    /// Gradient steps taken from the meta weights.
+    pub steps: u32,
+    pub params: Vec<f32>,
+}
+
 /// Innovation statistics over recent transitions (exponential averages).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]

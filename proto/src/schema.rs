@@ -22,6 +22,7 @@ pub fn all() -> Vec<(&'static str, String)> {
         schema_of::<Collision>(),
         schema_of::<Transition>(),
         schema_of::<CoeffEstimate>(),
+        schema_of::<AdaptedWeights>(),
         schema_of::<EstimatorState>(),
         schema_of::<Health>(),
         schema_of::<Contribution>(),

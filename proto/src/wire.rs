@@ -17,6 +17,10 @@ pub const MAX_PAYLOAD: usize = 1 << 20;
 /// Largest coefficient count a message may carry (covariance is k x k).
 pub const MAX_COEFFS: usize = 64;
 
+/// Largest weight count an `AdaptedWeights` may carry: as JSON, ~12 bytes
+/// a value, it must stay under [`MAX_PAYLOAD`].
+pub const MAX_PARAMS: usize = 65_536;
+
 /// Why a sample was refused. [`DecodeError::reason`] is a stable label for counters.
 #[derive(Debug, Error, PartialEq)]
 pub enum DecodeError {
@@ -188,6 +192,18 @@ message!(CoeffEstimate, "CoeffEstimate", |m| {
     all_finite("stamp/prediction_error/nis", &[m.stamp, m.prediction_error, m.nis])
 });
 
+message!(AdaptedWeights, "AdaptedWeights", |m| {
+    name("robot", &m.robot)?;
+    all_finite("stamp/prediction_error", &[m.stamp, m.prediction_error])?;
+    if m.params.is_empty() || m.params.len() > MAX_PARAMS {
+        return Err(("params", format!("{} values; expected 1 to {MAX_PARAMS}", m.params.len())));
+    }
+    match m.params.iter().position(|p| !p.is_finite()) {
+        Some(i) => Err(("params", format!("params[{i}] is not finite"))),
+        None => Ok(()),
+    }
+});
+
 message!(EstimatorState, "EstimatorState", |m| {
     name("robot", &m.robot)?;
     coefficients(&m.alpha, &m.covariance)
@@ -301,6 +317,28 @@ mod tests {
         let mut t = transition();
         t.dt = -0.1;
         assert_eq!(reason(&encode(&t)), "invalid_field");
+    }
+
+    #[test]
+    fn adapted_weights_need_a_bounded_finite_parameter_vector() {
+        let w = AdaptedWeights {
+            schema_version: SCHEMA_VERSION,
+            robot: "a".into(),
+            model_id: crate::ModelId::from_digest(&[1; 32]),
+            seq: 3,
+            stamp: 0.3,
+            prediction_error: 0.01,
+            samples: 3,
+            steps: 5,
+            params: vec![0.5, -1.25, 3.0e-7],
+        };
+        assert_eq!(decode::<AdaptedWeights>(&encode(&w)).unwrap(), w);
+        let refused = |w: &AdaptedWeights| decode::<AdaptedWeights>(&encode(w)).unwrap_err().to_string();
+        assert!(refused(&AdaptedWeights { params: vec![], ..w.clone() }).contains("AdaptedWeights.params"));
+        assert!(refused(&AdaptedWeights { params: vec![0.0; MAX_PARAMS + 1], ..w.clone() }).contains("params"));
+        // f32 overflow: valid f64 JSON that is infinite as f32 is refused too.
+        let json = String::from_utf8(encode(&w)).unwrap().replace("-1.25", "1e300");
+        assert!(decode::<AdaptedWeights>(json.as_bytes()).is_err());
     }
 
     #[test]

@@ -84,6 +84,8 @@ impl<W: Write + std::io::Seek> Channels<W> {
 /// renamed over `path` only when complete, so a failed write leaves nothing.
 pub fn write_dataset(path: &Path, ds: &Dataset, compress: bool) -> Result<u64, DataError> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    // An output folder that does not exist yet is made, as `--out` promises.
+    std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     let tmp = tempfile::Builder::new().prefix(".grip-dataset-").suffix(".part").tempfile_in(dir).map_err(|e| DataError::io(dir, e))?;
     let mcap_err = |e: mcap::McapError| DataError::Mcap { path: path.to_owned(), why: e.to_string() };
     let compression = compress.then_some(mcap::Compression::Zstd);
@@ -273,6 +275,9 @@ pub(crate) mod tests {
             assert_eq!(read_dataset(&path).unwrap(), ds);
         }
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2, "no temporary file is left behind");
+        let nested = dir.path().join("new/folder/d.mcap");
+        write_dataset(&nested, &ds, true).unwrap();
+        assert_eq!(read_dataset(&nested).unwrap(), ds);
     }
 
     #[test]
@@ -303,10 +308,14 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn a_write_into_a_missing_folder_fails_and_leaves_nothing() {
+    fn a_write_where_no_folder_can_be_made_fails_and_leaves_nothing() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("no/such/d.mcap");
-        assert!(write_dataset(&path, &dataset(), true).is_err());
+        // The "folder" is a file: nothing can be created under it.
+        std::fs::write(dir.path().join("file"), "x").unwrap();
+        let path = dir.path().join("file/d.mcap");
+        let e = write_dataset(&path, &dataset(), true).unwrap_err().to_string();
+        assert!(e.contains("file"), "{e}");
         assert!(!path.exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "nothing but the file");
     }
 }

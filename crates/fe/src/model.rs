@@ -249,6 +249,40 @@ impl Model {
         Ok(())
     }
 
+    /// Every weight as one vector: MLPs in [`Model::mlps`] order, each
+    /// layer's weight (this type's `inputs x outputs` layout), then its bias.
+    /// The wire form of online-adapted weights (`AdaptedWeights`).
+    pub fn params(&self) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.arch.num_params());
+        for layer in self.mlps().flat_map(|m| &m.layers) {
+            out.extend_from_slice(&layer.weight);
+            out.extend_from_slice(&layer.bias);
+        }
+        out
+    }
+
+    /// This model (architecture, normalisation) with its weights replaced by
+    /// `params` in [`Model::params`] order. Refused, with `self` untouched,
+    /// when the count is wrong or a value is not finite.
+    pub fn with_params(&self, params: &[f32]) -> Result<Model, ModelError> {
+        if params.len() != self.arch.num_params() {
+            return Err(ModelError::Shape { what: "params", expected: self.arch.num_params(), got: params.len() });
+        }
+        if params.iter().any(|p| !p.is_finite()) {
+            return Err(ModelError::NonFinite("params"));
+        }
+        let mut model = self.clone();
+        let mut rest = params;
+        for layer in model.mlps_mut().flat_map(|m| &mut m.layers) {
+            let (w, tail) = rest.split_at(layer.weight.len());
+            layer.weight.copy_from_slice(w);
+            let (b, tail) = tail.split_at(layer.bias.len());
+            layer.bias.copy_from_slice(b);
+            rest = tail;
+        }
+        Ok(model)
+    }
+
     /// Bases first, then the average function.
     pub fn mlps(&self) -> impl Iterator<Item = &Mlp> {
         self.bases.iter().chain(self.average.iter())
@@ -317,5 +351,29 @@ mod tests {
             let mean_abs = w.iter().map(|v| v.abs()).sum::<f32>() / w.len() as f32;
             assert!((mean_abs / bound - 0.5).abs() < 0.15, "{mean_abs} vs {bound}");
         }
+    }
+
+    #[test]
+    fn params_round_trip_and_bad_params_are_refused() {
+        let arch = Architecture {
+            kind: ModelKind::Maml,
+            state_dim: 6,
+            control_dim: 2,
+            num_basis: 1,
+            hidden: vec![5, 4],
+            activation: Activation::Tanh,
+            average_function: false,
+        };
+        let a = Model::seeded_uniform(arch.clone(), 1).unwrap();
+        let b = Model::seeded_uniform(arch, 2).unwrap();
+        let p = b.params();
+        assert_eq!(p.len(), a.arch.num_params());
+        // The last bias of the last layer is the vector's last element.
+        assert_eq!(p.last(), b.bases[0].layers[2].bias.last());
+        assert_eq!(a.with_params(&p).unwrap(), b);
+        assert!(matches!(a.with_params(&p[1..]), Err(ModelError::Shape { .. })));
+        let mut nan = p.clone();
+        nan[3] = f32::NAN;
+        assert!(matches!(a.with_params(&nan), Err(ModelError::NonFinite(_))));
     }
 }

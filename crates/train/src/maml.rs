@@ -137,6 +137,26 @@ impl MamlAdapter {
         Ok(MamlAdapter { arch: meta.arch.clone(), meta, y_scale, inner_steps, inner_learning_rate, buffer: Batch::default(), capacity })
     }
 
+    /// The adapter a MAML checkpoint's manifest describes: its training's
+    /// y scale, inner steps and inner learning rate, with a buffer of the
+    /// `capacity` most recent transitions.
+    pub fn from_checkpoint(checkpoint: &grip_fe::Checkpoint, capacity: usize) -> Result<Self, TrainError> {
+        let t = &checkpoint.manifest.training;
+        let y_scale = t["y_scale"].as_f64().ok_or_else(|| TrainError::Config("MAML manifest lacks training.y_scale".into()))?;
+        let config: TrainConfig =
+            serde_json::from_value(t["config"].clone()).map_err(|e| TrainError::Config(format!("MAML manifest training.config: {e}")))?;
+        Self::new(checkpoint.model.clone(), y_scale, config.inner_steps, config.inner_learning_rate, capacity)
+    }
+
+    pub fn inner_steps(&self) -> usize {
+        self.inner_steps
+    }
+
+    /// Transitions in the buffer now.
+    pub fn samples(&self) -> usize {
+        self.buffer.rows()
+    }
+
     /// Remembers a transition (oldest dropped beyond capacity).
     pub fn observe(&mut self, x: &[f32], u: &[f32], dt: f32, y: &[f32]) {
         let (n, m) = (self.arch.state_dim, self.arch.control_dim);

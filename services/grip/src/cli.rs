@@ -122,9 +122,10 @@ enum Eval {
     /// k-step prediction from random starts in each terrain's held-out block,
     /// integrating the recorded commands; median and 10th-90th percentile.
     Kstep(KstepArgs),
-    /// The MuJoCo plant in lockstep with ingest, estimator, registry and a
-    /// lockstep planner, once per model and run: completion, collisions,
-    /// time to finish, tracking error, prediction error around terrain changes.
+    /// The MuJoCo plant in lockstep with ingest, estimator (or, for MAML, the
+    /// adapter), registry and a lockstep planner, once per model and run:
+    /// completion, collisions, time to finish, tracking error, prediction
+    /// error around terrain changes.
     ClosedLoop(ClosedLoopArgs),
     /// Fleet seeding: the same loop with FE-RLS, registry on against off;
     /// what a robot gains on a terrain another robot crossed first.
@@ -152,14 +153,17 @@ struct SimArgs {
 struct ClosedLoopArgs {
     #[arg(long, default_value = "simulator/scenarios/obstacle-course.json")]
     scenario: PathBuf,
-    /// Models behind the planner, comma-separated: fe-rls, node.
-    #[arg(long, value_delimiter = ',', default_value = "fe-rls,node")]
+    /// Models behind the planner, comma-separated: fe-rls, node, maml.
+    #[arg(long, value_delimiter = ',', default_value = "fe-rls,node,maml")]
     models: Vec<String>,
     #[arg(long, default_value_t = 10)]
     runs: usize,
     /// Static neural ODE checkpoint.
     #[arg(long, default_value = "models/sim-node")]
     node: PathBuf,
+    /// Meta-trained MAML checkpoint (adapted online by the adapter).
+    #[arg(long, default_value = "models/sim-maml")]
+    maml: PathBuf,
     #[arg(long, default_value = "runs/closed-loop")]
     out: PathBuf,
     #[command(flatten)]
@@ -320,6 +324,7 @@ fn run(cli: Cli) -> Result<()> {
                 runs: a.runs,
                 fe: s.fe,
                 node: a.node,
+                maml: a.maml,
                 python: crate::closed_loop::python(s.python.as_deref()),
                 max_time: s.max_time,
                 samples: s.samples,

@@ -8,7 +8,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use grip_node::net::{open_session, NetworkArgs, Role};
 use grip_node::zenoh::Session;
 use grip_node::ServiceContext;
-use grip_proto::msg::{CoeffEstimate, Collision, Odometry, PlanStatus, PlanSummary, Transition};
+use grip_proto::msg::{AdaptedWeights, CoeffEstimate, Collision, Odometry, PlanStatus, PlanSummary, Transition};
 use grip_proto::{decode, Keys, Message};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,6 +23,8 @@ pub enum Driver {
     FeRls,
     /// The static neural ODE: no adaptation.
     Node,
+    /// Meta-trained neural ODE adapted online by gradient steps (the adapter).
+    Maml,
 }
 
 impl Driver {
@@ -30,6 +32,7 @@ impl Driver {
         match self {
             Driver::FeRls => "fe-rls",
             Driver::Node => "node",
+            Driver::Maml => "maml",
         }
     }
 
@@ -37,8 +40,8 @@ impl Driver {
         match s {
             "fe-rls" => Ok(Driver::FeRls),
             "node" => Ok(Driver::Node),
-            "maml" => bail!("--models maml: MAML behind the planner (online gradient steps in the loop) is not built yet"),
-            other => bail!("--models: unknown model {other:?} (fe-rls, node)"),
+            "maml" => Ok(Driver::Maml),
+            other => bail!("--models: unknown model {other:?} (fe-rls, node, maml)"),
         }
     }
 }
@@ -48,7 +51,8 @@ impl Driver {
 pub struct RunSpec {
     pub scenario: PathBuf,
     pub driver: Driver,
-    /// The checkpoint behind the planner (and the estimator, for FE-RLS).
+    /// The checkpoint behind the planner (and the estimator for FE-RLS, the
+    /// adapter for MAML).
     pub model: PathBuf,
     pub seed: u64,
     /// Registry seeding between robots (FE-RLS only).
@@ -68,6 +72,9 @@ pub struct LoopRecording {
     pub odometry: BTreeMap<String, Vec<Odometry>>,
     pub transitions: BTreeMap<String, Vec<Transition>>,
     pub estimates: BTreeMap<String, Vec<CoeffEstimate>>,
+    /// MAML: (transition seq, prediction error before adapting on it), from
+    /// the adapter's `AdaptedWeights` (the weights themselves are not kept).
+    pub adapted: BTreeMap<String, Vec<(u64, f64)>>,
     /// Sim stamp at which the planner reported the last waypoint reached.
     pub finished: BTreeMap<String, f64>,
     pub collisions: Vec<Collision>,
@@ -129,6 +136,7 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
         est_argv.push(s("--no-registry"));
     }
     let estimator: grip_estimator::EstimatorOptions = crate::fleet::options(&est_argv)?;
+    let adapter: grip_adapter::AdapterOptions = crate::fleet::options(&[model_flag.clone(), robot_flags.clone()].concat())?;
     let db = spec.dir.join("registry.redb");
     let _ = std::fs::remove_file(&db);
     let registry: grip_registry::RegistryOptions =
@@ -145,12 +153,18 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
         let session = open_session(&net, Role::Listen).await?;
         let ctx = |name: &str| ServiceContext::new(session.clone(), keys.clone(), name);
         let mut tasks = tokio::task::JoinSet::new();
-        if spec.driver == Driver::FeRls {
-            if spec.registry {
-                tasks.spawn(grip_registry::run(ctx("registry"), registry));
-                tokio::time::sleep(Duration::from_millis(200)).await;
+        match spec.driver {
+            Driver::FeRls => {
+                if spec.registry {
+                    tasks.spawn(grip_registry::run(ctx("registry"), registry));
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                }
+                tasks.spawn(grip_estimator::run(ctx("estimator"), estimator));
             }
-            tasks.spawn(grip_estimator::run(ctx("estimator"), estimator));
+            Driver::Maml => {
+                tasks.spawn(grip_adapter::run(ctx("adapter"), adapter));
+            }
+            Driver::Node => {}
         }
         tasks.spawn(grip_ingest::run(ctx("ingest"), ingest));
         let rec = Arc::new(Mutex::new(LoopRecording::default()));
@@ -254,6 +268,10 @@ async fn subscribe(session: &Session, keys: &Keys, rec: Arc<Mutex<LoopRecording>
         on(session, keys, &rec, "odom", |r, m: Odometry| r.odometry.entry(m.robot.clone()).or_default().push(m)).await?,
         on(session, keys, &rec, "transition", |r, m: Transition| r.transitions.entry(m.robot.clone()).or_default().push(m)).await?,
         on(session, keys, &rec, "coeffs", |r, m: CoeffEstimate| r.estimates.entry(m.robot.clone()).or_default().push(m)).await?,
+        on(session, keys, &rec, "weights", |r, m: AdaptedWeights| {
+            r.adapted.entry(m.robot.clone()).or_default().push((m.seq, m.prediction_error))
+        })
+        .await?,
         on(session, keys, &rec, "plan", |r, m: PlanSummary| {
             if m.status == PlanStatus::Reached {
                 r.finished.entry(m.robot.clone()).or_insert(m.stamp);

@@ -29,6 +29,7 @@ pub struct ClosedLoopOptions {
     pub runs: usize,
     pub fe: PathBuf,
     pub node: PathBuf,
+    pub maml: PathBuf,
     pub python: PathBuf,
     pub max_time: f64,
     pub samples: usize,
@@ -45,7 +46,7 @@ pub struct TerrainChange {
     pub before: f64,
     pub after: f64,
     /// FE-RLS: how far alpha moved over the 2 s after the change (Euclidean
-    /// norm); 0 for a static model.
+    /// norm); 0 for the models without coefficients (NODE, MAML).
     pub coefficient_shift: f64,
 }
 
@@ -60,6 +61,9 @@ pub struct RunResult {
     /// Mean distance from the waypoint polyline (m).
     pub tracking_error: f64,
     pub prediction_error: f64,
+    /// Transitions with a one-step prediction: all for NODE; for FE-RLS and
+    /// MAML those the estimator or adapter answered while the run lasted.
+    pub predicted: usize,
     pub changes: Vec<TerrainChange>,
     pub wall_seconds: f64,
 }
@@ -85,12 +89,17 @@ fn polyline_distance(p: [f64; 2], pts: &[[f64; 2]]) -> f64 {
 
 /// One-step prediction error of each transition, as the estimator defines
 /// it (squared norm of the increment error): FE-RLS as the estimator
-/// reported it before its update; a static model computed here.
+/// reported it before its update, MAML as the adapter reported it before
+/// adapting on it; a static model computed here.
 fn prediction_errors(driver: Driver, model: &Checkpoint, rec: &LoopRecording, robot: &str) -> Result<Vec<(Transition, f64)>> {
     let Some(ts) = rec.transitions.get(robot) else { return Ok(Vec::new()) };
     match driver {
         Driver::FeRls => {
             let by_seq: BTreeMap<u64, f64> = rec.estimates.get(robot).into_iter().flatten().map(|e| (e.seq, e.prediction_error)).collect();
+            Ok(ts.iter().filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e))).collect())
+        }
+        Driver::Maml => {
+            let by_seq: BTreeMap<u64, f64> = rec.adapted.get(robot).into_iter().flatten().copied().collect();
             Ok(ts.iter().filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e))).collect())
         }
         Driver::Node => ts.iter().map(|t| Ok((t.clone(), static_error(model, &[1.0], t)?))).collect(),
@@ -159,6 +168,7 @@ fn evaluate(scenario: &Scenario, driver: Driver, model: &Checkpoint, run: usize,
         time_to_finish: if completed { finish.into_iter().flatten().reduce(f64::max) } else { None },
         tracking_error: mean(&tracking),
         prediction_error: mean(&errors),
+        predicted: errors.len(),
         changes: all_changes,
         wall_seconds: rec.wall_seconds,
     })
@@ -246,6 +256,7 @@ fn checkpoint_for(opts: &ClosedLoopOptions, d: Driver) -> &Path {
     match d {
         Driver::FeRls => &opts.fe,
         Driver::Node => &opts.node,
+        Driver::Maml => &opts.maml,
     }
 }
 

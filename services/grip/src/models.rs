@@ -87,10 +87,7 @@ impl ModelSet {
 
     /// The online MAML adapter from the MAML checkpoint's recorded settings.
     pub fn maml_adapter(&self, buffer: usize) -> Result<MamlAdapter> {
-        let t = &self.maml.manifest.training;
-        let y_scale = t["y_scale"].as_f64().context("MAML manifest lacks training.y_scale")?;
-        let config: TrainConfig = serde_json::from_value(t["config"].clone()).context("MAML manifest training.config")?;
-        Ok(MamlAdapter::new(self.maml.model.clone(), y_scale, config.inner_steps, config.inner_learning_rate, buffer)?)
+        Ok(MamlAdapter::from_checkpoint(&self.maml, buffer)?)
     }
 }
 

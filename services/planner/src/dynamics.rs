@@ -72,6 +72,16 @@ impl FeDynamics {
         Ok(())
     }
 
+    /// Drives with other weights of the same architecture from now on (the
+    /// MAML baseline's adapted weights). A different architecture is refused.
+    pub fn set_model(&mut self, model: Arc<Model>) -> Result<(), ModelError> {
+        if model.arch != self.model.arch {
+            return Err(ModelError::InvalidArchitecture("adapted weights are for another architecture than the planner's model".into()));
+        }
+        self.model = model;
+        Ok(())
+    }
+
     fn grow(&mut self, rows: usize) {
         if rows > self.ws.capacity() {
             self.ws = BatchWorkspace::new(&self.model, rows);
@@ -205,9 +215,26 @@ mod tests {
         let mut next = [0.0; 6];
         assert!(dynamics.step(&[0.0; 6], &[0.0; 3], 0.1, &mut next).is_err());
         assert!(dynamics.step(&[0.0; 6], &[0.0; 2], 0.1, &mut [0.0; 5]).is_err());
+        let mut wider = linear_model().arch;
+        wider.num_basis = 3;
+        assert!(dynamics.set_model(Arc::new(Model::zeros(wider).unwrap())).is_err());
         let mut arch = linear_model().arch;
         arch.state_dim = 4;
         assert!(FeDynamics::new(Arc::new(Model::zeros(arch).unwrap()), 4).is_err());
+    }
+
+    #[test]
+    fn new_weights_of_the_same_architecture_take_effect() {
+        let mut dynamics = FeDynamics::new(Arc::new(linear_model()), 1).unwrap();
+        dynamics.set_alpha(&[1.0, 1.0]).unwrap();
+        let states = [1.0, 2.0, 0.7, 0.8, 0.1, 0.3];
+        let mut next = [0.0; 6];
+        dynamics.step(&states, &[1.0, 0.5], 0.1, &mut next).unwrap();
+        assert_ne!(next, states);
+        // All-zero weights predict no change at all.
+        dynamics.set_model(Arc::new(Model::zeros(linear_model().arch).unwrap())).unwrap();
+        dynamics.step(&states, &[1.0, 0.5], 0.1, &mut next).unwrap();
+        assert!(next.iter().zip(&states).all(|(a, b)| (a - b).abs() < 1e-6), "{next:?}");
     }
 
     #[test]

@@ -1,14 +1,16 @@
 //! The service: subscriptions, one fixed-rate loop per robot, publishing.
 //!
 //! Each robot's loop owns its state (latest odometry, accepted
-//! coefficients, goal) and selects over its three subscriptions, the
-//! scenario's goal timer and the tick; MPPI runs on a blocking thread while
-//! the loop waits, so messages queue in the subscribers meanwhile.
+//! coefficients or, behind a MAML model, adapted weights, goal) and selects
+//! over its three subscriptions, the scenario's goal timer and the tick;
+//! MPPI runs on a blocking thread while the loop waits, so messages queue
+//! in the subscribers meanwhile.
 //!
 //! In lockstep (`--lockstep`) there is no tick: each odometry sample is
-//! planned once, after the estimate of the step it ends (when an estimator
-//! is there), and the command carries the sample's stamp, which is what
-//! the simulated plant waits for before it steps.
+//! planned once, after the estimate (or adapted weights) of the step it
+//! ends when an estimator or adapter is there, and the command carries the
+//! sample's stamp, which is what the simulated plant waits for before it
+//! steps.
 
 use crate::cost::{CostWeights, GoalCost};
 use crate::decide::{decide, Decision, Situation, StopReason};
@@ -19,7 +21,7 @@ use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
 use grip_mppi::Mppi;
 use grip_node::zenoh::sample::Sample;
 use grip_node::{put_json, unix_now, Counters, HealthSource, RejectLog, ServiceContext};
-use grip_proto::msg::{CoeffEstimate, Goal, HealthStatus, Odometry, PlanStatus, PlanSummary, Twist, CONTROL_DIM};
+use grip_proto::msg::{AdaptedWeights, CoeffEstimate, Goal, HealthStatus, Odometry, PlanStatus, PlanSummary, Twist, CONTROL_DIM};
 use grip_proto::{decode, Message, SCHEMA_VERSION};
 use grip_world::Scenario;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -117,12 +119,15 @@ struct PlanOutput {
 }
 
 impl Worker {
-    fn plan(&mut self, x0: &[f32; 6], alpha: Option<&[f64]>, cost: &GoalCost, reset: bool) -> Result<PlanOutput> {
+    fn plan(&mut self, x0: &[f32; 6], adapted: &Adapted, cost: &GoalCost, reset: bool) -> Result<PlanOutput> {
         if reset {
             self.mppi.reset();
         }
-        if let Some(alpha) = alpha {
+        if let Some(alpha) = &adapted.alpha {
             self.dynamics.set_alpha(alpha)?;
+        }
+        if let Some(model) = &adapted.model {
+            self.dynamics.set_model(model.clone())?;
         }
         let started = Instant::now();
         let plan = self.mppi.plan(x0, &mut self.dynamics, cost)?;
@@ -135,9 +140,39 @@ impl Worker {
     }
 }
 
+/// How the planner's model follows the terrain.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Adaptation {
+    /// Function encoder: coefficient estimates from the estimator (`coeffs`).
+    Coefficients,
+    /// MAML: whole adapted weights from the adapter (`weights`), alpha = [1].
+    Weights,
+    /// Static neural ODE: alpha = [1], estimates ignored (`coeffs.ignored`).
+    Fixed,
+}
+
+impl Adaptation {
+    fn of(kind: ModelKind) -> Self {
+        match kind {
+            ModelKind::FunctionEncoder => Adaptation::Coefficients,
+            ModelKind::Maml => Adaptation::Weights,
+            ModelKind::NeuralOde => Adaptation::Fixed,
+        }
+    }
+}
+
+/// What the next plan drives with: the latest coefficients and, for MAML,
+/// the latest adapted weights (moved to the worker with each plan).
+#[derive(Clone, Debug, Default)]
+struct Adapted {
+    alpha: Option<Vec<f64>>,
+    model: Option<Arc<Model>>,
+}
+
 struct Keys {
     odom: String,
-    coeffs: String,
+    /// `coeffs`, or `weights` for a MAML model.
+    adaptation: String,
     goal: String,
     cmd: String,
     plan: String,
@@ -148,12 +183,10 @@ struct Robot {
     name: String,
     keys: Keys,
     odom: Option<(Odometry, Instant)>,
-    alpha: Option<Vec<f64>>,
-    /// Stamp of the estimate `alpha` came from.
-    alpha_stamp: Option<f64>,
-    /// A static model (neural ODE, MAML meta weights) runs with alpha = [1]
-    /// from the start and ignores estimates (counted `coeffs.ignored`).
-    fixed_alpha: bool,
+    adapted: Adapted,
+    /// Stamp of the estimate or adapted weights last taken.
+    adapted_stamp: Option<f64>,
+    adaptation: Adaptation,
     /// The first odometry stamp: the plant's time zero, for lockstep goals.
     first_stamp: Option<f64>,
     /// Lockstep: the last odometry stamp planned; a resent sample is not planned twice.
@@ -171,18 +204,20 @@ struct Robot {
 impl Robot {
     fn new(shared: Arc<Shared>, name: String, index: u64) -> Result<Self> {
         let k = &shared.ctx.keys;
-        let keys = Keys { odom: k.odom(&name)?, coeffs: k.coeffs(&name)?, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
+        let adaptation = Adaptation::of(shared.model.arch.kind);
+        let adaptation_key = if adaptation == Adaptation::Weights { k.weights(&name)? } else { k.coeffs(&name)? };
+        let keys =
+            Keys { odom: k.odom(&name)?, adaptation: adaptation_key, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
         let mppi = Mppi::new(shared.opts.mppi_config(index)?, CONTROL_DIM)?;
         let dynamics = FeDynamics::new(shared.model.clone(), shared.opts.samples)?;
-        let fixed_alpha = shared.model.arch.kind != ModelKind::FunctionEncoder;
         Ok(Robot {
             shared,
             name,
             keys,
             odom: None,
-            alpha: fixed_alpha.then(|| vec![1.0]),
-            alpha_stamp: None,
-            fixed_alpha,
+            adapted: Adapted { alpha: (adaptation != Adaptation::Coefficients).then(|| vec![1.0]), model: None },
+            adapted_stamp: None,
+            adaptation,
             first_stamp: None,
             last_planned: None,
             goal: None,
@@ -202,7 +237,7 @@ impl Robot {
             async move { session.declare_subscriber(&key).await.map_err(|e| anyhow!("subscribing to {key}: {e}")) }
         };
         let odom = subscribe(self.keys.odom.clone()).await?;
-        let coeffs = subscribe(self.keys.coeffs.clone()).await?;
+        let adaptations = subscribe(self.keys.adaptation.clone()).await?;
         let goals = subscribe(self.keys.goal.clone()).await?;
 
         let mut scenario_goal = self.shared.scenario.robot(&self.name).map(|r| {
@@ -227,13 +262,13 @@ impl Robot {
                     Ok(s) => {
                         if self.on_odom(&s) && lockstep && self.not_planned_yet() {
                             self.lockstep_goal(&mut scenario_goal);
-                            self.await_estimate(&coeffs).await;
+                            self.await_adaptation(&adaptations).await;
                             self.iterate().await?;
                         }
                     }
                     Err(_) => break,
                 },
-                s = coeffs.recv_async() => match s { Ok(s) => self.on_coeffs(&s), Err(_) => break },
+                s = adaptations.recv_async() => match s { Ok(s) => self.on_adaptation(&s), Err(_) => break },
                 s = goals.recv_async() => match s { Ok(s) => self.on_goal(&s), Err(_) => break },
                 () = &mut goal_timer, if scenario_goal.is_some() && !lockstep => {
                     if let Some((goal, _)) = scenario_goal.take() {
@@ -279,23 +314,23 @@ impl Robot {
         }
     }
 
-    /// Lockstep: waits (bounded) for the estimate of the step that ended at
-    /// the current odometry, so the plan uses it whatever the message order.
-    /// Only once an estimator has been heard from: without one there is
-    /// nothing to wait for.
-    async fn await_estimate(
+    /// Lockstep: waits (bounded) for the estimate (or adapted weights) of
+    /// the step that ended at the current odometry, so the plan uses it
+    /// whatever the message order. Only once an estimator or adapter has
+    /// been heard from: without one there is nothing to wait for.
+    async fn await_adaptation(
         &mut self,
-        coeffs: &grip_node::zenoh::pubsub::Subscriber<grip_node::zenoh::handlers::FifoChannelHandler<Sample>>,
+        adaptations: &grip_node::zenoh::pubsub::Subscriber<grip_node::zenoh::handlers::FifoChannelHandler<Sample>>,
     ) {
         let Some((odom, _)) = &self.odom else { return };
         let stamp = odom.stamp;
-        if self.fixed_alpha || self.alpha_stamp.is_none() {
+        if self.adaptation == Adaptation::Fixed || self.adapted_stamp.is_none() {
             return;
         }
         let deadline = tokio::time::Instant::now() + self.shared.opts.lockstep_wait();
-        while self.alpha_stamp.is_some_and(|a| a < stamp - 1e-9) {
-            match tokio::time::timeout_at(deadline, coeffs.recv_async()).await {
-                Ok(Ok(s)) => self.on_coeffs(&s),
+        while self.adapted_stamp.is_some_and(|a| a < stamp - 1e-9) {
+            match tokio::time::timeout_at(deadline, adaptations.recv_async()).await {
+                Ok(Ok(s)) => self.on_adaptation(&s),
                 Ok(Err(_)) => return,
                 Err(_) => {
                     self.shared.ctx.counters.incr("lockstep.estimate_timeouts");
@@ -333,6 +368,32 @@ impl Robot {
         true
     }
 
+    fn on_adaptation(&mut self, sample: &Sample) {
+        match self.adaptation {
+            Adaptation::Weights => self.on_weights(sample),
+            Adaptation::Coefficients | Adaptation::Fixed => self.on_coeffs(sample),
+        }
+    }
+
+    /// Adapted weights for this planner's MAML model: checked against it
+    /// before they replace anything.
+    fn on_weights(&mut self, sample: &Sample) {
+        let Some(w) = self.decode::<AdaptedWeights>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return };
+        let key = sample.key_expr().as_str();
+        if w.model_id != self.shared.model_id {
+            let detail = format!("weights adapted from model {}; this planner runs {}", w.model_id, self.shared.model_id);
+            return self.shared.rejects.reject("wrong_model", key, &detail);
+        }
+        match self.shared.model.with_params(&w.params) {
+            Ok(model) => {
+                self.shared.ctx.counters.incr("weights.received");
+                self.adapted.model = Some(Arc::new(model));
+                self.adapted_stamp = Some(w.stamp);
+            }
+            Err(e) => self.shared.rejects.reject("wrong_model", key, &e),
+        }
+    }
+
     fn on_coeffs(&mut self, sample: &Sample) {
         let Some(est) = self.decode::<CoeffEstimate>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return };
         let k = self.shared.model.num_basis();
@@ -346,13 +407,13 @@ impl Robot {
             self.shared.rejects.reject("wrong_model", sample.key_expr().as_str(), &detail);
             return;
         }
-        if self.fixed_alpha {
+        if self.adaptation == Adaptation::Fixed {
             self.shared.ctx.counters.incr("coeffs.ignored");
             return;
         }
         self.shared.ctx.counters.incr("coeffs.received");
-        self.alpha = Some(est.alpha);
-        self.alpha_stamp = Some(est.stamp);
+        self.adapted.alpha = Some(est.alpha);
+        self.adapted_stamp = Some(est.stamp);
     }
 
     fn on_goal(&mut self, sample: &Sample) {
@@ -379,7 +440,7 @@ impl Robot {
             position: self.odom.as_ref().map_or([0.0; 2], |(o, _)| [o.pose.x, o.pose.y]),
             goal: self.goal.as_ref(),
             waypoint: self.waypoint,
-            coefficients_ready: self.alpha.is_some() || self.shared.model.average.is_some(),
+            coefficients_ready: self.adapted.alpha.is_some() || self.shared.model.average.is_some(),
         };
         match decide(&situation) {
             Decision::Stop(reason) => self.stop(reason).await,
@@ -407,11 +468,12 @@ impl Robot {
         let (p, v, odometry_stamp) = (odom.pose, odom.twist, odom.stamp);
         let x0 = [p.x, p.y, p.yaw, v.vx, v.vy, v.wz].map(|s| s as f32);
         let cost = GoalCost::new(goal.waypoints[self.waypoint], &self.shared.scenario.obstacles, self.shared.weights.clone());
-        let alpha = self.alpha.clone();
+        // The weights move to the worker once; alpha is small and sent each time.
+        let adapted = Adapted { alpha: self.adapted.alpha.clone(), model: self.adapted.model.take() };
         let reset = std::mem::take(&mut self.reset);
         let mut worker = self.worker.take().ok_or_else(|| anyhow!("robot {}: planner state lost", self.name))?;
         let (worker, result) = tokio::task::spawn_blocking(move || {
-            let result = worker.plan(&x0, alpha.as_deref(), &cost, reset);
+            let result = worker.plan(&x0, &adapted, &cost, reset);
             (worker, result)
         })
         .await

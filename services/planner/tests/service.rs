@@ -1,7 +1,8 @@
 //! The planner service in-process on a loopback Zenoh session: it stops for
 //! each missing input in turn, refuses bad and foreign input without a
 //! state change, drives once it has everything, stops on stale odometry and
-//! reports a reached goal.
+//! reports a reached goal; behind a MAML model it drives with the adapted
+//! weights it is sent, once they pass its checks.
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -9,7 +10,9 @@ mod common;
 use grip_node::zenoh::{self, Session};
 use grip_node::{get_one, put_json, ServiceContext};
 use grip_planner::PlannerOptions;
-use grip_proto::msg::{BodyTwist, CoeffEstimate, Goal, Health, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome};
+use grip_proto::msg::{
+    AdaptedWeights, BodyTwist, CoeffEstimate, Goal, Health, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome,
+};
 use grip_proto::{decode, Keys, ModelId, SCHEMA_VERSION};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -195,6 +198,65 @@ async fn the_scenario_gives_the_goal_after_the_delay_and_the_mean_model_drives()
     let driving = wait_status(&plans, PlanStatus::Driving).await;
     assert!(started.elapsed() >= Duration::from_millis(500), "the goal came before its delay");
     assert!(driving.command[0] > 0.0, "{driving:?}");
+
+    feeding.store(false, Ordering::Relaxed);
+    service.abort();
+    session.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_maml_model_drives_with_the_adapted_weights_it_is_sent() {
+    let dir = tempfile::tempdir().unwrap();
+    // Meta weights that predict no motion at all; the adapted ones are the vehicle.
+    let mut vehicle = common::linear_vehicle(false);
+    vehicle.arch.kind = grip_fe::ModelKind::Maml;
+    let checkpoint = common::save(grip_fe::Model::zeros(vehicle.arch.clone()).unwrap(), dir.path());
+    let session = session().await;
+    let keys = Keys::new("test3").unwrap();
+    let ctx = ServiceContext::new(session.clone(), keys.clone(), "planner");
+    let counters = ctx.counters.clone();
+    let mut opts = PlannerOptions::new(dir.path());
+    opts.robots = vec![ROBOT.into()];
+    opts.rate = 20.0;
+    let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+    let feeding = Arc::new(AtomicBool::new(true));
+    odometry_feed(session.clone(), keys.odom(ROBOT).unwrap(), 0.0, feeding.clone());
+    let service = tokio::spawn(grip_planner::run(ctx, opts));
+    // Subscribed once it reports: only then can it hear the goal.
+    wait_status(&plans, stopped("no goal")).await;
+    let goal = Goal { schema_version: SCHEMA_VERSION, robot: ROBOT.into(), waypoints: vec![[3.0, 0.0]], tolerance: 0.3 };
+    put_json(&session, &keys.goal(ROBOT).unwrap(), &goal).await.unwrap();
+
+    // The meta weights drive at once (alpha is fixed at 1), but go nowhere.
+    let meta = wait_status(&plans, PlanStatus::Driving).await;
+    assert!(meta.nominal[20][0].abs() < 1e-3, "the zero model moved: {:?}", meta.nominal);
+
+    let weights_key = keys.weights(ROBOT).unwrap();
+    let weights = |model_id: ModelId, params: Vec<f32>| AdaptedWeights {
+        schema_version: SCHEMA_VERSION,
+        robot: ROBOT.into(),
+        model_id,
+        seq: 1,
+        stamp: 0.1,
+        prediction_error: 0.0,
+        samples: 1,
+        steps: 5,
+        params,
+    };
+    // Another model's weights, then too few: both refused, nothing changes.
+    put_json(&session, &weights_key, &weights(ModelId::from_digest(&[7; 16]), vehicle.params())).await.unwrap();
+    put_json(&session, &weights_key, &weights(checkpoint.id().clone(), vehicle.params()[1..].to_vec())).await.unwrap();
+    wait_for(&plans, "refusals", |_| (counters.get("rejected.wrong_model") == 2).then_some(())).await;
+    let still = wait_status(&plans, PlanStatus::Driving).await;
+    assert!(still.nominal[20][0].abs() < 1e-3, "refused weights took effect: {:?}", still.nominal);
+
+    put_json(&session, &weights_key, &weights(checkpoint.id().clone(), vehicle.params())).await.unwrap();
+    let adapted = wait_for(&plans, "a plan with the adapted weights", |b| {
+        decode::<PlanSummary>(b).ok().filter(|s| s.status == PlanStatus::Driving && s.nominal[20][0] > 0.1)
+    })
+    .await;
+    assert!(adapted.command[0] > 0.0, "{adapted:?}");
+    assert_eq!(counters.get("weights.received"), 1);
 
     feeding.store(false, Ordering::Relaxed);
     service.abort();

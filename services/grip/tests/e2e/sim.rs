@@ -30,12 +30,14 @@ fn the_simulator_unit_tests_pass() {
 /// Lockstep, the shipped model, the obstacle course: the loop closes, the
 /// robot reaches its goal without touching an obstacle, and the
 /// coefficients move once it is on ice.
-#[test]
-fn the_lockstep_loop_closes_on_the_obstacle_course() {
+/// One `grip eval closed-loop` run of `model` on the obstacle course, cut
+/// off after `max_time` sim s: the run's entry of summary.json, and the
+/// output folder (which must outlive the checks).
+fn one_run(model: &str, max_time: &str) -> (serde_json::Value, tempfile::TempDir) {
     let out = tempfile::tempdir().unwrap();
     let run = Command::new(env!("CARGO_BIN_EXE_grip"))
         .current_dir(repo())
-        .args(["eval", "closed-loop", "--models", "fe-rls", "--runs", "1", "--max-time", "90", "--python"])
+        .args(["eval", "closed-loop", "--models", model, "--runs", "1", "--max-time", max_time, "--python"])
         .arg(python())
         .arg("--out")
         .arg(out.path())
@@ -44,13 +46,31 @@ fn the_lockstep_loop_closes_on_the_obstacle_course() {
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "closed loop failed:\n{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap()).unwrap();
-    let r = &summary["runs"][0];
+    (summary["runs"][0].clone(), out)
+}
+
+#[test]
+fn the_lockstep_loop_closes_on_the_obstacle_course() {
+    let (r, out) = one_run("fe-rls", "90");
     assert_eq!(r["completed"], true, "{r}");
     assert_eq!(r["collisions"], 0, "{r}");
     let changes = r["changes"].as_array().unwrap();
     let onto_ice = changes.iter().find(|c| c["to"] == "ice").unwrap_or_else(|| panic!("never reached ice: {r}"));
     assert!(onto_ice["coefficient_shift"].as_f64().unwrap() > 0.05, "coefficients did not move on ice: {onto_ice}");
     assert!(out.path().join("trajectories.png").exists());
+}
+
+/// The MAML baseline behind the planner: the adapter answers (nearly)
+/// every transition with adapted weights while the loop runs.
+#[test]
+fn the_maml_baseline_adapts_in_the_loop() {
+    let (r, _out) = one_run("maml", "20");
+    assert_eq!(r["model"], "maml", "{r}");
+    // 20 sim s at dt 0.1: up to ~200 transitions.
+    assert!(r["predicted"].as_u64().unwrap() >= 150, "the adapter answered too few transitions: {r}");
+    let e = r["prediction_error"].as_f64().unwrap();
+    assert!(e.is_finite() && e > 0.0, "{r}");
+    assert!(r["tracking_error"].as_f64().unwrap() < 2.0, "the robot left its route: {r}");
 }
 
 #[test]

@@ -1,0 +1,153 @@
+//! One robot's online MAML: predict each transition with the weights
+//! adapted so far, remember it, adapt again.
+
+use grip_fe::{Checkpoint, Model, ModelKind, PhiWorkspace};
+use grip_proto::msg::{AdaptedWeights, Transition};
+use grip_proto::SCHEMA_VERSION;
+use grip_train::maml::MamlAdapter;
+use std::sync::Arc;
+use thiserror::Error;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdapterConfig {
+    /// Most recent transitions the inner steps fit (the offline evaluation's default).
+    pub buffer: usize,
+    /// Adapt after every this many transitions (1: after each).
+    pub every: u64,
+}
+
+impl Default for AdapterConfig {
+    fn default() -> Self {
+        AdapterConfig { buffer: 50, every: 1 }
+    }
+}
+
+/// Why a transition was not used. Nothing changes when one is refused.
+#[derive(Debug, Error)]
+pub enum TransitionReject {
+    #[error("transition for robot {got:?} sent to the adapter of {want:?}")]
+    WrongRobot { got: String, want: String },
+    #[error("transition seq {got} is not after the last one, {last}")]
+    StaleSeq { got: u64, last: u64 },
+    #[error("the model cannot take this transition: {0}")]
+    Model(String),
+}
+
+impl TransitionReject {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            TransitionReject::WrongRobot { .. } => "wrong_robot",
+            TransitionReject::StaleSeq { .. } => "stale_seq",
+            TransitionReject::Model(_) => "model_error",
+        }
+    }
+}
+
+/// What one transition did.
+#[derive(Debug)]
+pub struct Step {
+    pub weights: AdaptedWeights,
+    /// False when the weights are the previous ones: not an adapting
+    /// transition (`every`), or the inner steps produced non-finite weights.
+    pub adapted: bool,
+    pub diverged: bool,
+}
+
+#[derive(Debug)]
+pub struct RobotAdapter {
+    robot: String,
+    checkpoint: Arc<Checkpoint>,
+    config: AdapterConfig,
+    maml: MamlAdapter,
+    /// The weights the planner drives with: the meta weights until the first adaptation.
+    current: Model,
+    ws: PhiWorkspace,
+    phi: Vec<f32>,
+    pred: Vec<f32>,
+    last_seq: Option<u64>,
+    since_adapted: u64,
+}
+
+impl RobotAdapter {
+    pub fn new(robot: &str, checkpoint: Arc<Checkpoint>, config: AdapterConfig) -> Result<Self, String> {
+        let arch = &checkpoint.model.arch;
+        if arch.kind != ModelKind::Maml {
+            return Err(format!("the adapter runs MAML checkpoints; this one is {:?}", arch.kind));
+        }
+        if config.every == 0 {
+            return Err("adapt every must be at least 1 transition".into());
+        }
+        let maml = MamlAdapter::from_checkpoint(&checkpoint, config.buffer).map_err(|e| e.to_string())?;
+        let n = arch.state_dim;
+        Ok(RobotAdapter {
+            robot: robot.to_owned(),
+            current: checkpoint.model.clone(),
+            ws: PhiWorkspace::new(&checkpoint.model),
+            phi: vec![0.0; n],
+            pred: vec![0.0; n],
+            checkpoint,
+            config,
+            maml,
+            last_seq: None,
+            since_adapted: 0,
+        })
+    }
+
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
+    /// The weights the planner should drive with now.
+    pub fn current(&self) -> &Model {
+        &self.current
+    }
+
+    /// Predicts `t` with the current weights, then adapts on it.
+    pub fn observe(&mut self, t: &Transition) -> Result<Step, TransitionReject> {
+        if t.robot != self.robot {
+            return Err(TransitionReject::WrongRobot { got: t.robot.clone(), want: self.robot.clone() });
+        }
+        if let Some(last) = self.last_seq.filter(|&last| t.seq <= last) {
+            return Err(TransitionReject::StaleSeq { got: t.seq, last });
+        }
+        let x: Vec<f32> = t.state.iter().map(|&v| v as f32).collect();
+        let u: Vec<f32> = t.control.iter().map(|&v| v as f32).collect();
+        let y: Vec<f32> = t.next.iter().zip(&t.state).map(|(b, a)| (b - a) as f32).collect();
+        let dt = t.dt as f32;
+        self.current
+            .predict_increment(&[1.0], &x, &u, dt, &mut self.ws, &mut self.phi, &mut self.pred)
+            .map_err(|e| TransitionReject::Model(e.to_string()))?;
+        let prediction_error = y.iter().zip(&self.pred).map(|(a, b)| f64::from(a - b).powi(2)).sum();
+        // Committed from here on: the transition is valid data.
+        self.maml.observe(&x, &u, dt, &y);
+        self.last_seq = Some(t.seq);
+        self.since_adapted += 1;
+        let (mut adapted, mut diverged) = (false, false);
+        if self.since_adapted >= self.config.every {
+            self.since_adapted = 0;
+            match self.maml.adapted().map_err(|e| e.to_string()).and_then(|m| m.validate().map(|()| m).map_err(|e| e.to_string())) {
+                Ok(model) => {
+                    self.current = model;
+                    adapted = true;
+                }
+                // Too large a step for this buffer: keep driving with the last good weights.
+                Err(_) => diverged = true,
+            }
+        }
+        let weights = AdaptedWeights {
+            schema_version: SCHEMA_VERSION,
+            robot: self.robot.clone(),
+            model_id: self.checkpoint.id().clone(),
+            seq: t.seq,
+            stamp: t.stamp + t.dt,
+            prediction_error,
+            samples: self.maml.samples() as u32,
+            steps: self.maml.inner_steps() as u32,
+            params: self.current.params(),
+        };
+        Ok(Step { weights, adapted, diverged })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,8 @@
+//! grip's end-to-end tests, one binary: each of these files linked on its
+//! own would be another link of zenoh, candle and MuJoCo's driver code,
+//! the slowest step of a CI build.
+
+mod cli;
+mod fleet;
+mod logs;
+mod sim;
