@@ -2,11 +2,19 @@
 //! 128, tanh, 6 states + 2 controls), `cargo bench -p grip-fe`:
 //! - `phi/paper`: Phi for one sample (8 bases x 4 RK4 stages);
 //! - `phi_rls/paper`: Phi plus one RLS update, the estimator's per-sample cost;
-//! - `predict_batch/paper_3000`: prediction of 3000 states (one MPPI step).
+//! - `predict_batch/paper_3000`: prediction of 3000 states (one MPPI step of
+//!   the paper's simulation), with the AVX-512 kernel (`fastest`), with the
+//!   `gemm` crate (`gemm`), and split over two threads (`fastest_2threads`);
+//! - `dense512/*`: the AVX-512 dense layer alone at each layer shape of a
+//!   paper basis, 3000 rows;
+//! - `fma_peak/{1,2}threads`: the FP32 FMA peak of this machine, measured
+//!   in the same run: 24 independent AVX-512 FMA chains in registers.
+//!
+//! The throughput criterion prints is FLOP/s (2 per multiply-add).
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use grip_fe::{Activation, Architecture, BatchWorkspace, Isa, Model, ModelKind, PhiWorkspace};
+use grip_fe::{Activation, Architecture, BatchKernel, BatchWorkspace, Isa, Model, ModelKind, PhiWorkspace};
 use grip_rls::{Rls, RlsConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -57,14 +65,89 @@ fn benches(c: &mut Criterion) {
     let us: Vec<f32> = (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect();
     let dts = vec![0.1f32; rows];
     let alpha = [0.3f32; 8];
-    let mut bws = BatchWorkspace::new(&model, rows);
     let mut out = vec![0f32; rows * 6];
     let mut g = c.benchmark_group("predict_batch");
     // Multiply-adds of one RK4 prediction per row: 8 bases x 4 stages x layers.
     let macs = 8 * 4 * (8 * 128 + 128 * 128 + 128 * 6) * rows;
     g.throughput(Throughput::Elements(2 * macs as u64));
-    g.bench_function("paper_3000", |b| b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap()));
+    for (name, kernel) in [("paper_3000/fastest", BatchKernel::Fastest), ("paper_3000/gemm", BatchKernel::Gemm)] {
+        let mut bws = BatchWorkspace::with_kernel(&model, rows, kernel);
+        g.bench_function(name, |b| b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap()));
+    }
+    // Each thread its own half of the rows and its own workspace.
+    let half = rows / 2;
+    let mut halves = [BatchWorkspace::new(&model, half), BatchWorkspace::new(&model, rows - half)];
+    g.bench_function("paper_3000/fastest_2threads", |b| {
+        b.iter(|| {
+            let (o1, o2) = out.split_at_mut(half * 6);
+            let [w1, w2] = &mut halves;
+            let m = &model;
+            std::thread::scope(|s| {
+                let (x1, u1, d1) = (&xs[..half * 6], &us[..half * 2], &dts[..half]);
+                s.spawn(move || m.predict_batch(&alpha, x1, u1, d1, w1, o1).unwrap());
+                m.predict_batch(&alpha, &xs[half * 6..], &us[half * 2..], &dts[half..], w2, o2).unwrap();
+            });
+        })
+    });
     g.finish();
+
+    // The three layers of a paper basis over 3000 rows, one call each.
+    let mut g = c.benchmark_group("dense512");
+    for (name, i, o, act) in [
+        ("8x128_tanh", 8, 128, Some(Activation::Tanh)),
+        ("128x128_tanh", 128, 128, Some(Activation::Tanh)),
+        ("128x128_linear", 128, 128, None),
+        ("128x6_linear", 128, 6, None),
+    ] {
+        let x: Vec<f32> = (0..rows * i).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let w: Vec<f32> = (0..i * o).map(|_| rng.random_range(-0.1..0.1)).collect();
+        let bias = vec![0.01f32; o];
+        let mut y = vec![0f32; rows * o];
+        g.throughput(Throughput::Elements((2 * rows * i * o) as u64));
+        g.bench_function(name, |b| b.iter(|| grip_fe::dense512::dense(rows, i, o, &x, &w, &bias, act, &mut y)));
+    }
+    g.finish();
+
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        const ITERS: usize = 1 << 20;
+        let mut g = c.benchmark_group("fma_peak");
+        for threads in [1usize, 2] {
+            g.throughput(Throughput::Elements((threads * ITERS * CHAINS * 16 * 2) as u64));
+            g.bench_function(format!("{threads}threads"), |b| {
+                b.iter(|| {
+                    std::thread::scope(|s| {
+                        // SAFETY: avx512f was detected above.
+                        let handles: Vec<_> = (0..threads).map(|_| s.spawn(|| unsafe { fma_chains(ITERS) })).collect();
+                        handles.into_iter().map(|h| h.join().unwrap()).sum::<f32>()
+                    })
+                })
+            });
+        }
+        g.finish();
+    }
+}
+
+/// Independent FMA chains: enough to cover the FMA latency on both ports.
+const CHAINS: usize = 24;
+
+/// `iters` rounds of `CHAINS` 16-lane FMAs that stay in registers.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_chains(iters: usize) -> f32 {
+    use std::arch::x86_64::*;
+    let (a, b) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
+    let mut acc = [_mm512_set1_ps(1.0); CHAINS];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm512_fmadd_ps(*v, a, b);
+        }
+    }
+    let sum = acc.iter().fold(_mm512_setzero_ps(), |s, v| _mm512_add_ps(s, *v));
+    _mm512_reduce_add_ps(std::hint::black_box(sum))
 }
 
 criterion_group!(name = inference; config = Criterion::default().sample_size(30); targets = benches);

@@ -6,10 +6,20 @@ use crate::activation::bias_act_in_place;
 use crate::error::ModelError;
 use crate::model::{Layer, Mlp, Model};
 
+/// Which dense-layer kernel a batch runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BatchKernel {
+    /// [`crate::dense512`] where the CPU has AVX-512, else [`BatchKernel::Gemm`].
+    Fastest,
+    /// The `gemm` crate, then a separate bias + activation pass (benchmarks compare).
+    Gemm,
+}
+
 /// Scratch for up to `capacity` states of one architecture.
 #[derive(Debug, Clone)]
 pub struct BatchWorkspace {
     capacity: usize,
+    kernel: BatchKernel,
     z: Vec<f32>,
     h: [Vec<f32>; 2],
     k: [Vec<f32>; 4],
@@ -19,10 +29,15 @@ pub struct BatchWorkspace {
 
 impl BatchWorkspace {
     pub fn new(model: &Model, capacity: usize) -> Self {
+        Self::with_kernel(model, capacity, BatchKernel::Fastest)
+    }
+
+    pub fn with_kernel(model: &Model, capacity: usize, kernel: BatchKernel) -> Self {
         let a = &model.arch;
         let n = a.state_dim;
         BatchWorkspace {
             capacity,
+            kernel,
             z: vec![0.0; capacity * a.input_dim()],
             h: [vec![0.0; capacity * a.max_width()], vec![0.0; capacity * a.max_width()]],
             k: std::array::from_fn(|_| vec![0.0; capacity * n]),
@@ -36,10 +51,15 @@ impl BatchWorkspace {
     }
 }
 
-/// `out[r, :] = W x[r, :] + b` for `rows` rows, then the activation.
-fn dense_batch(layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Option<crate::Activation>) {
+/// `out[r, :] = W x[r, :] + b` for `rows` rows, then the activation: the
+/// AVX-512 kernel with bias and activation fused when the CPU has it, else
+/// a `gemm` call and a separate epilogue pass.
+fn dense_batch(kernel: BatchKernel, layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Option<crate::Activation>) {
     let (i, o) = (layer.inputs, layer.outputs);
     assert!(x.len() >= rows * i && out.len() >= rows * o && layer.weight.len() == i * o);
+    if kernel == BatchKernel::Fastest && crate::dense512::dense(rows, i, o, x, &layer.weight, &layer.bias, act, out).is_some() {
+        return;
+    }
     // SAFETY: the assert above bounds every index gemm touches: dst is
     // rows x o (row stride o), lhs rows x i (row stride i), rhs the weight,
     // i x o row-major (row stride o).
@@ -76,7 +96,17 @@ fn dense_batch(layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Opti
     }
 }
 
-fn derivative_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], z: &mut [f32], h: &mut [Vec<f32>; 2], out: &mut [f32]) {
+fn derivative_batch(
+    kernel: BatchKernel,
+    model: &Model,
+    mlp: &Mlp,
+    rows: usize,
+    x: &[f32],
+    u: &[f32],
+    z: &mut [f32],
+    h: &mut [Vec<f32>; 2],
+    out: &mut [f32],
+) {
     let (n, m) = (model.arch.state_dim, model.arch.control_dim);
     let d = n + m;
     let norm = &model.norm;
@@ -95,9 +125,9 @@ fn derivative_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32],
     for (l, layer) in mlp.layers.iter().enumerate() {
         let a = (l != last).then_some(act);
         match l {
-            0 => dense_batch(layer, rows, z, h0, a),
-            _ if l % 2 == 1 => dense_batch(layer, rows, h0, h1, a),
-            _ => dense_batch(layer, rows, h1, h0, a),
+            0 => dense_batch(kernel, layer, rows, z, h0, a),
+            _ if l % 2 == 1 => dense_batch(kernel, layer, rows, h0, h1, a),
+            _ => dense_batch(kernel, layer, rows, h1, h0, a),
         }
     }
     let res = if last.is_multiple_of(2) { &h0[..] } else { &h1[..] };
@@ -110,7 +140,8 @@ fn derivative_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32],
 
 fn rk4_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], dt: &[f32], ws: &mut BatchWorkspace) {
     let n = model.arch.state_dim;
-    let BatchWorkspace { z, h, k, stage, inc, .. } = ws;
+    let BatchWorkspace { z, h, k, stage, inc, kernel, .. } = ws;
+    let kernel = *kernel;
     let [k1, k2, k3, k4] = k;
     let step = |stage: &mut [f32], kk: &[f32], frac: f32| {
         for r in 0..rows {
@@ -119,13 +150,13 @@ fn rk4_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], dt: &[
             }
         }
     };
-    derivative_batch(model, mlp, rows, x, u, z, h, k1);
+    derivative_batch(kernel, model, mlp, rows, x, u, z, h, k1);
     step(stage, k1, 0.5);
-    derivative_batch(model, mlp, rows, stage, u, z, h, k2);
+    derivative_batch(kernel, model, mlp, rows, stage, u, z, h, k2);
     step(stage, k2, 0.5);
-    derivative_batch(model, mlp, rows, stage, u, z, h, k3);
+    derivative_batch(kernel, model, mlp, rows, stage, u, z, h, k3);
     step(stage, k3, 1.0);
-    derivative_batch(model, mlp, rows, stage, u, z, h, k4);
+    derivative_batch(kernel, model, mlp, rows, stage, u, z, h, k4);
     for r in 0..rows {
         for c in 0..n {
             let i = r * n + c;

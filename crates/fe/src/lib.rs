@@ -21,12 +21,14 @@
 //! - [`model`]: architecture, normalisation, weights; scalar reference code.
 //! - [`phi`]: fast single-sample Phi and prediction (AVX2+FMA when present).
 //! - [`batch`]: GEMM-batched prediction over many states.
+//! - [`dense512`]: the batched dense layer in AVX-512, bias and activation fused.
 //! - [`lstsq`]: `(G + lambda I)^-1 F`.
 //! - [`checkpoint`]: safetensors + manifest, model id.
 
 pub mod activation;
 pub mod batch;
 pub mod checkpoint;
+pub mod dense512;
 mod error;
 mod kernel;
 pub mod lstsq;
@@ -34,7 +36,7 @@ pub mod model;
 pub mod phi;
 
 pub use activation::Activation;
-pub use batch::BatchWorkspace;
+pub use batch::{BatchKernel, BatchWorkspace};
 pub use checkpoint::{Checkpoint, Manifest};
 pub use error::ModelError;
 pub use grip_proto::ModelId;

@@ -2,7 +2,7 @@
 //! with the scalar reference, and checkpoints round-trip bit for bit.
 #![allow(clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, BatchWorkspace, Checkpoint, Isa, Manifest, Model, ModelKind, PhiWorkspace};
+use grip_fe::{Activation, Architecture, BatchKernel, BatchWorkspace, Checkpoint, Isa, Manifest, Model, ModelKind, PhiWorkspace};
 
 fn lcg(seed: &mut u64) -> f32 {
     *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -77,7 +77,7 @@ fn phi_matches_reference_in_every_isa() {
 }
 
 #[test]
-fn batch_matches_single_sample() {
+fn batch_matches_single_sample_with_every_kernel() {
     let model = random_model(arch(4, vec![32, 32], Activation::Tanh, true), 11);
     let rows = 37;
     let mut s = 5u64;
@@ -85,20 +85,22 @@ fn batch_matches_single_sample() {
     let us: Vec<f32> = (0..rows * 2).map(|_| lcg(&mut s)).collect();
     let dts: Vec<f32> = (0..rows).map(|r| 0.05 + 0.001 * r as f32).collect();
     let alpha = [0.5, -1.0, 0.25, 2.0];
-    let mut bws = BatchWorkspace::new(&model, 64);
-    let mut out = vec![0.0; rows * 6];
-    model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap();
-    let mut phib = vec![0.0; rows * 6 * 4];
-    model.phi_batch(&xs, &us, &dts, &mut bws, &mut phib).unwrap();
-    let mut ws = PhiWorkspace::new(&model);
-    let (mut phi, mut single) = (vec![0.0; 24], vec![0.0; 6]);
-    for r in 0..rows {
-        model.predict_increment(&alpha, &xs[r * 6..r * 6 + 6], &us[r * 2..r * 2 + 2], dts[r], &mut ws, &mut phi, &mut single).unwrap();
-        for i in 0..6 {
-            assert!(rel_close(out[r * 6 + i], single[i], 1e-5), "row {r} dim {i}");
-        }
-        for (a, b) in phi.iter().zip(&phib[r * 24..(r + 1) * 24]) {
-            assert!(rel_close(*a, *b, 1e-5));
+    for kernel in [BatchKernel::Fastest, BatchKernel::Gemm] {
+        let mut bws = BatchWorkspace::with_kernel(&model, 64, kernel);
+        let mut out = vec![0.0; rows * 6];
+        model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap();
+        let mut phib = vec![0.0; rows * 6 * 4];
+        model.phi_batch(&xs, &us, &dts, &mut bws, &mut phib).unwrap();
+        let mut ws = PhiWorkspace::new(&model);
+        let (mut phi, mut single) = (vec![0.0; 24], vec![0.0; 6]);
+        for r in 0..rows {
+            model.predict_increment(&alpha, &xs[r * 6..r * 6 + 6], &us[r * 2..r * 2 + 2], dts[r], &mut ws, &mut phi, &mut single).unwrap();
+            for i in 0..6 {
+                assert!(rel_close(out[r * 6 + i], single[i], 1e-5), "{kernel:?} row {r} dim {i}");
+            }
+            for (a, b) in phi.iter().zip(&phib[r * 24..(r + 1) * 24]) {
+                assert!(rel_close(*a, *b, 1e-5), "{kernel:?}");
+            }
         }
     }
 }
