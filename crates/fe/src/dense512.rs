@@ -119,22 +119,12 @@ unsafe fn dense_avx512(rows: usize, i: usize, o: usize, x: &[f32], w: &[f32], bi
             // SAFETY (all tile calls): the row ranges stay below rows; the
             // panel is i x 16 nv; columns from col are masked to o in bias
             // and out; all within what `dense` checked.
-            let r = unsafe {
+            unsafe {
                 match nv {
                     4 => rows_of::<6, 4>(rows, col, i, o, x, p, bias, act, out),
                     3 => rows_of::<8, 3>(rows, col, i, o, x, p, bias, act, out),
                     2 => rows_of::<12, 2>(rows, col, i, o, x, p, bias, act, out),
                     _ => rows_of::<16, 1>(rows, col, i, o, x, p, bias, act, out),
-                }
-            };
-            for r in r..rows {
-                unsafe {
-                    match nv {
-                        4 => tile::<1, 4>(r, col, i, o, x, p, bias, act, out),
-                        3 => tile::<1, 3>(r, col, i, o, x, p, bias, act, out),
-                        2 => tile::<1, 2>(r, col, i, o, x, p, bias, act, out),
-                        _ => tile::<1, 1>(r, col, i, o, x, p, bias, act, out),
-                    }
                 }
             }
             v0 += nv;
@@ -142,10 +132,11 @@ unsafe fn dense_avx512(rows: usize, i: usize, o: usize, x: &[f32], w: &[f32], bi
     })
 }
 
-/// Whole `M`-row tiles down the rows; returns the first row left over.
-/// Narrow panels take taller tiles, so every shape keeps 16-24
-/// independent accumulators: enough to hide the FMA latency on both ports
-/// (a 6 x 1 tile, six chains, ran at a third of the FMA rate).
+/// Every row of one column panel: whole `M`-row tiles, then one-row tiles
+/// for the rest. Narrow panels take taller tiles, so every shape keeps
+/// 16-24 independent accumulators, enough to hide the FMA latency on both
+/// ports (the 128 -> 6 output layer over 3000 rows: 146 us as 6 x 1 tiles,
+/// six chains; 106 us as 16 x 1).
 ///
 /// # Safety
 /// As [`tile`], for every row below `rows`.
@@ -161,14 +152,17 @@ unsafe fn rows_of<const M: usize, const V: usize>(
     bias: &[f32],
     act: Option<Activation>,
     out: &mut [f32],
-) -> usize {
+) {
     let mut r = 0;
     while r + M <= rows {
         // SAFETY: rows r..r + M are below rows; the rest as the caller's.
         unsafe { tile::<M, V>(r, col, i, o, x, panel, bias, act, out) };
         r += M;
     }
-    r
+    for r in r..rows {
+        // SAFETY: row r is below rows.
+        unsafe { tile::<1, V>(r, col, i, o, x, panel, bias, act, out) };
+    }
 }
 
 /// Rows `r0..r0 + M` and columns `col..col + 16 V` (masked to `o`).

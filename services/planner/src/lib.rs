@@ -23,12 +23,11 @@
 
 pub mod cost;
 pub mod decide;
-pub mod dynamics;
 pub mod options;
 mod service;
 
 pub use cost::{CostWeights, GoalCost};
 pub use decide::{decide, Decision, Situation, StopReason};
-pub use dynamics::FeDynamics;
+pub use grip_rollout::FeDynamics;
 pub use options::PlannerOptions;
 pub use service::run;

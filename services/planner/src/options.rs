@@ -72,6 +72,10 @@ pub struct PlannerOptions {
     /// the step that just ended before planning, once an estimator has been heard.
     #[arg(long, value_name = "SECONDS", default_value_t = 0.5)]
     pub lockstep_wait: f64,
+    /// Threads one robot's rollouts run on (1 or 2): with 2, a large
+    /// enough model step splits its rollouts with a helper thread.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub rollout_threads: u8,
 }
 
 impl PlannerOptions {
@@ -97,6 +101,7 @@ impl PlannerOptions {
             seed: 0,
             lockstep: false,
             lockstep_wait: 0.5,
+            rollout_threads: 1,
         }
     }
 
@@ -206,6 +211,12 @@ mod tests {
         let c = defaults.mppi_config(3).unwrap();
         assert_eq!((c.samples, c.horizon, c.seed), (256, 20, 3));
         assert!((c.dt - 0.1).abs() < 1e-6);
+        let two = Cli::try_parse_from(["planner", "--model", "m", "--rollout-threads", "2"]).unwrap().planner;
+        assert_eq!(two.rollout_threads, 2);
+        for bad in ["0", "3"] {
+            let err = Cli::try_parse_from(["planner", "--model", "m", "--rollout-threads", bad]).err().unwrap().to_string();
+            assert!(err.contains("--rollout-threads"), "{err}");
+        }
     }
 
     #[test]

@@ -14,7 +14,6 @@
 
 use crate::cost::{CostWeights, GoalCost};
 use crate::decide::{decide, Decision, Situation, StopReason};
-use crate::dynamics::FeDynamics;
 use crate::options::PlannerOptions;
 use anyhow::{anyhow, bail, Context, Result};
 use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
@@ -23,6 +22,7 @@ use grip_node::zenoh::sample::Sample;
 use grip_node::{put_json, unix_now, Counters, HealthSource, RejectLog, ServiceContext};
 use grip_proto::msg::{AdaptedWeights, CoeffEstimate, Goal, HealthStatus, Odometry, PlanStatus, PlanSummary, Twist, CONTROL_DIM};
 use grip_proto::{decode, Message, SCHEMA_VERSION};
+use grip_rollout::FeDynamics;
 use grip_world::Scenario;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -209,7 +209,7 @@ impl Robot {
         let keys =
             Keys { odom: k.odom(&name)?, adaptation: adaptation_key, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
         let mppi = Mppi::new(shared.opts.mppi_config(index)?, CONTROL_DIM)?;
-        let dynamics = FeDynamics::new(shared.model.clone(), shared.opts.samples)?;
+        let dynamics = FeDynamics::with_threads(shared.model.clone(), shared.opts.samples, shared.opts.rollout_threads.into())?;
         Ok(Robot {
             shared,
             name,

@@ -1,0 +1,88 @@
+//! One MPPI iteration (sample, roll out every sample over the horizon,
+//! weigh, update, roll out the nominal) over [`FeDynamics`] at the three
+//! sizes of the seed paper, `cargo bench -p grip-rollout`:
+//! - `mppi/robot_k3_w16_100x25`: the paper's robot (3 bases of 2 x 16,
+//!   100 rollouts x 25 steps), goal >= 1 kHz;
+//! - `mppi/paper_k8_w128_256x25`: the paper's basis size (8 bases of
+//!   2 x 128) at 256 x 25, goal >= 20 Hz;
+//! - `mppi/paper_k8_w128_3000x100`: the paper's simulation configuration;
+//! - `..._2threads`: the same with the rollouts split over two threads.
+//!
+//! Random models (weights uniform in +-1/sqrt(fan-in), seed 0) with an
+//! average function, tanh, dt 0.1, lambda 0.1, noise sigma (0.5, 1.0),
+//! controls within +-2 m/s and +-2 rad/s (the planner's defaults),
+//! smoothing on, a quadratic goal cost 5 m ahead. The throughput criterion
+//! prints is rollout steps per second.
+#![allow(clippy::unwrap_used)]
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use grip_fe::{Activation, Architecture, Model, ModelKind};
+use grip_mppi::{Cost, Mppi, MppiConfig};
+use grip_rollout::FeDynamics;
+use std::hint::black_box;
+use std::sync::Arc;
+
+/// Squared distance to a goal, a small control effort, the terminal 10x.
+struct GoalCost {
+    goal: [f32; 2],
+}
+
+impl Cost for GoalCost {
+    fn stage(&self, s: &[f32], u: &[f32], _t: usize) -> f32 {
+        (s[0] - self.goal[0]).powi(2) + (s[1] - self.goal[1]).powi(2) + 0.01 * (u[0] * u[0] + u[1] * u[1])
+    }
+    fn terminal(&self, s: &[f32]) -> f32 {
+        10.0 * ((s[0] - self.goal[0]).powi(2) + (s[1] - self.goal[1]).powi(2))
+    }
+}
+
+fn model(k: usize, width: usize) -> Arc<Model> {
+    let arch = Architecture {
+        kind: ModelKind::FunctionEncoder,
+        state_dim: 6,
+        control_dim: 2,
+        num_basis: k,
+        hidden: vec![width, width],
+        activation: Activation::Tanh,
+        average_function: true,
+    };
+    Arc::new(Model::seeded_uniform(arch, 0).unwrap())
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("mppi");
+    for (name, k, width, samples, horizon, threads) in [
+        ("robot_k3_w16_100x25", 3, 16, 100, 25, 1),
+        ("paper_k8_w128_256x25", 8, 128, 256, 25, 1),
+        ("paper_k8_w128_256x25_2threads", 8, 128, 256, 25, 2),
+        ("paper_k8_w128_3000x100", 8, 128, 3000, 100, 1),
+        ("paper_k8_w128_3000x100_2threads", 8, 128, 3000, 100, 2),
+    ] {
+        let config = MppiConfig {
+            samples,
+            horizon,
+            dt: 0.1,
+            lambda: 0.1,
+            noise_sigma: vec![0.5, 1.0],
+            control_min: vec![-2.0, -2.0],
+            control_max: vec![2.0, 2.0],
+            smoothing: true,
+            seed: 0,
+        };
+        let mut mppi = Mppi::new(config, 2).unwrap();
+        let mut dynamics = FeDynamics::with_threads(model(k, width), samples, threads).unwrap();
+        dynamics.set_alpha(&vec![0.2; k]).unwrap();
+        let cost = GoalCost { goal: [5.0, 0.0] };
+        let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
+        if samples >= 1000 {
+            g.sample_size(10);
+        }
+        // Rollout steps, the nominal's included.
+        g.throughput(Throughput::Elements(((samples + 1) * horizon) as u64));
+        g.bench_function(name, |b| b.iter(|| mppi.plan(black_box(&x0), &mut dynamics, &cost).unwrap().cost));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

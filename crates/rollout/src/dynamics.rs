@@ -1,0 +1,427 @@
+//! The function-encoder model as batched world-frame dynamics for MPPI.
+//!
+//! The model works in the body frame of each step's start: its input is
+//! `[0, 0, 0, vx, vy, wz]` (pose zeroed) and it predicts the body-frame pose
+//! increment and the velocity increment. A rollout keeps the world pose
+//! `[x, y, yaw]` and body velocities, so each step rotates the pose
+//! increment by the current yaw:
+//!
+//! ```text
+//! x' = x + cos(yaw) dx - sin(yaw) dy,   y' = y + sin(yaw) dx + cos(yaw) dy,
+//! yaw' = wrap(yaw + dyaw),              v' = v + dv
+//! ```
+//!
+//! With two threads ([`FeDynamics::with_threads`]) a step splits its rows:
+//! the second half goes to a helper thread that lives as long as the
+//! dynamics and has its own buffers, so a step allocates nothing and
+//! spawns nothing. Steps too small to pay for the hand-over stay on the
+//! caller's thread.
+
+use grip_fe::{BatchWorkspace, Model, ModelError};
+use grip_mppi::BatchDynamics;
+use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
+use std::f32::consts::PI;
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// Multiply-adds in a step below which the helper is not used: handing a
+/// half over and back costs a few microseconds, a step this small ~20 us.
+const PARALLEL_MIN_MACS: usize = 4_000_000;
+
+/// Coefficients a job carries inline (the wire's limit too).
+const MAX_ALPHA: usize = 64;
+
+/// One thread's buffers for `capacity` rows.
+#[derive(Debug)]
+struct Lane {
+    ws: BatchWorkspace,
+    input: Vec<f32>,
+    dt: Vec<f32>,
+    inc: Vec<f32>,
+}
+
+impl Lane {
+    fn new(model: &Model, capacity: usize) -> Self {
+        let capacity = capacity.max(1);
+        Lane {
+            ws: BatchWorkspace::new(model, capacity),
+            input: vec![0.0; capacity * STATE_DIM],
+            dt: vec![0.0; capacity],
+            inc: vec![0.0; capacity * STATE_DIM],
+        }
+    }
+
+    /// Predicts the rows' increments and writes the world-frame next states.
+    fn step(
+        &mut self,
+        model: &Model,
+        alpha: &[f32],
+        states: &[f32],
+        controls: &[f32],
+        dt: f32,
+        next: &mut [f32],
+    ) -> Result<(), ModelError> {
+        let (n, rows) = (STATE_DIM, states.len() / STATE_DIM);
+        if rows > self.ws.capacity() {
+            *self = Lane::new(model, rows);
+        }
+        for (input, s) in self.input.chunks_exact_mut(n).zip(states.chunks_exact(n)) {
+            input[..3].fill(0.0);
+            input[3..].copy_from_slice(&s[3..]);
+        }
+        self.dt[..rows].fill(dt);
+        model.predict_batch(alpha, &self.input[..rows * n], controls, &self.dt[..rows], &mut self.ws, &mut self.inc[..rows * n])?;
+        for ((s, d), out) in states.chunks_exact(n).zip(self.inc.chunks_exact(n)).zip(next.chunks_exact_mut(n)) {
+            let (sin, cos) = s[2].sin_cos();
+            out[0] = s[0] + cos * d[0] - sin * d[1];
+            out[1] = s[1] + sin * d[0] + cos * d[1];
+            out[2] = wrap_angle(s[2] + d[2]);
+            for c in 3..n {
+                out[c] = s[c] + d[c];
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The helper's share of one step: pointers into the caller's slices,
+/// which the caller keeps borrowed until the helper's answer is back.
+#[derive(Debug)]
+struct Job {
+    model: Arc<Model>,
+    alpha: [f32; MAX_ALPHA],
+    k: usize,
+    states: *const f32,
+    controls: *const f32,
+    next: *mut f32,
+    rows: usize,
+    dt: f32,
+}
+
+// SAFETY: the pointers are only dereferenced by the helper between
+// receiving the job and sending its answer, while the caller blocks in
+// `FeDynamics::step` with the slices borrowed (see `Helper::run`).
+unsafe impl Send for Job {}
+
+#[derive(Debug)]
+struct Helper {
+    jobs: Option<SyncSender<Job>>,
+    done: Receiver<Result<(), ModelError>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Helper {
+    fn spawn(model: &Model, capacity: usize) -> Option<Self> {
+        let (jobs, inbox) = sync_channel::<Job>(1);
+        let (reply, done) = sync_channel(1);
+        let mut lane = Lane::new(model, capacity);
+        let thread = std::thread::Builder::new()
+            .name("grip-rollout".into())
+            .spawn(move || {
+                while let Ok(job) = inbox.recv() {
+                    let n = STATE_DIM;
+                    // SAFETY: see `Job`: the caller built these from live
+                    // slices of `rows` rows and waits for this answer.
+                    let (states, controls, next) = unsafe {
+                        (
+                            std::slice::from_raw_parts(job.states, job.rows * n),
+                            std::slice::from_raw_parts(job.controls, job.rows * CONTROL_DIM),
+                            std::slice::from_raw_parts_mut(job.next, job.rows * n),
+                        )
+                    };
+                    let result = lane.step(&job.model, &job.alpha[..job.k], states, controls, job.dt, next);
+                    if reply.send(result).is_err() {
+                        break;
+                    }
+                }
+            })
+            .ok()?;
+        Some(Helper { jobs: Some(jobs), done, thread: Some(thread) })
+    }
+}
+
+impl Drop for Helper {
+    fn drop(&mut self) {
+        // Closing the job channel ends the helper's loop.
+        self.jobs.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// `grip_fe::Model` with a coefficient vector, stepping world-frame states.
+#[derive(Debug)]
+pub struct FeDynamics {
+    model: Arc<Model>,
+    alpha: Vec<f32>,
+    lane: Lane,
+    helper: Option<Helper>,
+}
+
+impl FeDynamics {
+    /// Buffers for `capacity` rows (the sample count); more rows grow them.
+    /// alpha starts at zero: the average function alone, if the model has one.
+    pub fn new(model: Arc<Model>, capacity: usize) -> Result<Self, ModelError> {
+        Self::with_threads(model, capacity, 1)
+    }
+
+    /// As [`FeDynamics::new`], stepping on `threads` threads (1 or 2; more
+    /// count as 2) when a step is large enough to gain from it.
+    pub fn with_threads(model: Arc<Model>, capacity: usize, threads: usize) -> Result<Self, ModelError> {
+        let a = &model.arch;
+        if a.state_dim != STATE_DIM {
+            return Err(ModelError::Shape { what: "model state_dim (planner state)", expected: STATE_DIM, got: a.state_dim });
+        }
+        if a.control_dim != CONTROL_DIM {
+            return Err(ModelError::Shape { what: "model control_dim (planner control)", expected: CONTROL_DIM, got: a.control_dim });
+        }
+        let helper = (threads >= 2 && a.num_basis <= MAX_ALPHA).then(|| Helper::spawn(&model, capacity.div_ceil(2))).flatten();
+        Ok(FeDynamics { alpha: vec![0.0; a.num_basis], lane: Lane::new(&model, capacity), helper, model })
+    }
+
+    /// Threads a large step runs on.
+    pub fn threads(&self) -> usize {
+        1 + usize::from(self.helper.is_some())
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    pub fn alpha(&self) -> &[f32] {
+        &self.alpha
+    }
+
+    /// Takes the estimator's coefficients (f64 on the wire).
+    pub fn set_alpha(&mut self, alpha: &[f64]) -> Result<(), ModelError> {
+        if alpha.len() != self.alpha.len() {
+            return Err(ModelError::Shape { what: "alpha", expected: self.alpha.len(), got: alpha.len() });
+        }
+        if alpha.iter().any(|a| !a.is_finite()) {
+            return Err(ModelError::NonFinite("alpha"));
+        }
+        for (dst, &a) in self.alpha.iter_mut().zip(alpha) {
+            *dst = a as f32;
+        }
+        Ok(())
+    }
+
+    /// Drives with other weights of the same architecture from now on (the
+    /// MAML baseline's adapted weights). A different architecture is refused.
+    pub fn set_model(&mut self, model: Arc<Model>) -> Result<(), ModelError> {
+        if model.arch != self.model.arch {
+            return Err(ModelError::InvalidArchitecture("adapted weights are for another architecture than the planner's model".into()));
+        }
+        self.model = model;
+        Ok(())
+    }
+
+    /// Multiply-adds of one step over `rows` rows (4 RK4 stages, every MLP).
+    fn step_macs(&self, rows: usize) -> usize {
+        4 * rows * self.model.arch.num_params()
+    }
+
+    /// Hands rows `split..` to the helper, does the rest here, waits.
+    fn step_split(&mut self, split: usize, states: &[f32], controls: &[f32], dt: f32, next: &mut [f32]) -> Result<(), ModelError> {
+        let n = STATE_DIM;
+        let (s0, s1) = states.split_at(split * n);
+        let (c0, c1) = controls.split_at(split * CONTROL_DIM);
+        let (n0, n1) = next.split_at_mut(split * n);
+        let mut alpha = [0.0; MAX_ALPHA];
+        alpha[..self.alpha.len()].copy_from_slice(&self.alpha);
+        let job = Job {
+            model: self.model.clone(),
+            alpha,
+            k: self.alpha.len(),
+            states: s1.as_ptr(),
+            controls: c1.as_ptr(),
+            next: n1.as_mut_ptr(),
+            rows: s1.len() / n,
+            dt,
+        };
+        let sent = self.helper.as_ref().and_then(|h| h.jobs.as_ref()).is_some_and(|jobs| jobs.send(job).is_ok());
+        let mine = self.lane.step(&self.model, &self.alpha, s0, c0, dt, n0);
+        // The helper's half is borrowed until its answer arrives: wait for it whatever happened here.
+        let theirs = if sent { self.helper.as_ref().and_then(|h| h.done.recv().ok()) } else { None };
+        match theirs {
+            Some(result) => mine.and(result),
+            None => {
+                // The helper is gone (it panicked): do its half here, and go on with one thread.
+                self.helper = None;
+                mine?;
+                self.lane.step(&self.model, &self.alpha, s1, c1, dt, n1)
+            }
+        }
+    }
+}
+
+fn wrap_angle(a: f32) -> f32 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+impl BatchDynamics for FeDynamics {
+    type Error = ModelError;
+
+    fn state_dim(&self) -> usize {
+        STATE_DIM
+    }
+
+    fn control_dim(&self) -> usize {
+        CONTROL_DIM
+    }
+
+    fn step(&mut self, states: &[f32], controls: &[f32], dt: f32, next: &mut [f32]) -> Result<(), ModelError> {
+        let (n, rows) = (STATE_DIM, states.len() / STATE_DIM);
+        for (what, got, expected) in
+            [("states", states.len(), rows * n), ("controls", controls.len(), rows * CONTROL_DIM), ("next", next.len(), rows * n)]
+        {
+            if got != expected {
+                return Err(ModelError::Shape { what, expected, got });
+            }
+        }
+        if self.helper.is_some() && rows >= 2 && self.step_macs(rows) >= PARALLEL_MIN_MACS {
+            return self.step_split(rows / 2, states, controls, dt, next);
+        }
+        self.lane.step(&self.model, &self.alpha, states, controls, dt, next)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use grip_fe::{Activation, Architecture, ModelKind};
+
+    /// A linear model (no hidden layer) whose RK4 step is exact, since the
+    /// ODE is nilpotent: average g_0 = [vx, vy + yaw, wz, u_lin, -0.5, u_ang];
+    /// basis 1 adds 1 to dx/dt, basis 2 is zero.
+    fn linear_model() -> Model {
+        let arch = Architecture {
+            kind: ModelKind::FunctionEncoder,
+            state_dim: 6,
+            control_dim: 2,
+            num_basis: 2,
+            hidden: vec![],
+            activation: Activation::Tanh,
+            average_function: true,
+        };
+        let mut model = Model::zeros(arch).unwrap();
+        let avg = &mut model.average.as_mut().unwrap().layers[0];
+        // weight[input * outputs + output]; inputs [x, y, yaw, vx, vy, wz, u_lin, u_ang].
+        for (input, output) in [(3, 0), (4, 1), (2, 1), (5, 2), (6, 3), (7, 5)] {
+            avg.weight[input * 6 + output] = 1.0;
+        }
+        avg.bias[4] = -0.5;
+        model.bases[0].layers[0].bias[0] = 1.0;
+        model
+    }
+
+    #[test]
+    fn step_matches_a_hand_computation() {
+        let mut dynamics = FeDynamics::new(Arc::new(linear_model()), 1).unwrap();
+        dynamics.set_alpha(&[0.5, 3.0]).unwrap();
+        let states = [1.0, 2.0, 0.7, 0.8, 0.1, 0.3, -4.0, 5.0, -3.0, -0.2, 0.0, -0.6];
+        let controls = [1.2, 0.5, -0.4, -1.0];
+        let dt = 0.1f32;
+        let mut next = [0.0; 12];
+        // Two rows into a one-row workspace: it grows.
+        dynamics.step(&states, &controls, dt, &mut next).unwrap();
+        for r in 0..2 {
+            let s = &states[r * 6..r * 6 + 6];
+            let (ul, ua) = (controls[r * 2], controls[r * 2 + 1]);
+            let (vx, vy, wz) = (s[3], s[4], s[5]);
+            // Body frame, from a zero pose: y picks up the yaw turned within the step only.
+            let dx = vx * dt + ul * dt * dt / 2.0 + 0.5 * dt;
+            let dy = vy * dt - 0.25 * dt * dt + wz * dt * dt / 2.0 + ua * dt * dt * dt / 6.0;
+            let dyaw = wz * dt + ua * dt * dt / 2.0;
+            let (sin, cos) = s[2].sin_cos();
+            let want = [
+                s[0] + cos * dx - sin * dy,
+                s[1] + sin * dx + cos * dy,
+                wrap_angle(s[2] + dyaw),
+                vx + ul * dt,
+                vy - 0.5 * dt,
+                wz + ua * dt,
+            ];
+            for c in 0..6 {
+                assert!((next[r * 6 + c] - want[c]).abs() < 1e-5, "row {r} col {c}: {} vs {}", next[r * 6 + c], want[c]);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_shapes_and_alpha_are_refused() {
+        let mut dynamics = FeDynamics::new(Arc::new(linear_model()), 4).unwrap();
+        assert!(dynamics.set_alpha(&[1.0]).is_err());
+        assert!(dynamics.set_alpha(&[1.0, f64::NAN]).is_err());
+        assert_eq!(dynamics.alpha(), &[0.0, 0.0]);
+        let mut next = [0.0; 6];
+        assert!(dynamics.step(&[0.0; 6], &[0.0; 3], 0.1, &mut next).is_err());
+        assert!(dynamics.step(&[0.0; 6], &[0.0; 2], 0.1, &mut [0.0; 5]).is_err());
+        let mut wider = linear_model().arch;
+        wider.num_basis = 3;
+        assert!(dynamics.set_model(Arc::new(Model::zeros(wider).unwrap())).is_err());
+        let mut arch = linear_model().arch;
+        arch.state_dim = 4;
+        assert!(FeDynamics::new(Arc::new(Model::zeros(arch).unwrap()), 4).is_err());
+    }
+
+    #[test]
+    fn new_weights_of_the_same_architecture_take_effect() {
+        let mut dynamics = FeDynamics::new(Arc::new(linear_model()), 1).unwrap();
+        dynamics.set_alpha(&[1.0, 1.0]).unwrap();
+        let states = [1.0, 2.0, 0.7, 0.8, 0.1, 0.3];
+        let mut next = [0.0; 6];
+        dynamics.step(&states, &[1.0, 0.5], 0.1, &mut next).unwrap();
+        assert_ne!(next, states);
+        // All-zero weights predict no change at all.
+        dynamics.set_model(Arc::new(Model::zeros(linear_model().arch).unwrap())).unwrap();
+        dynamics.step(&states, &[1.0, 0.5], 0.1, &mut next).unwrap();
+        assert!(next.iter().zip(&states).all(|(a, b)| (a - b).abs() < 1e-6), "{next:?}");
+    }
+
+    #[test]
+    fn two_threads_step_as_one_does() {
+        let arch = Architecture {
+            kind: ModelKind::FunctionEncoder,
+            state_dim: 6,
+            control_dim: 2,
+            num_basis: 8,
+            hidden: vec![64, 64],
+            activation: Activation::Tanh,
+            average_function: true,
+        };
+        let model = Arc::new(Model::seeded_uniform(arch, 4).unwrap());
+        let rows = 301;
+        let states: Vec<f32> = (0..rows * 6).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
+        let controls: Vec<f32> = (0..rows * 2).map(|i| ((i * 13 % 29) as f32 / 14.0) - 1.0).collect();
+        let mut one = FeDynamics::new(model.clone(), 16).unwrap();
+        let mut two = FeDynamics::with_threads(model, 16, 2).unwrap();
+        assert_eq!((one.threads(), two.threads()), (1, 2));
+        assert!(two.step_macs(rows) >= PARALLEL_MIN_MACS, "the test must take the two-thread path");
+        for d in [&mut one, &mut two] {
+            d.set_alpha(&[0.3, -0.2, 0.1, 0.5, -0.4, 0.2, 0.0, 0.7]).unwrap();
+        }
+        let (mut a, mut b) = (vec![0.0; rows * 6], vec![0.0; rows * 6]);
+        // Twice: the second step reuses the grown buffers on both threads.
+        for _ in 0..2 {
+            one.step(&states, &controls, 0.1, &mut a).unwrap();
+            two.step(&states, &controls, 0.1, &mut b).unwrap();
+            for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+                assert!((x - y).abs() <= 1e-6 * (1.0 + x.abs()), "[{i}]: {x} vs {y}");
+            }
+        }
+        // Bad input is refused before any thread sees it.
+        assert!(two.step(&states, &controls[1..], 0.1, &mut b).is_err());
+        assert_eq!(two.threads(), 2);
+    }
+
+    #[test]
+    fn angles_wrap_into_minus_pi_pi() {
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-5);
+        assert!((wrap_angle(-3.0 * PI / 2.0) - PI / 2.0).abs() < 1e-5);
+        assert!((wrap_angle(0.3) - 0.3).abs() < 1e-6);
+    }
+}
