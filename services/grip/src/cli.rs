@@ -144,6 +144,9 @@ struct SimArgs {
     /// MPPI samples per planner iteration.
     #[arg(long, default_value_t = 256)]
     samples: usize,
+    /// Threads the planner's rollouts run on (1 or 2).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    rollout_threads: u8,
     /// Function-encoder checkpoint (FE-RLS).
     #[arg(long, default_value = "models/sim-fe")]
     fe: PathBuf,
@@ -328,6 +331,7 @@ fn run(cli: Cli) -> Result<()> {
                 python: crate::closed_loop::python(s.python.as_deref()),
                 max_time: s.max_time,
                 samples: s.samples,
+                rollout_threads: s.rollout_threads,
                 out: a.out,
             })
         }
@@ -343,6 +347,7 @@ fn run(cli: Cli) -> Result<()> {
                 python: crate::closed_loop::python(s.python.as_deref()),
                 max_time: s.max_time,
                 samples: s.samples,
+                rollout_threads: s.rollout_threads,
                 out: a.out,
             })
         }

@@ -63,6 +63,8 @@ pub struct RunSpec {
     pub python: PathBuf,
     /// MPPI samples per iteration.
     pub samples: usize,
+    /// Threads the planner's rollouts run on.
+    pub rollout_threads: u8,
     pub dir: PathBuf,
 }
 
@@ -141,9 +143,13 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     let _ = std::fs::remove_file(&db);
     let registry: grip_registry::RegistryOptions =
         crate::fleet::options(&[s("--db"), db.display().to_string(), s("--model"), checkpoint.id().to_string()])?;
-    let planner_argv =
-        [model_flag, robot_flags, scenario_flag, vec![s("--lockstep"), s("--seed"), s(spec.seed), s("--samples"), s(spec.samples)]]
-            .concat();
+    let planner_argv = [
+        model_flag,
+        robot_flags,
+        scenario_flag,
+        vec![s("--lockstep"), s("--seed"), s(spec.seed), s("--samples"), s(spec.samples), s("--rollout-threads"), s(spec.rollout_threads)],
+    ]
+    .concat();
     let planner: grip_planner::PlannerOptions = crate::fleet::options(&planner_argv)?;
 
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;

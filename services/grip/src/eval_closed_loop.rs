@@ -33,6 +33,7 @@ pub struct ClosedLoopOptions {
     pub python: PathBuf,
     pub max_time: f64,
     pub samples: usize,
+    pub rollout_threads: u8,
     pub out: PathBuf,
 }
 
@@ -286,6 +287,7 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
                 max_time: opts.max_time,
                 python: opts.python.clone(),
                 samples: opts.samples,
+                rollout_threads: opts.rollout_threads,
                 dir: opts.out.join(format!("{}-{run:02}", driver.label())),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{} run {run}", driver.label()))?;
@@ -346,6 +348,7 @@ pub struct SeedingOptions {
     pub python: PathBuf,
     pub max_time: f64,
     pub samples: usize,
+    pub rollout_threads: u8,
     pub out: PathBuf,
 }
 
@@ -439,6 +442,7 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
                 max_time: opts.max_time,
                 python: opts.python.clone(),
                 samples: opts.samples,
+                rollout_threads: opts.rollout_threads,
                 dir: opts.out.join(format!("{tag}-{run:02}")),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{tag} run {run}"))?;
