@@ -115,16 +115,16 @@ unsafe fn dense_avx512(rows: usize, i: usize, o: usize, x: &[f32], w: &[f32], bi
             for (k, dst) in panel.chunks_exact_mut(width).enumerate() {
                 dst[..take].copy_from_slice(&w[k * o + col..k * o + col + take]);
             }
-            let p = &panel[..];
+            let job = Panel { col, i, o, x, weights: &panel[..], bias, act };
             // SAFETY (all tile calls): the row ranges stay below rows; the
             // panel is i x 16 nv; columns from col are masked to o in bias
             // and out; all within what `dense` checked.
             unsafe {
                 match nv {
-                    4 => rows_of::<6, 4>(rows, col, i, o, x, p, bias, act, out),
-                    3 => rows_of::<8, 3>(rows, col, i, o, x, p, bias, act, out),
-                    2 => rows_of::<12, 2>(rows, col, i, o, x, p, bias, act, out),
-                    _ => rows_of::<16, 1>(rows, col, i, o, x, p, bias, act, out),
+                    4 => rows_of::<6, 4>(&job, rows, out),
+                    3 => rows_of::<8, 3>(&job, rows, out),
+                    2 => rows_of::<12, 2>(&job, rows, out),
+                    _ => rows_of::<16, 1>(&job, rows, out),
                 }
             }
             v0 += nv;
@@ -142,49 +142,46 @@ unsafe fn dense_avx512(rows: usize, i: usize, o: usize, x: &[f32], w: &[f32], bi
 /// As [`tile`], for every row below `rows`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn rows_of<const M: usize, const V: usize>(
-    rows: usize,
-    col: usize,
-    i: usize,
-    o: usize,
-    x: &[f32],
-    panel: &[f32],
-    bias: &[f32],
-    act: Option<Activation>,
-    out: &mut [f32],
-) {
+unsafe fn rows_of<const M: usize, const V: usize>(job: &Panel<'_>, rows: usize, out: &mut [f32]) {
     let mut r = 0;
     while r + M <= rows {
         // SAFETY: rows r..r + M are below rows; the rest as the caller's.
-        unsafe { tile::<M, V>(r, col, i, o, x, panel, bias, act, out) };
+        unsafe { tile::<M, V>(job, r, out) };
         r += M;
     }
     for r in r..rows {
         // SAFETY: row r is below rows.
-        unsafe { tile::<1, V>(r, col, i, o, x, panel, bias, act, out) };
+        unsafe { tile::<1, V>(job, r, out) };
     }
+}
+
+/// One column panel of a layer: what every tile of it reads.
+#[cfg(target_arch = "x86_64")]
+struct Panel<'a> {
+    /// First output column of the panel.
+    col: usize,
+    /// Inputs (K) and outputs (N) of the layer.
+    i: usize,
+    o: usize,
+    /// The layer's input, rows x i.
+    x: &'a [f32],
+    /// This panel's weights, i x 16 V, zero-padded.
+    weights: &'a [f32],
+    bias: &'a [f32],
+    act: Option<Activation>,
 }
 
 /// Rows `r0..r0 + M` and columns `col..col + 16 V` (masked to `o`).
 ///
 /// # Safety
-/// avx512f; `x` holds rows `r0..r0 + M` of `i` values, `panel` is
-/// `i x 16 V` (the weights of these columns, zero-padded), `bias` has `o`
-/// values, `out` holds rows `r0..r0 + M` of `o` values.
+/// avx512f; `job.x` holds rows `r0..r0 + M` of `i` values,
+/// `job.weights` is `i x 16 V`, `job.bias` has `o` values, `out` holds
+/// rows `r0..r0 + M` of `o` values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn tile<const M: usize, const V: usize>(
-    r0: usize,
-    col: usize,
-    i: usize,
-    o: usize,
-    x: &[f32],
-    panel: &[f32],
-    bias: &[f32],
-    act: Option<Activation>,
-    out: &mut [f32],
-) {
+unsafe fn tile<const M: usize, const V: usize>(job: &Panel<'_>, r0: usize, out: &mut [f32]) {
+    let Panel { col, i, o, x, weights: panel, bias, act } = *job;
     let masks: [__mmask16; V] = std::array::from_fn(|v| lanes(o, col + 16 * v));
     let mut acc = [[_mm512_setzero_ps(); V]; M];
     let (xp, wp) = (x.as_ptr(), panel.as_ptr());

@@ -94,17 +94,12 @@ fn polyline_distance(p: [f64; 2], pts: &[[f64; 2]]) -> f64 {
 /// adapting on it; a static model computed here.
 fn prediction_errors(driver: Driver, model: &Checkpoint, rec: &LoopRecording, robot: &str) -> Result<Vec<(Transition, f64)>> {
     let Some(ts) = rec.transitions.get(robot) else { return Ok(Vec::new()) };
-    match driver {
-        Driver::FeRls => {
-            let by_seq: BTreeMap<u64, f64> = rec.estimates.get(robot).into_iter().flatten().map(|e| (e.seq, e.prediction_error)).collect();
-            Ok(ts.iter().filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e))).collect())
-        }
-        Driver::Maml => {
-            let by_seq: BTreeMap<u64, f64> = rec.adapted.get(robot).into_iter().flatten().copied().collect();
-            Ok(ts.iter().filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e))).collect())
-        }
-        Driver::Node => ts.iter().map(|t| Ok((t.clone(), static_error(model, &[1.0], t)?))).collect(),
-    }
+    let by_seq: BTreeMap<u64, f64> = match driver {
+        Driver::FeRls => rec.estimates.get(robot).into_iter().flatten().map(|e| (e.seq, e.prediction_error)).collect(),
+        Driver::Maml => rec.adapted.get(robot).into_iter().flatten().copied().collect(),
+        Driver::Node => return ts.iter().map(|t| Ok((t.clone(), static_error(model, &[1.0], t)?))).collect(),
+    };
+    Ok(ts.iter().filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e))).collect())
 }
 
 fn static_error(model: &Checkpoint, alpha: &[f32], t: &Transition) -> Result<f64> {
