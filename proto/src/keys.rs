@@ -35,7 +35,7 @@ pub struct Keys {
 }
 
 /// The services that hold liveliness tokens and answer health queries.
-pub const SERVICES: [&str; 6] = ["ingest", "estimator", "adapter", "registry", "planner", "plant"];
+pub const SERVICES: [&str; 7] = ["ingest", "estimator", "adapter", "registry", "planner", "plant", "router"];
 
 /// Per-robot keys `grip/<fleet>/<robot>/<leaf>`: (leaf, message, who talks to whom).
 pub const ROBOT_KEYS: [(&str, &str, &str); 10] = [
@@ -123,6 +123,27 @@ impl Keys {
         format!("grip/{}/*/{leaf}", self.fleet)
     }
 
+    /// Every key of one robot, `grip/<fleet>/<robot>/**` (access control).
+    pub fn robot_all(&self, robot: &str) -> Result<String, NameError> {
+        self.robot_key(robot, "**")
+    }
+
+    /// Everything of the fleet, `grip/<fleet>/**`.
+    pub fn fleet_all(&self) -> String {
+        format!("grip/{}/**", self.fleet)
+    }
+
+    /// What a service hosting `robots` declares for `leaf`: that robot's
+    /// own key when it hosts exactly one, else every robot's (`*`). Where
+    /// access control allows a robot only its own keys (the compose
+    /// fleet), a one-robot process then declares nothing wider.
+    pub fn hosted(&self, robots: &[String], leaf: &str) -> Result<String, NameError> {
+        match robots {
+            [robot] => self.robot_key(robot, leaf),
+            _ => Ok(self.any_robot(leaf)),
+        }
+    }
+
     /// The robot name in a key built by this builder, if it is one.
     pub fn robot_of<'k>(&self, key: &'k str) -> Option<&'k str> {
         let rest = key.strip_prefix("grip/")?.strip_prefix(self.fleet.as_str())?.strip_prefix('/')?;
@@ -139,6 +160,12 @@ impl Keys {
         format!("grip/{}/health/**", self.fleet)
     }
 
+    /// One instance's health under any service name, `grip/<fleet>/health/*/<instance>`.
+    pub fn health_of_instance(&self, instance: &str) -> Result<String, NameError> {
+        check_name("instance", instance)?;
+        Ok(format!("grip/{}/health/*/{instance}", self.fleet))
+    }
+
     pub fn alive(&self, service: &str, instance: &str) -> Result<String, NameError> {
         check_name("service", service)?;
         check_name("instance", instance)?;
@@ -146,6 +173,25 @@ impl Keys {
     }
     pub fn alive_all(&self) -> String {
         format!("grip/{}/alive/**", self.fleet)
+    }
+
+    /// One instance's liveliness token under any service name.
+    pub fn alive_of_instance(&self, instance: &str) -> Result<String, NameError> {
+        check_name("instance", instance)?;
+        Ok(format!("grip/{}/alive/*/{instance}", self.fleet))
+    }
+
+    /// Every registry key, `grip/<fleet>/registry/**`.
+    pub fn registry_all(&self) -> String {
+        format!("grip/{}/registry/**", self.fleet)
+    }
+    /// Every entry key at any depth, `grip/<fleet>/registry/entry/**` (access control).
+    pub fn registry_entry_all(&self) -> String {
+        format!("grip/{}/registry/entry/**", self.fleet)
+    }
+    /// Every history key at any depth, `grip/<fleet>/registry/history/**`.
+    pub fn registry_history_any(&self) -> String {
+        format!("grip/{}/registry/history/**", self.fleet)
     }
 
     pub fn registry_entry(&self, model: &ModelId, terrain: &str) -> Result<String, NameError> {
@@ -211,6 +257,17 @@ mod tests {
         let e = k.registry_entry(&m, "ice").unwrap();
         assert_eq!(k.registry_parts(&e), Some((m.as_str(), "ice")));
         assert!(k.registry_entry(&m, "**").is_err());
+    }
+
+    #[test]
+    fn a_one_robot_service_declares_only_that_robots_keys() {
+        let k = Keys::new("demo").unwrap();
+        assert_eq!(k.hosted(&["robot-a".to_owned()], "state").unwrap(), "grip/demo/robot-a/state");
+        assert_eq!(k.hosted(&[], "state").unwrap(), "grip/demo/*/state");
+        assert_eq!(k.hosted(&["a".to_owned(), "b".to_owned()], "odom").unwrap(), "grip/demo/*/odom");
+        assert!(k.hosted(&["a/b".to_owned()], "odom").is_err());
+        assert_eq!(k.robot_all("robot-a").unwrap(), "grip/demo/robot-a/**");
+        assert_eq!(k.health_of_instance("robot-a").unwrap(), "grip/demo/health/*/robot-a");
     }
 
     #[test]

@@ -49,3 +49,17 @@ class CliTest(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class OnlyRobotsTest(unittest.TestCase):
+    def test_one_robot_of_a_fleet_scenario(self):
+        from grip_sim.cli import only_robots
+        from grip_sim.scenario import load_scenario
+
+        scenario = load_scenario(str(support.SCENARIOS / "fleet-ice.json"), support.PROTO.name_error)
+        one = only_robots(scenario, ["robot-b"])
+        self.assertEqual([r.name for r in one.robots], ["robot-b"])
+        self.assertEqual(one.regions, scenario.regions)
+        with self.assertRaises(SystemExit) as e:
+            only_robots(scenario, ["robot-z"])
+        self.assertIn("robot-z: not in scenario 'fleet-ice' (robots: robot-a, robot-b)", str(e.exception))

@@ -133,8 +133,11 @@ pub async fn run(ctx: ServiceContext, opts: AdapterOptions) -> Result<()> {
     let config = AdapterConfig { buffer: opts.buffer, every: opts.every };
     // Fail now, not at the first transition, if the checkpoint cannot be adapted.
     RobotAdapter::new("check", checkpoint.clone(), config.clone()).map_err(|e| anyhow!("model {}: {e}", opts.model.display()))?;
-    let transitions =
-        ctx.session.declare_subscriber(ctx.keys.any_robot("transition")).await.map_err(|e| anyhow!("subscribe transitions: {e}"))?;
+    let transitions = ctx
+        .session
+        .declare_subscriber(ctx.keys.hosted(&opts.robots, "transition")?)
+        .await
+        .map_err(|e| anyhow!("subscribe transitions: {e}"))?;
     ctx.spawn_health("adapter", Arc::new(Health(ctx.counters.clone())));
     tracing::info!(model = %checkpoint.id(), buffer = opts.buffer, every = opts.every, "adapter running");
     let mut adapter = Adapter { rejects: RejectLog::new(ctx.counters.clone()), ctx, checkpoint, config, opts, robots: HashMap::new() };

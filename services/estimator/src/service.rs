@@ -262,9 +262,13 @@ fn configure(opts: &EstimatorOptions) -> Result<(Arc<Checkpoint>, EstimatorConfi
 /// Runs the estimator until the session closes.
 pub async fn run(ctx: ServiceContext, opts: EstimatorOptions) -> Result<()> {
     let (checkpoint, config) = configure(&opts)?;
-    let transitions =
-        ctx.session.declare_subscriber(ctx.keys.any_robot("transition")).await.map_err(|e| anyhow!("subscribe transitions: {e}"))?;
-    let states = ctx.session.declare_queryable(ctx.keys.any_robot("state")).await.map_err(|e| anyhow!("state queryable: {e}"))?;
+    let transitions = ctx
+        .session
+        .declare_subscriber(ctx.keys.hosted(&opts.robots, "transition")?)
+        .await
+        .map_err(|e| anyhow!("subscribe transitions: {e}"))?;
+    let states =
+        ctx.session.declare_queryable(ctx.keys.hosted(&opts.robots, "state")?).await.map_err(|e| anyhow!("state queryable: {e}"))?;
     ctx.spawn_health("estimator", Arc::new(Health(ctx.counters.clone())));
     let (tx, mut rx) = mpsc::channel(256);
     tracing::info!(model = %checkpoint.id(), k = checkpoint.model.num_basis(), "estimator running");

@@ -38,6 +38,21 @@ enum Command {
     Registry(crate::operator::RegistryCommand),
     /// Send a robot to (X, Y) in the world frame.
     Goal(crate::operator::GoalArgs),
+    /// The docker-compose fleet's files (see deploy/README.md).
+    #[command(subcommand)]
+    Deploy(Deploy),
+}
+
+#[derive(Debug, Subcommand)]
+enum Deploy {
+    /// Write docker-compose.yml, the scenario and every process's Zenoh
+    /// configuration (TLS, access control) for N robots.
+    Render(crate::deploy::RenderArgs),
+    /// Print the certificate names deploy/certs.sh must make for N robots.
+    Certs {
+        #[arg(long, default_value_t = 3, env = "ROBOTS")]
+        robots: usize,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -356,6 +371,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Watch(a) => crate::operator::watch(a),
         Command::Registry(c) => crate::operator::registry(c),
         Command::Goal(a) => crate::operator::goal(a),
+        Command::Deploy(Deploy::Render(a)) => crate::deploy::run(a),
+        Command::Deploy(Deploy::Certs { robots }) => {
+            println!("{}", crate::deploy::certificate_names(robots).join(" "));
+            Ok(())
+        }
         Command::Eval(Eval::Vdp(a)) => {
             let mut opts = VdpOptions::new(a.quick, a.out);
             opts.seeds = a.seeds;

@@ -340,8 +340,10 @@ fn status(a: StatusArgs) -> Result<()> {
             let (instance, service) = (parts[0], parts.get(1).copied().unwrap_or("?"));
             let h = health.iter().find(|h| h.service == service && h.instance == instance);
             let detail = h.map_or("no health reply".to_owned(), |h| {
-                let c: Vec<String> =
+                let mut c: Vec<String> =
                     h.counters.iter().filter(|(k, _)| !k.starts_with("queries")).take(6).map(|(k, v)| format!("{k}={v}")).collect();
+                // Gauges (iteration and call times) after the counters.
+                c.extend(h.gauges.iter().map(|(k, v)| format!("{k}={v:.1}")));
                 format!("up {:.0} s, {:?}, {}", h.uptime_s, h.status, c.join(" "))
             });
             println!("{service:<10} {instance:<12} {detail}");

@@ -4,6 +4,7 @@
 pub mod cli;
 pub mod closed_loop;
 pub mod dataset;
+pub mod deploy;
 pub mod eval_closed_loop;
 pub mod eval_kstep;
 pub mod eval_stream;

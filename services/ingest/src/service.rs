@@ -434,8 +434,8 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
         let session = session.clone();
         async move { session.declare_subscriber(&key).await.map_err(|e| anyhow!("subscribe {key}: {e}")) }
     };
-    let odom = sub(ctx.keys.any_robot("odom")).await?;
-    let cmd = sub(ctx.keys.any_robot("cmd_applied")).await?;
+    let odom = sub(ctx.keys.hosted(&opts.robots, "odom")?).await?;
+    let cmd = sub(ctx.keys.hosted(&opts.robots, "cmd_applied")?).await?;
     let (tx, mut rx) = tokio::sync::mpsc::channel::<(Input, Sample)>(1024);
     for (robot, ns) in ros2 {
         for (key, cmd) in [(grip_proto::Keys::ros2_odom(&ns)?, false), (grip_proto::Keys::ros2_cmd_vel(&ns)?, true)] {

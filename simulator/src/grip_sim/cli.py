@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import signal
 import sys
@@ -60,6 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=_positive("--duration"), metavar="SIM_SECONDS")
     r.add_argument("--no-terrain-labels", action="store_true", help="odometry carries terrain: null")
     r.add_argument("--trace", metavar="FILE.csv", help="per-step CSV trace")
+    r.add_argument("--robot", action="append", metavar="NAME",
+                   help="simulate only this robot of the scenario (repeatable; default: all of them)")  # fmt: skip
     proto_arg(r)
 
     c = sub.add_parser("check", help="validate scenario files")
@@ -94,6 +97,16 @@ def cmd_check(args) -> int:
     return 1 if bad else 0
 
 
+def only_robots(scenario, names: list[str]):
+    """The scenario with just these robots (one plant per robot, as in the
+    compose fleet, where each robot is its own machine)."""
+    known = [r.name for r in scenario.robots]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"error: --robot {', '.join(unknown)}: not in scenario {scenario.name!r} (robots: {', '.join(known)})")
+    return dataclasses.replace(scenario, robots=[r for r in scenario.robots if r.name in names])
+
+
 def cmd_run(args) -> int:
     from grip_sim import clocks
     from grip_sim.commands import CommandGate, Counters
@@ -105,6 +118,8 @@ def cmd_run(args) -> int:
     for what, name in (("--fleet", args.fleet), ("--instance", args.instance)):
         proto.check_name(what, name)
     scenario = load_scenario(args.scenario, proto.name_error)
+    if args.robot:
+        scenario = only_robots(scenario, args.robot)
     plant = Plant(scenario, rate=args.rate)
     counters = Counters()
     clock = time.monotonic if args.clock == "realtime" else (lambda: plant.time)

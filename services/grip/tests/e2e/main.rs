@@ -3,6 +3,8 @@
 //! the slowest step of a CI build.
 
 mod cli;
+mod compose;
 mod fleet;
 mod logs;
+mod security;
 mod sim;

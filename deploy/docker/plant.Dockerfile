@@ -1,0 +1,13 @@
+# The MuJoCo plant (grip-sim), from wheels downloaded on the host
+# (pip wheel, see deploy/images.sh): the build itself needs no network.
+# BASE needs python3 with venv: python:3.11-slim-bookworm, or the local
+# image deploy/base-image.sh makes.
+ARG BASE=python:3.11-slim-bookworm
+FROM ${BASE}
+COPY wheels/ /tmp/wheels/
+RUN python3 -m venv /opt/venv \
+ && /opt/venv/bin/pip install --no-index --no-cache-dir --find-links /tmp/wheels grip-sim \
+ && rm -rf /tmp/wheels
+COPY proto/ /opt/grip/proto/
+ENV PATH=/opt/venv/bin:$PATH GRIP_PROTO=/opt/grip/proto PYTHONUNBUFFERED=1
+STOPSIGNAL SIGTERM

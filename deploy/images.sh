@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Builds the fleet's two images, grip:local and grip-plant:local, on BASE
+# (default: the local image deploy/base-image.sh makes, made if missing).
+# The Rust binaries come from target/<profile>/ (built here if missing:
+# PROFILE=debug is the optimised dev profile the tests use, release the
+# other); the plant's wheels are made on the host with pip. Neither build
+# step inside docker touches the network.
+#
+#   deploy/images.sh [BASE]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+codename=$(. /etc/os-release && echo "$VERSION_CODENAME")
+base=${1:-grip-base:$codename}
+profile=${PROFILE:-debug}
+bins=(grip grip-router grip-registry grip-ingest grip-estimator grip-planner)
+
+if ! docker image inspect "$base" >/dev/null 2>&1; then
+  case $base in
+    grip-base:*) deploy/base-image.sh "$base" >/dev/null ;;
+    *) echo "error: base image $base is not here (docker pull it, or use deploy/base-image.sh)" >&2; exit 1 ;;
+  esac
+fi
+
+flag=(); [ "$profile" = release ] && flag=(--release)
+missing=0; for b in "${bins[@]}"; do [ -x "target/$profile/$b" ] || missing=1; done
+if [ $missing = 1 ]; then cargo build -q -p grip --bins "${flag[@]}"; fi
+
+ctx=target/deploy-context
+rm -rf "$ctx" && mkdir -p "$ctx/bin" "$ctx/wheels" "$ctx/proto"
+for b in "${bins[@]}"; do cp "target/$profile/$b" "$ctx/bin/"; done
+cp -r proto/keys.json proto/schemas "$ctx/proto/"
+# Wheels for the plant and everything it needs, for the image's Python (3.11).
+python3 -m pip wheel -q --wheel-dir "$ctx/wheels" ./simulator
+
+docker build -q --build-arg BASE="$base" -f deploy/docker/grip.Dockerfile -t grip:local "$ctx" >/dev/null
+docker build -q --build-arg BASE="$base" -f deploy/docker/plant.Dockerfile -t grip-plant:local "$ctx" >/dev/null
+echo "grip:local grip-plant:local (on $base)"

@@ -1,0 +1,351 @@
+//! `grip deploy render`: the docker-compose fleet for N robots, with the
+//! Zenoh configuration of every process (TLS on every link, client
+//! certificates, access control on the routers) and the scenario the
+//! robots drive. What the files say is decided here, from the fleet's
+//! keys and names; `deploy/fleet` runs it, `deploy/certs.sh` makes the
+//! certificates the configurations name.
+//!
+//! Topology, as on real robots: each robot has an on-board router that its
+//! plant, ingest, estimator and planner are clients of, on a network of its
+//! own; the on-board router connects to the fleet router, where the
+//! registry and operators are. Cut a robot off and its control loop keeps
+//! running through its own router.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use grip_proto::{check_name, Keys};
+use grip_router::tls::{self, Credentials};
+use grip_router::{access, access::OPERATOR, access::REGISTRY, access::ROUTER};
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Where the files are inside the containers.
+const TLS_DIR: &str = "/etc/grip/tls";
+const ZENOH_DIR: &str = "/etc/grip/zenoh";
+const SCENARIO: &str = "/etc/grip/scenario.json";
+const MODEL: &str = "/opt/grip/model";
+const PORT: u16 = 7447;
+const REST_PORT: u16 = 8000;
+/// Laps (there and back) of the compose scenario: about ten minutes.
+const LAPS: usize = 10;
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Number of robots (robot-1 ... robot-N).
+    #[arg(long, default_value_t = 3, env = "ROBOTS")]
+    pub robots: usize,
+    /// Fleet name (the second chunk of every key).
+    #[arg(long, default_value = "demo")]
+    pub fleet: String,
+    /// The function encoder the robots run (its id goes to the registry).
+    #[arg(long, default_value = "models/sim-fe")]
+    pub model: PathBuf,
+    /// Output folder: docker-compose.yml, scenario.json, zenoh/*.json5.
+    #[arg(long, default_value = "deploy")]
+    pub out: PathBuf,
+    /// Host port (on 127.0.0.1) of the fleet router, for operators.
+    #[arg(long, default_value_t = 7447)]
+    pub port: u16,
+    /// Host port (on 127.0.0.1) of the router's HTTP gateway.
+    #[arg(long, default_value_t = 8000)]
+    pub rest_port: u16,
+}
+
+/// The rendered files, relative to the output folder.
+#[derive(Debug)]
+pub struct Rendered {
+    pub files: Vec<(PathBuf, String)>,
+}
+
+pub fn robot_names(n: usize) -> Vec<String> {
+    (1..=n).map(|i| format!("robot-{i}")).collect()
+}
+
+/// The certificates `deploy/certs.sh` must make for `n` robots, as
+/// `name:dns,dns` (the router names are the hosts clients connect to).
+pub fn certificate_names(n: usize) -> Vec<String> {
+    let mut names = vec![format!("{ROUTER}:localhost"), REGISTRY.to_owned(), OPERATOR.to_owned()];
+    names.extend(robot_names(n).into_iter().map(|r| format!("{r}:{r}-router")));
+    names
+}
+
+fn creds(name: &str) -> Credentials {
+    Credentials::in_dir(Path::new(TLS_DIR), name)
+}
+
+fn tls_endpoint(host: &str) -> Vec<String> {
+    vec![format!("tls/{host}:{PORT}")]
+}
+
+fn json5(v: &Value) -> Result<String> {
+    Ok(format!("// Rendered by `grip deploy render`; edit the renderer, not this file.\n{}\n", serde_json::to_string_pretty(v)?))
+}
+
+pub fn render(args: &RenderArgs) -> Result<Rendered> {
+    let checkpoint =
+        grip_fe::Checkpoint::load(&args.model).with_context(|| format!("--model {}: loading the checkpoint", args.model.display()))?;
+    render_for(args, checkpoint.id().as_str(), checkpoint.manifest.dt)
+}
+
+/// The files for a model of this id and time step (no I/O).
+pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered> {
+    if args.robots == 0 || args.robots > 64 {
+        bail!("--robots {}: a fleet has 1 to 64 robots", args.robots);
+    }
+    if !(dt.is_finite() && dt > 0.0) {
+        bail!("model time step {dt} is not a positive number");
+    }
+    let keys = Keys::new(&args.fleet)?;
+    let robots = robot_names(args.robots);
+    let listen = vec![format!("tls/0.0.0.0:{PORT}")];
+    let mut files = Vec::new();
+    let mut add = |name: String, v: Value| -> Result<()> {
+        files.push((PathBuf::from("zenoh").join(name), json5(&v)?));
+        Ok(())
+    };
+    add(format!("{ROUTER}.json5"), tls::router(&listen, &[], &creds(ROUTER), access::fleet_router(&keys, &robots)?))?;
+    add(format!("{REGISTRY}.json5"), tls::client(&tls_endpoint(ROUTER), &creds(REGISTRY)))?;
+    for robot in &robots {
+        let onboard = format!("{robot}-router");
+        add(format!("{onboard}.json5"), tls::router(&listen, &tls_endpoint(ROUTER), &creds(robot), access::onboard_router(&keys, robot)?))?;
+        add(format!("{robot}.json5"), tls::client(&tls_endpoint(&onboard), &creds(robot)))?;
+    }
+    // Operators run on the host, through the port the fleet router publishes.
+    let host_creds = Credentials::in_dir(&args.out.join("tls"), OPERATOR);
+    add(format!("{OPERATOR}.json5"), tls::client(&[format!("tls/localhost:{}", args.port)], &host_creds))?;
+    files.push((PathBuf::from("scenario.json"), serde_json::to_string_pretty(&scenario(&robots))? + "\n"));
+    files.push((PathBuf::from("docker-compose.yml"), compose(args, &robots, &relative_to(&args.model, &args.out)?, model_id, dt)?));
+    Ok(Rendered { files })
+}
+
+/// The MuJoCo scenario: robot i starts at y = 4 (i - 1) and drives laps
+/// east and west over pavement and an ice field (x from 8 to 18), each
+/// robot 5 s after the one before, so later robots can be seeded with ice
+/// and every robot keeps driving while faults are tried.
+pub fn scenario(robots: &[String]) -> Value {
+    let rows = robots.len() as f64;
+    let robots: Vec<Value> = robots
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let y = 4.0 * i as f64;
+            let laps: Vec<[f64; 2]> = (0..LAPS).flat_map(|_| [[26.0, y], [0.0, y]]).collect();
+            json!({ "name": name, "start": [0.0, y, 0.0], "waypoints": laps, "start_delay": 5.0 * i as f64 })
+        })
+        .collect();
+    json!({
+        "name": "compose-fleet",
+        "ground": { "terrain": "pavement", "friction": 0.9 },
+        "regions": [{ "terrain": "ice", "friction": 0.08, "min": [8.0, -2.0], "max": [18.0, 4.0 * rows - 2.0] }],
+        "obstacles": [],
+        "robots": robots,
+    })
+}
+
+/// `path` as seen from `dir` (compose resolves volumes against the file's
+/// folder): relative paths stay relative, so the rendered file is the same
+/// on every machine.
+fn relative_to(path: &Path, dir: &Path) -> Result<PathBuf> {
+    if path.is_absolute() {
+        return Ok(path.to_owned());
+    }
+    if dir.is_absolute() {
+        return Ok(std::env::current_dir().context("current folder")?.join(path));
+    }
+    let ups = dir.components().filter(|c| matches!(c, std::path::Component::Normal(_))).count();
+    let mut rel = PathBuf::new();
+    for _ in 0..ups {
+        rel.push("..");
+    }
+    Ok(rel.join(path))
+}
+
+fn q(s: &str) -> String {
+    serde_json::Value::String(s.to_owned()).to_string()
+}
+
+fn list(items: &[String]) -> String {
+    format!("[{}]", items.iter().map(|s| q(s)).collect::<Vec<_>>().join(", "))
+}
+
+fn service(out: &mut String, name: &str, image: &str, command: &[String], networks: &[String], extra: &str) -> Result<()> {
+    writeln!(out, "  {name}:")?;
+    writeln!(out, "    <<: *{image}")?;
+    writeln!(out, "    hostname: {}", q(name))?;
+    writeln!(out, "    command: {}", list(command))?;
+    writeln!(out, "    networks: {}", list(networks))?;
+    out.push_str(extra);
+    Ok(())
+}
+
+fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &str, dt: f64) -> Result<String> {
+    let fleet = args.fleet.as_str();
+    check_name("fleet", fleet)?;
+    let s = |v: &str| v.to_owned();
+    let zcfg = |name: &str| vec![s("--zenoh-config"), format!("{ZENOH_DIR}/{name}.json5")];
+    let mut out = String::new();
+    out.push_str(&format!(
+        r#"# The grip fleet: a Zenoh router, the registry, and per robot an on-board
+# router, the MuJoCo plant, ingest, estimator and planner.
+# Rendered by `grip deploy render --robots {n}` (deploy/fleet up runs it;
+# ROBOTS=N deploy/fleet up for another N);
+# edit the renderer (services/grip/src/deploy.rs), not this file.
+version: "2.4"
+
+x-grip: &grip
+  image: "grip:local"
+  environment:
+    GRIP_FLEET: {fleet}
+    RUST_LOG: "info"
+  volumes:
+    - "./tls:{TLS_DIR}:ro"
+    - "./zenoh:{ZENOH_DIR}:ro"
+    - "./scenario.json:{SCENARIO}:ro"
+    - {model}
+  restart: "on-failure"
+
+x-plant: &plant
+  image: "grip-plant:local"
+  volumes:
+    - "./tls:{TLS_DIR}:ro"
+    - "./zenoh:{ZENOH_DIR}:ro"
+    - "./scenario.json:{SCENARIO}:ro"
+  restart: "on-failure"
+
+services:
+"#,
+        n = robots.len(),
+        fleet = q(fleet),
+        model = q(&format!("{}:{MODEL}:ro", model_dir.display())),
+    ));
+    let mut router = vec![s("grip-router"), s("--instance"), s(ROUTER), s("--rest"), format!("0.0.0.0:{REST_PORT}")];
+    router.extend(zcfg(ROUTER));
+    service(
+        &mut out,
+        ROUTER,
+        "grip",
+        &router,
+        &[s("fleet")],
+        &format!("    ports: [\"127.0.0.1:{}:{PORT}\", \"127.0.0.1:{}:{REST_PORT}\"]\n", args.port, args.rest_port),
+    )?;
+    let mut registry =
+        vec![s("grip-registry"), s("--instance"), s(REGISTRY), s("--db"), s("/var/lib/grip/registry.redb"), s("--model"), s(model_id)];
+    registry.extend(zcfg(REGISTRY));
+    let volumes = format!(
+        "    volumes:\n      - \"./tls:{TLS_DIR}:ro\"\n      - \"./zenoh:{ZENOH_DIR}:ro\"\n      - \"registry-data:/var/lib/grip\"\n"
+    );
+    service(&mut out, REGISTRY, "grip", &registry, &[s("fleet")], &volumes)?;
+    for robot in robots {
+        let onboard = format!("{robot}-router");
+        let net = format!("{robot}-net");
+        let mut r = vec![s("grip-router"), s("--instance"), robot.clone()];
+        r.extend(zcfg(&onboard));
+        service(&mut out, &onboard, "grip", &r, &[s("fleet"), net.clone()], "")?;
+        let net = std::slice::from_ref(&net);
+        let common = |bin: &str| {
+            let mut v = vec![s(bin), s("--instance"), robot.clone(), s("--robot"), robot.clone()];
+            v.extend(zcfg(robot));
+            v
+        };
+        let mut plant = vec![s("python3"), s("-m"), s("grip_sim"), s("run"), s("--scenario"), s(SCENARIO), s("--robot"), robot.clone()];
+        plant.extend([s("--fleet"), s(fleet), s("--instance"), robot.clone(), s("--rate"), format!("{}", 1.0 / dt)]);
+        plant.extend(zcfg(robot));
+        service(&mut out, &format!("{robot}-plant"), "plant", &plant, net, "")?;
+        let mut ingest = common("grip-ingest");
+        ingest.extend([s("--dt"), format!("{dt}")]);
+        service(&mut out, &format!("{robot}-ingest"), "grip", &ingest, net, "")?;
+        let mut estimator = common("grip-estimator");
+        estimator.extend([s("--model"), s(MODEL)]);
+        service(&mut out, &format!("{robot}-estimator"), "grip", &estimator, net, "")?;
+        let mut planner = common("grip-planner");
+        planner.extend([s("--model"), s(MODEL), s("--scenario"), s(SCENARIO)]);
+        service(&mut out, &format!("{robot}-planner"), "grip", &planner, net, "")?;
+    }
+    out.push_str("\nnetworks:\n  fleet: {}\n");
+    for robot in robots {
+        // A robot's own network: its containers and its on-board router only.
+        out.push_str(&format!("  {robot}-net:\n    internal: true\n"));
+    }
+    out.push_str("\nvolumes:\n  registry-data: {}\n");
+    Ok(out)
+}
+
+/// Writes the rendered files under `out`, each through a temporary file
+/// and a rename, so a failed render leaves the previous files whole.
+pub fn write(out: &Path, rendered: &Rendered) -> Result<()> {
+    for (rel, text) in &rendered.files {
+        let path = out.join(rel);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let tmp = path.with_extension("part");
+        std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    }
+    Ok(())
+}
+
+pub fn run(args: RenderArgs) -> Result<()> {
+    let rendered = render(&args)?;
+    write(&args.out, &rendered)?;
+    for (rel, _) in &rendered.files {
+        println!("{}", args.out.join(rel).display());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::expect_used)]
+    use super::*;
+
+    fn args(robots: usize) -> RenderArgs {
+        RenderArgs { robots, fleet: "demo".into(), model: "models/sim-fe".into(), out: "deploy".into(), port: 7447, rest_port: 8000 }
+    }
+
+    /// deploy/ holds the N = 3 render; GRIP_BLESS=1 rewrites it.
+    #[test]
+    fn the_committed_deploy_files_are_the_current_render() {
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let checkpoint = grip_fe::Checkpoint::load(&repo.join("models/sim-fe")).expect("models/sim-fe");
+        let rendered = render_for(&args(3), checkpoint.id().as_str(), checkpoint.manifest.dt).expect("render");
+        if std::env::var_os("GRIP_BLESS").is_some() {
+            write(&repo.join("deploy"), &rendered).expect("bless");
+        }
+        for (rel, text) in &rendered.files {
+            let path = repo.join("deploy").join(rel);
+            let committed = std::fs::read_to_string(&path).unwrap_or_default();
+            assert!(&committed == text, "{} is stale: run `grip deploy render` (or GRIP_BLESS=1 on this test)", path.display());
+        }
+    }
+
+    #[test]
+    fn every_robot_gets_its_own_router_network_and_services() {
+        let rendered = render_for(&args(5), "0123456789abcdef0123456789abcdef", 0.1).expect("render");
+        let file = |name: &str| rendered.files.iter().find(|(p, _)| p == Path::new(name)).map(|(_, t)| t.clone()).expect(name);
+        let compose = file("docker-compose.yml");
+        for r in robot_names(5) {
+            for part in ["router", "plant", "ingest", "estimator", "planner"] {
+                assert!(compose.contains(&format!("  {r}-{part}:\n")), "{r}-{part} missing");
+            }
+            assert!(compose.contains(&format!("  {r}-net:\n    internal: true")), "{r}-net missing");
+            let client: Value =
+                serde_json::from_str(file(&format!("zenoh/{r}.json5")).split_once('\n').map(|(_, j)| j).unwrap_or("")).expect("json");
+            assert_eq!(client["connect"]["endpoints"][0], format!("tls/{r}-router:7447"));
+        }
+        let scenario: Value = serde_json::from_str(&file("scenario.json")).expect("scenario");
+        assert_eq!(scenario["robots"].as_array().map(Vec::len), Some(5));
+        assert_eq!(
+            certificate_names(2),
+            vec!["router:localhost", "registry", "operator", "robot-1:robot-1-router", "robot-2:robot-2-router"]
+        );
+    }
+
+    #[test]
+    fn a_fleet_size_out_of_range_or_a_bad_time_step_is_refused() {
+        assert!(render_for(&args(0), "0123456789abcdef0123456789abcdef", 0.1).is_err());
+        assert!(render_for(&args(65), "0123456789abcdef0123456789abcdef", 0.1).is_err());
+        assert!(render_for(&args(3), "0123456789abcdef0123456789abcdef", f64::NAN).is_err());
+    }
+}

@@ -1,0 +1,357 @@
+//! The docker-compose fleet, from nothing, as a user starts it: the images
+//! built here (the base made by deploy/base-image.sh where it is missing),
+//! `deploy/fleet up` with three robots, then the faults an operator meets:
+//! the registry SIGKILLed, one robot cut off the network for 30 s, the
+//! router restarted. Everything is observed from the host over the router,
+//! with the operator's certificate, as an operator would.
+
+#![allow(clippy::expect_used)]
+
+use grip::fleet_log::Tracer;
+use grip_node::{get_all, get_one};
+use grip_proto::decode;
+use grip_proto::msg::{Health, Odometry, PlanSummary, RegistryEntry, Twist};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Session;
+
+const FLEET: &str = "demo";
+const ROBOTS: [&str; 3] = ["robot-1", "robot-2", "robot-3"];
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().expect("repo")
+}
+
+fn run(cmd: &mut Command) -> Output {
+    let out = cmd.output().unwrap_or_else(|e| panic!("{cmd:?}: {e}"));
+    assert!(out.status.success(), "{cmd:?} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+struct Fleet {
+    dir: tempfile::TempDir,
+    project: String,
+}
+
+impl Fleet {
+    fn compose(&self) -> Command {
+        let mut c = Command::new("docker-compose");
+        c.arg("-p").arg(&self.project).arg("-f").arg(self.dir.path().join("docker-compose.yml"));
+        c
+    }
+
+    fn container(&self, service: &str) -> String {
+        format!("{}_{service}_1", self.project)
+    }
+
+    /// (StartedAt, RestartCount) of every container of the fleet but `except`.
+    fn starts(&self, except: &str) -> BTreeMap<String, String> {
+        let ps = run(self.compose().args(["ps", "-q"]));
+        let ids: Vec<String> = String::from_utf8_lossy(&ps.stdout).split_whitespace().map(str::to_owned).collect();
+        let mut out = BTreeMap::new();
+        for id in ids {
+            let i = run(Command::new("docker").args(["inspect", "-f", "{{.Name}} {{.State.StartedAt}} {{.RestartCount}}", &id]));
+            let line = String::from_utf8_lossy(&i.stdout).trim().to_owned();
+            let (name, rest) = line.split_once(' ').unwrap_or((&line, ""));
+            if !name.contains(&format!("_{except}_")) {
+                out.insert(name.to_owned(), rest.to_owned());
+            }
+        }
+        out
+    }
+
+    /// Health of one robot's services, asked from inside the robot (its
+    /// on-board router's container, with the robot's own credentials).
+    fn inside(&self, robot: &str) -> BTreeMap<String, Health> {
+        let out = run(Command::new("docker").args([
+            "exec",
+            &self.container(&format!("{robot}-router")),
+            "timeout",
+            "20",
+            "grip",
+            "fleet",
+            "status",
+            "--json",
+            "--zenoh-config",
+            &format!("/etc/grip/zenoh/{robot}.json5"),
+        ]));
+        let status: serde_json::Value = serde_json::from_slice(&out.stdout).expect("fleet status --json");
+        let list: Vec<Health> = serde_json::from_value(status["health"].clone()).expect("health list");
+        list.into_iter().filter(|h| h.instance == robot).map(|h| (h.service.clone(), h)).collect()
+    }
+
+    fn logs(&self) -> String {
+        let out = self.compose().args(["logs", "--no-color", "--tail", "30"]).output();
+        out.map(|o| String::from_utf8_lossy(&o.stdout).into_owned()).unwrap_or_default()
+    }
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        let _ = self.compose().args(["down", "-v", "--remove-orphans", "-t", "5"]).output();
+    }
+}
+
+/// What the operator sees of the robots over the router.
+#[derive(Default)]
+struct Seen {
+    tracer: Tracer,
+    latencies_ms: Vec<f64>,
+    first_plan: Option<Instant>,
+    planned_since: BTreeMap<String, Instant>,
+    max_x: BTreeMap<String, f64>,
+}
+
+type Subs = Vec<zenoh::pubsub::Subscriber<()>>;
+
+async fn watch(session: &Session, seen: Arc<Mutex<Seen>>) -> Subs {
+    let mut subs = Vec::new();
+    let s = seen.clone();
+    subs.push(
+        session
+            .declare_subscriber(format!("grip/{FLEET}/*/odom"))
+            .callback(move |sample| {
+                if let Ok(o) = decode::<Odometry>(&sample.payload().to_bytes()) {
+                    let mut s = s.lock().unwrap_or_else(|p| p.into_inner());
+                    s.tracer.on_odometry(&o.robot, o.stamp, Instant::now());
+                    let x = s.max_x.entry(o.robot.clone()).or_insert(f64::MIN);
+                    *x = x.max(o.pose.x);
+                }
+            })
+            .await
+            .expect("subscribe odom"),
+    );
+    let s = seen.clone();
+    subs.push(
+        session
+            .declare_subscriber(format!("grip/{FLEET}/*/cmd"))
+            .callback(move |sample| {
+                if let Ok(c) = decode::<Twist>(&sample.payload().to_bytes()) {
+                    s.lock().unwrap_or_else(|p| p.into_inner()).tracer.on_command(&c.robot, c.stamp, Instant::now());
+                }
+            })
+            .await
+            .expect("subscribe cmd"),
+    );
+    let s = seen;
+    subs.push(
+        session
+            .declare_subscriber(format!("grip/{FLEET}/*/plan"))
+            .callback(move |sample| {
+                if let Ok(p) = decode::<PlanSummary>(&sample.payload().to_bytes()) {
+                    let mut s = s.lock().unwrap_or_else(|p| p.into_inner());
+                    if p.odometry_stamp.is_some() {
+                        let now = Instant::now();
+                        s.first_plan.get_or_insert(now);
+                        s.planned_since.insert(p.robot.clone(), now);
+                    }
+                    if let Some(l) = s.tracer.on_plan(&p) {
+                        s.latencies_ms.push(l.total_ms);
+                    }
+                }
+            })
+            .await
+            .expect("subscribe plan"),
+    );
+    subs
+}
+
+async fn operator(dir: &Path) -> Session {
+    let config = zenoh::Config::from_file(dir.join("zenoh/operator.json5")).expect("operator config");
+    tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
+        .await
+        .expect("the router answers within 60 s")
+        .expect("operator session")
+}
+
+async fn entries(session: &Session) -> BTreeMap<String, RegistryEntry> {
+    let replies = get_all::<RegistryEntry>(session, &format!("grip/{FLEET}/registry/entry/*/*"), None, Duration::from_secs(2)).await;
+    replies.into_iter().flatten().flatten().map(|(_, e)| (e.terrain.clone(), e)).collect()
+}
+
+async fn health(session: &Session, service: &str, robot: &str) -> Option<Health> {
+    get_one::<Health>(session, &format!("grip/{FLEET}/health/{service}/{robot}"), None, Duration::from_secs(2)).await.ok()
+}
+
+fn counter(h: &Health, name: &str) -> u64 {
+    h.counters.get(name).copied().unwrap_or(0)
+}
+
+/// Polls `check` every 500 ms until it gives a value or `limit` passes.
+async fn within<T, F, Fut>(limit: Duration, what: &str, fleet: &Fleet, mut check: F) -> T
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Option<T>>,
+{
+    let until = Instant::now() + limit;
+    loop {
+        if let Some(v) = check().await {
+            return v;
+        }
+        if Instant::now() > until {
+            panic!("{what}: not within {} s\n{}", limit.as_secs(), fleet.logs());
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+}
+
+fn quantile(v: &[f64], q: f64) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
+    let repo = repo();
+    let built = Instant::now();
+    run(Command::new(repo.join("deploy/images.sh")).current_dir(&repo));
+    eprintln!("images built in {:.0} s", built.elapsed().as_secs_f64());
+
+    let fleet = Fleet { dir: tempfile::tempdir().expect("tempdir"), project: format!("griptest{}", std::process::id()) };
+    let (port, rest_port) = (super::fleet::free_port(), super::fleet::free_port());
+    let script = |verb: &str| {
+        let mut c = Command::new(repo.join("deploy/fleet"));
+        c.arg(verb)
+            .current_dir(&repo)
+            .env("GRIP_DEPLOY_DIR", fleet.dir.path())
+            .env("GRIP_PROJECT", &fleet.project)
+            .env("GRIP_PORT", port.to_string())
+            .env("GRIP_REST_PORT", rest_port.to_string())
+            .env("ROBOTS", "3");
+        c
+    };
+    let up = Instant::now();
+    run(&mut script("up"));
+    let session = operator(fleet.dir.path()).await;
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let _subs = watch(&session, seen.clone()).await;
+    let first = within(Duration::from_secs(90), "a first planned command", &fleet, || async {
+        seen.lock().unwrap_or_else(|p| p.into_inner()).first_plan
+    })
+    .await;
+    let to_first_plan = first.duration_since(up).as_secs_f64();
+
+    // Three robots drive, and the registry fuses what more than one of them learnt on ice.
+    let ice = within(Duration::from_secs(180), "a fused ice entry from two robots", &fleet, || async {
+        entries(&session).await.remove("ice").filter(|e| e.contributors.len() >= 2)
+    })
+    .await;
+    eprintln!("ice entry: revision {} from {:?}", ice.revision, ice.contributors);
+    within(Duration::from_secs(60), "every robot past the ice", &fleet, || async {
+        let s = seen.lock().unwrap_or_else(|p| p.into_inner());
+        ROBOTS.iter().all(|r| s.max_x.get(*r).is_some_and(|x| *x > 18.0)).then_some(())
+    })
+    .await;
+
+    // Operators over HTTP: the router's gateway reads state, and nothing else.
+    let get = |path: &str| {
+        let out =
+            run(Command::new("curl").args(["-s", "-m", "10", "-w", "\n%{http_code}"]).arg(format!("http://127.0.0.1:{rest_port}/{path}")));
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        let (body, code) = text.rsplit_once('\n').unwrap_or(("", ""));
+        (code.to_owned(), body.to_owned())
+    };
+    let (code, body) = get(&format!("grip/{FLEET}/robot-1/state"));
+    assert_eq!(code, "200", "GET state: {body}");
+    let state: serde_json::Value = serde_json::from_str(&body).expect("state JSON");
+    assert_eq!(state[0]["value"]["alpha"].as_array().map(Vec::len), Some(ice.alpha.len()), "GET state: {body}");
+    let (code, _) = get(&format!("grip/{FLEET}/registry/contribute"));
+    assert_eq!(code, "403", "the gateway passed a registry write on");
+
+    // The registry SIGKILLed mid-run: every acknowledged entry is back.
+    let before = entries(&session).await;
+    run(fleet.compose().args(["kill", "-s", "SIGKILL", "registry"]));
+    run(fleet.compose().args(["start", "registry"]));
+    let after = within(Duration::from_secs(30), "the registry answering after SIGKILL", &fleet, || async {
+        let e = entries(&session).await;
+        (!e.is_empty()).then_some(e)
+    })
+    .await;
+    for (terrain, entry) in &before {
+        let now = after.get(terrain).unwrap_or_else(|| panic!("entry {terrain} lost in the SIGKILL"));
+        assert!(now.revision >= entry.revision, "{terrain}: revision {} went back to {}", entry.revision, now.revision);
+        if now.revision == entry.revision {
+            assert_eq!(now.alpha, entry.alpha, "{terrain}: same revision, other alpha");
+        }
+    }
+
+    // robot-2 cut off the fleet network for 30 s: it goes on alone (seen from
+    // inside the robot, over its own router), then catches up.
+    let network = format!("{}_fleet", fleet.project);
+    let onboard = fleet.container("robot-2-router");
+    run(Command::new("docker").args(["network", "disconnect", &network, &onboard]));
+    let cut = Instant::now();
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert!(health(&session, "planner", "robot-2").await.is_none(), "robot-2 still answers through a cut network");
+    let (t0, inside0) = (Instant::now(), fleet.inside("robot-2"));
+    tokio::time::sleep(Duration::from_secs(28).saturating_sub(cut.elapsed())).await;
+    let (t1, inside1) = (Instant::now(), fleet.inside("robot-2"));
+    run(Command::new("docker").args(["network", "connect", &network, &onboard]));
+    let cut_s = cut.elapsed().as_secs_f64();
+    let apart = t1.duration_since(t0).as_secs_f64();
+    let grew = |service: &str, name: &str| counter(&inside1[service], name) - counter(&inside0[service], name);
+    let (iterations, updates) = (grew("planner", "iterations"), grew("estimator", "updates"));
+    assert!(iterations as f64 >= 0.6 * 10.0 * apart, "cut off, robot-2 planned {iterations} times in {apart:.0} s");
+    assert!(updates as f64 >= 0.6 * 10.0 * apart, "cut off, robot-2 adapted on {updates} transitions in {apart:.0} s");
+    assert!(grew("estimator", "contributions.unacknowledged") > 0, "cut off, robot-2 never tried the registry");
+    // Caught up: the registry answers robot-2's contributions again (it may
+    // refuse one that drifted from what the fleet learnt meanwhile: the
+    // consistency gate, with its reason, is an answer too).
+    let answered = |h: &Health| counter(h, "contributions.acknowledged") + counter(h, "contributions.refused");
+    let before = answered(&inside1["estimator"]);
+    within(Duration::from_secs(60), "robot-2's contributions answered again after the partition", &fleet, || async {
+        let h = health(&session, "estimator", "robot-2").await?;
+        (answered(&h) > before).then_some(())
+    })
+    .await;
+    let rejoin_s = cut.elapsed().as_secs_f64() - cut_s;
+
+    // The router restarted: everything reconnects by itself.
+    let starts = fleet.starts("router");
+    let restarted = Instant::now();
+    run(fleet.compose().args(["restart", "-t", "5", "router"]));
+    drop(_subs);
+    let _ = session.close().await;
+    let session = operator(fleet.dir.path()).await;
+    let seen2 = Arc::new(Mutex::new(Seen::default()));
+    let _subs2 = watch(&session, seen2.clone()).await;
+    within(Duration::from_secs(60), "every robot planning and the registry answering after the router restart", &fleet, || async {
+        let all_plan = {
+            let s = seen2.lock().unwrap_or_else(|p| p.into_inner());
+            ROBOTS.iter().all(|r| s.planned_since.contains_key(*r))
+        };
+        (all_plan && !entries(&session).await.is_empty()).then_some(())
+    })
+    .await;
+    let reconnect_s = restarted.elapsed().as_secs_f64();
+    assert_eq!(fleet.starts("router"), starts, "a service restarted along with the router");
+
+    // down, then up again: the registry's volume keeps every entry.
+    let kept = entries(&session).await;
+    drop(_subs2);
+    let _ = session.close().await;
+    run(&mut script("down"));
+    run(&mut script("up"));
+    let session = operator(fleet.dir.path()).await;
+    let back = within(Duration::from_secs(60), "the registry's entries after down and up", &fleet, || async {
+        let e = entries(&session).await;
+        (e.len() >= kept.len()).then_some(e)
+    })
+    .await;
+    for (terrain, entry) in &kept {
+        assert!(back.get(terrain).is_some_and(|e| e.revision >= entry.revision), "{terrain} did not survive down/up");
+    }
+
+    let latencies = seen.lock().unwrap_or_else(|p| p.into_inner()).latencies_ms.clone();
+    assert!(latencies.len() > 100, "only {} commands traced to their odometry", latencies.len());
+    eprintln!(
+        "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining; router restart -> all planning {reconnect_s:.1} s",
+        quantile(&latencies, 0.5),
+        quantile(&latencies, 0.99),
+        latencies.len()
+    );
+}

@@ -1,0 +1,236 @@
+//! The fleet router's security, as deployed: TLS with client certificates
+//! from deploy/certs.sh and the access control grip_router::access builds,
+//! served by the real grip-router process. Each refused attempt is checked
+//! beside an allowed one on the same path, so "nothing arrived" means the
+//! router refused it, not that the path was slow.
+
+#![allow(clippy::expect_used)]
+
+use grip_proto::Keys;
+use grip_router::tls::{self, Credentials};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use zenoh::Session;
+
+const FLEET: &str = "sec";
+
+struct Router {
+    child: Child,
+    port: u16,
+    dir: tempfile::TempDir,
+}
+
+impl Drop for Router {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn certs(dir: &Path, names: &[&str]) {
+    let out = Command::new(repo().join("deploy/certs.sh")).arg(dir).args(names).output().expect("run deploy/certs.sh");
+    assert!(out.status.success(), "certs.sh: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+fn start_router() -> Router {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tls_dir = dir.path().join("tls");
+    certs(&tls_dir, &["router:localhost", "registry", "operator", "robot-1", "robot-2"]);
+    // Same names, another CA: certificates nobody here trusts.
+    certs(&dir.path().join("rogue"), &["robot-1"]);
+    let port = super::fleet::free_port();
+    let keys = Keys::new(FLEET).expect("fleet name");
+    let robots = vec!["robot-1".to_owned(), "robot-2".to_owned()];
+    let acl = grip_router::access::fleet_router(&keys, &robots).expect("acl");
+    let config = tls::router(&[format!("tls/127.0.0.1:{port}")], &[], &Credentials::in_dir(&tls_dir, "router"), acl);
+    let file = dir.path().join("router.json5");
+    std::fs::write(&file, serde_json::to_string_pretty(&config).expect("json")).expect("write config");
+    let log = std::fs::File::create(dir.path().join("router.log")).expect("log");
+    let child = Command::new(env!("CARGO_BIN_EXE_grip-router"))
+        .args(["--fleet", FLEET, "--zenoh-config"])
+        .arg(&file)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().expect("log"))
+        .stderr(log)
+        .spawn()
+        .expect("start grip-router");
+    Router { child, port, dir }
+}
+
+impl Router {
+    fn client_config(&self, creds: Option<Credentials>, endpoint: &str) -> Value {
+        let creds = creds.unwrap_or_else(|| Credentials::in_dir(&self.dir.path().join("tls"), "operator"));
+        let mut c = tls::client(&[endpoint.to_owned()], &creds);
+        // Fail instead of retrying forever: a refusal must show as an error.
+        c["connect"]["timeout_ms"] = json!(3000);
+        c["connect"]["exit_on_failure"] = json!(true);
+        c
+    }
+
+    async fn open(&self, config: Value) -> zenoh::Result<Session> {
+        let config = zenoh::Config::from_json5(&config.to_string())?;
+        zenoh::open(config).await
+    }
+
+    /// A client with `name`'s certificate; waits for the router to be up.
+    async fn as_(&self, name: &str) -> Session {
+        let creds = Credentials::in_dir(&self.dir.path().join("tls"), name);
+        let endpoint = format!("tls/localhost:{}", self.port);
+        let until = Instant::now() + Duration::from_secs(20);
+        loop {
+            match self.open(self.client_config(Some(creds.clone()), &endpoint)).await {
+                Ok(s) => return s,
+                Err(e) if Instant::now() > until => {
+                    let log = std::fs::read_to_string(self.dir.path().join("router.log")).unwrap_or_default();
+                    panic!("{name} cannot connect: {e}\nrouter log:\n{log}");
+                }
+                Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+            }
+        }
+    }
+}
+
+/// Collects what a subscriber receives.
+struct Inbox(zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>);
+
+async fn inbox(session: &Session, key: &str) -> Inbox {
+    Inbox(session.declare_subscriber(key).await.expect("subscribe"))
+}
+
+impl Inbox {
+    /// The keys received until `want` arrives (or 10 s), plus 300 ms.
+    async fn until(&self, want: &str) -> Vec<String> {
+        let mut got = Vec::new();
+        let until = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < until && !got.iter().any(|k| k == want) {
+            if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(100), self.0.recv_async()).await {
+                got.push(s.key_expr().as_str().to_owned());
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        while let Ok(Some(s)) = self.0.try_recv() {
+            got.push(s.key_expr().as_str().to_owned());
+        }
+        got
+    }
+}
+
+/// Declarations travel to the router and on before puts can match them.
+async fn settle() {
+    tokio::time::sleep(Duration::from_millis(500)).await;
+}
+
+fn key(leaf: &str) -> String {
+    format!("grip/{FLEET}/{leaf}")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_without_a_valid_certificate_cannot_connect() {
+    let router = start_router();
+    let _operator = router.as_("operator").await; // the router is up, and a valid certificate gets in
+    let tls_dir = router.dir.path().join("tls");
+    let endpoint = format!("tls/localhost:{}", router.port);
+
+    // No client certificate at all: TLS to the right CA, but mTLS wants one.
+    let mut no_cert = router.client_config(None, &endpoint);
+    let link = &mut no_cert["transport"]["link"]["tls"];
+    link["connect_certificate"] = Value::Null;
+    link["connect_private_key"] = Value::Null;
+    assert!(router.open(no_cert).await.is_err(), "a client without a certificate connected");
+
+    // robot-1's name, signed by another CA.
+    let rogue = Credentials { ca: tls_dir.join("ca.pem"), ..Credentials::in_dir(&router.dir.path().join("rogue"), "robot-1") };
+    assert!(router.open(router.client_config(Some(rogue), &endpoint)).await.is_err(), "a certificate of another CA connected");
+
+    // Plain TCP to the TLS port.
+    let mut plain = router.client_config(None, &format!("tcp/127.0.0.1:{}", router.port));
+    plain["transport"] = json!({});
+    assert!(router.open(plain).await.is_err(), "plain TCP connected to the TLS listener");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_cannot_publish_another_robots_command_or_write_the_registry() {
+    let router = start_router();
+    let operator = router.as_("operator").await;
+    let robot1 = router.as_("robot-1").await;
+    let registry = router.as_("registry").await;
+    let seen = inbox(&operator, &key("**")).await;
+    settle().await;
+
+    robot1.put(key("robot-2/cmd"), "{}").await.expect("put");
+    robot1.put(key("registry/entry/m/ice"), "{}").await.expect("put");
+    robot1.put(key("robot-1/cmd"), "{}").await.expect("put");
+    let got = seen.until(&key("robot-1/cmd")).await;
+    assert!(got.contains(&key("robot-1/cmd")), "robot-1's own command did not arrive: {got:?}");
+    assert!(!got.contains(&key("robot-2/cmd")), "robot-1 published robot-2's command: {got:?}");
+    assert!(!got.contains(&key("registry/entry/m/ice")), "robot-1 published a registry entry: {got:?}");
+
+    // Answering registry queries is the registry's alone.
+    let fake = robot1.declare_queryable(key("registry/entry/**")).await.expect("queryable");
+    let real = registry.declare_queryable(key("registry/entry/**")).await.expect("queryable");
+    let serve = |q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>, who: &'static str| {
+        tokio::spawn(async move {
+            while let Ok(query) = q.recv_async().await {
+                let _ = query.reply(query.key_expr().clone(), who).await;
+            }
+        })
+    };
+    let (_a, _b) = (serve(fake, "robot-1"), serve(real, "registry"));
+    settle().await;
+    let replies = operator.get(key("registry/entry/m/ice")).timeout(Duration::from_secs(2)).await.expect("get");
+    let mut from = Vec::new();
+    while let Ok(r) = replies.recv_async().await {
+        if let Ok(s) = r.result() {
+            from.push(String::from_utf8_lossy(&s.payload().to_bytes()).into_owned());
+        }
+    }
+    assert_eq!(from, vec!["registry".to_owned()], "who answered a registry query");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_cannot_publish_commands_or_contributions() {
+    let router = start_router();
+    let operator = router.as_("operator").await;
+    let robot1 = router.as_("robot-1").await;
+    let registry = router.as_("registry").await;
+    let at_robot = inbox(&robot1, &key("robot-1/**")).await;
+    settle().await;
+
+    operator.put(key("robot-1/cmd"), "{}").await.expect("put");
+    operator.put(key("robot-1/coeffs"), "{}").await.expect("put");
+    operator.put(key("robot-1/goal"), "{}").await.expect("put");
+    let got = at_robot.until(&key("robot-1/goal")).await;
+    assert!(got.contains(&key("robot-1/goal")), "the operator's goal did not arrive: {got:?}");
+    assert!(!got.contains(&key("robot-1/cmd")), "an operator published a command: {got:?}");
+    assert!(!got.contains(&key("robot-1/coeffs")), "an operator published coefficients: {got:?}");
+
+    // Contributions are queries to the registry: robots may, operators not,
+    // not even through a wildcard that covers the contribute key.
+    let contribute = registry.declare_queryable(key("registry/**")).await.expect("queryable");
+    settle().await;
+    let ask = |s: &Session, k: String| {
+        let s = s.clone();
+        async move {
+            let replies = s.get(k).payload("{}").timeout(Duration::from_millis(800)).await.expect("get");
+            while replies.recv_async().await.is_ok() {}
+        }
+    };
+    ask(&operator, key("registry/contribute")).await;
+    ask(&operator, key("registry/*")).await;
+    ask(&robot1, key("registry/contribute")).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut asked = Vec::new();
+    while let Ok(q) = contribute.try_recv() {
+        match q {
+            Some(q) => asked.push(q.key_expr().as_str().to_owned()),
+            None => break,
+        }
+    }
+    assert_eq!(asked, vec![key("registry/contribute")], "the registry was asked by robot-1 only");
+}

@@ -1,0 +1,96 @@
+#![allow(clippy::expect_used)]
+use super::*;
+use crate::tls::{self, Credentials};
+use std::path::Path;
+
+fn keys() -> Keys {
+    Keys::new("f").expect("fleet name")
+}
+
+fn robots() -> Vec<String> {
+    vec!["robot-1".to_owned(), "robot-2".to_owned()]
+}
+
+/// (messages, key expressions) of every rule of one subject in one direction.
+fn allowances(acl: &Value, name: &str, flow: &str) -> Vec<(Vec<String>, Vec<String>)> {
+    let subject = format!("cn-{name}");
+    let policy = acl["policies"].as_array().into_iter().flatten().find(|p| p["subjects"][0] == subject.as_str()).expect("policy");
+    let ids: Vec<&str> = policy["rules"].as_array().into_iter().flatten().filter_map(|r| r.as_str()).collect();
+    acl["rules"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|r| ids.contains(&r["id"].as_str().unwrap_or("")) && r["flows"][0] == flow)
+        .map(|r| {
+            let strings = |v: &Value| v.as_array().into_iter().flatten().filter_map(|s| s.as_str().map(str::to_owned)).collect();
+            (strings(&r["messages"]), strings(&r["key_exprs"]))
+        })
+        .collect()
+}
+
+fn may(acl: &Value, name: &str, message: &str) -> Vec<String> {
+    allowances(acl, name, "ingress").into_iter().filter(|(m, _)| m.iter().any(|x| x == message)).flat_map(|(_, k)| k).collect()
+}
+
+#[test]
+fn the_rendered_router_configurations_are_valid_zenoh_configurations() {
+    let creds = Credentials::in_dir(Path::new("/etc/grip/tls"), "router");
+    let fleet = tls::router(&["tls/0.0.0.0:7447".to_owned()], &[], &creds, fleet_router(&keys(), &robots()).expect("acl"));
+    zenoh::Config::from_json5(&fleet.to_string()).expect("fleet router config");
+    let onboard = tls::router(
+        &["tls/0.0.0.0:7447".to_owned()],
+        &["tls/router:7447".to_owned()],
+        &creds,
+        onboard_router(&keys(), "robot-1").expect("acl"),
+    );
+    zenoh::Config::from_json5(&onboard.to_string()).expect("on-board router config");
+    let client = tls::client(&["tls/router:7447".to_owned()], &creds);
+    zenoh::Config::from_json5(&client.to_string()).expect("client config");
+}
+
+#[test]
+fn a_robot_may_publish_and_serve_only_its_own_keys() {
+    let acl = fleet_router(&keys(), &robots()).expect("acl");
+    for message in ["put", "declare_subscriber", "declare_queryable", "reply", "liveliness_token"] {
+        let allowed = may(&acl, "robot-1", message);
+        assert!(!allowed.is_empty(), "robot-1 may not {message} at all");
+        assert!(
+            allowed.iter().all(|k| k.contains("robot-1") && !k.contains("robot-2") && !k.contains("registry")),
+            "{message}: {allowed:?}"
+        );
+    }
+    let queries = may(&acl, "robot-1", "query");
+    assert!(queries.contains(&keys().registry_contribute()));
+    assert!(queries.iter().all(|k| k.starts_with("grip/f/registry/")), "{queries:?}");
+}
+
+#[test]
+fn a_robot_is_sent_only_its_own_data_and_the_registrys_replies() {
+    let acl = fleet_router(&keys(), &robots()).expect("acl");
+    let out = allowances(&acl, "robot-1", "egress");
+    let puts: Vec<String> = out.iter().filter(|(m, _)| m.contains(&"put".to_owned())).flat_map(|(_, k)| k.clone()).collect();
+    assert_eq!(puts, vec![keys().robot_all("robot-1").expect("key")]);
+    let replies: Vec<String> = out.iter().filter(|(m, _)| m.contains(&"reply".to_owned())).flat_map(|(_, k)| k.clone()).collect();
+    assert_eq!(replies, vec![keys().registry_all()]);
+}
+
+#[test]
+fn only_the_registry_answers_registry_keys_and_operators_cannot_command() {
+    let acl = fleet_router(&keys(), &robots()).expect("acl");
+    assert_eq!(may(&acl, REGISTRY, "declare_queryable"), vec![keys().registry_all(), "grip/f/health/*/registry".to_owned()]);
+    assert!(may(&acl, REGISTRY, "put").is_empty());
+    assert_eq!(may(&acl, OPERATOR, "put"), vec![keys().any_robot("goal")]);
+    let reads = may(&acl, OPERATOR, "query");
+    assert!(
+        !reads.contains(&keys().registry_contribute()) && !reads.iter().any(|k| k == "grip/f/**" || k == &keys().registry_all()),
+        "{reads:?}"
+    );
+    assert!(may(&acl, OPERATOR, "declare_queryable").is_empty());
+}
+
+#[test]
+fn names_that_would_widen_a_key_are_refused() {
+    assert!(fleet_router(&keys(), &["robot-*".to_owned()]).is_err());
+    assert!(fleet_router(&keys(), &["a/b".to_owned()]).is_err());
+    assert!(onboard_router(&keys(), "**").is_err());
+}
