@@ -34,4 +34,6 @@ python3 -m pip wheel -q --wheel-dir "$ctx/wheels" ./simulator
 
 docker build -q --build-arg BASE="$base" -f deploy/docker/grip.Dockerfile -t grip:local "$ctx" >/dev/null
 docker build -q --build-arg BASE="$base" -f deploy/docker/plant.Dockerfile -t grip-plant:local "$ctx" >/dev/null
+# A rebuild leaves the previous images untagged: drop ours, nobody else's.
+docker image prune -f --filter label=grip.image=1 >/dev/null
 echo "grip:local grip-plant:local (on $base)"

@@ -4,6 +4,8 @@
 # image deploy/base-image.sh makes.
 ARG BASE=python:3.11-slim-bookworm
 FROM ${BASE}
+# images.sh removes the untagged ones a rebuild leaves behind, by this label.
+LABEL grip.image="1"
 COPY wheels/ /tmp/wheels/
 RUN python3 -m venv /opt/venv \
  && /opt/venv/bin/pip install --no-index --no-cache-dir --find-links /tmp/wheels grip-sim \

@@ -4,8 +4,10 @@
 //! [`robot`] is the per-robot logic without I/O (predict, update, terrain
 //! segments, what to contribute, what to seed); [`service`] hosts any
 //! number of robots on one Zenoh session, publishes estimates, answers
-//! `state` queries and talks to the registry.
+//! `state` queries and talks to the registry; [`outbox`] keeps what the
+//! registry did not answer, to send again.
 
+pub mod outbox;
 pub mod robot;
 pub mod service;
 

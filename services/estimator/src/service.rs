@@ -1,15 +1,16 @@
 //! The Zenoh side of the estimator: many robots on one session.
 
+use crate::outbox::Outbox;
 use crate::robot::{EstimatorConfig, Observation, RobotEstimator};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use grip_fe::Checkpoint;
 use grip_node::{get_one, put_json, reply_json, unix_now, HealthSource, RejectLog, ServiceContext};
-use grip_proto::msg::{ContributionAck, ContributionOutcome, MatchReply, RegistryEntry, Transition};
+use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, MatchReply, RegistryEntry, Transition};
 use grip_proto::{check_name, decode, encode};
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::mpsc;
 use zenoh::key_expr::KeyExpr;
@@ -64,6 +65,17 @@ struct Estimator {
     robots: HashMap<String, RobotEstimator>,
     rejects: RejectLog,
     seeds: mpsc::Sender<Seed>,
+    outbox: Arc<Mutex<Outbox>>,
+}
+
+/// Unanswered contributions kept (per robot, terrain and segment, the
+/// newest); the oldest go first beyond it.
+const OUTBOX_CAPACITY: usize = 256;
+/// How often unanswered contributions are sent again.
+const RESEND_EVERY: Duration = Duration::from_secs(5);
+
+fn lock(outbox: &Mutex<Outbox>) -> std::sync::MutexGuard<'_, Outbox> {
+    outbox.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 impl Estimator {
@@ -112,6 +124,49 @@ impl Estimator {
         self.publish(&t.robot, obs, segment, request).await;
     }
 
+    /// Sends one contribution; without an answer it goes to the outbox.
+    fn contribute(&self, segment: u64, contribution: Contribution) {
+        let ticket = lock(&self.outbox).send(segment, &contribution);
+        let (session, key, counters, timeout, outbox) =
+            (self.ctx.session.clone(), self.ctx.keys.registry_contribute(), self.ctx.counters.clone(), self.timeout(), self.outbox.clone());
+        tokio::spawn(async move {
+            match get_one::<ContributionAck>(&session, &key, Some(encode(&contribution)), timeout).await {
+                Ok(ack) => {
+                    lock(&outbox).answered(&ticket);
+                    match ack.outcome {
+                        ContributionOutcome::Created | ContributionOutcome::Fused => counters.incr("contributions.acknowledged"),
+                        ContributionOutcome::Rejected(why) => {
+                            counters.incr("contributions.refused");
+                            tracing::info!(
+                                robot = contribution.robot,
+                                terrain = contribution.terrain,
+                                "registry refused contribution: {why}"
+                            );
+                        }
+                    }
+                }
+                Err(e) => {
+                    counters.incr("contributions.unacknowledged");
+                    tracing::warn!("contribution not acknowledged, kept to send again: {e:#}");
+                    if lock(&outbox).unanswered(ticket, contribution) {
+                        counters.incr("contributions.dropped");
+                    }
+                }
+            }
+            counters.set_gauge("contributions.pending", lock(&outbox).len() as f64);
+        });
+    }
+
+    /// Sends again what the registry has not answered (it was down, or
+    /// this robot was cut off).
+    fn resend_pending(&self) {
+        let pending = lock(&self.outbox).take_all();
+        for (segment, contribution) in pending {
+            self.ctx.counters.incr("contributions.resent");
+            self.contribute(segment, contribution);
+        }
+    }
+
     async fn publish(&self, robot: &str, obs: Observation, segment: u64, request: Option<grip_proto::msg::MatchRequest>) {
         let c = &self.ctx.counters;
         match self.ctx.keys.coeffs(robot) {
@@ -128,27 +183,7 @@ impl Estimator {
         }
         for mut contribution in obs.contributions {
             contribution.stamp = unix_now();
-            let (session, key, counters, timeout) =
-                (self.ctx.session.clone(), self.ctx.keys.registry_contribute(), c.clone(), self.timeout());
-            tokio::spawn(async move {
-                match get_one::<ContributionAck>(&session, &key, Some(encode(&contribution)), timeout).await {
-                    Ok(ack) => match ack.outcome {
-                        ContributionOutcome::Created | ContributionOutcome::Fused => counters.incr("contributions.acknowledged"),
-                        ContributionOutcome::Rejected(why) => {
-                            counters.incr("contributions.refused");
-                            tracing::info!(
-                                robot = contribution.robot,
-                                terrain = contribution.terrain,
-                                "registry refused contribution: {why}"
-                            );
-                        }
-                    },
-                    Err(e) => {
-                        counters.incr("contributions.unacknowledged");
-                        tracing::warn!("contribution not acknowledged: {e:#}");
-                    }
-                }
-            });
+            self.contribute(segment, contribution);
         }
         if let Some(terrain) = obs.entered {
             self.ask_seed(robot, segment, terrain, "label");
@@ -271,11 +306,23 @@ pub async fn run(ctx: ServiceContext, opts: EstimatorOptions) -> Result<()> {
         ctx.session.declare_queryable(ctx.keys.hosted(&opts.robots, "state")?).await.map_err(|e| anyhow!("state queryable: {e}"))?;
     ctx.spawn_health("estimator", Arc::new(Health(ctx.counters.clone())));
     let (tx, mut rx) = mpsc::channel(256);
+    let outbox = Arc::new(Mutex::new(Outbox::new(OUTBOX_CAPACITY)));
     tracing::info!(model = %checkpoint.id(), k = checkpoint.model.num_basis(), "estimator running");
-    let mut est =
-        Estimator { rejects: RejectLog::new(ctx.counters.clone()), ctx, checkpoint, config, opts, robots: HashMap::new(), seeds: tx };
+    let mut est = Estimator {
+        rejects: RejectLog::new(ctx.counters.clone()),
+        ctx,
+        checkpoint,
+        config,
+        opts,
+        robots: HashMap::new(),
+        seeds: tx,
+        outbox,
+    };
+    let mut resend = tokio::time::interval(RESEND_EVERY);
+    resend.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         tokio::select! {
+            _ = resend.tick() => est.resend_pending(),
             s = transitions.recv_async() => match s {
                 Ok(s) => est.on_transition(s.key_expr().as_str(), &s.payload().to_bytes()).await,
                 Err(_) => break,

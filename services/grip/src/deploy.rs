@@ -88,7 +88,7 @@ pub fn render(args: &RenderArgs) -> Result<Rendered> {
     render_for(args, checkpoint.id().as_str(), checkpoint.manifest.dt)
 }
 
-/// The files for a model of this id and time step (no I/O).
+/// The files for a model of this id and time step (nothing is read or written).
 pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered> {
     if args.robots == 0 || args.robots > 64 {
         bail!("--robots {}: a fleet has 1 to 64 robots", args.robots);

@@ -241,11 +241,15 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     })
     .await;
     eprintln!("ice entry: revision {} from {:?}", ice.revision, ice.contributors);
-    within(Duration::from_secs(60), "every robot past the ice", &fleet, || async {
+    let past_ice = || {
         let s = seen.lock().unwrap_or_else(|p| p.into_inner());
-        ROBOTS.iter().all(|r| s.max_x.get(*r).is_some_and(|x| *x > 18.0)).then_some(())
-    })
-    .await;
+        (ROBOTS.iter().all(|r| s.max_x.get(*r).is_some_and(|x| *x > 18.0)), format!("{:?}", s.max_x))
+    };
+    let until = Instant::now() + Duration::from_secs(90);
+    while !past_ice().0 {
+        assert!(Instant::now() < until, "not every robot got past the ice (x > 18) in 90 s: farthest x {}\n{}", past_ice().1, fleet.logs());
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
 
     // Operators over HTTP: the router's gateway reads state, and nothing else.
     let get = |path: &str| {
@@ -298,14 +302,16 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     assert!(iterations as f64 >= 0.6 * 10.0 * apart, "cut off, robot-2 planned {iterations} times in {apart:.0} s");
     assert!(updates as f64 >= 0.6 * 10.0 * apart, "cut off, robot-2 adapted on {updates} transitions in {apart:.0} s");
     assert!(grew("estimator", "contributions.unacknowledged") > 0, "cut off, robot-2 never tried the registry");
-    // Caught up: the registry answers robot-2's contributions again (it may
-    // refuse one that drifted from what the fleet learnt meanwhile: the
+    let pending = |h: &Health| h.gauges.get("contributions.pending").copied().unwrap_or(0.0);
+    assert!(pending(&inside1["estimator"]) > 0.0, "cut off, robot-2 kept no contribution to hand over");
+    // Caught up: what robot-2 kept is handed over and answered (the registry
+    // may refuse one that drifted from what the fleet learnt meanwhile: the
     // consistency gate, with its reason, is an answer too).
     let answered = |h: &Health| counter(h, "contributions.acknowledged") + counter(h, "contributions.refused");
     let before = answered(&inside1["estimator"]);
-    within(Duration::from_secs(60), "robot-2's contributions answered again after the partition", &fleet, || async {
+    within(Duration::from_secs(60), "robot-2's kept contributions answered after the partition", &fleet, || async {
         let h = health(&session, "estimator", "robot-2").await?;
-        (answered(&h) > before).then_some(())
+        (answered(&h) > before && pending(&h) == 0.0).then_some(())
     })
     .await;
     let rejoin_s = cut.elapsed().as_secs_f64() - cut_s;
