@@ -19,14 +19,14 @@ pub async fn reply_json<M: Message>(query: &Query, key: &str, msg: &M) -> Result
     query.reply(key, encode(msg)).encoding(Encoding::APPLICATION_JSON).await.map_err(|e| anyhow!("reply on {key}: {e}"))
 }
 
-/// Sends a query (with an optional JSON payload) and decodes every reply;
-/// replies that fail to decode are returned as errors, not dropped.
-pub async fn get_all<M: Message>(
+/// Sends a query (with an optional JSON payload) and returns every reply
+/// as (key, payload bytes); error replies are returned as errors.
+pub async fn get_raw(
     session: &Session,
     selector: &str,
     payload: Option<Vec<u8>>,
     timeout: Duration,
-) -> Result<Vec<Result<(String, M)>>> {
+) -> Result<Vec<Result<(String, Vec<u8>)>>> {
     // No consolidation: a history answers with many replies on one key.
     let mut get = session.get(selector).timeout(timeout).consolidation(ConsolidationMode::None);
     if let Some(p) = payload {
@@ -36,13 +36,26 @@ pub async fn get_all<M: Message>(
     let mut out = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         out.push(match reply.result() {
-            Ok(sample) => decode::<M>(&sample.payload().to_bytes())
-                .map(|m| (sample.key_expr().as_str().to_owned(), m))
-                .map_err(|e| anyhow!("reply on {}: {e}", sample.key_expr())),
+            Ok(sample) => Ok((sample.key_expr().as_str().to_owned(), sample.payload().to_bytes().into_owned())),
             Err(err) => Err(anyhow!("{selector} answered with an error: {}", String::from_utf8_lossy(&err.payload().to_bytes()))),
         });
     }
     Ok(out)
+}
+
+/// Sends a query (with an optional JSON payload) and decodes every reply;
+/// replies that fail to decode are returned as errors, not dropped.
+pub async fn get_all<M: Message>(
+    session: &Session,
+    selector: &str,
+    payload: Option<Vec<u8>>,
+    timeout: Duration,
+) -> Result<Vec<Result<(String, M)>>> {
+    let replies = get_raw(session, selector, payload, timeout).await?;
+    Ok(replies
+        .into_iter()
+        .map(|r| r.and_then(|(key, bytes)| decode::<M>(&bytes).map(|m| (key.clone(), m)).map_err(|e| anyhow!("reply on {key}: {e}"))))
+        .collect())
 }
 
 /// Like [`get_all`] but wants exactly one good reply.
@@ -68,6 +81,13 @@ pub trait HealthSource: Send + Sync + 'static {
         HealthStatus::Ok
     }
     fn counters(&self) -> &Counters;
+}
+
+/// A service whose health is its counters alone (status always Ok).
+impl HealthSource for Counters {
+    fn counters(&self) -> &Counters {
+        self
+    }
 }
 
 /// Answers `grip/<fleet>/health/<service>/<instance>` until the session closes,

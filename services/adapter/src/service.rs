@@ -5,7 +5,7 @@ use crate::robot::{AdapterConfig, RobotAdapter};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use grip_fe::Checkpoint;
-use grip_node::{put_json, HealthSource, RejectLog, ServiceContext};
+use grip_node::{put_json, RejectLog, ServiceContext};
 use grip_proto::msg::Transition;
 use grip_proto::{check_name, decode};
 use std::collections::HashMap;
@@ -28,13 +28,6 @@ pub struct AdapterOptions {
     /// Adapt after every this many transitions.
     #[arg(long, default_value_t = 1)]
     pub every: u64,
-}
-
-struct Health(grip_node::Counters);
-impl HealthSource for Health {
-    fn counters(&self) -> &grip_node::Counters {
-        &self.0
-    }
 }
 
 struct Adapter {
@@ -138,7 +131,7 @@ pub async fn run(ctx: ServiceContext, opts: AdapterOptions) -> Result<()> {
         .declare_subscriber(ctx.keys.hosted(&opts.robots, "transition")?)
         .await
         .map_err(|e| anyhow!("subscribe transitions: {e}"))?;
-    ctx.spawn_health("adapter", Arc::new(Health(ctx.counters.clone())));
+    ctx.spawn_health("adapter", Arc::new(ctx.counters.clone()));
     tracing::info!(model = %checkpoint.id(), buffer = opts.buffer, every = opts.every, "adapter running");
     let mut adapter = Adapter { rejects: RejectLog::new(ctx.counters.clone()), ctx, checkpoint, config, opts, robots: HashMap::new() };
     while let Ok(s) = transitions.recv_async().await {

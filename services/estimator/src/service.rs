@@ -5,7 +5,7 @@ use crate::robot::{EstimatorConfig, Observation, RobotEstimator};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use grip_fe::Checkpoint;
-use grip_node::{get_one, put_json, reply_json, unix_now, HealthSource, RejectLog, ServiceContext};
+use grip_node::{get_one, put_json, reply_json, unix_now, RejectLog, ServiceContext};
 use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, MatchReply, RegistryEntry, Transition};
 use grip_proto::{check_name, decode, encode};
 use std::collections::HashMap;
@@ -40,13 +40,6 @@ pub struct EstimatorOptions {
     /// How long to wait for the registry (ms).
     #[arg(long, default_value_t = 1000)]
     pub registry_timeout_ms: u64,
-}
-
-struct Health(grip_node::Counters);
-impl HealthSource for Health {
-    fn counters(&self) -> &grip_node::Counters {
-        &self.0
-    }
 }
 
 /// A registry answer on its way back to the loop that owns the estimators.
@@ -304,7 +297,7 @@ pub async fn run(ctx: ServiceContext, opts: EstimatorOptions) -> Result<()> {
         .map_err(|e| anyhow!("subscribe transitions: {e}"))?;
     let states =
         ctx.session.declare_queryable(ctx.keys.hosted(&opts.robots, "state")?).await.map_err(|e| anyhow!("state queryable: {e}"))?;
-    ctx.spawn_health("estimator", Arc::new(Health(ctx.counters.clone())));
+    ctx.spawn_health("estimator", Arc::new(ctx.counters.clone()));
     let (tx, mut rx) = mpsc::channel(256);
     let outbox = Arc::new(Mutex::new(Outbox::new(OUTBOX_CAPACITY)));
     tracing::info!(model = %checkpoint.id(), k = checkpoint.model.num_basis(), "estimator running");

@@ -5,7 +5,7 @@ use clap::Args;
 use grip_data::record::Recorder;
 use grip_data::transitions::{Accepted, BuilderConfig, TransitionBuilder};
 use grip_data::{BuildReport, DataError, DatasetMeta};
-use grip_node::{put_json, Counters, HealthSource, RejectLog, ServiceContext};
+use grip_node::{put_json, Counters, RejectLog, ServiceContext};
 use grip_proto::cdr;
 use grip_proto::msg::{BodyTwist, Odometry, Pose2, TerrainLabel, Transition, Twist};
 use grip_proto::{check_name, decode, Keys, SCHEMA_VERSION};
@@ -82,13 +82,6 @@ impl IngestOptions {
                 Ok((name.to_owned(), ns.to_owned()))
             })
             .collect()
-    }
-}
-
-struct Health(grip_node::Counters);
-impl HealthSource for Health {
-    fn counters(&self) -> &grip_node::Counters {
-        &self.0
     }
 }
 
@@ -451,7 +444,7 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
             });
         }
     }
-    ctx.spawn_health("ingest", Arc::new(Health(ctx.counters.clone())));
+    ctx.spawn_health("ingest", Arc::new(ctx.counters.clone()));
     let mut ingest = Ingest {
         rejects: RejectLog::new(ctx.counters.clone()),
         ctx,

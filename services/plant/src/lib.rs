@@ -6,7 +6,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use grip_node::{put_json, HealthSource, RejectLog, ServiceContext};
+use grip_node::{put_json, RejectLog, ServiceContext};
 use grip_proto::msg::{BodyTwist, Odometry, Pose2, Twist};
 use grip_proto::{decode, SCHEMA_VERSION};
 use grip_world::{Scenario, SkidParams, SkidSteer, VehicleState};
@@ -37,13 +37,6 @@ pub struct PlantOptions {
     pub noise: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-}
-
-struct Health(grip_node::Counters);
-impl HealthSource for Health {
-    fn counters(&self) -> &grip_node::Counters {
-        &self.0
-    }
 }
 
 struct Robot {
@@ -100,7 +93,7 @@ pub async fn run(ctx: ServiceContext, opts: PlantOptions) -> Result<()> {
             applied_key: ctx.keys.cmd_applied(&spec.name)?,
         });
     }
-    ctx.spawn_health("plant", Arc::new(Health(ctx.counters.clone())));
+    ctx.spawn_health("plant", Arc::new(ctx.counters.clone()));
     let rejects = RejectLog::new(ctx.counters.clone());
     let period = Duration::from_secs_f64(1.0 / opts.rate);
     let mut tick = tokio::time::interval(period);

@@ -10,7 +10,7 @@ pub mod tls;
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
-use grip_node::{CommonArgs, Counters, HealthSource, Role, ServiceContext};
+use grip_node::{CommonArgs, Role, ServiceContext};
 use grip_proto::Keys;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -26,13 +26,6 @@ pub struct RouterOptions {
     pub rest_timeout_ms: u64,
 }
 
-struct Health(Counters);
-impl HealthSource for Health {
-    fn counters(&self) -> &Counters {
-        &self.0
-    }
-}
-
 /// Runs the router until Ctrl-C / SIGTERM. Without a configuration file
 /// it listens on the loopback default, like `grip fleet up`.
 pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> {
@@ -45,7 +38,7 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
     grip_proto::check_name("instance", &instance)?;
     tracing::info!(fleet = common.fleet, instance, zid = %session.zid(), "router started");
     let ctx = ServiceContext::new(session.clone(), keys.clone(), instance);
-    ctx.spawn_health("router", Arc::new(Health(ctx.counters.clone())));
+    ctx.spawn_health("router", Arc::new(ctx.counters.clone()));
     let rest = async {
         match opts.rest {
             Some(addr) => {

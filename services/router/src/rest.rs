@@ -11,13 +11,12 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
-use grip_node::Counters;
+use grip_node::{get_raw, Counters};
 use grip_proto::Keys;
 use serde_json::{json, Value};
 use std::sync::Arc;
 use std::time::Duration;
 use zenoh::key_expr::OwnedKeyExpr;
-use zenoh::query::ConsolidationMode;
 use zenoh::Session;
 
 #[derive(Clone, Debug)]
@@ -73,24 +72,16 @@ async fn answer(State(gw): State<Gateway>, Path(key): Path<String>) -> Response 
 }
 
 async fn query(gw: &Gateway, ke: &OwnedKeyExpr) -> Result<Vec<Value>> {
-    let replies = gw
-        .session
-        .get(ke.as_str())
-        .timeout(gw.timeout)
-        .consolidation(ConsolidationMode::None)
-        .await
-        .map_err(|e| anyhow!("query {ke}: {e}"))?;
-    let mut out = Vec::new();
-    while let Ok(reply) = replies.recv_async().await {
-        out.push(match reply.result() {
-            Ok(sample) => {
-                let bytes = sample.payload().to_bytes();
+    let replies = get_raw(&gw.session, ke.as_str(), None, gw.timeout).await?;
+    Ok(replies
+        .into_iter()
+        .map(|r| match r {
+            Ok((key, bytes)) => {
                 let value =
                     serde_json::from_slice::<Value>(&bytes).unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into_owned()));
-                json!({ "key": sample.key_expr().as_str(), "value": value })
+                json!({ "key": key, "value": value })
             }
-            Err(err) => json!({ "error": String::from_utf8_lossy(&err.payload().to_bytes()) }),
-        });
-    }
-    Ok(out)
+            Err(e) => json!({ "error": format!("{e:#}") }),
+        })
+        .collect())
 }

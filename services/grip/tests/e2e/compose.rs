@@ -7,7 +7,7 @@
 
 #![allow(clippy::expect_used)]
 
-use grip::fleet_log::Tracer;
+use grip::fleet_log::{quantile, Tracer};
 use grip_node::{get_all, get_one};
 use grip_proto::decode;
 use grip_proto::msg::{Health, Odometry, PlanSummary, RegistryEntry, Twist};
@@ -196,12 +196,6 @@ where
         }
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
-}
-
-fn quantile(v: &[f64], q: f64) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

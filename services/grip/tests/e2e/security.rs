@@ -121,6 +121,15 @@ impl Inbox {
     }
 }
 
+/// The router with an operator, robot-1 and the registry connected.
+async fn parties() -> (Router, Session, Session, Session) {
+    let router = start_router();
+    let operator = router.as_("operator").await;
+    let robot1 = router.as_("robot-1").await;
+    let registry = router.as_("registry").await;
+    (router, operator, robot1, registry)
+}
+
 /// Declarations travel to the router and on before puts can match them.
 async fn settle() {
     tokio::time::sleep(Duration::from_millis(500)).await;
@@ -156,10 +165,7 @@ async fn a_client_without_a_valid_certificate_cannot_connect() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_robot_cannot_publish_another_robots_command_or_write_the_registry() {
-    let router = start_router();
-    let operator = router.as_("operator").await;
-    let robot1 = router.as_("robot-1").await;
-    let registry = router.as_("registry").await;
+    let (_router, operator, robot1, registry) = parties().await;
     let seen = inbox(&operator, &key("**")).await;
     settle().await;
 
@@ -195,10 +201,7 @@ async fn a_robot_cannot_publish_another_robots_command_or_write_the_registry() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_operator_cannot_publish_commands_or_contributions() {
-    let router = start_router();
-    let operator = router.as_("operator").await;
-    let robot1 = router.as_("robot-1").await;
-    let registry = router.as_("registry").await;
+    let (_router, operator, robot1, registry) = parties().await;
     let at_robot = inbox(&robot1, &key("robot-1/**")).await;
     settle().await;
 
