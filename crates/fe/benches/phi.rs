@@ -3,12 +3,15 @@
 //! - `phi/paper`: Phi for one sample (8 bases x 4 RK4 stages);
 //! - `phi_rls/paper`: Phi plus one RLS update, the estimator's per-sample cost;
 //! - `predict_batch/paper_3000`: prediction of 3000 states (one MPPI step of
-//!   the paper's simulation), with the AVX-512 kernel (`fastest`), with the
-//!   `gemm` crate (`gemm`), and split over two threads (`fastest_2threads`);
+//!   the paper's simulation), with the fastest kernel (`fastest`: the lanes
+//!   kernel on AVX-512), each kernel by name (`lanes`, `tiles`, `gemm`), and
+//!   split over two threads (`fastest_2threads`);
 //! - `dense512/*`: the AVX-512 dense layer alone at each layer shape of a
 //!   paper basis, 3000 rows;
 //! - `fma_peak/{1,2}threads`: the FP32 FMA peak of this machine, measured
-//!   in the same run: 24 independent AVX-512 FMA chains in registers.
+//!   in the same run: 24 independent AVX-512 FMA chains in registers;
+//! - `bf16_peak/1threads`: the same with AVX-512 BF16 dot products (32
+//!   multiply-adds an instruction), where the CPU has them.
 //!
 //! The throughput criterion prints is FLOP/s (2 per multiply-add).
 #![allow(clippy::unwrap_used)]
@@ -70,7 +73,12 @@ fn benches(c: &mut Criterion) {
     // Multiply-adds of one RK4 prediction per row: 8 bases x 4 stages x layers.
     let macs = 8 * 4 * (8 * 128 + 128 * 128 + 128 * 6) * rows;
     g.throughput(Throughput::Elements(2 * macs as u64));
-    for (name, kernel) in [("paper_3000/fastest", BatchKernel::Fastest), ("paper_3000/gemm", BatchKernel::Gemm)] {
+    for (name, kernel) in [
+        ("paper_3000/fastest", BatchKernel::Fastest),
+        ("paper_3000/lanes", BatchKernel::Lanes),
+        ("paper_3000/tiles", BatchKernel::Tiles),
+        ("paper_3000/gemm", BatchKernel::Gemm),
+    ] {
         let mut bws = BatchWorkspace::with_kernel(&model, rows, kernel);
         g.bench_function(name, |b| b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap()));
     }
@@ -126,6 +134,37 @@ fn benches(c: &mut Criterion) {
         }
         g.finish();
     }
+
+    // The AVX-512 BF16 dot product's throughput, beside the FMA's: each
+    // instruction does 32 multiply-adds (pairs of bf16) into 16 f32 lanes.
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512bf16") {
+        const ITERS: usize = 1 << 20;
+        let mut g = c.benchmark_group("bf16_peak");
+        g.throughput(Throughput::Elements((ITERS * CHAINS * 32 * 2) as u64));
+        // SAFETY: avx512bf16 (and so avx512f) was detected above.
+        g.bench_function("1threads", |b| b.iter(|| unsafe { dpbf16_chains(ITERS) }));
+        g.finish();
+    }
+}
+
+/// `iters` rounds of `CHAINS` independent `vdpbf16ps` in registers.
+///
+/// # Safety
+/// The CPU must have AVX-512 BF16.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bf16")]
+unsafe fn dpbf16_chains(iters: usize) -> f32 {
+    use std::arch::x86_64::*;
+    let pairs = _mm512_cvtne2ps_pbh(_mm512_set1_ps(0.999), _mm512_set1_ps(1e-3));
+    let mut acc = [_mm512_set1_ps(1.0); CHAINS];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm512_dpbf16_ps(*v, pairs, pairs);
+        }
+    }
+    let sum = acc.iter().fold(_mm512_setzero_ps(), |s, v| _mm512_add_ps(s, *v));
+    _mm512_reduce_add_ps(std::hint::black_box(sum))
 }
 
 /// Independent FMA chains: enough to cover the FMA latency on both ports.

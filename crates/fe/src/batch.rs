@@ -6,11 +6,18 @@ use crate::activation::bias_act_in_place;
 use crate::error::ModelError;
 use crate::model::{Layer, Mlp, Model};
 
-/// Which dense-layer kernel a batch runs.
+/// Which kernel a batch runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BatchKernel {
-    /// [`crate::dense512`] where the CPU has AVX-512, else [`BatchKernel::Gemm`].
+    /// Where the CPU has AVX-512: [`BatchKernel::Lanes`] for a prediction
+    /// of at least 16 rows, [`BatchKernel::Tiles`] otherwise; without
+    /// AVX-512, [`BatchKernel::Gemm`].
     Fastest,
+    /// The whole prediction with rows in the lanes ([`crate::lanes`]);
+    /// Phi and the average function take [`BatchKernel::Tiles`].
+    Lanes,
+    /// One layer at a time in row-major register tiles ([`crate::dense512`]).
+    Tiles,
     /// The `gemm` crate, then a separate bias + activation pass (benchmarks compare).
     Gemm,
 }
@@ -57,7 +64,7 @@ impl BatchWorkspace {
 fn dense_batch(kernel: BatchKernel, layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Option<crate::Activation>) {
     let (i, o) = (layer.inputs, layer.outputs);
     assert!(x.len() >= rows * i && out.len() >= rows * o && layer.weight.len() == i * o);
-    if kernel == BatchKernel::Fastest && crate::dense512::dense(rows, i, o, x, &layer.weight, &layer.bias, act, out).is_some() {
+    if kernel != BatchKernel::Gemm && crate::dense512::dense(rows, i, o, x, &layer.weight, &layer.bias, act, out).is_some() {
         return;
     }
     // SAFETY: the assert above bounds every index gemm touches: dst is
@@ -211,6 +218,14 @@ impl Model {
         let n = self.arch.state_dim;
         if out.len() != rows * n {
             return Err(ModelError::Shape { what: "output", expected: rows * n, got: out.len() });
+        }
+        let lanes = match ws.kernel {
+            BatchKernel::Fastest => rows >= crate::lanes::LANES,
+            BatchKernel::Lanes => true,
+            BatchKernel::Tiles | BatchKernel::Gemm => false,
+        };
+        if lanes && crate::lanes::predict(self, alpha, x, u, dt, out).is_some() {
+            return Ok(());
         }
         out.fill(0.0);
         if let Some(avg) = &self.average {

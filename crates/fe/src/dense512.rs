@@ -56,7 +56,7 @@ pub fn dense(rows: usize, i: usize, o: usize, x: &[f32], w: &[f32], bias: &[f32]
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::excessive_precision)] // the published coefficients, verbatim
-fn tanh16(x: __m512) -> __m512 {
+pub(crate) fn tanh16(x: __m512) -> __m512 {
     let c = 7.905_311f32;
     let x = _mm512_min_ps(_mm512_max_ps(x, _mm512_set1_ps(-c)), _mm512_set1_ps(c));
     let x2 = _mm512_mul_ps(x, x);

@@ -22,6 +22,7 @@
 //! - [`phi`]: fast single-sample Phi and prediction (AVX2+FMA when present).
 //! - [`batch`]: GEMM-batched prediction over many states.
 //! - [`dense512`]: the batched dense layer in AVX-512, bias and activation fused.
+//! - [`lanes`]: the whole batched prediction in AVX-512, rows in the lanes.
 //! - [`lstsq`]: `(G + lambda I)^-1 F`.
 //! - [`checkpoint`]: safetensors + manifest, model id.
 
@@ -31,6 +32,7 @@ pub mod checkpoint;
 pub mod dense512;
 mod error;
 mod kernel;
+pub mod lanes;
 pub mod lstsq;
 pub mod model;
 pub mod phi;

@@ -85,7 +85,7 @@ fn batch_matches_single_sample_with_every_kernel() {
     let us: Vec<f32> = (0..rows * 2).map(|_| lcg(&mut s)).collect();
     let dts: Vec<f32> = (0..rows).map(|r| 0.05 + 0.001 * r as f32).collect();
     let alpha = [0.5, -1.0, 0.25, 2.0];
-    for kernel in [BatchKernel::Fastest, BatchKernel::Gemm] {
+    for kernel in [BatchKernel::Fastest, BatchKernel::Lanes, BatchKernel::Tiles, BatchKernel::Gemm] {
         let mut bws = BatchWorkspace::with_kernel(&model, 64, kernel);
         let mut out = vec![0.0; rows * 6];
         model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap();
@@ -100,6 +100,42 @@ fn batch_matches_single_sample_with_every_kernel() {
             }
             for (a, b) in phi.iter().zip(&phib[r * 24..(r + 1) * 24]) {
                 assert!(rel_close(*a, *b, 1e-5), "{kernel:?}");
+            }
+        }
+    }
+}
+
+/// Every edge of the lanes kernel's tiles (1, 16, 17, 32, 33 rows), no
+/// hidden layer, ReLU, widths that are not whole blocks of 8, bases whose
+/// alpha is 0: the same increments as the layer-at-a-time kernel.
+#[test]
+fn the_lanes_kernel_agrees_with_the_tiles_on_every_tile_edge() {
+    let shapes = [
+        arch(3, vec![16, 16], Activation::Tanh, true),
+        arch(2, vec![], Activation::Tanh, true),
+        arch(5, vec![13, 29, 7], Activation::Relu, false),
+        arch(8, vec![128, 128], Activation::Tanh, true),
+    ];
+    for (s, shape) in shapes.into_iter().enumerate() {
+        let model = random_model(shape, 20 + s as u64);
+        let k = model.arch.num_basis;
+        let alpha: Vec<f32> = (0..k).map(|j| if j == 1 { 0.0 } else { 0.3 * j as f32 - 0.5 }).collect();
+        for rows in [1, 15, 16, 17, 32, 33, 70] {
+            let mut seed = rows as u64;
+            let xs: Vec<f32> = (0..rows * 6).map(|_| 2.0 * lcg(&mut seed)).collect();
+            let us: Vec<f32> = (0..rows * 2).map(|_| 2.0 * lcg(&mut seed)).collect();
+            let dts: Vec<f32> = (0..rows).map(|r| 0.1 + 0.002 * r as f32).collect();
+            let mut want = vec![0.0; rows * 6];
+            let mut tiles = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Tiles);
+            model.predict_batch(&alpha, &xs, &us, &dts, &mut tiles, &mut want).unwrap();
+            let mut got = vec![f32::NAN; rows * 6];
+            let mut lanes = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Lanes);
+            model.predict_batch(&alpha, &xs, &us, &dts, &mut lanes, &mut got).unwrap();
+            // Relative to the batch's largest value: alpha-weighted bases cancel, so a small
+            // output is the difference of larger terms, each rounded in its own order.
+            let scale = want.iter().fold(1e-3f32, |a, w| a.max(w.abs()));
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!((g - w).abs() <= 2e-5 * scale, "shape {s}, {rows} rows, [{i}]: {g} vs {w} (scale {scale})");
             }
         }
     }

@@ -1,6 +1,6 @@
 //! Small analytic models for tests, benchmarks and documentation.
 
-use crate::{BatchDynamics, Cost};
+use crate::{BatchDynamics, Cost, MppiConfig};
 use std::convert::Infallible;
 
 /// Unicycle `[x, y, yaw]` driven by `[v, w]`, explicit Euler: the
@@ -72,5 +72,48 @@ impl Cost for ReachAvoid {
     #[inline]
     fn terminal(&self, state: &[f32]) -> f32 {
         self.terminal_weight * self.distance(state)
+    }
+}
+
+/// Squared distance to a goal plus a little control effort, the terminal
+/// state 10x: the cost of the MPPI benchmarks and of the comparison with
+/// PyTorch and pytorch_mppi, simple enough to write the same in both.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QuadraticGoal {
+    pub goal: [f32; 2],
+}
+
+impl QuadraticGoal {
+    fn squared_distance(&self, state: &[f32]) -> f32 {
+        (state[0] - self.goal[0]).powi(2) + (state[1] - self.goal[1]).powi(2)
+    }
+}
+
+impl Cost for QuadraticGoal {
+    #[inline]
+    fn stage(&self, state: &[f32], control: &[f32], _t: usize) -> f32 {
+        self.squared_distance(state) + 0.01 * control.iter().map(|u| u * u).sum::<f32>()
+    }
+
+    #[inline]
+    fn terminal(&self, state: &[f32]) -> f32 {
+        10.0 * self.squared_distance(state)
+    }
+}
+
+/// The MPPI settings of the benchmarks and of the peer comparison (the
+/// planner's defaults for a 2-control robot): dt 0.1, lambda 0.1, noise
+/// sigma (0.5, 1.0), controls within +-2, smoothing on, seed 0.
+pub fn benchmark_config(samples: usize, horizon: usize) -> MppiConfig {
+    MppiConfig {
+        samples,
+        horizon,
+        dt: 0.1,
+        lambda: 0.1,
+        noise_sigma: vec![0.5, 1.0],
+        control_min: vec![-2.0, -2.0],
+        control_max: vec![2.0, 2.0],
+        smoothing: true,
+        seed: 0,
     }
 }

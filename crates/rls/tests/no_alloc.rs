@@ -3,49 +3,11 @@
 //! gated samples, invalid input and forgetting-skipped samples.
 #![allow(clippy::unwrap_used)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use grip_rls::{Rls, RlsConfig, Update};
 
-struct Counting;
-
-thread_local! {
-    static ACTIVE: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    // try_with: the thread-locals may be gone while a thread shuts down.
-    let _ = ACTIVE.try_with(|a| {
-        if a.get() {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-        }
-    });
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: as above.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        note();
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+#[path = "../../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations_in, Counting};
 
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
@@ -78,34 +40,32 @@ fn count_allocations_in_updates(k: usize, n: usize) -> u64 {
     let short_phi = vec![0.0; n * k - 1];
 
     let (mut accepted, mut gated, mut errors) = (0, 0, 0);
-    let before = COUNT.with(Cell::get);
-    ACTIVE.with(|a| a.set(true));
-    for t in 0..1_000 {
-        for v in phi.iter_mut() {
-            *v = next();
-        }
-        for (y_l, row) in y.iter_mut().zip(phi.chunks_exact(k)) {
-            *y_l = row.iter().zip(&truth).map(|(p, a)| p * a).sum::<f64>() + 1e-2 * next();
-        }
-        let outcome = match t % 50 {
-            10 => {
-                y[0] += 1e3; // outlier
-                rls.update(&phi, &y)
+    let ((), allocations) = allocations_in(|| {
+        for t in 0..1_000 {
+            for v in phi.iter_mut() {
+                *v = next();
             }
-            20 => rls.update(&phi, &nan_y),
-            30 => rls.update(&short_phi, &y),
-            40 => rls.update(&zero_phi, &y),
-            _ => rls.update(&phi, &y),
-        };
-        match outcome {
-            Ok(Update::Accepted { .. }) => accepted += 1,
-            Ok(Update::Gated { .. }) => gated += 1,
-            Ok(Update::GateOverridden { .. }) => {}
-            Err(_) => errors += 1,
+            for (y_l, row) in y.iter_mut().zip(phi.chunks_exact(k)) {
+                *y_l = row.iter().zip(&truth).map(|(p, a)| p * a).sum::<f64>() + 1e-2 * next();
+            }
+            let outcome = match t % 50 {
+                10 => {
+                    y[0] += 1e3; // outlier
+                    rls.update(&phi, &y)
+                }
+                20 => rls.update(&phi, &nan_y),
+                30 => rls.update(&short_phi, &y),
+                40 => rls.update(&zero_phi, &y),
+                _ => rls.update(&phi, &y),
+            };
+            match outcome {
+                Ok(Update::Accepted { .. }) => accepted += 1,
+                Ok(Update::Gated { .. }) => gated += 1,
+                Ok(Update::GateOverridden { .. }) => {}
+                Err(_) => errors += 1,
+            }
         }
-    }
-    ACTIVE.with(|a| a.set(false));
-    let allocations = COUNT.with(Cell::get) - before;
+    });
     // The loop really exercised every path.
     assert!(accepted > 800 && gated >= 20 && errors == 40, "{accepted} {gated} {errors}");
     allocations

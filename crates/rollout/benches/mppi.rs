@@ -16,38 +16,11 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use grip_fe::{Activation, Architecture, Model, ModelKind};
-use grip_mppi::{Cost, Mppi, MppiConfig};
-use grip_rollout::FeDynamics;
+use grip_mppi::examples::{benchmark_config, QuadraticGoal};
+use grip_mppi::Mppi;
+use grip_rollout::{benchmark_model, FeDynamics};
 use std::hint::black_box;
 use std::sync::Arc;
-
-/// Squared distance to a goal, a small control effort, the terminal 10x.
-struct GoalCost {
-    goal: [f32; 2],
-}
-
-impl Cost for GoalCost {
-    fn stage(&self, s: &[f32], u: &[f32], _t: usize) -> f32 {
-        (s[0] - self.goal[0]).powi(2) + (s[1] - self.goal[1]).powi(2) + 0.01 * (u[0] * u[0] + u[1] * u[1])
-    }
-    fn terminal(&self, s: &[f32]) -> f32 {
-        10.0 * ((s[0] - self.goal[0]).powi(2) + (s[1] - self.goal[1]).powi(2))
-    }
-}
-
-fn model(k: usize, width: usize) -> Arc<Model> {
-    let arch = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 6,
-        control_dim: 2,
-        num_basis: k,
-        hidden: vec![width, width],
-        activation: Activation::Tanh,
-        average_function: true,
-    };
-    Arc::new(Model::seeded_uniform(arch, 0).unwrap())
-}
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("mppi");
@@ -58,21 +31,10 @@ fn bench(c: &mut Criterion) {
         ("paper_k8_w128_3000x100", 8, 128, 3000, 100, 1),
         ("paper_k8_w128_3000x100_2threads", 8, 128, 3000, 100, 2),
     ] {
-        let config = MppiConfig {
-            samples,
-            horizon,
-            dt: 0.1,
-            lambda: 0.1,
-            noise_sigma: vec![0.5, 1.0],
-            control_min: vec![-2.0, -2.0],
-            control_max: vec![2.0, 2.0],
-            smoothing: true,
-            seed: 0,
-        };
-        let mut mppi = Mppi::new(config, 2).unwrap();
-        let mut dynamics = FeDynamics::with_threads(model(k, width), samples, threads).unwrap();
+        let mut mppi = Mppi::new(benchmark_config(samples, horizon), 2).unwrap();
+        let mut dynamics = FeDynamics::with_threads(Arc::new(benchmark_model(k, width).unwrap()), samples, threads).unwrap();
         dynamics.set_alpha(&vec![0.2; k]).unwrap();
-        let cost = GoalCost { goal: [5.0, 0.0] };
+        let cost = QuadraticGoal { goal: [5.0, 0.0] };
         let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
         if samples >= 1000 {
             g.sample_size(10);

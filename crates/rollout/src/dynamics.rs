@@ -156,6 +156,8 @@ impl Drop for Helper {
 pub struct FeDynamics {
     model: Arc<Model>,
     alpha: Vec<f32>,
+    /// The model's parameter count, kept: `Architecture::num_params` allocates.
+    params: usize,
     lane: Lane,
     helper: Option<Helper>,
 }
@@ -178,7 +180,7 @@ impl FeDynamics {
             return Err(ModelError::Shape { what: "model control_dim (planner control)", expected: CONTROL_DIM, got: a.control_dim });
         }
         let helper = (threads >= 2 && a.num_basis <= MAX_ALPHA).then(|| Helper::spawn(&model, capacity.div_ceil(2))).flatten();
-        Ok(FeDynamics { alpha: vec![0.0; a.num_basis], lane: Lane::new(&model, capacity), helper, model })
+        Ok(FeDynamics { alpha: vec![0.0; a.num_basis], params: a.num_params(), lane: Lane::new(&model, capacity), helper, model })
     }
 
     /// Threads a large step runs on.
@@ -220,7 +222,7 @@ impl FeDynamics {
 
     /// Multiply-adds of one step over `rows` rows (4 RK4 stages, every MLP).
     fn step_macs(&self, rows: usize) -> usize {
-        4 * rows * self.model.arch.num_params()
+        4 * rows * self.params
     }
 
     /// Hands rows `split..` to the helper, does the rest here, waits.

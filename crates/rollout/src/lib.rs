@@ -1,10 +1,30 @@
 //! # grip-rollout: the function-encoder model as MPPI's dynamics
 //!
 //! [`FeDynamics`] steps every rollout of an MPPI iteration at once through
-//! `grip_fe::Model::predict_batch` (the batched kernel: AVX-512 where the
-//! CPU has it) and turns the model's body-frame increments into world-frame
+//! `grip_fe::Model::predict_batch` (the lanes kernel where the CPU has
+//! AVX-512) and turns the model's body-frame increments into world-frame
 //! states. No I/O; the planner service and the benchmarks share it.
 
 pub mod dynamics;
 
 pub use dynamics::FeDynamics;
+
+use grip_fe::{Activation, Architecture, Model, ModelError, ModelKind};
+use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
+
+/// The random models the MPPI benchmarks and the peer comparison run: k
+/// tanh bases of two hidden layers of `width` plus an average function,
+/// weights uniform in +-1/sqrt(fan-in) (`Model::seeded_uniform`, seed 0),
+/// identity normalisation.
+pub fn benchmark_model(k: usize, width: usize) -> Result<Model, ModelError> {
+    let arch = Architecture {
+        kind: ModelKind::FunctionEncoder,
+        state_dim: STATE_DIM,
+        control_dim: CONTROL_DIM,
+        num_basis: k,
+        hidden: vec![width, width],
+        activation: Activation::Tanh,
+        average_function: true,
+    };
+    Model::seeded_uniform(arch, 0)
+}

@@ -1,0 +1,54 @@
+//! MPPI over the function encoder allocates nothing after its first
+//! iteration, with the lanes kernel on one thread and with the rollouts
+//! split over two (the helper's buffers are its own; this thread's heap
+//! calls are counted).
+#![allow(clippy::unwrap_used)]
+
+use grip_fe::{Activation, Architecture, Model, ModelKind};
+use grip_mppi::examples::{benchmark_config, QuadraticGoal};
+use grip_mppi::{Mppi, MppiConfig};
+use grip_rollout::FeDynamics;
+use std::sync::Arc;
+
+#[path = "../../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations_in, Counting};
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+#[test]
+fn an_mppi_iteration_over_the_model_does_not_allocate() {
+    for (width, samples, threads) in [(16, 100, 1), (64, 256, 2)] {
+        let arch = Architecture {
+            kind: ModelKind::FunctionEncoder,
+            state_dim: 6,
+            control_dim: 2,
+            num_basis: 3,
+            hidden: vec![width, width],
+            activation: Activation::Tanh,
+            average_function: true,
+        };
+        let model = Arc::new(Model::seeded_uniform(arch, 1).unwrap());
+        let mut dynamics = FeDynamics::with_threads(model, samples, threads).unwrap();
+        assert_eq!(dynamics.threads(), threads);
+        dynamics.set_alpha(&[0.2, -0.1, 0.3]).unwrap();
+        let mut mppi = Mppi::new(MppiConfig { seed: 3, ..benchmark_config(samples, 20) }, 2).unwrap();
+        let cost = QuadraticGoal { goal: [3.0, 1.0] };
+        let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
+        assert!(mppi.plan(&x0, &mut dynamics, &cost).unwrap().cost.is_finite());
+        let mut costs = [f32::NAN; 20];
+        let mut failures = 0;
+        let ((), allocations) = allocations_in(|| {
+            for c in costs.iter_mut() {
+                match mppi.plan(&x0, &mut dynamics, &cost) {
+                    Ok(plan) => *c = plan.cost,
+                    Err(_) => failures += 1,
+                }
+            }
+        });
+        assert_eq!(allocations, 0, "width {width}, {threads} thread(s): {allocations} heap calls in 20 iterations");
+        assert_eq!(failures, 0);
+        assert!(costs.iter().all(|c| c.is_finite()), "{costs:?}");
+    }
+}
