@@ -1,14 +1,14 @@
 //! The whole prediction `RK4_0 + sum_j alpha_j RK4_j` with the rows in
-//! the vector lanes, in AVX-512: a tile of 32 rows (two 16-lane vectors)
-//! goes through the normalisation, every MLP of every basis, the four RK4
+//! the vector lanes, in AVX-512: a tile of up to 64 rows (four 16-lane
+//! vectors) goes through the normalisation, every MLP of every basis, the four RK4
 //! stages and the alpha-weighted sum without leaving a few KiB of L1
 //! scratch, so none of the per-row loops of [`crate::batch`] remain.
 //!
 //! Each value of a layer is one vector per 16 rows: a dense layer is
 //! `out[j] = act(b[j] + sum_i in[i] w[i, j])` with the weight broadcast
 //! from memory (input-major, as [`crate::Layer`] keeps it, so a block of
-//! outputs reads consecutive weights) and 12 outputs x 2 row vectors of
-//! independent accumulators. A 6-output layer fills every lane, which
+//! outputs reads consecutive weights) and 24 independent accumulators:
+//! `24 / R` outputs x `R` row vectors. A 6-output layer fills every lane, which
 //! the row-major tiles of [`crate::dense512`] cannot (6 of 16 lanes).
 //! Below 16 rows the lanes would be mostly empty; the caller takes
 //! another kernel there.
@@ -21,10 +21,11 @@ use crate::model::{Mlp, Model};
 /// Rows per vector.
 pub const LANES: usize = 16;
 
-/// Row vectors per tile at most. Three and four measured the same as two
-/// on the paper's basis over 3000 rows (136-138 GFLOP/s each, one thread):
-/// the FMA ports are the limit, not the weights' traffic.
-const MAX_R: usize = 2;
+/// Row vectors per tile at most. Four against two, three interleaved runs
+/// each: the paper's basis over 3000 rows 134-136 against 131 GFLOP/s on
+/// one thread, MPPI 256 x 25 65.2 against 67.8 ms, the robot's 100 x 25
+/// 0.89-0.92 against 0.90-0.94 ms (a 64-row and a 48-row tile).
+const MAX_R: usize = 4;
 
 /// One vector's worth of one value for 16 rows, aligned for whole-line loads.
 #[repr(C, align(64))]
@@ -56,10 +57,11 @@ pub fn predict(model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], o
             // buffers for MAX_R row vectors; every row read or written is
             // below `rows`, whose slices were checked above.
             unsafe {
-                if take > LANES {
-                    tile::<2>(model, &shape, alpha, x, u, dt, r0, take, scratch, out);
-                } else {
-                    tile::<1>(model, &shape, alpha, x, u, dt, r0, take, scratch, out);
+                match take.div_ceil(LANES) {
+                    1 => tile::<1>(model, &shape, alpha, x, u, dt, r0, take, scratch, out),
+                    2 => tile::<2>(model, &shape, alpha, x, u, dt, r0, take, scratch, out),
+                    3 => tile::<3>(model, &shape, alpha, x, u, dt, r0, take, scratch, out),
+                    _ => tile::<4>(model, &shape, alpha, x, u, dt, r0, take, scratch, out),
                 }
             }
             r0 += take;
@@ -76,7 +78,7 @@ std::thread_local! {
 
 /// The sizes of one tile's buffers: state, control, dt, stage
 /// derivative, RK4 sum, result, MLP input and two hidden buffers, each
-/// value two row vectors at most.
+/// value [`MAX_R`] row vectors at most.
 #[derive(Debug)]
 struct Shape {
     n: usize,
@@ -151,7 +153,7 @@ unsafe fn block<const R: usize, const Q: usize>(
 }
 
 /// One dense layer: blocks of `24 / R` outputs (24 accumulators, `R`
-/// input vectors and a broadcast: 26-27 of the 32 registers), the rest in
+/// input vectors and a broadcast: 26-29 of the 32 registers), the rest in
 /// blocks of 8, 4, 2 and 1.
 ///
 /// # Safety
@@ -162,10 +164,11 @@ unsafe fn dense<const R: usize>(layer: &crate::Layer, input: *const V, act: Opti
     let mut j0 = 0;
     // SAFETY: every block stays below the layer's outputs; the rest as the caller's.
     unsafe {
-        if R == 1 {
-            blocks::<R, 24>(layer, input, act, output, &mut j0);
-        } else {
-            blocks::<R, 12>(layer, input, act, output, &mut j0);
+        match R {
+            1 => blocks::<R, 24>(layer, input, act, output, &mut j0),
+            2 => blocks::<R, 12>(layer, input, act, output, &mut j0),
+            3 => blocks::<R, 8>(layer, input, act, output, &mut j0),
+            _ => blocks::<R, 6>(layer, input, act, output, &mut j0),
         }
         blocks::<R, 8>(layer, input, act, output, &mut j0);
         blocks::<R, 4>(layer, input, act, output, &mut j0);

@@ -105,7 +105,8 @@ fn batch_matches_single_sample_with_every_kernel() {
     }
 }
 
-/// Every edge of the lanes kernel's tiles (1, 16, 17, 32, 33 rows), no
+/// Every edge of the lanes kernel's tiles (1 to 4 row vectors: 16, 32,
+/// 48 and 64 rows, one more and one fewer), no
 /// hidden layer, ReLU, widths that are not whole blocks of 8, bases whose
 /// alpha is 0: the same increments as the layer-at-a-time kernel.
 #[test]
@@ -120,7 +121,7 @@ fn the_lanes_kernel_agrees_with_the_tiles_on_every_tile_edge() {
         let model = random_model(shape, 20 + s as u64);
         let k = model.arch.num_basis;
         let alpha: Vec<f32> = (0..k).map(|j| if j == 1 { 0.0 } else { 0.3 * j as f32 - 0.5 }).collect();
-        for rows in [1, 15, 16, 17, 32, 33, 70] {
+        for rows in [1, 15, 16, 17, 31, 32, 33, 47, 48, 49, 63, 64, 65, 100, 130] {
             let mut seed = rows as u64;
             let xs: Vec<f32> = (0..rows * 6).map(|_| 2.0 * lcg(&mut seed)).collect();
             let us: Vec<f32> = (0..rows * 2).map(|_| 2.0 * lcg(&mut seed)).collect();
