@@ -43,12 +43,18 @@ pub fn available() -> bool {
 /// match the model (the caller checks shapes first; this is the guard).
 pub fn predict(model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], out: &mut [f32]) -> Option<()> {
     let (n, m, rows) = (model.arch.state_dim, model.arch.control_dim, dt.len());
-    if !available() || alpha.len() != model.bases.len() || x.len() != rows * n || u.len() != rows * m || out.len() != rows * n {
+    let shape = Shape::of(model);
+    if !available()
+        || alpha.len() != model.bases.len()
+        || x.len() != rows * n
+        || u.len() != rows * m
+        || out.len() != rows * n
+        || !shape.holds(model)
+    {
         return None;
     }
     #[cfg(target_arch = "x86_64")]
     SCRATCH.with_borrow_mut(|scratch| {
-        let shape = Shape::of(model);
         scratch.resize(shape.len(), V::default());
         let mut r0 = 0;
         while r0 < rows {
@@ -90,6 +96,27 @@ impl Shape {
     fn of(model: &Model) -> Self {
         let a = &model.arch;
         Shape { n: a.state_dim, m: a.control_dim, width: a.hidden.iter().copied().max().unwrap_or(0).max(1) }
+    }
+
+    /// Whether every layer of every MLP reads and writes within the
+    /// tile's buffers (the fields are public, so a model may be malformed):
+    /// the first reads the `n + m` inputs, the last writes the `n` states,
+    /// hidden ones stay within `width`, and each weight is `i x o`.
+    fn holds(&self, model: &Model) -> bool {
+        let norm = &model.norm;
+        let d = self.n + self.m;
+        norm.input_mean.len() >= d
+            && norm.input_std.len() >= d
+            && norm.output_scale.len() >= self.n
+            && model.mlps().all(|mlp| {
+                let last = mlp.layers.len().wrapping_sub(1);
+                !mlp.layers.is_empty()
+                    && mlp.layers.iter().enumerate().all(|(l, layer)| {
+                        let inputs_fit = if l == 0 { layer.inputs == d } else { layer.inputs <= self.width };
+                        let outputs_fit = if l == last { layer.outputs == self.n } else { layer.outputs <= self.width };
+                        inputs_fit && outputs_fit && layer.weight.len() == layer.inputs * layer.outputs && layer.bias.len() == layer.outputs
+                    })
+            })
     }
 
     /// Values in the scratch, MAX_R row vectors each.

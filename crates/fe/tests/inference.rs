@@ -203,3 +203,28 @@ fn checkpoint_round_trips_bit_for_bit() {
     assert!(Checkpoint::decode(&weights[..10], &json).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The lanes kernel works through raw pointers: a model whose layers do not
+/// match its architecture (the fields are public) is refused, not read
+/// past its buffers.
+#[test]
+fn the_lanes_kernel_refuses_a_malformed_model() {
+    let good = random_model(arch(2, vec![16, 16], Activation::Tanh, true), 5);
+    let (xs, us, dts) = (vec![0.1; 20 * 6], vec![0.2; 20 * 2], vec![0.1; 20]);
+    let mut out = vec![0.0; 20 * 6];
+    if !grip_fe::lanes::available() {
+        return;
+    }
+    assert!(grip_fe::lanes::predict(&good, &[0.5, 0.5], &xs, &us, &dts, &mut out).is_some());
+    let mut wide = good.clone();
+    wide.bases[1].layers[0] = grip_fe::Layer::zeros(8, 40);
+    wide.bases[1].layers[1] = grip_fe::Layer::zeros(40, 16);
+    let mut short_bias = good.clone();
+    short_bias.bases[0].layers[2].bias.pop();
+    let mut short_norm = good.clone();
+    short_norm.norm.input_std.pop();
+    for bad in [wide, short_bias, short_norm] {
+        assert!(grip_fe::lanes::predict(&bad, &[0.5, 0.5], &xs, &us, &dts, &mut out).is_none());
+    }
+    assert!(grip_fe::lanes::predict(&good, &[0.5], &xs, &us, &dts, &mut out).is_none());
+}
