@@ -1,8 +1,9 @@
 //! The whole prediction `RK4_0 + sum_j alpha_j RK4_j` with the rows in
 //! the vector lanes, in AVX-512: a tile of up to 64 rows (four 16-lane
 //! vectors) goes through the normalisation, every MLP of every basis, the four RK4
-//! stages and the alpha-weighted sum without leaving a few KiB of L1
-//! scratch, so none of the per-row loops of [`crate::batch`] remain.
+//! stages and the alpha-weighted sum without leaving per-thread scratch
+//! (17 KiB for a k = 3, 2 x 16 model, 74 KiB for k = 8, 2 x 128), so none
+//! of the per-row loops of [`crate::batch`] remain.
 //!
 //! Each value of a layer is one vector per 16 rows: a dense layer is
 //! `out[j] = act(b[j] + sum_i in[i] w[i, j])` with the weight broadcast
@@ -78,7 +79,7 @@ pub fn predict(model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], o
 
 #[cfg(target_arch = "x86_64")]
 std::thread_local! {
-    /// The tile's buffers: a few KiB, grown once per thread.
+    /// The tile's buffers, grown once per thread.
     static SCRATCH: std::cell::RefCell<Vec<V>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
