@@ -4,8 +4,9 @@
 //! - `phi_rls/paper`: Phi plus one RLS update, the estimator's per-sample cost;
 //! - `predict_batch/paper_3000`: prediction of 3000 states (one MPPI step of
 //!   the paper's simulation), with the fastest kernel (`fastest`: the lanes
-//!   kernel on AVX-512), each kernel by name (`lanes`, `tiles`, `gemm`), and
-//!   split over two threads (`fastest_2threads`);
+//!   kernel on AVX-512), each kernel by name (`lanes`, `tiles`, `gemm`),
+//!   split over two threads (`fastest_2threads`), and the lanes kernel
+//!   with the inference-only fast tanh (`..._fast_tanh`);
 //! - `dense512/*`: the AVX-512 dense layer alone at each layer shape of a
 //!   paper basis, 3000 rows;
 //! - `fma_peak/{1,2}threads`: the FP32 FMA peak of this machine, measured
@@ -17,7 +18,7 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use grip_fe::{Activation, Architecture, BatchKernel, BatchWorkspace, Isa, Model, ModelKind, PhiWorkspace};
+use grip_fe::{Activation, Architecture, BatchKernel, BatchWorkspace, Integrator, Isa, Model, ModelKind, PhiWorkspace, TanhForm};
 use grip_rls::{Rls, RlsConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -31,6 +32,8 @@ fn paper_model() -> Model {
         hidden: vec![128, 128],
         activation: Activation::Tanh,
         average_function: false,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     };
     Model::seeded_uniform(arch, 0).unwrap()
 }
@@ -73,30 +76,20 @@ fn benches(c: &mut Criterion) {
     // Multiply-adds of one RK4 prediction per row: 8 bases x 4 stages x layers.
     let macs = 8 * 4 * (8 * 128 + 128 * 128 + 128 * 6) * rows;
     g.throughput(Throughput::Elements(2 * macs as u64));
-    for (name, kernel) in [
-        ("paper_3000/fastest", BatchKernel::Fastest),
-        ("paper_3000/lanes", BatchKernel::Lanes),
-        ("paper_3000/tiles", BatchKernel::Tiles),
-        ("paper_3000/gemm", BatchKernel::Gemm),
+    let (training, fast) = (TanhForm::Training, TanhForm::Fast);
+    for (name, kernel, tanh) in [
+        ("paper_3000/fastest", BatchKernel::Fastest, training),
+        ("paper_3000/lanes", BatchKernel::Lanes, training),
+        ("paper_3000/lanes_fast_tanh", BatchKernel::Lanes, fast),
+        ("paper_3000/tiles", BatchKernel::Tiles, training),
+        ("paper_3000/gemm", BatchKernel::Gemm, training),
     ] {
-        let mut bws = BatchWorkspace::with_kernel(&model, rows, kernel);
+        let mut bws = BatchWorkspace::with_kernel(&model, rows, kernel).with_tanh(tanh);
         g.bench_function(name, |b| b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap()));
     }
-    // Each thread its own half of the rows and its own workspace.
-    let half = rows / 2;
-    let mut halves = [BatchWorkspace::new(&model, half), BatchWorkspace::new(&model, rows - half)];
-    g.bench_function("paper_3000/fastest_2threads", |b| {
-        b.iter(|| {
-            let (o1, o2) = out.split_at_mut(half * 6);
-            let [w1, w2] = &mut halves;
-            let m = &model;
-            std::thread::scope(|s| {
-                let (x1, u1, d1) = (&xs[..half * 6], &us[..half * 2], &dts[..half]);
-                s.spawn(move || m.predict_batch(&alpha, x1, u1, d1, w1, o1).unwrap());
-                m.predict_batch(&alpha, &xs[half * 6..], &us[half * 2..], &dts[half..], w2, o2).unwrap();
-            });
-        })
-    });
+    for (name, tanh) in [("paper_3000/fastest_2threads", training), ("paper_3000/fastest_2threads_fast_tanh", fast)] {
+        two_threads(&mut g, name, &model, &alpha, &xs, &us, &dts, tanh, &mut out);
+    }
     g.finish();
 
     // The three layers of a paper basis over 3000 rows, one call each.
@@ -191,3 +184,34 @@ unsafe fn fma_chains(iters: usize) -> f32 {
 
 criterion_group!(name = inference; config = Criterion::default().sample_size(30); targets = benches);
 criterion_main!(inference);
+
+/// The paper prediction over two threads, each its own half of the rows
+/// and its own workspace (a thread spawned per call, ~20 us).
+#[allow(clippy::too_many_arguments)]
+fn two_threads(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    model: &Model,
+    alpha: &[f32],
+    xs: &[f32],
+    us: &[f32],
+    dts: &[f32],
+    tanh: TanhForm,
+    out: &mut [f32],
+) {
+    let (n, m) = (model.arch.state_dim, model.arch.control_dim);
+    // The split at a whole vector of rows, as grip_rollout's two threads.
+    let half = (dts.len() / 2).next_multiple_of(grip_fe::lanes::LANES);
+    let mut halves = [half, dts.len() - half].map(|rows| BatchWorkspace::new(model, rows).with_tanh(tanh));
+    g.bench_function(name, |b| {
+        b.iter(|| {
+            let (o1, o2) = out.split_at_mut(half * n);
+            let [w1, w2] = &mut halves;
+            std::thread::scope(|s| {
+                let (x1, u1, d1) = (&xs[..half * n], &us[..half * m], &dts[..half]);
+                s.spawn(move || model.predict_batch(alpha, x1, u1, d1, w1, o1).unwrap());
+                model.predict_batch(alpha, &xs[half * n..], &us[half * m..], &dts[half..], w2, o2).unwrap();
+            });
+        })
+    });
+}

@@ -4,7 +4,8 @@
 
 use crate::activation::bias_act_in_place;
 use crate::error::ModelError;
-use crate::model::{Layer, Mlp, Model};
+use crate::lanes::TanhForm;
+use crate::model::{Integrator, Layer, Mlp, Model};
 
 /// Which kernel a batch runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -27,6 +28,7 @@ pub enum BatchKernel {
 pub struct BatchWorkspace {
     capacity: usize,
     kernel: BatchKernel,
+    tanh: TanhForm,
     z: Vec<f32>,
     h: [Vec<f32>; 2],
     k: [Vec<f32>; 4],
@@ -45,6 +47,7 @@ impl BatchWorkspace {
         BatchWorkspace {
             capacity,
             kernel,
+            tanh: TanhForm::Training,
             z: vec![0.0; capacity * a.input_dim()],
             h: [vec![0.0; capacity * a.max_width()], vec![0.0; capacity * a.max_width()]],
             k: std::array::from_fn(|_| vec![0.0; capacity * n]),
@@ -55,6 +58,21 @@ impl BatchWorkspace {
 
     pub fn capacity(&self) -> usize {
         self.capacity
+    }
+
+    /// The tanh of predictions that take the lanes kernel (the default is
+    /// the training's; see [`TanhForm::Fast`] before choosing the other).
+    pub fn with_tanh(mut self, tanh: TanhForm) -> Self {
+        self.tanh = tanh;
+        self
+    }
+
+    pub fn set_tanh(&mut self, tanh: TanhForm) {
+        self.tanh = tanh;
+    }
+
+    pub fn tanh(&self) -> TanhForm {
+        self.tanh
     }
 }
 
@@ -127,9 +145,10 @@ fn derivative_batch(
         }
     }
     let act = model.arch.activation;
-    let last = mlp.layers.len() - 1;
+    // The trunk's layers, if shared, then the MLP's own: hidden + 1 in all.
+    let last = model.arch.hidden.len();
     let [h0, h1] = h;
-    for (l, layer) in mlp.layers.iter().enumerate() {
+    for (l, layer) in model.network(mlp).enumerate() {
         let a = (l != last).then_some(act);
         match l {
             0 => dense_batch(kernel, layer, rows, z, h0, a),
@@ -145,7 +164,7 @@ fn derivative_batch(
     }
 }
 
-fn rk4_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], dt: &[f32], ws: &mut BatchWorkspace) {
+fn increment_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], dt: &[f32], ws: &mut BatchWorkspace) {
     let n = model.arch.state_dim;
     let BatchWorkspace { z, h, k, stage, inc, kernel, .. } = ws;
     let kernel = *kernel;
@@ -158,6 +177,14 @@ fn rk4_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], dt: &[
         }
     };
     derivative_batch(kernel, model, mlp, rows, x, u, z, h, k1);
+    if model.arch.integrator == Integrator::Euler {
+        for r in 0..rows {
+            for c in 0..n {
+                inc[r * n + c] = dt[r] * k1[r * n + c];
+            }
+        }
+        return;
+    }
     step(stage, k1, 0.5);
     derivative_batch(kernel, model, mlp, rows, stage, u, z, h, k2);
     step(stage, k2, 0.5);
@@ -224,16 +251,16 @@ impl Model {
             BatchKernel::Lanes => true,
             BatchKernel::Tiles | BatchKernel::Gemm => false,
         };
-        if lanes && crate::lanes::predict(self, alpha, x, u, dt, out).is_some() {
+        if lanes && crate::lanes::predict(self, alpha, x, u, dt, ws.tanh, out).is_some() {
             return Ok(());
         }
         out.fill(0.0);
         if let Some(avg) = &self.average {
-            rk4_batch(self, avg, rows, x, u, dt, ws);
+            increment_batch(self, avg, rows, x, u, dt, ws);
             out.copy_from_slice(&ws.inc[..rows * n]);
         }
         for (mlp, &a) in self.bases.iter().zip(alpha) {
-            rk4_batch(self, mlp, rows, x, u, dt, ws);
+            increment_batch(self, mlp, rows, x, u, dt, ws);
             for (o, v) in out.iter_mut().zip(&ws.inc) {
                 *o += a * v;
             }
@@ -251,7 +278,7 @@ impl Model {
             return Err(ModelError::Shape { what: "phi output", expected: rows * n * k, got: out.len() });
         }
         for (j, mlp) in self.bases.iter().enumerate() {
-            rk4_batch(self, mlp, rows, x, u, dt, ws);
+            increment_batch(self, mlp, rows, x, u, dt, ws);
             for r in 0..rows {
                 for c in 0..n {
                     out[(r * n + c) * k + j] = ws.inc[r * n + c];
@@ -271,7 +298,7 @@ impl Model {
         }
         match &self.average {
             Some(avg) => {
-                rk4_batch(self, avg, rows, x, u, dt, ws);
+                increment_batch(self, avg, rows, x, u, dt, ws);
                 out.copy_from_slice(&ws.inc[..rows * n]);
             }
             None => out.fill(0.0),

@@ -8,7 +8,7 @@
 //! atomically (temporary file, fsync, rename), a checkpoint directory.
 
 use crate::error::ModelError;
-use crate::model::{Architecture, Layer, Model, Normalization};
+use crate::model::{Architecture, Layer, Mlp, Model, Normalization};
 use grip_proto::{ModelId, SCHEMA_VERSION};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
@@ -47,13 +47,23 @@ pub struct Checkpoint {
     id: ModelId,
 }
 
-fn tensor_name(mlp: usize, layer: usize, part: &str) -> String {
-    format!("mlp{mlp:02}.layer{layer}.{part}")
+/// `mlp<m>.layer<l>.<part>` for the MLPs (bases, then the average), and
+/// `trunk.layer<l>.<part>` for a shared trunk; `None` is the trunk.
+fn tensor_name(mlp: Option<usize>, layer: usize, part: &str) -> String {
+    match mlp {
+        Some(m) => format!("mlp{m:02}.layer{layer}.{part}"),
+        None => format!("trunk.layer{layer}.{part}"),
+    }
+}
+
+/// Every MLP holding weights with its tensor-name slot, in [`Model::weights`] order.
+fn slots(model: &Model) -> impl Iterator<Item = (Option<usize>, &Mlp)> {
+    model.trunk.iter().map(|t| (None, t)).chain(model.mlps().enumerate().map(|(m, mlp)| (Some(m), mlp)))
 }
 
 fn encode_weights(model: &Model) -> Result<Vec<u8>, ModelError> {
     let mut bytes: BTreeMap<String, (Vec<usize>, Vec<u8>)> = BTreeMap::new();
-    for (m, mlp) in model.mlps().enumerate() {
+    for (m, mlp) in slots(model) {
         for (l, layer) in mlp.layers.iter().enumerate() {
             // On disk `outputs x inputs`, as PyTorch's nn.Linear keeps it.
             let (i, o) = (layer.inputs, layer.outputs);
@@ -90,11 +100,12 @@ fn decode_weights(arch: &Architecture, norm: Normalization, data: &[u8]) -> Resu
         }
         Ok(t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
     };
-    let expected = model.arch.num_mlps() * model.arch.layer_dims().len() * 2;
+    let expected = (model.arch.num_mlps() * model.arch.layer_dims().len() + model.arch.trunk_dims().len()) * 2;
     if st.len() != expected {
         return Err(ModelError::Checkpoint(format!("weights: {} tensors, the architecture has {expected}", st.len())));
     }
-    for (m, mlp) in model.mlps_mut().enumerate() {
+    let names: Vec<Option<usize>> = slots(&model).map(|(m, _)| m).collect();
+    for (m, mlp) in names.into_iter().zip(model.weights_mut()) {
         for (l, Layer { inputs, outputs, weight, bias }) in mlp.layers.iter_mut().enumerate() {
             let disk = read(&tensor_name(m, l, "weight"), &[*outputs, *inputs])?;
             let (i, o) = (*inputs, *outputs);

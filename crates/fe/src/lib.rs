@@ -43,6 +43,7 @@ pub use checkpoint::{Checkpoint, Manifest};
 pub use error::ModelError;
 pub use grip_proto::ModelId;
 pub use kernel::Isa;
+pub use lanes::TanhForm;
 pub use lstsq::{least_squares, NormalEquations};
-pub use model::{Architecture, Layer, Mlp, Model, ModelKind, Normalization};
+pub use model::{Architecture, Integrator, Layer, Mlp, Model, ModelKind, Normalization, Tableau};
 pub use phi::PhiWorkspace;

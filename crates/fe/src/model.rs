@@ -10,6 +10,10 @@
 //! (Ward et al., "Zero to Autonomy in Real-Time", eq. 4; Ingebrand et al.,
 //! function encoders). A static neural ODE is the special case k = 1, alpha = 1
 //! with no average function, so the baselines share this type.
+//!
+//! The discrete-step variant ([`Integrator::Euler`]) replaces each RK4 with
+//! one evaluation, `dt g_j(x_t, u_t)`: the basis predicts the increment
+//! (per second, so a jittered dt is honoured), at a quarter of the cost.
 
 use crate::activation::Activation;
 use crate::error::ModelError;
@@ -27,6 +31,47 @@ pub enum ModelKind {
     Maml,
 }
 
+/// How a step integrates each MLP's dx/dt over dt.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrator {
+    /// Classic fourth-order Runge-Kutta: four evaluations a step (the paper's).
+    #[default]
+    Rk4,
+    /// One evaluation a step, `dt g(x, u)`: the discrete-step basis.
+    Euler,
+}
+
+/// An explicit method whose stage s is evaluated at `x + frac[s] dt k_{s-1}`
+/// and whose increment is `dt * sum_s weight[s] k_s / divisor`: the one
+/// definition every implementation (scalar, batched, lanes, training) follows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tableau {
+    pub frac: &'static [f32],
+    pub weight: &'static [f32],
+    pub divisor: f32,
+}
+
+impl Integrator {
+    pub fn tableau(self) -> Tableau {
+        match self {
+            Integrator::Rk4 => Tableau { frac: &[0.0, 0.5, 0.5, 1.0], weight: &[1.0, 2.0, 2.0, 1.0], divisor: 6.0 },
+            Integrator::Euler => Tableau { frac: &[0.0], weight: &[1.0], divisor: 1.0 },
+        }
+    }
+
+    /// MLP evaluations per step.
+    pub fn stages(self) -> usize {
+        self.tableau().frac.len()
+    }
+
+    /// RK4 is left out of manifests, so checkpoints written before the
+    /// field existed keep their bytes and their model id.
+    pub fn is_rk4(&self) -> bool {
+        *self == Integrator::Rk4
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Architecture {
@@ -37,6 +82,18 @@ pub struct Architecture {
     pub hidden: Vec<usize>,
     pub activation: Activation,
     pub average_function: bool,
+    #[serde(default, skip_serializing_if = "Integrator::is_rk4")]
+    pub integrator: Integrator,
+    /// The shared-trunk basis: the hidden layers are one trunk that every
+    /// basis (and the average function) shares, each its own linear output
+    /// head, so `g_j(x, u) = W_j h(x, u) + b_j`. Left out of manifests when
+    /// false, as the integrator is when RK4.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub shared_trunk: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl Architecture {
@@ -44,8 +101,9 @@ impl Architecture {
         self.state_dim + self.control_dim
     }
 
-    /// (inputs, outputs) of every layer of one basis MLP.
-    pub fn layer_dims(&self) -> Vec<(usize, usize)> {
+    /// (inputs, outputs) of every layer of one basis's network, trunk
+    /// included: input, hidden, output.
+    pub fn network_dims(&self) -> Vec<(usize, usize)> {
         let mut dims = Vec::with_capacity(self.hidden.len() + 1);
         let mut prev = self.input_dim();
         for &h in &self.hidden {
@@ -56,8 +114,30 @@ impl Architecture {
         dims
     }
 
+    /// The layers each MLP holds itself: the whole network, or with a
+    /// shared trunk only the output head.
+    pub fn layer_dims(&self) -> Vec<(usize, usize)> {
+        let mut dims = self.network_dims();
+        if self.shared_trunk {
+            dims.drain(..self.hidden.len());
+        }
+        dims
+    }
+
+    /// The shared trunk's layers (all hidden, each followed by the
+    /// activation); empty without one.
+    pub fn trunk_dims(&self) -> Vec<(usize, usize)> {
+        let mut dims = self.network_dims();
+        dims.truncate(if self.shared_trunk { self.hidden.len() } else { 0 });
+        dims
+    }
+
     pub fn params_per_mlp(&self) -> usize {
         self.layer_dims().iter().map(|(i, o)| i * o + o).sum()
+    }
+
+    pub fn trunk_params(&self) -> usize {
+        self.trunk_dims().iter().map(|(i, o)| i * o + o).sum()
     }
 
     /// MLPs in the model: the bases plus the average function if present.
@@ -66,7 +146,7 @@ impl Architecture {
     }
 
     pub fn num_params(&self) -> usize {
-        self.num_mlps() * self.params_per_mlp()
+        self.trunk_params() + self.num_mlps() * self.params_per_mlp()
     }
 
     pub fn max_width(&self) -> usize {
@@ -84,8 +164,11 @@ impl Architecture {
         if self.hidden.contains(&0) {
             return bad("hidden layer widths must be at least 1");
         }
-        if self.kind != ModelKind::FunctionEncoder && (self.num_basis != 1 || self.average_function) {
-            return bad("a neural ODE / MAML model has exactly one MLP (num_basis = 1, no average function)");
+        if self.kind != ModelKind::FunctionEncoder && (self.num_basis != 1 || self.average_function || self.shared_trunk) {
+            return bad("a neural ODE / MAML model has exactly one MLP (num_basis = 1, no average function, no shared trunk)");
+        }
+        if self.shared_trunk && self.hidden.is_empty() {
+            return bad("a shared trunk needs at least one hidden layer");
         }
         Ok(())
     }
@@ -152,35 +235,44 @@ pub struct Mlp {
 }
 
 impl Mlp {
+    /// An MLP's own layers (see [`Architecture::layer_dims`]), zero.
     pub fn zeros(arch: &Architecture) -> Self {
-        Mlp { layers: arch.layer_dims().into_iter().map(|(i, o)| Layer::zeros(i, o)).collect() }
+        Self::of_dims(arch.layer_dims())
     }
 
-    /// Plain scalar forward pass in normalised units; the reference the fast
-    /// kernels are tested against.
-    pub fn forward_reference(&self, activation: Activation, input: &[f32]) -> Vec<f32> {
-        let mut h = input.to_vec();
-        let last = self.layers.len().saturating_sub(1);
-        for (l, layer) in self.layers.iter().enumerate() {
-            let mut out = layer.bias.clone();
-            for (o, out_o) in out.iter_mut().enumerate() {
-                *out_o += (0..layer.inputs).map(|i| layer.weight[i * layer.outputs + o] * h[i]).sum::<f32>();
-                if l != last {
-                    *out_o = activation.apply(*out_o);
-                }
-            }
-            h = out;
-        }
-        h
+    fn of_dims(dims: Vec<(usize, usize)>) -> Self {
+        Mlp { layers: dims.into_iter().map(|(i, o)| Layer::zeros(i, o)).collect() }
     }
 }
 
+/// Plain scalar forward pass through `layers` in normalised units, the
+/// activation after every layer but the last; the reference the fast
+/// kernels are tested against.
+pub fn forward_reference<'a>(layers: impl Iterator<Item = &'a Layer>, activation: Activation, input: &[f32]) -> Vec<f32> {
+    let layers: Vec<&Layer> = layers.collect();
+    let mut h = input.to_vec();
+    let last = layers.len().saturating_sub(1);
+    for (l, layer) in layers.into_iter().enumerate() {
+        let mut out = layer.bias.clone();
+        for (o, out_o) in out.iter_mut().enumerate() {
+            *out_o += (0..layer.inputs).map(|i| layer.weight[i * layer.outputs + o] * h[i]).sum::<f32>();
+            if l != last {
+                *out_o = activation.apply(*out_o);
+            }
+        }
+        h = out;
+    }
+    h
+}
+
 /// A complete dynamics model. `bases[j]` is g_j; `average` is g_0 when the
-/// architecture has one.
+/// architecture has one; `trunk` the hidden layers they share when the
+/// architecture has a shared trunk (each MLP then holds only its head).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
     pub arch: Architecture,
     pub norm: Normalization,
+    pub trunk: Option<Mlp>,
     pub bases: Vec<Mlp>,
     pub average: Option<Mlp>,
 }
@@ -192,7 +284,8 @@ impl Model {
         let norm = Normalization::identity(&arch);
         let bases = (0..arch.num_basis).map(|_| Mlp::zeros(&arch)).collect();
         let average = arch.average_function.then(|| Mlp::zeros(&arch));
-        Ok(Model { arch, norm, bases, average })
+        let trunk = arch.shared_trunk.then(|| Mlp::of_dims(arch.trunk_dims()));
+        Ok(Model { arch, norm, trunk, bases, average })
     }
 
     /// Weights and biases drawn uniformly from +-1/sqrt(fan-in) (PyTorch's
@@ -210,7 +303,7 @@ impl Model {
             z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
             ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
         };
-        for mlp in model.mlps_mut() {
+        for mlp in model.weights_mut() {
             for layer in &mut mlp.layers {
                 let bound = 1.0 / (layer.inputs as f32).sqrt();
                 for w in layer.weight.iter_mut().chain(layer.bias.iter_mut()) {
@@ -232,12 +325,15 @@ impl Model {
         if self.average.is_some() != self.arch.average_function {
             return Err(ModelError::InvalidArchitecture("average function presence differs from the architecture".into()));
         }
-        let dims = self.arch.layer_dims();
-        for mlp in self.mlps() {
+        if self.trunk.is_some() != self.arch.shared_trunk {
+            return Err(ModelError::InvalidArchitecture("shared trunk presence differs from the architecture".into()));
+        }
+        let (dims, trunk_dims) = (self.arch.layer_dims(), self.arch.trunk_dims());
+        for (mlp, dims) in self.trunk.iter().map(|t| (t, &trunk_dims)).chain(self.mlps().map(|m| (m, &dims))) {
             if mlp.layers.len() != dims.len() {
                 return Err(ModelError::Shape { what: "layers", expected: dims.len(), got: mlp.layers.len() });
             }
-            for (layer, &(i, o)) in mlp.layers.iter().zip(&dims) {
+            for (layer, &(i, o)) in mlp.layers.iter().zip(dims) {
                 if layer.inputs != i || layer.outputs != o || layer.weight.len() != i * o || layer.bias.len() != o {
                     return Err(ModelError::Shape { what: "layer weight", expected: i * o, got: layer.weight.len() });
                 }
@@ -249,12 +345,12 @@ impl Model {
         Ok(())
     }
 
-    /// Every weight as one vector: MLPs in [`Model::mlps`] order, each
+    /// Every weight as one vector: MLPs in [`Model::weights`] order, each
     /// layer's weight (this type's `inputs x outputs` layout), then its bias.
     /// The wire form of online-adapted weights (`AdaptedWeights`).
     pub fn params(&self) -> Vec<f32> {
         let mut out = Vec::with_capacity(self.arch.num_params());
-        for layer in self.mlps().flat_map(|m| &m.layers) {
+        for layer in self.weights().flat_map(|m| &m.layers) {
             out.extend_from_slice(&layer.weight);
             out.extend_from_slice(&layer.bias);
         }
@@ -273,7 +369,7 @@ impl Model {
         }
         let mut model = self.clone();
         let mut rest = params;
-        for layer in model.mlps_mut().flat_map(|m| &mut m.layers) {
+        for layer in model.weights_mut().flat_map(|m| &mut m.layers) {
             let (w, tail) = rest.split_at(layer.weight.len());
             layer.weight.copy_from_slice(w);
             let (b, tail) = tail.split_at(layer.bias.len());
@@ -292,6 +388,23 @@ impl Model {
         self.bases.iter_mut().chain(self.average.iter_mut())
     }
 
+    /// Every MLP that holds weights: the shared trunk if there is one,
+    /// then [`Model::mlps`].
+    pub fn weights(&self) -> impl Iterator<Item = &Mlp> {
+        self.trunk.iter().chain(self.mlps())
+    }
+
+    pub fn weights_mut(&mut self) -> impl Iterator<Item = &mut Mlp> {
+        self.trunk.iter_mut().chain(self.bases.iter_mut()).chain(self.average.iter_mut())
+    }
+
+    /// The layers one MLP's evaluation runs through: the shared trunk's,
+    /// if any, then its own ([`Architecture::network_dims`], the activation
+    /// after all but the last).
+    pub fn network<'a>(&'a self, mlp: &'a Mlp) -> impl Iterator<Item = &'a Layer> + Clone {
+        self.trunk.iter().flat_map(|t| &t.layers).chain(&mlp.layers)
+    }
+
     pub fn num_basis(&self) -> usize {
         self.arch.num_basis
     }
@@ -308,18 +421,24 @@ impl Model {
     pub fn derivative_reference(&self, mlp: &Mlp, x: &[f32], u: &[f32]) -> Vec<f32> {
         let z: Vec<f32> =
             x.iter().chain(u).zip(self.norm.input_mean.iter().zip(&self.norm.input_std)).map(|(v, (m, s))| (v - m) / s).collect();
-        let out = mlp.forward_reference(self.arch.activation, &z);
+        let out = forward_reference(self.network(mlp), self.arch.activation, &z);
         out.iter().zip(&self.norm.output_scale).map(|(o, s)| o * s).collect()
     }
 
-    /// RK4 increment of one MLP over dt with the control held (reference).
-    pub fn rk4_reference(&self, mlp: &Mlp, x: &[f32], u: &[f32], dt: f32) -> Vec<f32> {
+    /// Increment of one MLP over dt with the control held, by the
+    /// architecture's integrator (reference).
+    pub fn increment_reference(&self, mlp: &Mlp, x: &[f32], u: &[f32], dt: f32) -> Vec<f32> {
         let shifted = |k: &[f32], h: f32| -> Vec<f32> { x.iter().zip(k).map(|(a, b)| a + h * b).collect() };
-        let k1 = self.derivative_reference(mlp, x, u);
-        let k2 = self.derivative_reference(mlp, &shifted(&k1, 0.5 * dt), u);
-        let k3 = self.derivative_reference(mlp, &shifted(&k2, 0.5 * dt), u);
-        let k4 = self.derivative_reference(mlp, &shifted(&k3, dt), u);
-        (0..x.len()).map(|i| dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect()
+        match self.arch.integrator {
+            Integrator::Rk4 => {
+                let k1 = self.derivative_reference(mlp, x, u);
+                let k2 = self.derivative_reference(mlp, &shifted(&k1, 0.5 * dt), u);
+                let k3 = self.derivative_reference(mlp, &shifted(&k2, 0.5 * dt), u);
+                let k4 = self.derivative_reference(mlp, &shifted(&k3, dt), u);
+                (0..x.len()).map(|i| dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect()
+            }
+            Integrator::Euler => self.derivative_reference(mlp, x, u).iter().map(|k| dt * k).collect(),
+        }
     }
 }
 
@@ -338,6 +457,8 @@ mod tests {
             hidden: vec![16, 16],
             activation: Activation::Tanh,
             average_function: true,
+            integrator: Integrator::Rk4,
+            shared_trunk: false,
         };
         let a = Model::seeded_uniform(arch.clone(), 7).unwrap();
         assert_eq!(a, Model::seeded_uniform(arch.clone(), 7).unwrap());
@@ -363,6 +484,8 @@ mod tests {
             hidden: vec![5, 4],
             activation: Activation::Tanh,
             average_function: false,
+            integrator: Integrator::Rk4,
+            shared_trunk: false,
         };
         let a = Model::seeded_uniform(arch.clone(), 1).unwrap();
         let b = Model::seeded_uniform(arch, 2).unwrap();

@@ -5,7 +5,7 @@
 
 use crate::error::ModelError;
 use crate::kernel::{dense, Fused, Isa, Madd, Plain};
-use crate::model::{Mlp, Model};
+use crate::model::{Integrator, Mlp, Model};
 
 /// Scratch space for single-sample evaluation of one architecture.
 #[derive(Debug, Clone)]
@@ -59,9 +59,10 @@ fn derivative<M: Madd>(model: &Model, mlp: &Mlp, x: &[f32], u: &[f32], ws_z: &mu
         ws_z[n + i] = (u[i] - norm.input_mean[n + i]) / norm.input_std[n + i];
     }
     let act = model.arch.activation;
-    let last = mlp.layers.len() - 1;
+    // The trunk's layers, if shared, then the MLP's own: hidden + 1 in all.
+    let last = model.arch.hidden.len();
     let [h0, h1] = h;
-    for (l, layer) in mlp.layers.iter().enumerate() {
+    for (l, layer) in model.network(mlp).enumerate() {
         let (src, dst): (&[f32], &mut [f32]) = match l {
             0 => (&ws_z[..], &mut h0[..]),
             _ if l % 2 == 1 => (&h0[..], &mut h1[..]),
@@ -75,12 +76,19 @@ fn derivative<M: Madd>(model: &Model, mlp: &Mlp, x: &[f32], u: &[f32], ws_z: &mu
     }
 }
 
-/// RK4 increment of one MLP with the control held, into `ws.inc`.
+/// Increment of one MLP with the control held, into `ws.inc`, by the
+/// architecture's integrator.
 #[inline(always)]
-fn rk4<M: Madd>(model: &Model, mlp: &Mlp, x: &[f32], u: &[f32], dt: f32, ws: &mut PhiWorkspace) {
+fn increment<M: Madd>(model: &Model, mlp: &Mlp, x: &[f32], u: &[f32], dt: f32, ws: &mut PhiWorkspace) {
     let PhiWorkspace { z, h, k, stage, inc, .. } = ws;
     let [k1, k2, k3, k4] = k;
     derivative::<M>(model, mlp, x, u, z, h, k1);
+    if model.arch.integrator == Integrator::Euler {
+        for i in 0..x.len() {
+            inc[i] = dt * k1[i];
+        }
+        return;
+    }
     for i in 0..x.len() {
         stage[i] = x[i] + 0.5 * dt * k1[i];
     }
@@ -102,7 +110,7 @@ fn rk4<M: Madd>(model: &Model, mlp: &Mlp, x: &[f32], u: &[f32], dt: f32, ws: &mu
 fn phi_generic<M: Madd>(model: &Model, x: &[f32], u: &[f32], dt: f32, ws: &mut PhiWorkspace, phi: &mut [f32]) {
     let k = model.arch.num_basis;
     for (j, mlp) in model.bases.iter().enumerate() {
-        rk4::<M>(model, mlp, x, u, dt, ws);
+        increment::<M>(model, mlp, x, u, dt, ws);
         for (i, v) in ws.inc.iter().enumerate() {
             phi[i * k + j] = *v;
         }
@@ -113,7 +121,7 @@ fn phi_generic<M: Madd>(model: &Model, x: &[f32], u: &[f32], dt: f32, ws: &mut P
 fn average_generic<M: Madd>(model: &Model, x: &[f32], u: &[f32], dt: f32, ws: &mut PhiWorkspace, out: &mut [f32]) {
     match &model.average {
         Some(mlp) => {
-            rk4::<M>(model, mlp, x, u, dt, ws);
+            increment::<M>(model, mlp, x, u, dt, ws);
             out.copy_from_slice(&ws.inc);
         }
         None => out.fill(0.0),
@@ -170,7 +178,7 @@ impl Model {
         Ok(())
     }
 
-    /// RK4 increment of the average function (zeros when there is none).
+    /// Increment of the average function (zeros when there is none).
     pub fn average_increment(&self, x: &[f32], u: &[f32], dt: f32, ws: &mut PhiWorkspace, out: &mut [f32]) -> Result<(), ModelError> {
         self.check_sample(x, u, dt, ws)?;
         if out.len() != self.arch.state_dim {

@@ -2,7 +2,9 @@
 //! with the scalar reference, and checkpoints round-trip bit for bit.
 #![allow(clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, BatchKernel, BatchWorkspace, Checkpoint, Isa, Manifest, Model, ModelKind, PhiWorkspace};
+use grip_fe::{
+    Activation, Architecture, BatchKernel, BatchWorkspace, Checkpoint, Integrator, Isa, Manifest, Model, ModelKind, PhiWorkspace, TanhForm,
+};
 
 fn lcg(seed: &mut u64) -> f32 {
     *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -35,7 +37,17 @@ fn arch(k: usize, hidden: Vec<usize>, activation: Activation, average: bool) -> 
         hidden,
         activation,
         average_function: average,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     }
+}
+
+fn euler(a: Architecture) -> Architecture {
+    Architecture { integrator: Integrator::Euler, ..a }
+}
+
+fn trunk(a: Architecture) -> Architecture {
+    Architecture { shared_trunk: true, ..a }
 }
 
 fn rel_close(a: f32, b: f32, tol: f32) -> bool {
@@ -44,8 +56,16 @@ fn rel_close(a: f32, b: f32, tol: f32) -> bool {
 
 #[test]
 fn phi_matches_reference_in_every_isa() {
-    for (act, hidden) in [(Activation::Tanh, vec![37, 19]), (Activation::Relu, vec![64, 64]), (Activation::Tanh, vec![5])] {
-        let model = random_model(arch(3, hidden, act, true), 7);
+    let shapes = [
+        arch(3, vec![37, 19], Activation::Tanh, true),
+        arch(3, vec![64, 64], Activation::Relu, true),
+        arch(3, vec![5], Activation::Tanh, true),
+        euler(arch(3, vec![37, 19], Activation::Tanh, true)),
+        trunk(arch(3, vec![37, 19], Activation::Tanh, true)),
+        trunk(euler(arch(3, vec![24], Activation::Relu, true))),
+    ];
+    for shape in shapes {
+        let model = random_model(shape, 7);
         let x = [0.3, -0.2, 0.1, 1.0, -0.5, 0.2];
         let u = [0.8, -0.3];
         let dt = 0.1;
@@ -58,7 +78,7 @@ fn phi_matches_reference_in_every_isa() {
             let mut phi = vec![0.0; 6 * 3];
             model.phi(&x, &u, dt, &mut ws, &mut phi).unwrap();
             for (j, mlp) in model.bases.iter().enumerate() {
-                let reference = model.rk4_reference(mlp, &x, &u, dt);
+                let reference = model.increment_reference(mlp, &x, &u, dt);
                 for i in 0..6 {
                     assert!(
                         rel_close(phi[i * 3 + j], reference[i], 1e-5),
@@ -70,7 +90,7 @@ fn phi_matches_reference_in_every_isa() {
             }
             let mut avg = vec![0.0; 6];
             model.average_increment(&x, &u, dt, &mut ws, &mut avg).unwrap();
-            let reference = model.rk4_reference(model.average.as_ref().unwrap(), &x, &u, dt);
+            let reference = model.increment_reference(model.average.as_ref().unwrap(), &x, &u, dt);
             assert!(avg.iter().zip(&reference).all(|(a, b)| rel_close(*a, *b, 1e-5)));
         }
     }
@@ -78,7 +98,13 @@ fn phi_matches_reference_in_every_isa() {
 
 #[test]
 fn batch_matches_single_sample_with_every_kernel() {
-    let model = random_model(arch(4, vec![32, 32], Activation::Tanh, true), 11);
+    let rk4 = arch(4, vec![32, 32], Activation::Tanh, true);
+    for shape in [rk4.clone(), euler(rk4.clone()), trunk(rk4.clone()), trunk(euler(rk4))] {
+        batch_matches_single_sample(random_model(shape, 11));
+    }
+}
+
+fn batch_matches_single_sample(model: Model) {
     let rows = 37;
     let mut s = 5u64;
     let xs: Vec<f32> = (0..rows * 6).map(|_| lcg(&mut s)).collect();
@@ -98,8 +124,13 @@ fn batch_matches_single_sample_with_every_kernel() {
             for i in 0..6 {
                 assert!(rel_close(out[r * 6 + i], single[i], 1e-5), "{kernel:?} row {r} dim {i}");
             }
-            for (a, b) in phi.iter().zip(&phib[r * 24..(r + 1) * 24]) {
-                assert!(rel_close(*a, *b, 1e-5), "{kernel:?}");
+            // Relative to the row's largest entry: an entry is the last layer's dot
+            // product, which can cancel to far below its terms, each kernel
+            // summing in its own order.
+            let block = &phib[r * 24..(r + 1) * 24];
+            let scale = block.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+            for (a, b) in phi.iter().zip(block) {
+                assert!((a - b).abs() <= 1e-5 * scale, "{kernel:?} row {r}: {a} vs {b} (scale {scale})");
             }
         }
     }
@@ -116,6 +147,11 @@ fn the_lanes_kernel_agrees_with_the_tiles_on_every_tile_edge() {
         arch(2, vec![], Activation::Tanh, true),
         arch(5, vec![13, 29, 7], Activation::Relu, false),
         arch(8, vec![128, 128], Activation::Tanh, true),
+        euler(arch(4, vec![32, 32], Activation::Tanh, true)),
+        trunk(arch(3, vec![16, 16], Activation::Tanh, true)),
+        // The collapsed head: one trunk evaluation for every basis.
+        trunk(euler(arch(8, vec![128, 128], Activation::Tanh, true))),
+        trunk(euler(arch(5, vec![13, 29, 7], Activation::Relu, false))),
     ];
     for (s, shape) in shapes.into_iter().enumerate() {
         let model = random_model(shape, 20 + s as u64);
@@ -157,6 +193,83 @@ fn bad_inputs_are_errors_not_panics() {
     let mut small = BatchWorkspace::new(&other, 2);
     let mut out = vec![0.0; 18];
     assert!(model.predict_batch(&[1.0, 1.0], &[0.0; 18], &[0.0; 6], &[0.1; 3], &mut small, &mut out).is_err());
+}
+
+/// The discrete-step basis is one evaluation: its increment is dt times
+/// dx/dt at the start, and a quarter of RK4's cost shows in no kernel
+/// evaluating more (each path agrees with this definition above).
+#[test]
+fn the_euler_increment_is_dt_times_the_derivative() {
+    let model = random_model(euler(arch(2, vec![16, 16], Activation::Tanh, false)), 9);
+    let (x, u, dt) = ([0.3, -0.2, 0.1, 1.0, -0.5, 0.2], [0.8, -0.3], 0.07);
+    for mlp in &model.bases {
+        let g = model.derivative_reference(mlp, &x, &u);
+        let inc = model.increment_reference(mlp, &x, &u, dt);
+        assert!(g.iter().zip(&inc).all(|(g, i)| (dt * g - i).abs() <= 1e-7 * g.abs().max(1.0)));
+    }
+    // And it is not the RK4 increment of the same weights.
+    let rk4 = Model { arch: Architecture { integrator: Integrator::Rk4, ..model.arch.clone() }, ..model.clone() };
+    let (a, b) = (model.increment_reference(&model.bases[0], &x, &u, 0.5), rk4.increment_reference(&rk4.bases[0], &x, &u, 0.5));
+    assert!(a.iter().zip(&b).any(|(a, b)| (a - b).abs() > 1e-4), "{a:?} vs {b:?}");
+}
+
+/// A shared trunk's weights are one set: a change to it moves every
+/// basis, and the model has the trunk's parameters once, not per basis.
+#[test]
+fn a_shared_trunk_is_shared() {
+    let model = random_model(trunk(arch(3, vec![12, 10], Activation::Tanh, true)), 17);
+    let a = &model.arch;
+    assert_eq!(a.num_params(), (8 * 12 + 12) + (12 * 10 + 10) + 4 * (10 * 6 + 6));
+    assert_eq!(model.params().len(), a.num_params());
+    assert_eq!(model.with_params(&model.params()).unwrap(), model);
+    assert!(model.bases.iter().all(|m| m.layers.len() == 1));
+    let (x, u) = ([0.3, -0.2, 0.1, 1.0, -0.5, 0.2], [0.8, -0.3]);
+    let mut moved = model.clone();
+    moved.trunk.as_mut().unwrap().layers[1].bias[3] += 0.5;
+    for (before, after) in model.bases.iter().zip(&moved.bases) {
+        let (d0, d1) = (model.derivative_reference(before, &x, &u), moved.derivative_reference(after, &x, &u));
+        assert!(d0.iter().zip(&d1).any(|(p, q)| (p - q).abs() > 1e-4), "{d0:?} {d1:?}");
+    }
+    // Refused where it cannot mean anything.
+    assert!(Model::zeros(trunk(arch(2, vec![], Activation::Tanh, true))).is_err());
+    let node = Architecture {
+        kind: ModelKind::NeuralOde,
+        num_basis: 1,
+        average_function: false,
+        ..trunk(arch(1, vec![8], Activation::Tanh, false))
+    };
+    assert!(Model::zeros(node).is_err());
+    let mut missing = model.clone();
+    missing.trunk = None;
+    assert!(missing.validate().is_err());
+}
+
+/// RK4 is left out of the manifest, so checkpoints from before the field
+/// keep their model id; Euler is written, read back, and changes the id.
+#[test]
+fn the_integrator_is_in_the_manifest_only_when_it_is_not_rk4() {
+    let model = random_model(arch(2, vec![8], Activation::Tanh, true), 4);
+    let (_, json) = Checkpoint::new(model.clone(), manifest(&model)).unwrap().encode().unwrap();
+    assert!(!json.contains("integrator"), "{json}");
+    let discrete = Model { arch: euler(model.arch.clone()), ..model.clone() };
+    let ckpt = Checkpoint::new(discrete.clone(), manifest(&discrete)).unwrap();
+    let (weights, json) = ckpt.encode().unwrap();
+    assert!(json.contains("\"integrator\": \"euler\""), "{json}");
+    let back = Checkpoint::decode(&weights, &json).unwrap();
+    assert_eq!(back.model.arch.integrator, Integrator::Euler);
+    assert_ne!(back.id(), Checkpoint::new(model.clone(), manifest(&model)).unwrap().id());
+    // A shared trunk is written only when there is one, and round-trips.
+    assert!(!json.contains("shared_trunk"));
+    let shared = random_model(trunk(euler(arch(2, vec![8, 8], Activation::Tanh, true))), 6);
+    let (w, j) = Checkpoint::new(shared.clone(), manifest(&shared)).unwrap().encode().unwrap();
+    assert!(j.contains("\"shared_trunk\": true"), "{j}");
+    assert_eq!(Checkpoint::decode(&w, &j).unwrap().model, shared);
+    // Its weights are refused by a manifest without the trunk (wrong tensor count).
+    let err = Checkpoint::decode(&w, &j.replace("\"shared_trunk\": true", "\"shared_trunk\": false")).unwrap_err().to_string();
+    assert!(err.contains("tensors"), "{err}");
+    let unknown = json.replace("\"euler\"", "\"midpoint\"");
+    let err = Checkpoint::decode(&weights, &unknown).unwrap_err().to_string();
+    assert!(err.contains("midpoint"), "{err}");
 }
 
 fn manifest(model: &Model) -> Manifest {
@@ -215,7 +328,7 @@ fn the_lanes_kernel_refuses_a_malformed_model() {
     if !grip_fe::lanes::available() {
         return;
     }
-    assert!(grip_fe::lanes::predict(&good, &[0.5, 0.5], &xs, &us, &dts, &mut out).is_some());
+    assert!(grip_fe::lanes::predict(&good, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_some());
     let mut wide = good.clone();
     wide.bases[1].layers[0] = grip_fe::Layer::zeros(8, 40);
     wide.bases[1].layers[1] = grip_fe::Layer::zeros(40, 16);
@@ -223,8 +336,45 @@ fn the_lanes_kernel_refuses_a_malformed_model() {
     short_bias.bases[0].layers[2].bias.pop();
     let mut short_norm = good.clone();
     short_norm.norm.input_std.pop();
-    for bad in [wide, short_bias, short_norm] {
-        assert!(grip_fe::lanes::predict(&bad, &[0.5, 0.5], &xs, &us, &dts, &mut out).is_none());
+    // With a shared trunk: a trunk layer wider than the architecture, and
+    // heads of two shapes (the collapsed head sums them element by element).
+    let shared = random_model(trunk(euler(arch(2, vec![16, 16], Activation::Tanh, true))), 5);
+    assert!(grip_fe::lanes::predict(&shared, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_some());
+    let mut wide_trunk = shared.clone();
+    wide_trunk.trunk.as_mut().unwrap().layers[1] = grip_fe::Layer::zeros(16, 40);
+    let mut odd_head = shared.clone();
+    odd_head.bases[1].layers[0] = grip_fe::Layer::zeros(12, 6);
+    for bad in [wide, short_bias, short_norm, wide_trunk, odd_head] {
+        assert!(grip_fe::lanes::predict(&bad, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_none());
     }
-    assert!(grip_fe::lanes::predict(&good, &[0.5], &xs, &us, &dts, &mut out).is_none());
+    assert!(grip_fe::lanes::predict(&good, &[0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_none());
+}
+
+/// The inference-only fast tanh moves a paper-size prediction by about its
+/// own error (6.2e-5 a unit at most), not more, and it is what the lanes kernel runs
+/// when asked.
+#[test]
+fn the_fast_tanh_moves_predictions_by_little() {
+    let model = random_model(arch(8, vec![128, 128], Activation::Tanh, true), 31);
+    let rows = 100;
+    let mut seed = 3u64;
+    let xs: Vec<f32> = (0..rows * 6).map(|_| 2.0 * lcg(&mut seed)).collect();
+    let us: Vec<f32> = (0..rows * 2).map(|_| 2.0 * lcg(&mut seed)).collect();
+    let dts = vec![0.1; rows];
+    let alpha: Vec<f32> = (0..8).map(|j| 0.25 * j as f32 - 1.0).collect();
+    let predict = |tanh| {
+        let mut ws = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Lanes).with_tanh(tanh);
+        let mut out = vec![0.0; rows * 6];
+        model.predict_batch(&alpha, &xs, &us, &dts, &mut ws, &mut out).unwrap();
+        out
+    };
+    let (training, fast) = (predict(TanhForm::Training), predict(TanhForm::Fast));
+    if !grip_fe::lanes::available() {
+        assert_eq!(training, fast, "without AVX-512 no kernel has the fast form");
+        return;
+    }
+    let scale = training.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let worst = training.iter().zip(&fast).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    assert!(worst > 0.0, "the fast form was not evaluated");
+    assert!(worst <= 1e-4 * scale, "moved by {worst} (scale {scale})");
 }

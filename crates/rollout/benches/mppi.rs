@@ -6,7 +6,11 @@
 //! - `mppi/paper_k8_w128_256x25`: the paper's basis size (8 bases of
 //!   2 x 128) at 256 x 25, goal >= 20 Hz;
 //! - `mppi/paper_k8_w128_3000x100`: the paper's simulation configuration;
-//! - `..._2threads`: the same with the rollouts split over two threads.
+//! - `..._2threads`: the same with the rollouts split over two threads;
+//! - `..._euler`: the discrete-step basis (one evaluation a step, not four);
+//! - `..._euler_trunk`: the discrete-step basis with a shared trunk (one
+//!   trunk evaluation a step for all bases, then one collapsed head);
+//! - `..._fast_tanh`: the inference-only fast tanh (`grip_fe::TanhForm::Fast`).
 //!
 //! Random models (weights uniform in +-1/sqrt(fan-in), seed 0) with an
 //! average function, tanh, dt 0.1, lambda 0.1, noise sigma (0.5, 1.0),
@@ -16,6 +20,7 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use grip_fe::{Integrator, TanhForm};
 use grip_mppi::examples::{benchmark_config, QuadraticGoal};
 use grip_mppi::Mppi;
 use grip_rollout::{benchmark_model, FeDynamics};
@@ -24,15 +29,26 @@ use std::sync::Arc;
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("mppi");
-    for (name, k, width, samples, horizon, threads) in [
-        ("robot_k3_w16_100x25", 3, 16, 100, 25, 1),
-        ("paper_k8_w128_256x25", 8, 128, 256, 25, 1),
-        ("paper_k8_w128_256x25_2threads", 8, 128, 256, 25, 2),
-        ("paper_k8_w128_3000x100", 8, 128, 3000, 100, 1),
-        ("paper_k8_w128_3000x100_2threads", 8, 128, 3000, 100, 2),
+    let (rk4, euler, fast, training) = (Integrator::Rk4, Integrator::Euler, TanhForm::Fast, TanhForm::Training);
+    for (name, k, width, samples, horizon, threads, integrator, trunk, tanh) in [
+        ("robot_k3_w16_100x25", 3, 16, 100, 25, 1, rk4, false, training),
+        ("robot_k3_w16_100x25_fast_tanh", 3, 16, 100, 25, 1, rk4, false, fast),
+        ("robot_k3_w16_100x25_euler", 3, 16, 100, 25, 1, euler, false, training),
+        ("robot_k3_w16_100x25_euler_trunk", 3, 16, 100, 25, 1, euler, true, training),
+        ("paper_k8_w128_256x25", 8, 128, 256, 25, 1, rk4, false, training),
+        ("paper_k8_w128_256x25_2threads", 8, 128, 256, 25, 2, rk4, false, training),
+        ("paper_k8_w128_256x25_2threads_fast_tanh", 8, 128, 256, 25, 2, rk4, false, fast),
+        ("paper_k8_w128_256x25_2threads_euler", 8, 128, 256, 25, 2, euler, false, training),
+        ("paper_k8_w128_256x25_2threads_euler_trunk", 8, 128, 256, 25, 2, euler, true, training),
+        ("paper_k8_w128_3000x100", 8, 128, 3000, 100, 1, rk4, false, training),
+        ("paper_k8_w128_3000x100_2threads", 8, 128, 3000, 100, 2, rk4, false, training),
+        ("paper_k8_w128_3000x100_2threads_euler", 8, 128, 3000, 100, 2, euler, false, training),
+        ("paper_k8_w128_3000x100_2threads_euler_trunk", 8, 128, 3000, 100, 2, euler, true, training),
     ] {
         let mut mppi = Mppi::new(benchmark_config(samples, horizon), 2).unwrap();
-        let mut dynamics = FeDynamics::with_threads(Arc::new(benchmark_model(k, width).unwrap()), samples, threads).unwrap();
+        let model = Arc::new(benchmark_model(k, width, integrator, trunk).unwrap());
+        let mut dynamics = FeDynamics::with_threads(model, samples, threads).unwrap();
+        dynamics.set_tanh(tanh);
         dynamics.set_alpha(&vec![0.2; k]).unwrap();
         let cost = QuadraticGoal { goal: [5.0, 0.0] };
         let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];

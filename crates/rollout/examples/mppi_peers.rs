@@ -63,7 +63,7 @@ enum Command {
 
 fn write_models(out: &std::path::Path) -> Result<()> {
     for (name, k, width) in [("robot", 3, 16), ("paper", 8, 128)] {
-        let model = benchmark_model(k, width)?;
+        let model = benchmark_model(k, width, grip_fe::Integrator::Rk4, false)?;
         let arch = model.arch.clone();
         let manifest = Manifest {
             schema_version: grip_proto::SCHEMA_VERSION,

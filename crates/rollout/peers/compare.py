@@ -52,6 +52,8 @@ class FeTorch:
         manifest = json.loads((model_dir / "manifest.json").read_text())
         arch, norm = manifest["architecture"], manifest["normalization"]
         tensors = load_file(str(model_dir / "weights.safetensors"))
+        if arch.get("integrator", "rk4") != "rk4":
+            raise SystemExit(f"{model_dir}: this comparison integrates by RK4 only, not {arch['integrator']}")
         k = arch["num_basis"]
         self.mlps = k + (1 if arch["average_function"] else 0)
         layers = len(arch["hidden"]) + 1

@@ -17,7 +17,7 @@
 //! spawns nothing. Steps too small to pay for the hand-over stay on the
 //! caller's thread.
 
-use grip_fe::{BatchWorkspace, Model, ModelError};
+use grip_fe::{BatchWorkspace, Model, ModelError, TanhForm};
 use grip_mppi::BatchDynamics;
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 use std::f32::consts::PI;
@@ -57,6 +57,7 @@ impl Lane {
         &mut self,
         model: &Model,
         alpha: &[f32],
+        tanh: TanhForm,
         states: &[f32],
         controls: &[f32],
         dt: f32,
@@ -66,6 +67,7 @@ impl Lane {
         if rows > self.ws.capacity() {
             *self = Lane::new(model, rows);
         }
+        self.ws.set_tanh(tanh);
         for (input, s) in self.input.chunks_exact_mut(n).zip(states.chunks_exact(n)) {
             input[..3].fill(0.0);
             input[3..].copy_from_slice(&s[3..]);
@@ -92,6 +94,7 @@ struct Job {
     model: Arc<Model>,
     alpha: [f32; MAX_ALPHA],
     k: usize,
+    tanh: TanhForm,
     states: *const f32,
     controls: *const f32,
     next: *mut f32,
@@ -130,7 +133,7 @@ impl Helper {
                             std::slice::from_raw_parts_mut(job.next, job.rows * n),
                         )
                     };
-                    let result = lane.step(&job.model, &job.alpha[..job.k], states, controls, job.dt, next);
+                    let result = lane.step(&job.model, &job.alpha[..job.k], job.tanh, states, controls, job.dt, next);
                     if reply.send(result).is_err() {
                         break;
                     }
@@ -156,6 +159,7 @@ impl Drop for Helper {
 pub struct FeDynamics {
     model: Arc<Model>,
     alpha: Vec<f32>,
+    tanh: TanhForm,
     /// The model's parameter count, kept: `Architecture::num_params` allocates.
     params: usize,
     lane: Lane,
@@ -180,7 +184,14 @@ impl FeDynamics {
             return Err(ModelError::Shape { what: "model control_dim (planner control)", expected: CONTROL_DIM, got: a.control_dim });
         }
         let helper = (threads >= 2 && a.num_basis <= MAX_ALPHA).then(|| Helper::spawn(&model, capacity.div_ceil(2))).flatten();
-        Ok(FeDynamics { alpha: vec![0.0; a.num_basis], params: a.num_params(), lane: Lane::new(&model, capacity), helper, model })
+        Ok(FeDynamics {
+            alpha: vec![0.0; a.num_basis],
+            tanh: TanhForm::Training,
+            params: a.num_params(),
+            lane: Lane::new(&model, capacity),
+            helper,
+            model,
+        })
     }
 
     /// Threads a large step runs on.
@@ -220,9 +231,15 @@ impl FeDynamics {
         Ok(())
     }
 
-    /// Multiply-adds of one step over `rows` rows (4 RK4 stages, every MLP).
+    /// Multiply-adds of one step over `rows` rows (every stage of every MLP).
     fn step_macs(&self, rows: usize) -> usize {
-        4 * rows * self.params
+        self.model.arch.integrator.stages() * rows * self.params
+    }
+
+    /// The tanh of the rollouts from now on: the training's (the default)
+    /// or the inference-only fast form (`grip_fe::TanhForm`).
+    pub fn set_tanh(&mut self, tanh: TanhForm) {
+        self.tanh = tanh;
     }
 
     /// Hands rows `split..` to the helper, does the rest here, waits.
@@ -237,6 +254,7 @@ impl FeDynamics {
             model: self.model.clone(),
             alpha,
             k: self.alpha.len(),
+            tanh: self.tanh,
             states: s1.as_ptr(),
             controls: c1.as_ptr(),
             next: n1.as_mut_ptr(),
@@ -244,7 +262,7 @@ impl FeDynamics {
             dt,
         };
         let sent = self.helper.as_ref().and_then(|h| h.jobs.as_ref()).is_some_and(|jobs| jobs.send(job).is_ok());
-        let mine = self.lane.step(&self.model, &self.alpha, s0, c0, dt, n0);
+        let mine = self.lane.step(&self.model, &self.alpha, self.tanh, s0, c0, dt, n0);
         // The helper's half is borrowed until its answer arrives: wait for it whatever happened here.
         let theirs = if sent { self.helper.as_ref().and_then(|h| h.done.recv().ok()) } else { None };
         match theirs {
@@ -253,10 +271,16 @@ impl FeDynamics {
                 // The helper is gone (it panicked): do its half here, and go on with one thread.
                 self.helper = None;
                 mine?;
-                self.lane.step(&self.model, &self.alpha, s1, c1, dt, n1)
+                self.lane.step(&self.model, &self.alpha, self.tanh, s1, c1, dt, n1)
             }
         }
     }
+}
+
+/// About half of `rows`, rounded up to whole vectors of the lanes kernel:
+/// 3000 rows as 1504 + 1496 fill 188 vectors where 1500 + 1500 fill 190.
+fn lane_split(rows: usize) -> usize {
+    (rows / 2).next_multiple_of(grip_fe::lanes::LANES).min(rows - 1)
 }
 
 fn wrap_angle(a: f32) -> f32 {
@@ -284,9 +308,9 @@ impl BatchDynamics for FeDynamics {
             }
         }
         if self.helper.is_some() && rows >= 2 && self.step_macs(rows) >= PARALLEL_MIN_MACS {
-            return self.step_split(rows / 2, states, controls, dt, next);
+            return self.step_split(lane_split(rows), states, controls, dt, next);
         }
-        self.lane.step(&self.model, &self.alpha, states, controls, dt, next)
+        self.lane.step(&self.model, &self.alpha, self.tanh, states, controls, dt, next)
     }
 }
 
@@ -294,7 +318,7 @@ impl BatchDynamics for FeDynamics {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use grip_fe::{Activation, Architecture, ModelKind};
+    use grip_fe::{Activation, Architecture, Integrator, ModelKind};
 
     /// A linear model (no hidden layer) whose RK4 step is exact, since the
     /// ODE is nilpotent: average g_0 = [vx, vy + yaw, wz, u_lin, -0.5, u_ang];
@@ -308,6 +332,8 @@ mod tests {
             hidden: vec![],
             activation: Activation::Tanh,
             average_function: true,
+            integrator: Integrator::Rk4,
+            shared_trunk: false,
         };
         let mut model = Model::zeros(arch).unwrap();
         let avg = &mut model.average.as_mut().unwrap().layers[0];
@@ -394,6 +420,8 @@ mod tests {
             hidden: vec![64, 64],
             activation: Activation::Tanh,
             average_function: true,
+            integrator: Integrator::Rk4,
+            shared_trunk: false,
         };
         let model = Arc::new(Model::seeded_uniform(arch, 4).unwrap());
         let rows = 301;
@@ -415,9 +443,28 @@ mod tests {
                 assert!((x - y).abs() <= 1e-6 * (1.0 + x.abs()), "[{i}]: {x} vs {y}");
             }
         }
+        // The fast tanh reaches the helper's half too: the two still agree,
+        // and (on AVX-512) both moved, by little.
+        let training = a.clone();
+        for d in [&mut one, &mut two] {
+            d.set_tanh(TanhForm::Fast);
+        }
+        one.step(&states, &controls, 0.1, &mut a).unwrap();
+        two.step(&states, &controls, 0.1, &mut b).unwrap();
+        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= 1e-6 * (1.0 + x.abs())));
+        let moved = a.iter().zip(&training).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+        assert!(moved <= 1e-4, "{moved}");
+        assert_eq!(moved > 0.0, grip_fe::lanes::available(), "{moved}");
         // Bad input is refused before any thread sees it.
         assert!(two.step(&states, &controls[1..], 0.1, &mut b).is_err());
         assert_eq!(two.threads(), 2);
+    }
+
+    #[test]
+    fn the_two_threads_split_at_whole_vectors() {
+        for (rows, split) in [(3000, 1504), (256, 128), (100, 64), (17, 16), (2, 1), (33, 16)] {
+            assert_eq!(lane_split(rows), split, "{rows} rows");
+        }
     }
 
     #[test]

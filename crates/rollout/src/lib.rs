@@ -9,14 +9,16 @@ pub mod dynamics;
 
 pub use dynamics::FeDynamics;
 
-use grip_fe::{Activation, Architecture, Model, ModelError, ModelKind};
+use grip_fe::{Activation, Architecture, Integrator, Model, ModelError, ModelKind};
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 
 /// The random models the MPPI benchmarks and the peer comparison run: k
 /// tanh bases of two hidden layers of `width` plus an average function,
 /// weights uniform in +-1/sqrt(fan-in) (`Model::seeded_uniform`, seed 0),
-/// identity normalisation.
-pub fn benchmark_model(k: usize, width: usize) -> Result<Model, ModelError> {
+/// identity normalisation; `integrator` RK4 with separate MLPs is the
+/// paper's model, Euler the discrete-step variant, `shared_trunk` the
+/// shared-trunk one.
+pub fn benchmark_model(k: usize, width: usize, integrator: Integrator, shared_trunk: bool) -> Result<Model, ModelError> {
     let arch = Architecture {
         kind: ModelKind::FunctionEncoder,
         state_dim: STATE_DIM,
@@ -25,6 +27,8 @@ pub fn benchmark_model(k: usize, width: usize) -> Result<Model, ModelError> {
         hidden: vec![width, width],
         activation: Activation::Tanh,
         average_function: true,
+        integrator,
+        shared_trunk,
     };
     Model::seeded_uniform(arch, 0)
 }

@@ -4,7 +4,7 @@
 //! calls are counted).
 #![allow(clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, Model, ModelKind};
+use grip_fe::{Activation, Architecture, Integrator, Model, ModelKind};
 use grip_mppi::examples::{benchmark_config, QuadraticGoal};
 use grip_mppi::{Mppi, MppiConfig};
 use grip_rollout::FeDynamics;
@@ -28,6 +28,8 @@ fn an_mppi_iteration_over_the_model_does_not_allocate() {
             hidden: vec![width, width],
             activation: Activation::Tanh,
             average_function: true,
+            integrator: Integrator::Rk4,
+            shared_trunk: false,
         };
         let model = Arc::new(Model::seeded_uniform(arch, 1).unwrap());
         let mut dynamics = FeDynamics::with_threads(model, samples, threads).unwrap();

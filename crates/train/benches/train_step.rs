@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use grip_fe::{Activation, Architecture, ModelKind};
+use grip_fe::{Activation, Architecture, Integrator, ModelKind};
 use grip_train::fe::{sample_fe_batch, FeNet};
 use grip_train::samples::{normalization, Batch, FunctionData};
 use grip_train::stacked::Stacked;
@@ -53,6 +53,8 @@ fn benches(c: &mut Criterion) {
         hidden: vec![128, 128],
         activation: Activation::Tanh,
         average_function: false,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     };
     let quick = Architecture { state_dim: 2, control_dim: 0, num_basis: 4, hidden: vec![32, 32], ..paper.clone() };
     fe_step(c, "fe_loss_backward/vdp_quick_k4_w32_b8x300", quick, 8, 100, 200);

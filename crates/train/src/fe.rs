@@ -7,10 +7,10 @@ use crate::config::{Progress, TrainConfig};
 use crate::optim::ClippedAdam;
 use crate::samples::{check_inputs, mean_square_target, normalization, Batch, FunctionData};
 use crate::solve::spd_solve;
-use crate::stacked::{to_model, Rows, Stacked};
+use crate::stacked::{to_model, Rows, Stacked, Trunk};
 use crate::{TrainError, Trained};
 use candle_core::{Device, Result as CResult, Tensor};
-use grip_fe::{Architecture, Model, ModelKind, NormalEquations, PhiWorkspace};
+use grip_fe::{Architecture, Model, ModelKind, NormalEquations, Normalization, PhiWorkspace};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -42,14 +42,14 @@ impl FeNet {
         let scale = 1.0 / self.y_scale;
         let (target, avg_loss) = match &self.average {
             Some(avg) => {
-                let a = avg.rk4(&rows)?.squeeze(0)?;
+                let a = avg.increment(&rows)?.squeeze(0)?;
                 let l = a.sub(&y)?.sqr()?.mean_all()?.affine(scale, 0.0)?;
                 (y.sub(&a)?, Some(l))
             }
             None => (y, None),
         };
         let per = ne + nq;
-        let phi = self.bases.rk4(&rows)?.permute((1, 2, 0))?.contiguous()?.reshape((functions, per, n, k))?;
+        let phi = self.bases.increment(&rows)?.permute((1, 2, 0))?.contiguous()?.reshape((functions, per, n, k))?;
         let phi_e = phi.narrow(1, 0, ne)?.reshape((functions, ne * n, k))?;
         let phi_q = phi.narrow(1, ne, nq)?.reshape((functions, nq * n, k))?;
         let t = target.reshape((functions, per, n))?;
@@ -83,6 +83,19 @@ pub fn sample_fe_batch(data: &[FunctionData], functions: usize, ne: usize, nq: u
     }
 }
 
+/// Freshly initialised bases and average function; with a shared trunk
+/// (returned too, for its variables) both hold it in front of their heads.
+pub fn fe_networks(arch: &Architecture, norm: &Normalization, rng: &mut impl Rng) -> CResult<(Stacked, Option<Stacked>, Option<Trunk>)> {
+    let mut bases = Stacked::random(arch, norm, arch.num_basis, rng)?;
+    let mut average = if arch.average_function { Some(Stacked::random(arch, norm, 1, rng)?) } else { None };
+    let trunk = if arch.shared_trunk { Some(Trunk::random(arch, rng)?) } else { None };
+    if let Some(t) = &trunk {
+        bases = bases.with_trunk(t.clone());
+        average = average.map(|a| a.with_trunk(t.clone()));
+    }
+    Ok((bases, average, trunk))
+}
+
 /// Trains a function encoder; keeps the weights with the best validation
 /// loss (or the last ones without validation data).
 pub fn train_function_encoder(
@@ -95,13 +108,15 @@ pub fn train_function_encoder(
     check_inputs(arch, ModelKind::FunctionEncoder, config, train, validation)?;
     let norm = normalization(arch, train)?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let bases = Stacked::random(arch, &norm, arch.num_basis, &mut rng)?;
-    let average = if arch.average_function { Some(Stacked::random(arch, &norm, 1, &mut rng)?) } else { None };
+    let (bases, average, trunk) = fe_networks(arch, &norm, &mut rng)?;
     let net =
         FeNet { bases, average, y_scale: mean_square_target(train), lambda: config.lambda, basis_norm_weight: config.basis_norm_weight };
     let mut vars = net.bases.vars();
     if let Some(a) = &net.average {
         vars.extend(a.vars());
+    }
+    if let Some(t) = &trunk {
+        vars.extend(t.vars());
     }
     let mut opt = ClippedAdam::new(vars, config.learning_rate, config.grad_clip)?;
     let (b, ne, nq) = (config.functions_per_batch, config.example_points, config.query_points);

@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 pub fn task_loss(net: &Stacked, batch: &Batch, tasks: usize, n: usize, m: usize, y_scale: f64) -> CResult<Tensor> {
     let (x0, rows) = Rows::blocks(net, &batch.x, &batch.u, &batch.dt, n, m, tasks)?;
     let y = Tensor::from_slice(&batch.y, (tasks, rows.count, n), &Device::Cpu)?;
-    let inc = net.rk4_from(&x0, &rows)?;
+    let inc = net.increment_from(&x0, &rows)?;
     inc.sub(&y)?.sqr()?.mean_keepdim((1, 2))?.sum_all()?.affine(1.0 / y_scale, 0.0)
 }
 

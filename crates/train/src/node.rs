@@ -16,7 +16,14 @@ use rand_chacha::ChaCha8Rng;
 /// FE's) make its parameter count closest to the whole FE's.
 pub fn matched_architecture(fe: &Architecture, kind: ModelKind) -> Architecture {
     let target = fe.num_params();
-    let candidate = |w: usize| Architecture { kind, num_basis: 1, average_function: false, hidden: vec![w; fe.hidden.len()], ..fe.clone() };
+    let candidate = |w: usize| Architecture {
+        kind,
+        num_basis: 1,
+        average_function: false,
+        shared_trunk: false,
+        hidden: vec![w; fe.hidden.len()],
+        ..fe.clone()
+    };
     let width = (1..=4096).min_by_key(|&w| candidate(w).num_params().abs_diff(target)).unwrap_or(1);
     candidate(width)
 }
@@ -25,7 +32,7 @@ pub fn matched_architecture(fe: &Architecture, kind: ModelKind) -> Architecture 
 pub fn node_loss(net: &Stacked, batch: &Batch, n: usize, m: usize, y_scale: f64) -> CResult<Tensor> {
     let rows = Rows::new(net, &batch.x, &batch.u, &batch.dt, n, m)?;
     let y = Tensor::from_slice(&batch.y, (1, rows.count, n), &Device::Cpu)?;
-    net.rk4(&rows)?.sub(&y)?.sqr()?.mean_all()?.affine(1.0 / y_scale, 0.0)
+    net.increment(&rows)?.sub(&y)?.sqr()?.mean_all()?.affine(1.0 / y_scale, 0.0)
 }
 
 /// Draws `rows` rows across all functions.

@@ -4,15 +4,67 @@
 
 use crate::tanh_op;
 use candle_core::{DType, Device, Result, Tensor, Var};
-use grip_fe::{Activation, Architecture, Mlp, Model, Normalization};
+use grip_fe::{Activation, Architecture, Integrator, Mlp, Model, Normalization};
 use rand::Rng;
+
+/// The hidden layers a shared-trunk model's MLPs share (one copy, the
+/// activation after every layer). Its variables are handles: every
+/// `Stacked` holding a clone trains the same weights.
+#[derive(Clone, Debug)]
+pub struct Trunk {
+    pub weights: Vec<Var>,
+    pub biases: Vec<Var>,
+    activation: Activation,
+}
+
+impl Trunk {
+    /// PyTorch-style uniform init, as [`Stacked::random`].
+    pub fn random(arch: &Architecture, rng: &mut impl Rng) -> Result<Self> {
+        let (mut weights, mut biases) = (Vec::new(), Vec::new());
+        for (i, o) in arch.trunk_dims() {
+            let bound = 1.0 / (i as f32).sqrt();
+            let w: Vec<f32> = (0..o * i).map(|_| rng.random_range(-bound..bound)).collect();
+            let b: Vec<f32> = (0..o).map(|_| rng.random_range(-bound..bound)).collect();
+            weights.push(Var::from_tensor(&Tensor::from_vec(w, (1, i, o), &Device::Cpu)?)?);
+            biases.push(Var::from_tensor(&Tensor::from_vec(b, (1, 1, o), &Device::Cpu)?)?);
+        }
+        Ok(Trunk { weights, biases, activation: arch.activation })
+    }
+
+    pub fn vars(&self) -> Vec<Var> {
+        self.weights.iter().chain(&self.biases).cloned().collect()
+    }
+
+    /// Hidden features `[M, R, width]` of inputs `[M, R, d]`: every block
+    /// of rows through the same layers, as one `[1, M R, d]` batch.
+    fn features(&self, h: &Tensor) -> Result<Tensor> {
+        let (m, r, d) = h.dims3()?;
+        let mut h = h.reshape((1, m * r, d))?;
+        for (w, b) in self.weights.iter().zip(&self.biases) {
+            h = tanh_op::bias_act(&h.matmul(w.as_tensor())?, b.as_tensor(), self.activation)?;
+        }
+        let width = h.dim(2)?;
+        h.reshape((m, r, width))
+    }
+
+    fn write_into(&self, mlp: &mut Mlp) -> Result<()> {
+        for ((w, b), layer) in self.weights.iter().zip(&self.biases).zip(&mut mlp.layers) {
+            layer.weight.copy_from_slice(&w.as_tensor().flatten_all()?.to_vec1::<f32>()?);
+            layer.bias.copy_from_slice(&b.as_tensor().flatten_all()?.to_vec1::<f32>()?);
+        }
+        Ok(())
+    }
+}
 
 #[derive(Debug)]
 pub struct Stacked {
     pub count: usize,
     pub weights: Vec<Var>,
     pub biases: Vec<Var>,
+    /// The shared trunk in front of these layers (then only output heads).
+    pub trunk: Option<Trunk>,
     activation: Activation,
+    integrator: Integrator,
     in_mean: Tensor,
     in_std: Tensor,
     out_scale: Tensor,
@@ -80,7 +132,9 @@ impl Stacked {
             count,
             weights,
             biases,
+            trunk: None,
             activation: arch.activation,
+            integrator: arch.integrator,
             in_mean: Tensor::from_slice(&norm.input_mean, arch.input_dim(), &dev)?,
             in_std: Tensor::from_slice(&norm.input_std, arch.input_dim(), &dev)?,
             out_scale: Tensor::from_slice(&norm.output_scale, (1, 1, arch.state_dim), &dev)?,
@@ -116,6 +170,13 @@ impl Stacked {
         Self::assemble(arch, norm, count, weights, biases)
     }
 
+    /// Puts `trunk` in front of these layers (a shared-trunk model's heads).
+    pub fn with_trunk(mut self, trunk: Trunk) -> Self {
+        self.trunk = Some(trunk);
+        self
+    }
+
+    /// This stack's own variables (a shared trunk's are the trunk's).
     pub fn vars(&self) -> Vec<Var> {
         self.weights.iter().chain(&self.biases).cloned().collect()
     }
@@ -145,6 +206,9 @@ impl Stacked {
         } else {
             xn
         };
+        if let Some(trunk) = &self.trunk {
+            h = trunk.features(&h)?;
+        }
         let last = self.weights.len() - 1;
         for (l, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
             let pre = h.matmul(w.as_tensor())?;
@@ -153,16 +217,20 @@ impl Stacked {
         h.broadcast_mul(&self.out_scale)
     }
 
-    /// RK4 increments `[M, R, n]` of every MLP from the shared start `rows.x`.
-    pub fn rk4(&self, rows: &Rows) -> Result<Tensor> {
+    /// Increments `[M, R, n]` of every MLP from the shared start `rows.x`,
+    /// by the architecture's integrator.
+    pub fn increment(&self, rows: &Rows) -> Result<Tensor> {
         let x0 = rows.x.unsqueeze(0)?.broadcast_as((self.count, rows.count, self.state_dim))?;
-        self.rk4_from(&x0, rows)
+        self.increment_from(&x0, rows)
     }
 
-    /// RK4 increments from per-MLP starts `x0: [M, R, n]`.
-    pub fn rk4_from(&self, x0: &Tensor, rows: &Rows) -> Result<Tensor> {
-        let half = rows.dt.affine(0.5, 0.0)?;
+    /// Increments from per-MLP starts `x0: [M, R, n]`.
+    pub fn increment_from(&self, x0: &Tensor, rows: &Rows) -> Result<Tensor> {
         let k1 = self.derivative(x0, rows)?;
+        if self.integrator == Integrator::Euler {
+            return k1.broadcast_mul(&rows.dt);
+        }
+        let half = rows.dt.affine(0.5, 0.0)?;
         let k2 = self.derivative(&x0.add(&k1.broadcast_mul(&half)?)?, rows)?;
         let k3 = self.derivative(&x0.add(&k2.broadcast_mul(&half)?)?, rows)?;
         let k4 = self.derivative(&x0.add(&k3.broadcast_mul(&rows.dt)?)?, rows)?;
@@ -181,6 +249,9 @@ pub fn to_model(arch: &Architecture, norm: &Normalization, bases: &Stacked, aver
     }
     if let (Some(avg), Some(slot)) = (average, model.average.as_mut()) {
         avg.write_into(&mut [slot])?;
+    }
+    if let (Some(trunk), Some(slot)) = (&bases.trunk, model.trunk.as_mut()) {
+        trunk.write_into(slot)?;
     }
     Ok(model)
 }

@@ -2,10 +2,10 @@
 //! inference path of grip-fe (1e-5 relative).
 #![allow(clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, ModelKind, PhiWorkspace};
+use grip_fe::{Activation, Architecture, Integrator, ModelKind, PhiWorkspace};
 use grip_train::fe::FeNet;
 use grip_train::samples::{normalization, Batch, FunctionData};
-use grip_train::stacked::{to_model, Rows, Stacked};
+use grip_train::stacked::{to_model, Rows};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -18,6 +18,8 @@ fn arch(activation: Activation, average: bool) -> Architecture {
         hidden: vec![6, 5],
         activation,
         average_function: average,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     }
 }
 
@@ -36,14 +38,30 @@ fn data(rng: &mut ChaCha8Rng, functions: usize, rows: usize) -> Vec<FunctionData
         .collect()
 }
 
+/// The variants: RK4 or Euler, separate MLPs or a shared trunk.
+fn variants(a: Architecture) -> [Architecture; 3] {
+    [
+        a.clone(),
+        Architecture { integrator: Integrator::Euler, ..a.clone() },
+        Architecture { integrator: Integrator::Euler, shared_trunk: true, ..a },
+    ]
+}
+
 #[test]
 fn fe_loss_gradient_matches_finite_differences() {
+    for a in variants(arch(Activation::Tanh, true)) {
+        fe_loss_gradient_matches_finite_differences_for(a);
+    }
+    // RK4 through a shared trunk: each stage's states differ per basis.
+    fe_loss_gradient_matches_finite_differences_for(Architecture { shared_trunk: true, ..arch(Activation::Tanh, true) });
+}
+
+fn fe_loss_gradient_matches_finite_differences_for(a: Architecture) {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let a = arch(Activation::Tanh, true);
     let fns = data(&mut rng, 2, 12);
     let norm = normalization(&a, &fns).unwrap();
-    let bases = Stacked::random(&a, &norm, 3, &mut rng).unwrap();
-    let average = Some(Stacked::random(&a, &norm, 1, &mut rng).unwrap());
+    let (bases, average, trunk) = grip_train::fe::fe_networks(&a, &norm, &mut rng).unwrap();
+    assert_eq!(trunk.is_some(), a.shared_trunk);
     let net = FeNet { bases, average, y_scale: 1e-2, lambda: 1e-3, basis_norm_weight: 0.1 };
     let mut batch = Batch::default();
     for f in &fns {
@@ -55,12 +73,13 @@ fn fe_loss_gradient_matches_finite_differences() {
     let grads = net.loss(&batch, 2, 6, 6, 2, 1).unwrap().total.backward().unwrap();
     let mut vars = net.bases.vars();
     vars.extend(net.average.as_ref().unwrap().vars());
+    vars.extend(trunk.iter().flat_map(|t| t.vars()));
     let mut checked = 0;
     for v in &vars {
         let g = grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let shape = v.as_tensor().shape().clone();
         let orig = v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        for idx in (0..orig.len()).step_by(7) {
+        for idx in (0..orig.len()).step_by(3) {
             let eps = 2e-3f32;
             let set = |delta: f32| {
                 let mut w = orig.clone();
@@ -72,7 +91,7 @@ fn fe_loss_gradient_matches_finite_differences() {
             set(0.0);
             let ad = f64::from(g[idx]);
             let scale = fd.abs().max(ad.abs()).max(1e-2);
-            assert!((fd - ad).abs() / scale < 0.03, "weight {idx}: autodiff {ad} vs finite difference {fd}");
+            assert!((fd - ad).abs() / scale < 0.03, "{a:?} weight {idx}: autodiff {ad} vs finite difference {fd}");
             checked += 1;
         }
     }
@@ -81,18 +100,21 @@ fn fe_loss_gradient_matches_finite_differences() {
 
 #[test]
 fn training_forward_matches_fast_inference() {
-    for act in [Activation::Tanh, Activation::Relu] {
+    let shapes = [Activation::Tanh, Activation::Relu].map(|act| Architecture { hidden: vec![32, 32], ..arch(act, true) });
+    let shared_rk4 = Architecture { shared_trunk: true, ..shapes[0].clone() };
+    for a in shapes.into_iter().flat_map(variants).chain([shared_rk4]) {
+        let act = a.activation;
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let a = Architecture { hidden: vec![32, 32], ..arch(act, true) };
         let fns = data(&mut rng, 2, 50);
         let norm = normalization(&a, &fns).unwrap();
-        let bases = Stacked::random(&a, &norm, 3, &mut rng).unwrap();
-        let avg = Stacked::random(&a, &norm, 1, &mut rng).unwrap();
+        let (bases, avg, _) = grip_train::fe::fe_networks(&a, &norm, &mut rng).unwrap();
+        let avg = avg.unwrap();
         let model = to_model(&a, &norm, &bases, Some(&avg)).unwrap();
+        assert_eq!(model.trunk.is_some(), a.shared_trunk);
         let f = &fns[0];
         let rows = Rows::new(&bases, &f.x, &f.u, &f.dt, 2, 1).unwrap();
-        let inc = bases.rk4(&rows).unwrap().to_vec3::<f32>().unwrap(); // [k][R][n]
-        let avg_inc = avg.rk4(&rows).unwrap().to_vec3::<f32>().unwrap();
+        let inc = bases.increment(&rows).unwrap().to_vec3::<f32>().unwrap(); // [k][R][n]
+        let avg_inc = avg.increment(&rows).unwrap().to_vec3::<f32>().unwrap();
         let mut ws = PhiWorkspace::new(&model);
         let (mut phi, mut out) = (vec![0f32; 6], vec![0f32; 2]);
         let mut worst = 0f32;
@@ -108,7 +130,7 @@ fn training_forward_matches_fast_inference() {
                 worst = worst.max((out[i] - avg_inc[0][r][i]).abs() / (out[i].abs() + 1e-3));
             }
         }
-        assert!(worst < 1e-5, "{act:?}: worst relative difference {worst}");
+        assert!(worst < 1e-5, "{act:?} {:?} trunk {}: worst relative difference {worst}", a.integrator, a.shared_trunk);
     }
 }
 

@@ -8,7 +8,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use grip_estimator::{EstimatorConfig, RobotEstimator};
-use grip_fe::{Activation, Architecture, Checkpoint, Manifest, Model, ModelKind};
+use grip_fe::{Activation, Architecture, Checkpoint, Integrator, Manifest, Model, ModelKind};
 use grip_proto::msg::Transition;
 use grip_proto::{decode, encode, SCHEMA_VERSION};
 use rand::{Rng, SeedableRng};
@@ -24,6 +24,8 @@ fn paper_checkpoint() -> Checkpoint {
         hidden: vec![128, 128],
         activation: Activation::Tanh,
         average_function: false,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     };
     let model = Model::seeded_uniform(arch.clone(), 0).unwrap();
     let manifest = Manifest {

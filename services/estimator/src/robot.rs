@@ -354,7 +354,7 @@ impl RobotEstimator {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use grip_fe::{Activation, Architecture, Manifest, Model, ModelKind};
+    use grip_fe::{Activation, Architecture, Integrator, Manifest, Model, ModelKind};
 
     /// A tiny model whose bases are fixed non-zero functions.
     fn checkpoint() -> Arc<Checkpoint> {
@@ -366,6 +366,8 @@ mod tests {
             hidden: vec![8],
             activation: Activation::Tanh,
             average_function: true,
+            integrator: Integrator::Rk4,
+            shared_trunk: false,
         };
         let mut model = Model::zeros(arch.clone()).unwrap();
         for (m, mlp) in model.mlps_mut().enumerate() {

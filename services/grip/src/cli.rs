@@ -3,7 +3,7 @@
 use crate::eval_vdp::{self, Event, VdpOptions, METHODS};
 use crate::report;
 use anyhow::Result;
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -84,6 +84,18 @@ struct DataTrainArgs {
     /// Width of the two hidden layers.
     #[arg(long, default_value_t = 32)]
     width: usize,
+    /// How each MLP's dx/dt is integrated over a step, for all three models:
+    /// rk4 (the paper's, four evaluations) or euler (the discrete-step
+    /// variant, one evaluation, a quarter of the cost; see docs/benchmarks.md
+    /// for its k-step accuracy).
+    #[arg(long, value_enum, default_value_t = IntegratorArg::Rk4)]
+    integrator: IntegratorArg,
+    /// The function encoder's bases share one hidden trunk, each its own
+    /// linear output head (the baselines stay one MLP, parameter-matched).
+    /// With --integrator euler the planner evaluates the trunk once a step
+    /// for all bases; with rk4 every basis still has its own stages.
+    #[arg(long)]
+    shared_trunk: bool,
     /// Adam steps per model (about 20 min per seed for all three models on two cores).
     #[arg(long, default_value_t = 2000)]
     steps: usize,
@@ -99,6 +111,22 @@ struct DataTrainArgs {
     /// Every this-many-th block validates (early stopping); the others train.
     #[arg(long, default_value_t = 5)]
     val_every: usize,
+}
+
+/// `grip_fe::Integrator` on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum IntegratorArg {
+    Rk4,
+    Euler,
+}
+
+impl From<IntegratorArg> for grip_fe::Integrator {
+    fn from(a: IntegratorArg) -> Self {
+        match a {
+            IntegratorArg::Rk4 => grip_fe::Integrator::Rk4,
+            IntegratorArg::Euler => grip_fe::Integrator::Euler,
+        }
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -275,6 +303,10 @@ struct KstepArgs {
     /// Seed of the start times.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Roll out with the planner's inference-only fast tanh (`--fast-tanh`)
+    /// instead of the training's, to measure what it costs in accuracy.
+    #[arg(long)]
+    fast_tanh: bool,
     #[command(flatten)]
     online: OnlineArgs,
 }
@@ -419,6 +451,8 @@ fn train_data_cli(a: DataTrainArgs) -> Result<()> {
         first_seed: a.first_seed,
         num_basis: a.num_basis,
         width: a.width,
+        integrator: a.integrator.into(),
+        shared_trunk: a.shared_trunk,
         steps: a.steps,
         learning_rate: a.learning_rate,
         holdout: a.holdout,
@@ -511,6 +545,7 @@ fn eval_kstep_cli(a: KstepArgs) -> Result<()> {
         warmup_seconds: a.warmup,
         seed: a.seed,
         online: a.online.config(),
+        fast_tanh: a.fast_tanh,
     };
     let bar = spinner("kstep");
     let summary = crate::eval_kstep::run(&opts, &mut |m| bar.set_message(m.to_owned()))?;

@@ -11,7 +11,7 @@ use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORA
 use crate::report::write_atomic;
 use crate::train_data::{by_terrain, row, test_start, Split};
 use anyhow::{ensure, Context, Result};
-use grip_fe::{Model, PhiWorkspace};
+use grip_fe::{BatchKernel, BatchWorkspace, Model, PhiWorkspace, TanhForm};
 use grip_proto::msg::Transition;
 use rand::seq::index::sample;
 use rand::SeedableRng;
@@ -32,6 +32,9 @@ pub struct KstepOptions {
     pub warmup_seconds: f64,
     pub seed: u64,
     pub online: OnlineConfig,
+    /// Roll every method out through the lanes kernel with the fast tanh
+    /// (`TanhForm::Fast`), the planner's `--fast-tanh`: its accuracy effect.
+    pub fast_tanh: bool,
 }
 
 /// One start of one seed on one terrain.
@@ -56,10 +59,13 @@ fn compose(pose: [f64; 3], d: &[f64]) -> [f64; 3] {
     [pose[0] + c * d[0] - s * d[1], pose[1] + s * d[0] + c * d[1], wrap(pose[2] + d[2])]
 }
 
-/// Rolls `model` (coefficients `alpha`) over `window` from its first state.
-fn rollout(model: &Model, alpha: &[f32], window: &[&Transition]) -> Result<(f64, f64)> {
+/// Rolls `model` (coefficients `alpha`) over `window` from its first state;
+/// with `fast_tanh`, each step is a one-row prediction of the lanes kernel
+/// with the fast tanh instead of the training's.
+fn rollout(model: &Model, alpha: &[f32], window: &[&Transition], fast_tanh: bool) -> Result<(f64, f64)> {
     let n = model.state_dim();
     let mut ws = PhiWorkspace::new(model);
+    let mut lanes = BatchWorkspace::with_kernel(model, 1, BatchKernel::Lanes).with_tanh(TanhForm::Fast);
     let (mut phi, mut inc) = (vec![0f32; n * model.num_basis()], vec![0f32; n]);
     let (mut pose, mut truth) = ([0f64; 3], [0f64; 3]);
     let mut v = [window[0].state[3], window[0].state[4], window[0].state[5]];
@@ -67,7 +73,11 @@ fn rollout(model: &Model, alpha: &[f32], window: &[&Transition]) -> Result<(f64,
     for t in window {
         let x = [0.0, 0.0, 0.0, v[0] as f32, v[1] as f32, v[2] as f32];
         let u = [t.control[0] as f32, t.control[1] as f32];
-        model.predict_increment(alpha, &x, &u, t.dt as f32, &mut ws, &mut phi, &mut inc)?;
+        if fast_tanh {
+            model.predict_batch(alpha, &x, &u, &[t.dt as f32], &mut lanes, &mut inc)?;
+        } else {
+            model.predict_increment(alpha, &x, &u, t.dt as f32, &mut ws, &mut phi, &mut inc)?;
+        }
         let d: Vec<f64> = inc.iter().map(|v| f64::from(*v)).collect();
         pose = compose(pose, &d[..3]);
         for i in 0..3 {
@@ -113,10 +123,10 @@ fn starts_for(set: &ModelSet, opts: &KstepOptions, seed: u64, name: &str, block:
             let window = &block[i..i + h];
             let maml = methods.maml_model()?;
             let r = [
-                rollout(&set.fe.model, &methods.alpha(), window)?,
-                rollout(&set.fe.model, &oracle, window)?,
-                rollout(&set.node.model, &[1.0], window)?,
-                rollout(&maml, &[1.0], window)?,
+                rollout(&set.fe.model, &methods.alpha(), window, opts.fast_tanh)?,
+                rollout(&set.fe.model, &oracle, window, opts.fast_tanh)?,
+                rollout(&set.node.model, &[1.0], window, opts.fast_tanh)?,
+                rollout(&maml, &[1.0], window, opts.fast_tanh)?,
             ];
             out.push(Start {
                 seed,
@@ -152,6 +162,10 @@ const LABELS: [&str; 4] = ["FE + RLS", "batch FE oracle", "static neural ODE", "
 
 pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepSummary> {
     ensure!(opts.starts >= 1 && opts.horizon >= 1, "--starts and --horizon must be at least 1");
+    ensure!(
+        !opts.fast_tanh || grip_fe::lanes::available(),
+        "--fast-tanh: this CPU has no AVX-512 (F and DQ), so no kernel has the fast tanh"
+    );
     let split = Split::load(&opts.models)?;
     let seeds = seed_dirs(&opts.models)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;

@@ -8,7 +8,7 @@ use crate::models::ModelSet;
 use crate::online::{self, Online, OnlineConfig};
 use crate::vdp;
 use anyhow::{ensure, Context, Result};
-use grip_fe::{Architecture, ModelKind};
+use grip_fe::{Architecture, Integrator, ModelKind};
 use grip_train::{Progress, TrainConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -98,6 +98,8 @@ pub fn sizes(quick: bool, seed: u64) -> (Architecture, TrainConfig, usize, usize
         hidden: vec![width, width],
         activation: grip_fe::Activation::Tanh,
         average_function: false,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     };
     (arch, config, functions, points)
 }

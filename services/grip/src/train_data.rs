@@ -10,6 +10,7 @@
 
 use crate::models::ModelSet;
 use anyhow::{ensure, Context, Result};
+use grip_fe::{Architecture, Integrator};
 use grip_proto::msg::{Transition, CONTROL_DIM, STATE_DIM};
 use grip_train::{FunctionData, Progress, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -26,6 +27,8 @@ pub struct DataTrainOptions {
     pub first_seed: u64,
     pub num_basis: usize,
     pub width: usize,
+    pub integrator: Integrator,
+    pub shared_trunk: bool,
     pub steps: usize,
     pub learning_rate: f64,
     pub holdout: f64,
@@ -160,7 +163,11 @@ pub fn train(opts: &DataTrainOptions, progress: &mut dyn FnMut(u64, &Progress)) 
     ensure!(opts.block_seconds > 0.0 && opts.val_every >= 2, "--block-seconds must be > 0 and --val-every >= 2");
     let (train, validation, split) = split(opts)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
-    let arch = crate::train_skid::vehicle_architecture(opts.num_basis, opts.width);
+    let arch = Architecture {
+        integrator: opts.integrator,
+        shared_trunk: opts.shared_trunk,
+        ..crate::train_skid::vehicle_architecture(opts.num_basis, opts.width)
+    };
     let mut sets = Vec::new();
     for s in 0..opts.seeds {
         let seed = opts.first_seed + s as u64;

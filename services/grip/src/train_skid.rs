@@ -5,7 +5,7 @@
 
 use crate::models::checkpoint;
 use anyhow::{Context, Result};
-use grip_fe::{Activation, Architecture, Checkpoint, ModelKind};
+use grip_fe::{Activation, Architecture, Checkpoint, Integrator, ModelKind};
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 use grip_train::{FunctionData, Progress, TrainConfig};
 use grip_world::{SkidParams, SkidSteer, VehicleState};
@@ -69,6 +69,8 @@ pub fn vehicle_architecture(num_basis: usize, width: usize) -> Architecture {
         hidden: vec![width, width],
         activation: Activation::Tanh,
         average_function: true,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     }
 }
 

@@ -10,7 +10,7 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use grip_fe::{Activation, Architecture, Model, ModelKind};
+use grip_fe::{Activation, Architecture, Integrator, Model, ModelKind};
 use grip_mppi::{BatchDynamics, Mppi};
 use grip_planner::{FeDynamics, GoalCost, PlannerOptions};
 use grip_world::Scenario;
@@ -24,6 +24,8 @@ fn random_model() -> Model {
         hidden: vec![32, 32],
         activation: Activation::Tanh,
         average_function: true,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     };
     Model::seeded_uniform(arch, 0).unwrap()
 }

@@ -76,6 +76,11 @@ pub struct PlannerOptions {
     /// enough model step splits its rollouts with a helper thread.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
     pub rollout_threads: u8,
+    /// Roll out with the inference-only fast tanh (a 7/6 rational within
+    /// 6.2e-5 of the training's; its k-step effect is in docs/benchmarks.md)
+    /// where the CPU has AVX-512; elsewhere it changes nothing.
+    #[arg(long)]
+    pub fast_tanh: bool,
 }
 
 impl PlannerOptions {
@@ -102,6 +107,7 @@ impl PlannerOptions {
             lockstep: false,
             lockstep_wait: 0.5,
             rollout_threads: 1,
+            fast_tanh: false,
         }
     }
 
@@ -213,6 +219,8 @@ mod tests {
         assert!((c.dt - 0.1).abs() < 1e-6);
         let two = Cli::try_parse_from(["planner", "--model", "m", "--rollout-threads", "2"]).unwrap().planner;
         assert_eq!(two.rollout_threads, 2);
+        assert!(!two.fast_tanh);
+        assert!(Cli::try_parse_from(["planner", "--model", "m", "--fast-tanh"]).unwrap().planner.fast_tanh);
         for bad in ["0", "3"] {
             let err = Cli::try_parse_from(["planner", "--model", "m", "--rollout-threads", bad]).err().unwrap().to_string();
             assert!(err.contains("--rollout-threads"), "{err}");

@@ -209,7 +209,10 @@ impl Robot {
         let keys =
             Keys { odom: k.odom(&name)?, adaptation: adaptation_key, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
         let mppi = Mppi::new(shared.opts.mppi_config(index)?, CONTROL_DIM)?;
-        let dynamics = FeDynamics::with_threads(shared.model.clone(), shared.opts.samples, shared.opts.rollout_threads.into())?;
+        let mut dynamics = FeDynamics::with_threads(shared.model.clone(), shared.opts.samples, shared.opts.rollout_threads.into())?;
+        if shared.opts.fast_tanh {
+            dynamics.set_tanh(grip_fe::TanhForm::Fast);
+        }
         Ok(Robot {
             shared,
             name,

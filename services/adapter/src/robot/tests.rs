@@ -1,6 +1,6 @@
 #![allow(clippy::unwrap_used)]
 use super::*;
-use grip_fe::{Activation, Architecture, Manifest};
+use grip_fe::{Activation, Architecture, Integrator, Manifest};
 use grip_train::TrainConfig;
 
 /// A small meta model and its checkpoint, with inner steps and rate chosen
@@ -14,6 +14,8 @@ fn checkpoint(inner_learning_rate: f64) -> Arc<Checkpoint> {
         hidden: vec![16],
         activation: Activation::Tanh,
         average_function: false,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     };
     let model = Model::seeded_uniform(arch.clone(), 3).unwrap();
     let config = TrainConfig { inner_steps: 5, inner_learning_rate, ..TrainConfig::default() };

@@ -1,7 +1,7 @@
 //! A function-encoder model whose prediction is known: a linear vehicle.
 #![allow(dead_code, clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, Checkpoint, Manifest, Model, ModelKind, Normalization};
+use grip_fe::{Activation, Architecture, Checkpoint, Integrator, Manifest, Model, ModelKind, Normalization};
 use std::path::Path;
 
 /// No hidden layer, so each MLP is linear. The vehicle part, in the
@@ -19,6 +19,8 @@ pub fn linear_vehicle(average: bool) -> Model {
         hidden: vec![],
         activation: Activation::Tanh,
         average_function: average,
+        integrator: Integrator::Rk4,
+        shared_trunk: false,
     };
     let mut model = Model::zeros(arch).unwrap();
     let vehicle = if average { &mut model.average.as_mut().unwrap().layers[0] } else { &mut model.bases[0].layers[0] };
