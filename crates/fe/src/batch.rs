@@ -11,8 +11,9 @@ use crate::model::{Integrator, Layer, Mlp, Model};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BatchKernel {
     /// Where the CPU has AVX-512: [`BatchKernel::Lanes`] for a prediction
-    /// of at least 16 rows, [`BatchKernel::Tiles`] otherwise; without
-    /// AVX-512, [`BatchKernel::Gemm`].
+    /// of at least 16 rows, or of any size whose heads collapse into one
+    /// ([`crate::lanes::collapses`]), [`BatchKernel::Tiles`] otherwise;
+    /// without AVX-512, [`BatchKernel::Gemm`].
     Fastest,
     /// The whole prediction with rows in the lanes ([`crate::lanes`]);
     /// Phi and the average function take [`BatchKernel::Tiles`].
@@ -247,7 +248,7 @@ impl Model {
             return Err(ModelError::Shape { what: "output", expected: rows * n, got: out.len() });
         }
         let lanes = match ws.kernel {
-            BatchKernel::Fastest => rows >= crate::lanes::LANES,
+            BatchKernel::Fastest => rows >= crate::lanes::LANES || crate::lanes::collapses(self),
             BatchKernel::Lanes => true,
             BatchKernel::Tiles | BatchKernel::Gemm => false,
         };

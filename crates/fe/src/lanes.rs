@@ -107,6 +107,14 @@ std::thread_local! {
     static SCRATCH: std::cell::RefCell<(Vec<V>, Mlp)> = const { std::cell::RefCell::new((Vec::new(), Mlp { layers: Vec::new() })) };
 }
 
+/// Whether a prediction of this model evaluates one network a step: a
+/// shared trunk with the Euler step, whose heads this kernel folds into one.
+/// Then even one row is cheaper here, in one vector, than basis by basis
+/// in the row-major tiles.
+pub fn collapses(model: &Model) -> bool {
+    model.trunk.is_some() && model.arch.integrator == crate::Integrator::Euler
+}
+
 /// A shared trunk with one Euler stage evaluates the trunk once at x for
 /// every MLP, and the heads are linear in it: `g_0 + sum_j alpha_j g_j`
 /// is one head `(W_0 + sum_j alpha_j W_j) h + (b_0 + sum_j alpha_j b_j)`.
@@ -114,7 +122,7 @@ std::thread_local! {
 /// kind (with RK4 each basis has its own stage states, so nothing is shared).
 #[cfg(target_arch = "x86_64")]
 fn collapse_heads(model: &Model, alpha: &[f32], head: &mut Mlp) -> bool {
-    if model.trunk.is_none() || model.arch.integrator != crate::Integrator::Euler {
+    if !collapses(model) {
         return false;
     }
     let Some(first) = model.mlps().next().and_then(|m| m.layers.first()) else { return false };

@@ -19,7 +19,12 @@ static ALLOCATOR: Counting = Counting;
 
 #[test]
 fn an_mppi_iteration_over_the_model_does_not_allocate() {
-    for (width, samples, threads) in [(16, 100, 1), (64, 256, 2)] {
+    // The last: the shared-trunk Euler basis, whose heads the lanes kernel
+    // folds into one per call (in per-thread scratch).
+    let (rk4, euler) = (Integrator::Rk4, Integrator::Euler);
+    for (width, samples, threads, integrator, shared_trunk) in
+        [(16, 100, 1, rk4, false), (64, 256, 2, rk4, false), (64, 256, 2, euler, true)]
+    {
         let arch = Architecture {
             kind: ModelKind::FunctionEncoder,
             state_dim: 6,
@@ -28,8 +33,8 @@ fn an_mppi_iteration_over_the_model_does_not_allocate() {
             hidden: vec![width, width],
             activation: Activation::Tanh,
             average_function: true,
-            integrator: Integrator::Rk4,
-            shared_trunk: false,
+            integrator,
+            shared_trunk,
         };
         let model = Arc::new(Model::seeded_uniform(arch, 1).unwrap());
         let mut dynamics = FeDynamics::with_threads(model, samples, threads).unwrap();
@@ -49,7 +54,7 @@ fn an_mppi_iteration_over_the_model_does_not_allocate() {
                 }
             }
         });
-        assert_eq!(allocations, 0, "width {width}, {threads} thread(s): {allocations} heap calls in 20 iterations");
+        assert_eq!(allocations, 0, "width {width}, {threads} thread(s), {integrator:?}: {allocations} heap calls in 20 iterations");
         assert_eq!(failures, 0);
         assert!(costs.iter().all(|c| c.is_finite()), "{costs:?}");
     }

@@ -190,6 +190,9 @@ struct SimArgs {
     /// Threads the planner's rollouts run on (1 or 2).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
     rollout_threads: u8,
+    /// The planner rolls out with the inference-only fast tanh (its `--fast-tanh`).
+    #[arg(long)]
+    fast_tanh: bool,
     /// Function-encoder checkpoint (FE-RLS).
     #[arg(long, default_value = "models/sim-fe")]
     fe: PathBuf,
@@ -379,6 +382,7 @@ fn run(cli: Cli) -> Result<()> {
                 max_time: s.max_time,
                 samples: s.samples,
                 rollout_threads: s.rollout_threads,
+                fast_tanh: s.fast_tanh,
                 out: a.out,
             })
         }
@@ -395,6 +399,7 @@ fn run(cli: Cli) -> Result<()> {
                 max_time: s.max_time,
                 samples: s.samples,
                 rollout_threads: s.rollout_threads,
+                fast_tanh: s.fast_tanh,
                 out: a.out,
             })
         }

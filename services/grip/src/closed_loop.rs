@@ -65,6 +65,8 @@ pub struct RunSpec {
     pub samples: usize,
     /// Threads the planner's rollouts run on.
     pub rollout_threads: u8,
+    /// The planner's `--fast-tanh`.
+    pub fast_tanh: bool,
     pub dir: PathBuf,
 }
 
@@ -148,6 +150,7 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
         robot_flags,
         scenario_flag,
         vec![s("--lockstep"), s("--seed"), s(spec.seed), s("--samples"), s(spec.samples), s("--rollout-threads"), s(spec.rollout_threads)],
+        if spec.fast_tanh { vec![s("--fast-tanh")] } else { vec![] },
     ]
     .concat();
     let planner: grip_planner::PlannerOptions = crate::fleet::options(&planner_argv)?;

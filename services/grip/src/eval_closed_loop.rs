@@ -34,6 +34,7 @@ pub struct ClosedLoopOptions {
     pub max_time: f64,
     pub samples: usize,
     pub rollout_threads: u8,
+    pub fast_tanh: bool,
     pub out: PathBuf,
 }
 
@@ -283,6 +284,7 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
                 python: opts.python.clone(),
                 samples: opts.samples,
                 rollout_threads: opts.rollout_threads,
+                fast_tanh: opts.fast_tanh,
                 dir: opts.out.join(format!("{}-{run:02}", driver.label())),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{} run {run}", driver.label()))?;
@@ -344,6 +346,7 @@ pub struct SeedingOptions {
     pub max_time: f64,
     pub samples: usize,
     pub rollout_threads: u8,
+    pub fast_tanh: bool,
     pub out: PathBuf,
 }
 
@@ -438,6 +441,7 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
                 python: opts.python.clone(),
                 samples: opts.samples,
                 rollout_threads: opts.rollout_threads,
+                fast_tanh: opts.fast_tanh,
                 dir: opts.out.join(format!("{tag}-{run:02}")),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{tag} run {run}"))?;
