@@ -21,8 +21,9 @@ use grip_fe::{BatchWorkspace, Model, ModelError, TanhForm};
 use grip_mppi::BatchDynamics;
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 use std::f32::consts::PI;
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::Arc;
+use std::sync::{Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
 
 /// Multiply-adds in a step below which the helper is not used: handing a
@@ -107,22 +108,61 @@ struct Job {
 // `FeDynamics::step` with the slices borrowed (see `Helper::run`).
 unsafe impl Send for Job {}
 
+/// A one-value mailbox. std's channels register a waker the first time a
+/// receiver blocks (two heap calls, which the no-allocation test caught
+/// when timing made the first wait happen late); a mutex and a condvar
+/// (futexes on Linux) allocate nothing.
+#[derive(Debug)]
+struct Slot<T> {
+    value: Mutex<Option<T>>,
+    ready: Condvar,
+}
+
+impl<T> Slot<T> {
+    fn new() -> Self {
+        Slot { value: Mutex::new(None), ready: Condvar::new() }
+    }
+
+    fn put(&self, v: T) {
+        *self.value.lock().unwrap_or_else(PoisonError::into_inner) = Some(v);
+        self.ready.notify_one();
+    }
+
+    fn take(&self) -> T {
+        let mut slot = self.value.lock().unwrap_or_else(PoisonError::into_inner);
+        loop {
+            if let Some(v) = slot.take() {
+                return v;
+            }
+            slot = self.ready.wait(slot).unwrap_or_else(PoisonError::into_inner);
+        }
+    }
+}
+
+/// The caller and the helper take turns: one job out, one reply back.
+#[derive(Debug)]
+struct Mailboxes {
+    /// `None` ends the helper.
+    jobs: Slot<Option<Job>>,
+    /// `None`: the helper panicked and is gone.
+    replies: Slot<Option<Result<(), ModelError>>>,
+}
+
 #[derive(Debug)]
 struct Helper {
-    jobs: Option<SyncSender<Job>>,
-    done: Receiver<Result<(), ModelError>>,
+    boxes: Arc<Mailboxes>,
     thread: Option<JoinHandle<()>>,
 }
 
 impl Helper {
     fn spawn(model: &Model, capacity: usize) -> Option<Self> {
-        let (jobs, inbox) = sync_channel::<Job>(1);
-        let (reply, done) = sync_channel(1);
+        let boxes = Arc::new(Mailboxes { jobs: Slot::new(), replies: Slot::new() });
+        let theirs = boxes.clone();
         let mut lane = Lane::new(model, capacity);
         let thread = std::thread::Builder::new()
             .name("grip-rollout".into())
             .spawn(move || {
-                while let Ok(job) = inbox.recv() {
+                while let Some(job) = theirs.jobs.take() {
                     let n = STATE_DIM;
                     // SAFETY: see `Job`: the caller built these from live
                     // slices of `rows` rows and waits for this answer.
@@ -133,21 +173,24 @@ impl Helper {
                             std::slice::from_raw_parts_mut(job.next, job.rows * n),
                         )
                     };
-                    let result = lane.step(&job.model, &job.alpha[..job.k], job.tanh, states, controls, job.dt, next);
-                    if reply.send(result).is_err() {
-                        break;
+                    let step = || lane.step(&job.model, &job.alpha[..job.k], job.tanh, states, controls, job.dt, next);
+                    match catch_unwind(AssertUnwindSafe(step)) {
+                        Ok(result) => theirs.replies.put(Some(result)),
+                        Err(_) => {
+                            theirs.replies.put(None);
+                            break;
+                        }
                     }
                 }
             })
             .ok()?;
-        Some(Helper { jobs: Some(jobs), done, thread: Some(thread) })
+        Some(Helper { boxes, thread: Some(thread) })
     }
 }
 
 impl Drop for Helper {
     fn drop(&mut self) {
-        // Closing the job channel ends the helper's loop.
-        self.jobs.take();
+        self.boxes.jobs.put(None);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
@@ -261,10 +304,10 @@ impl FeDynamics {
             rows: s1.len() / n,
             dt,
         };
-        let sent = self.helper.as_ref().and_then(|h| h.jobs.as_ref()).is_some_and(|jobs| jobs.send(job).is_ok());
+        let sent = self.helper.as_ref().map(|h| h.boxes.jobs.put(Some(job))).is_some();
         let mine = self.lane.step(&self.model, &self.alpha, self.tanh, s0, c0, dt, n0);
         // The helper's half is borrowed until its answer arrives: wait for it whatever happened here.
-        let theirs = if sent { self.helper.as_ref().and_then(|h| h.done.recv().ok()) } else { None };
+        let theirs = if sent { self.helper.as_ref().and_then(|h| h.boxes.replies.take()) } else { None };
         match theirs {
             Some(result) => mine.and(result),
             None => {
