@@ -44,7 +44,9 @@ pub enum Integrator {
 
 /// An explicit method whose stage s is evaluated at `x + frac[s] dt k_{s-1}`
 /// and whose increment is `dt * sum_s weight[s] k_s / divisor`: the one
-/// definition every implementation (scalar, batched, lanes, training) follows.
+/// definition the lanes kernel iterates (the scalar, batched and training
+/// paths spell RK4 out with an Euler branch; all are tested against
+/// [`Model::increment_reference`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tableau {
     pub frac: &'static [f32],

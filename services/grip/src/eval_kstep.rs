@@ -65,7 +65,7 @@ fn compose(pose: [f64; 3], d: &[f64]) -> [f64; 3] {
 fn rollout(model: &Model, alpha: &[f32], window: &[&Transition], fast_tanh: bool) -> Result<(f64, f64)> {
     let n = model.state_dim();
     let mut ws = PhiWorkspace::new(model);
-    let mut lanes = BatchWorkspace::with_kernel(model, 1, BatchKernel::Lanes).with_tanh(TanhForm::Fast);
+    let mut lanes = fast_tanh.then(|| BatchWorkspace::with_kernel(model, 1, BatchKernel::Lanes).with_tanh(TanhForm::Fast));
     let (mut phi, mut inc) = (vec![0f32; n * model.num_basis()], vec![0f32; n]);
     let (mut pose, mut truth) = ([0f64; 3], [0f64; 3]);
     let mut v = [window[0].state[3], window[0].state[4], window[0].state[5]];
@@ -73,8 +73,8 @@ fn rollout(model: &Model, alpha: &[f32], window: &[&Transition], fast_tanh: bool
     for t in window {
         let x = [0.0, 0.0, 0.0, v[0] as f32, v[1] as f32, v[2] as f32];
         let u = [t.control[0] as f32, t.control[1] as f32];
-        if fast_tanh {
-            model.predict_batch(alpha, &x, &u, &[t.dt as f32], &mut lanes, &mut inc)?;
+        if let Some(lanes) = lanes.as_mut() {
+            model.predict_batch(alpha, &x, &u, &[t.dt as f32], lanes, &mut inc)?;
         } else {
             model.predict_increment(alpha, &x, &u, t.dt as f32, &mut ws, &mut phi, &mut inc)?;
         }
