@@ -4,13 +4,16 @@
 //! - `phi_rls/paper`: Phi plus one RLS update, the estimator's per-sample cost;
 //! - `predict_batch/paper_3000`: prediction of 3000 states (one MPPI step of
 //!   the paper's simulation), with the fastest kernel (`fastest`: the lanes
-//!   kernel on AVX-512), each kernel by name (`lanes`, `tiles`, `gemm`),
-//!   split over two threads (`fastest_2threads`), and the lanes kernel
-//!   with the inference-only fast tanh (`..._fast_tanh`);
+//!   kernel), each kernel by name (`lanes`, `tiles`, `gemm`), split over
+//!   two threads (`fastest_2threads`), and the lanes kernel with the
+//!   inference-only fast tanh (`..._fast_tanh`); the lanes rows once per
+//!   instruction-set path the machine runs (`.../avx512`, `.../avx2`,
+//!   `.../portable`), the others on the best;
 //! - `dense512/*`: the AVX-512 dense layer alone at each layer shape of a
-//!   paper basis, 3000 rows;
-//! - `fma_peak/{1,2}threads`: the FP32 FMA peak of this machine, measured
-//!   in the same run: 24 independent AVX-512 FMA chains in registers;
+//!   paper basis, 3000 rows (AVX-512 machines only);
+//! - `fma_peak/{avx512,avx2}_{1,2}threads`: the FP32 FMA peak of each
+//!   vector path, measured in the same run: independent FMA chains in
+//!   registers (24 zmm, 12 ymm), enough to cover two FMA ports' latency;
 //! - `bf16_peak/1threads`: the same with AVX-512 BF16 dot products (32
 //!   multiply-adds an instruction), where the CPU has them.
 //!
@@ -45,10 +48,11 @@ fn benches(c: &mut Criterion) {
     let u = [1.0, 0.2];
     let mut phi = vec![0f32; 48];
 
+    println!("CPU paths: {:?} (best: {})", Isa::available().collect::<Vec<_>>(), Isa::detect());
     let mut g = c.benchmark_group("phi");
-    for isa in [Isa::detect(), Isa::Portable] {
+    for isa in Isa::available() {
         let mut ws = PhiWorkspace::with_isa(&model, isa);
-        g.bench_function(BenchmarkId::new("paper", format!("{isa:?}")), |b| b.iter(|| model.phi(&x, &u, 0.1, &mut ws, &mut phi).unwrap()));
+        g.bench_function(BenchmarkId::new("paper", isa), |b| b.iter(|| model.phi(&x, &u, 0.1, &mut ws, &mut phi).unwrap()));
     }
     g.finish();
 
@@ -77,53 +81,71 @@ fn benches(c: &mut Criterion) {
     let macs = 8 * 4 * (8 * 128 + 128 * 128 + 128 * 6) * rows;
     g.throughput(Throughput::Elements(2 * macs as u64));
     let (training, fast) = (TanhForm::Training, TanhForm::Fast);
-    for (name, kernel, tanh) in [
-        ("paper_3000/fastest", BatchKernel::Fastest, training),
-        ("paper_3000/lanes", BatchKernel::Lanes, training),
-        ("paper_3000/lanes_fast_tanh", BatchKernel::Lanes, fast),
-        ("paper_3000/tiles", BatchKernel::Tiles, training),
-        ("paper_3000/gemm", BatchKernel::Gemm, training),
-    ] {
-        let mut bws = BatchWorkspace::with_kernel(&model, rows, kernel).with_tanh(tanh);
-        g.bench_function(name, |b| b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap()));
+    let best = Isa::detect();
+    let mut rows_to_run = vec![("fastest".to_string(), BatchKernel::Fastest, training, best)];
+    for isa in Isa::available() {
+        rows_to_run.push((format!("lanes/{isa}"), BatchKernel::Lanes, training, isa));
+        rows_to_run.push((format!("lanes_fast_tanh/{isa}"), BatchKernel::Lanes, fast, isa));
     }
-    for (name, tanh) in [("paper_3000/fastest_2threads", training), ("paper_3000/fastest_2threads_fast_tanh", fast)] {
-        two_threads(&mut g, name, &model, &alpha, &xs, &us, &dts, tanh, &mut out);
+    if best == Isa::Avx512 {
+        rows_to_run.push(("tiles".to_string(), BatchKernel::Tiles, training, best));
+    }
+    rows_to_run.push(("gemm".to_string(), BatchKernel::Gemm, training, best));
+    for (name, kernel, tanh, isa) in rows_to_run {
+        let mut bws = BatchWorkspace::with_kernel(&model, rows, kernel).with_tanh(tanh).with_isa(isa);
+        g.bench_function(format!("paper_3000/{name}"), |b| b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap()));
+    }
+    for isa in Isa::available().filter(|isa| *isa != Isa::Portable) {
+        for (name, tanh) in [("fastest_2threads", training), ("fastest_2threads_fast_tanh", fast)] {
+            two_threads(&mut g, &format!("paper_3000/{name}/{isa}"), &model, &alpha, &xs, &us, &dts, tanh, isa, &mut out);
+        }
     }
     g.finish();
 
-    // The three layers of a paper basis over 3000 rows, one call each.
-    let mut g = c.benchmark_group("dense512");
-    for (name, i, o, act) in [
-        ("8x128_tanh", 8, 128, Some(Activation::Tanh)),
-        ("128x128_tanh", 128, 128, Some(Activation::Tanh)),
-        ("128x128_linear", 128, 128, None),
-        ("128x6_linear", 128, 6, None),
-    ] {
-        let x: Vec<f32> = (0..rows * i).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let w: Vec<f32> = (0..i * o).map(|_| rng.random_range(-0.1..0.1)).collect();
-        let bias = vec![0.01f32; o];
-        let mut y = vec![0f32; rows * o];
-        g.throughput(Throughput::Elements((2 * rows * i * o) as u64));
-        g.bench_function(name, |b| b.iter(|| grip_fe::dense512::dense(rows, i, o, &x, &w, &bias, act, &mut y)));
+    // The three layers of a paper basis over 3000 rows, one call each (AVX-512 only).
+    if Isa::Avx512.supported() {
+        let mut g = c.benchmark_group("dense512");
+        for (name, i, o, act) in [
+            ("8x128_tanh", 8, 128, Some(Activation::Tanh)),
+            ("128x128_tanh", 128, 128, Some(Activation::Tanh)),
+            ("128x128_linear", 128, 128, None),
+            ("128x6_linear", 128, 6, None),
+        ] {
+            let x: Vec<f32> = (0..rows * i).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let w: Vec<f32> = (0..i * o).map(|_| rng.random_range(-0.1..0.1)).collect();
+            let bias = vec![0.01f32; o];
+            let mut y = vec![0f32; rows * o];
+            g.throughput(Throughput::Elements((2 * rows * i * o) as u64));
+            g.bench_function(name, |b| b.iter(|| grip_fe::dense512::dense(rows, i, o, &x, &w, &bias, act, &mut y)));
+        }
+        g.finish();
     }
-    g.finish();
 
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    {
         const ITERS: usize = 1 << 20;
         let mut g = c.benchmark_group("fma_peak");
-        for threads in [1usize, 2] {
-            g.throughput(Throughput::Elements((threads * ITERS * CHAINS * 16 * 2) as u64));
-            g.bench_function(format!("{threads}threads"), |b| {
-                b.iter(|| {
-                    std::thread::scope(|s| {
-                        // SAFETY: avx512f was detected above.
-                        let handles: Vec<_> = (0..threads).map(|_| s.spawn(|| unsafe { fma_chains(ITERS) })).collect();
-                        handles.into_iter().map(|h| h.join().unwrap()).sum::<f32>()
+        // (path, f32 multiply-adds a round, the round): 24 zmm or 12 ymm chains.
+        let mut peaks: Vec<(Isa, usize, unsafe fn(usize) -> f32)> = Vec::new();
+        if Isa::Avx512.supported() {
+            peaks.push((Isa::Avx512, 24 * 16, fma_chains_avx512));
+        }
+        if Isa::Avx2Fma.supported() {
+            peaks.push((Isa::Avx2Fma, 12 * 8, fma_chains_avx2));
+        }
+        for (isa, per_round, chains) in peaks {
+            for threads in [1usize, 2] {
+                g.throughput(Throughput::Elements((threads * ITERS * per_round * 2) as u64));
+                g.bench_function(format!("{isa}_{threads}threads"), |b| {
+                    b.iter(|| {
+                        std::thread::scope(|s| {
+                            // SAFETY: the path's features were detected above.
+                            let handles: Vec<_> = (0..threads).map(|_| s.spawn(|| unsafe { chains(ITERS) })).collect();
+                            handles.into_iter().map(|h| h.join().unwrap()).sum::<f32>()
+                        })
                     })
-                })
-            });
+                });
+            }
         }
         g.finish();
     }
@@ -160,7 +182,7 @@ unsafe fn dpbf16_chains(iters: usize) -> f32 {
     _mm512_reduce_add_ps(std::hint::black_box(sum))
 }
 
-/// Independent FMA chains: enough to cover the FMA latency on both ports.
+/// Independent AVX-512 FMA chains: enough to cover the FMA latency on both ports.
 const CHAINS: usize = 24;
 
 /// `iters` rounds of `CHAINS` 16-lane FMAs that stay in registers.
@@ -169,7 +191,7 @@ const CHAINS: usize = 24;
 /// The CPU must have AVX-512F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn fma_chains(iters: usize) -> f32 {
+unsafe fn fma_chains_avx512(iters: usize) -> f32 {
     use std::arch::x86_64::*;
     let (a, b) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
     let mut acc = [_mm512_set1_ps(1.0); CHAINS];
@@ -180,6 +202,28 @@ unsafe fn fma_chains(iters: usize) -> f32 {
     }
     let sum = acc.iter().fold(_mm512_setzero_ps(), |s, v| _mm512_add_ps(s, *v));
     _mm512_reduce_add_ps(std::hint::black_box(sum))
+}
+
+/// `iters` rounds of 12 independent 8-lane FMAs in the 16 ymm registers
+/// (two ports x a latency of 4-5 cycles needs 8-10).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_chains_avx2(iters: usize) -> f32 {
+    use std::arch::x86_64::*;
+    let (a, b) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+    let mut acc = [_mm256_set1_ps(1.0); 12];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm256_fmadd_ps(*v, a, b);
+        }
+    }
+    let sum = acc.iter().fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
+    let mut lanes = [0f32; 8];
+    _mm256_storeu_ps(lanes.as_mut_ptr(), std::hint::black_box(sum));
+    lanes.iter().sum()
 }
 
 criterion_group!(name = inference; config = Criterion::default().sample_size(30); targets = benches);
@@ -197,12 +241,13 @@ fn two_threads(
     us: &[f32],
     dts: &[f32],
     tanh: TanhForm,
+    isa: Isa,
     out: &mut [f32],
 ) {
     let (n, m) = (model.arch.state_dim, model.arch.control_dim);
     // The split at a whole vector of rows, as grip_rollout's two threads.
     let half = (dts.len() / 2).next_multiple_of(grip_fe::lanes::LANES);
-    let mut halves = [half, dts.len() - half].map(|rows| BatchWorkspace::new(model, rows).with_tanh(tanh));
+    let mut halves = [half, dts.len() - half].map(|rows| BatchWorkspace::new(model, rows).with_tanh(tanh).with_isa(isa));
     g.bench_function(name, |b| {
         b.iter(|| {
             let (o1, o2) = out.split_at_mut(half * n);

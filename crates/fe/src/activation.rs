@@ -53,7 +53,7 @@ impl Activation {
 /// fused epilogue of a batched hidden layer, AVX2+FMA when the CPU has it.
 pub fn bias_act_in_place(values: &mut [f32], bias: &[f32], act: Activation) {
     #[cfg(target_arch = "x86_64")]
-    if crate::kernel::Isa::detect() == crate::kernel::Isa::Avx2Fma {
+    if crate::kernel::Isa::detect() != crate::kernel::Isa::Portable {
         // SAFETY: avx2 and fma were detected at run time.
         unsafe { bias_act_avx2(values, bias, act) };
         return;

@@ -4,21 +4,23 @@
 
 use crate::activation::bias_act_in_place;
 use crate::error::ModelError;
+use crate::kernel::Isa;
 use crate::lanes::TanhForm;
 use crate::model::{Integrator, Layer, Mlp, Model};
 
 /// Which kernel a batch runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BatchKernel {
-    /// Where the CPU has AVX-512: [`BatchKernel::Lanes`] for a prediction
-    /// of at least 16 rows, or of any size whose heads collapse into one
-    /// ([`crate::lanes::collapses`]), [`BatchKernel::Tiles`] otherwise;
-    /// without AVX-512, [`BatchKernel::Gemm`].
+    /// Predictions: [`BatchKernel::Lanes`], except on AVX-512 for fewer
+    /// than 16 rows whose heads do not collapse into one
+    /// ([`crate::lanes::collapses`]), which take [`BatchKernel::Tiles`].
+    /// Phi and the average function: [`BatchKernel::Tiles`].
     Fastest,
-    /// The whole prediction with rows in the lanes ([`crate::lanes`]);
-    /// Phi and the average function take [`BatchKernel::Tiles`].
+    /// The whole prediction with rows in the lanes ([`crate::lanes`]), on
+    /// every path; Phi and the average function take [`BatchKernel::Tiles`].
     Lanes,
-    /// One layer at a time in row-major register tiles ([`crate::dense512`]).
+    /// One layer at a time in row-major register tiles ([`crate::dense512`])
+    /// on AVX-512; elsewhere [`BatchKernel::Gemm`].
     Tiles,
     /// The `gemm` crate, then a separate bias + activation pass (benchmarks compare).
     Gemm,
@@ -29,6 +31,7 @@ pub enum BatchKernel {
 pub struct BatchWorkspace {
     capacity: usize,
     kernel: BatchKernel,
+    isa: Isa,
     tanh: TanhForm,
     z: Vec<f32>,
     h: [Vec<f32>; 2],
@@ -48,6 +51,7 @@ impl BatchWorkspace {
         BatchWorkspace {
             capacity,
             kernel,
+            isa: Isa::detect(),
             tanh: TanhForm::Training,
             z: vec![0.0; capacity * a.input_dim()],
             h: [vec![0.0; capacity * a.max_width()], vec![0.0; capacity * a.max_width()]],
@@ -75,15 +79,32 @@ impl BatchWorkspace {
     pub fn tanh(&self) -> TanhForm {
         self.tanh
     }
+
+    /// Runs the kernels on `isa` (the CPU's best by default); a path the
+    /// CPU lacks gives way to the best below it ([`Isa::or_supported`]).
+    /// Tests and benchmarks go through every path a machine runs this way.
+    pub fn with_isa(mut self, isa: Isa) -> Self {
+        self.set_isa(isa);
+        self
+    }
+
+    pub fn set_isa(&mut self, isa: Isa) {
+        self.isa = isa.or_supported();
+    }
+
+    /// The path predictions run on.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
 }
 
 /// `out[r, :] = W x[r, :] + b` for `rows` rows, then the activation: the
 /// AVX-512 kernel with bias and activation fused when the CPU has it, else
 /// a `gemm` call and a separate epilogue pass.
-fn dense_batch(kernel: BatchKernel, layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Option<crate::Activation>) {
+fn dense_batch(kernel: BatchKernel, isa: Isa, layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Option<crate::Activation>) {
     let (i, o) = (layer.inputs, layer.outputs);
     assert!(x.len() >= rows * i && out.len() >= rows * o && layer.weight.len() == i * o);
-    if kernel != BatchKernel::Gemm && crate::dense512::dense(rows, i, o, x, &layer.weight, &layer.bias, act, out).is_some() {
+    if kernel != BatchKernel::Gemm && isa == Isa::Avx512 && crate::dense512::dense(rows, i, o, x, &layer.weight, &layer.bias, act, out).is_some() {
         return;
     }
     // SAFETY: the assert above bounds every index gemm touches: dst is
@@ -124,6 +145,7 @@ fn dense_batch(kernel: BatchKernel, layer: &Layer, rows: usize, x: &[f32], out: 
 
 fn derivative_batch(
     kernel: BatchKernel,
+    isa: Isa,
     model: &Model,
     mlp: &Mlp,
     rows: usize,
@@ -152,9 +174,9 @@ fn derivative_batch(
     for (l, layer) in model.network(mlp).enumerate() {
         let a = (l != last).then_some(act);
         match l {
-            0 => dense_batch(kernel, layer, rows, z, h0, a),
-            _ if l % 2 == 1 => dense_batch(kernel, layer, rows, h0, h1, a),
-            _ => dense_batch(kernel, layer, rows, h1, h0, a),
+            0 => dense_batch(kernel, isa, layer, rows, z, h0, a),
+            _ if l % 2 == 1 => dense_batch(kernel, isa, layer, rows, h0, h1, a),
+            _ => dense_batch(kernel, isa, layer, rows, h1, h0, a),
         }
     }
     let res = if last.is_multiple_of(2) { &h0[..] } else { &h1[..] };
@@ -167,8 +189,8 @@ fn derivative_batch(
 
 fn increment_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], dt: &[f32], ws: &mut BatchWorkspace) {
     let n = model.arch.state_dim;
-    let BatchWorkspace { z, h, k, stage, inc, kernel, .. } = ws;
-    let kernel = *kernel;
+    let BatchWorkspace { z, h, k, stage, inc, kernel, isa, .. } = ws;
+    let (kernel, isa) = (*kernel, *isa);
     let [k1, k2, k3, k4] = k;
     let step = |stage: &mut [f32], kk: &[f32], frac: f32| {
         for r in 0..rows {
@@ -177,7 +199,7 @@ fn increment_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], 
             }
         }
     };
-    derivative_batch(kernel, model, mlp, rows, x, u, z, h, k1);
+    derivative_batch(kernel, isa, model, mlp, rows, x, u, z, h, k1);
     if model.arch.integrator == Integrator::Euler {
         for r in 0..rows {
             for c in 0..n {
@@ -187,11 +209,11 @@ fn increment_batch(model: &Model, mlp: &Mlp, rows: usize, x: &[f32], u: &[f32], 
         return;
     }
     step(stage, k1, 0.5);
-    derivative_batch(kernel, model, mlp, rows, stage, u, z, h, k2);
+    derivative_batch(kernel, isa, model, mlp, rows, stage, u, z, h, k2);
     step(stage, k2, 0.5);
-    derivative_batch(kernel, model, mlp, rows, stage, u, z, h, k3);
+    derivative_batch(kernel, isa, model, mlp, rows, stage, u, z, h, k3);
     step(stage, k3, 1.0);
-    derivative_batch(kernel, model, mlp, rows, stage, u, z, h, k4);
+    derivative_batch(kernel, isa, model, mlp, rows, stage, u, z, h, k4);
     for r in 0..rows {
         for c in 0..n {
             let i = r * n + c;
@@ -248,11 +270,13 @@ impl Model {
             return Err(ModelError::Shape { what: "output", expected: rows * n, got: out.len() });
         }
         let lanes = match ws.kernel {
-            BatchKernel::Fastest => rows >= crate::lanes::LANES || crate::lanes::collapses(self),
+            // Below one AVX-512 vector of rows the row-major tiles win
+            // there; elsewhere nothing beats the lanes (and gemm allocates).
+            BatchKernel::Fastest => ws.isa != Isa::Avx512 || rows >= crate::lanes::LANES || crate::lanes::collapses(self),
             BatchKernel::Lanes => true,
             BatchKernel::Tiles | BatchKernel::Gemm => false,
         };
-        if lanes && crate::lanes::predict(self, alpha, x, u, dt, ws.tanh, out).is_some() {
+        if lanes && crate::lanes::predict_on(ws.isa, self, alpha, x, u, dt, ws.tanh, out).is_some() {
             return Ok(());
         }
         out.fill(0.0);

@@ -55,6 +55,7 @@ pub fn dense(rows: usize, i: usize, o: usize, x: &[f32], w: &[f32], bias: &[f32]
 /// version in the last bits only).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
+#[inline]
 #[allow(clippy::excessive_precision)] // the published coefficients, verbatim
 pub(crate) fn tanh16(x: __m512) -> __m512 {
     let c = 7.905_311f32;

@@ -102,24 +102,80 @@ pub(crate) fn dense<M: Madd>(layer: &Layer, x: &[f32], out: &mut [f32], act: Opt
     }
 }
 
-/// Which kernel this CPU runs; detected once per workspace.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// An instruction set the kernels are compiled for, chosen at run time.
+/// Every x86-64 CPU with AVX-512 F and DQ also has AVX2 and FMA, so a
+/// machine runs its best path and every one below it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Isa {
-    /// x86-64 with AVX2 and FMA (checked at run time).
+    /// x86-64 with AVX-512 F and DQ: the lanes kernel in 16 lanes and the
+    /// row-major tiles of [`crate::dense512`]; one sample as [`Isa::Avx2Fma`].
+    Avx512,
+    /// x86-64 with AVX2 and FMA: 8 lanes, fused multiply-adds.
     Avx2Fma,
-    /// Anything else: plain multiply and add.
+    /// Anything else (an ARM robot included): plain Rust the compiler
+    /// vectorises for the target's baseline (SSE2, NEON), separate multiply and add.
     Portable,
 }
 
 impl Isa {
-    /// std caches the cpuid result, so this is cheap to call often.
+    /// Every path, best first.
+    pub const ALL: [Isa; 3] = [Isa::Avx512, Isa::Avx2Fma, Isa::Portable];
+
+    /// The best path this CPU runs. std caches the cpuid result, so this is
+    /// cheap to call often.
     pub fn detect() -> Self {
+        Self::ALL.into_iter().find(|isa| isa.supported()).unwrap_or(Isa::Portable)
+    }
+
+    /// Whether this CPU runs the path.
+    pub fn supported(self) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                return Isa::Avx2Fma;
+            use std::arch::is_x86_feature_detected as has;
+            let avx2 = has!("avx2") && has!("fma");
+            match self {
+                Isa::Avx512 => avx2 && has!("avx512f") && has!("avx512dq"),
+                Isa::Avx2Fma => avx2,
+                Isa::Portable => true,
             }
         }
-        Isa::Portable
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            self == Isa::Portable
+        }
+    }
+
+    /// This path where the CPU runs it, else the best one below it that it
+    /// runs: a path asked for never executes instructions the CPU lacks.
+    pub fn or_supported(self) -> Self {
+        Self::ALL.into_iter().skip_while(|isa| *isa != self).find(|isa| isa.supported()).unwrap_or(Isa::Portable)
+    }
+
+    /// The paths this CPU runs, best first: what tests and benchmarks go through.
+    pub fn available() -> impl Iterator<Item = Isa> {
+        Self::ALL.into_iter().filter(|isa| isa.supported())
+    }
+
+    /// The name benchmarks, logs and `--isa` options use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Avx512 => "avx512",
+            Isa::Avx2Fma => "avx2",
+            Isa::Portable => "portable",
+        }
+    }
+}
+
+impl std::fmt::Display for Isa {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Isa {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|isa| isa.name() == s).ok_or_else(|| format!("unknown ISA path {s:?} (one of avx512, avx2, portable)"))
     }
 }

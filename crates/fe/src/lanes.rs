@@ -1,49 +1,47 @@
 //! The whole prediction `RK4_0 + sum_j alpha_j RK4_j` with the rows in
-//! the vector lanes, in AVX-512: a tile of up to 64 rows (four 16-lane
-//! vectors) goes through the normalisation, every MLP of every basis, the four RK4
-//! stages (one for the Euler basis) and the alpha-weighted sum without leaving per-thread scratch
-//! (17 KiB for a k = 3, 2 x 16 model, 74 KiB for k = 8, 2 x 128), so none
-//! of the per-row loops of [`crate::batch`] remain.
+//! the vector lanes: a tile of up to four row vectors goes through the
+//! normalisation, every MLP of every basis, the four RK4 stages (one for
+//! the Euler basis) and the alpha-weighted sum without leaving per-thread
+//! scratch (17 KiB for a k = 3, 2 x 16 model, 74 KiB for k = 8, 2 x 128,
+//! in 16 lanes), so none of the per-row loops of [`crate::batch`] remain.
 //!
-//! Each value of a layer is one vector per 16 rows: a dense layer is
+//! The kernel is written once over [`Simd`], a vector of `L` f32 and the
+//! handful of operations it needs, and compiled for each [`Isa`]:
+//! AVX-512 (16 lanes, 24 accumulators), AVX2 + FMA (8 lanes, 12
+//! accumulators: 16 ymm registers) and portable Rust (8 lanes in arrays,
+//! which the compiler vectorises for the target's baseline: SSE2 on
+//! x86-64, NEON on aarch64). Each path's entry point carries its target
+//! features and everything below it is inlined into it.
+//!
+//! Each value of a layer is one vector per `L` rows: a dense layer is
 //! `out[j] = act(b[j] + sum_i in[i] w[i, j])` with the weight broadcast
 //! from memory (input-major, as [`crate::Layer`] keeps it, so a block of
-//! outputs reads consecutive weights) and 24 independent accumulators:
-//! `24 / R` outputs x `R` row vectors. A 6-output layer fills every lane, which
-//! the row-major tiles of [`crate::dense512`] cannot (6 of 16 lanes).
-//! Below 16 rows the lanes would be mostly empty; the caller takes
-//! another kernel there.
+//! outputs reads consecutive weights) and `ACC` independent accumulators:
+//! `ACC / R` outputs x `R` row vectors. A 6-output layer fills every lane,
+//! which the row-major tiles of [`crate::dense512`] cannot (6 of 16 lanes).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
+use crate::kernel::Isa;
 use crate::model::{Mlp, Model, Tableau};
 
-/// Rows per vector.
+/// Rows per vector on the widest path (AVX-512). Every path's vector
+/// width divides it, so rows split at a multiple of it are whole vectors
+/// on every path.
 pub const LANES: usize = 16;
 
-/// Row vectors per tile at most. Four against two, three interleaved runs
-/// each: the paper's basis over 3000 rows 134-136 against 131 GFLOP/s on
-/// one thread, MPPI 256 x 25 65.2 against 67.8 ms, the robot's 100 x 25
-/// 0.89-0.92 against 0.90-0.94 ms (a 64-row and a 48-row tile).
+/// Row vectors per tile at most. Four against two on AVX-512, three
+/// interleaved runs each: the paper's basis over 3000 rows 134-136 against
+/// 131 GFLOP/s on one thread, MPPI 256 x 25 65.2 against 67.8 ms, the
+/// robot's 100 x 25 0.89-0.92 against 0.90-0.94 ms (a 64-row and a 48-row tile).
 const MAX_R: usize = 4;
 
-/// One vector's worth of one value for 16 rows, aligned for whole-line loads.
+/// One cache line of scratch: the unit the per-thread buffers are made
+/// of, so every vector of every path is aligned for whole-vector loads.
 #[repr(C, align(64))]
 #[derive(Clone, Copy, Debug, Default)]
-struct V([f32; LANES]);
-
-/// Whether the CPU runs this kernel (AVX-512 F and DQ).
-pub fn available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        crate::dense512::available() && std::arch::is_x86_feature_detected!("avx512dq")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
+struct Line([f32; 16]);
 
 /// The tanh the lanes kernel evaluates for `Activation::Tanh`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -52,59 +50,51 @@ pub enum TanhForm {
     /// 17 vector operations: predictions agree with every other kernel.
     #[default]
     Training,
-    /// A 7/6 minimax rational on |x| <= 7 divided by the 14-bit reciprocal
-    /// estimate alone, 11 vector operations, within 6.2e-5 of tanh (and of
+    /// A 7/6 minimax rational on |x| <= 7, within 6.2e-5 of tanh (and of
     /// the training's form) everywhere: an inference-only option whose
-    /// k-step effect is measured in docs/benchmarks.md. Other kernels keep
-    /// the training's form.
+    /// k-step effect is measured in docs/benchmarks.md. On AVX-512 the
+    /// divide is the 14-bit reciprocal estimate alone (11 operations); AVX2's
+    /// estimate has 12 bits, so it takes one Newton step (13 operations,
+    /// within 1.5e-6); the portable path divides. Other kernels keep the
+    /// training's form.
     Fast,
 }
 
 /// Increments `out = RK4_0 + sum_j alpha_j RK4_j` for `dt.len()` rows, as
-/// [`Model::predict_batch`] defines them, with `tanh` for the activation.
-/// Bases whose alpha is exactly 0 are skipped. `None` when the CPU has no
-/// AVX-512 or a slice does not match the model (the caller checks shapes
+/// [`Model::predict_batch`] defines them, with `tanh` for the activation,
+/// on the CPU's best path. Bases whose alpha is exactly 0 are skipped.
+/// `None` when a slice does not match the model (the caller checks shapes
 /// first; this is the guard).
 pub fn predict(model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], tanh: TanhForm, out: &mut [f32]) -> Option<()> {
+    predict_on(Isa::detect(), model, alpha, x, u, dt, tanh, out)
+}
+
+/// [`predict`] on the path `isa` ([`Isa::or_supported`] where the CPU lacks it).
+pub fn predict_on(isa: Isa, model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], tanh: TanhForm, out: &mut [f32]) -> Option<()> {
     let (n, m, rows) = (model.arch.state_dim, model.arch.control_dim, dt.len());
     let shape = Shape::of(model);
-    if !available()
-        || alpha.len() != model.bases.len()
-        || x.len() != rows * n
-        || u.len() != rows * m
-        || out.len() != rows * n
-        || !shape.holds(model)
-    {
+    if alpha.len() != model.bases.len() || x.len() != rows * n || u.len() != rows * m || out.len() != rows * n || !shape.holds(model) {
         return None;
     }
-    #[cfg(target_arch = "x86_64")]
     SCRATCH.with_borrow_mut(|(scratch, head)| {
-        scratch.resize(shape.len(), V::default());
         let collapsed = collapse_heads(model, alpha, head).then_some(&*head);
-        let mut r0 = 0;
-        while r0 < rows {
-            let take = (rows - r0).min(MAX_R * LANES);
-            // SAFETY: avx512f was detected; the scratch holds `shape`'s
-            // buffers for MAX_R row vectors; every row read or written is
-            // below `rows`, whose slices were checked above.
-            unsafe {
-                match take.div_ceil(LANES) {
-                    1 => tile::<1>(model, &shape, alpha, collapsed, x, u, dt, tanh, r0, take, scratch, out),
-                    2 => tile::<2>(model, &shape, alpha, collapsed, x, u, dt, tanh, r0, take, scratch, out),
-                    3 => tile::<3>(model, &shape, alpha, collapsed, x, u, dt, tanh, r0, take, scratch, out),
-                    _ => tile::<4>(model, &shape, alpha, collapsed, x, u, dt, tanh, r0, take, scratch, out),
-                }
-            }
-            r0 += take;
+        let job = Job { model, shape: &shape, alpha, collapsed, x, u, dt, tanh };
+        match isa.or_supported() {
+            // SAFETY: `or_supported` returns a path only where the CPU has its features.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { run_avx512(&job, scratch, out) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma => unsafe { run_avx2(&job, scratch, out) },
+            _ => run(Portable, &job, scratch, out),
         }
     });
     Some(())
 }
 
-#[cfg(target_arch = "x86_64")]
 std::thread_local! {
     /// The tile's buffers and the collapsed head, grown once per thread.
-    static SCRATCH: std::cell::RefCell<(Vec<V>, Mlp)> = const { std::cell::RefCell::new((Vec::new(), Mlp { layers: Vec::new() })) };
+    static SCRATCH: std::cell::RefCell<(Vec<Line>, Mlp)> = const { std::cell::RefCell::new((Vec::new(), Mlp { layers: Vec::new() })) };
 }
 
 /// Whether a prediction of this model evaluates one network a step: a
@@ -120,7 +110,6 @@ pub fn collapses(model: &Model) -> bool {
 /// is one head `(W_0 + sum_j alpha_j W_j) h + (b_0 + sum_j alpha_j b_j)`.
 /// Writes that head into `head` and says whether the model is of this
 /// kind (with RK4 each basis has its own stage states, so nothing is shared).
-#[cfg(target_arch = "x86_64")]
 fn collapse_heads(model: &Model, alpha: &[f32], head: &mut Mlp) -> bool {
     if !collapses(model) {
         return false;
@@ -186,9 +175,322 @@ impl Shape {
             })
     }
 
-    /// Values in the scratch, MAX_R row vectors each.
-    fn len(&self) -> usize {
+    /// Vectors in the scratch, MAX_R row vectors per value.
+    fn vectors(&self) -> usize {
         MAX_R * (5 * self.n + 2 * self.m + 1 + 2 * self.width)
+    }
+}
+
+/// One vector of `LANES` f32 on one instruction set, and the operations
+/// the kernel needs. A value of the implementing type is the proof that
+/// the CPU has the instruction set (made only after detection), so the
+/// operations are safe to call; they are `inline(always)`, so that they
+/// compile into the path's entry point with its target features.
+trait Simd: Copy {
+    /// f32 per vector.
+    const LANES: usize;
+    /// Accumulators a dense block keeps in registers, leaving room for the
+    /// `R` input vectors and the broadcast weight.
+    const ACC: usize;
+    type V: Copy;
+
+    /// # Safety
+    /// `p` is aligned to the vector and `LANES` values from it are readable.
+    unsafe fn load(self, p: *const f32) -> Self::V;
+    /// # Safety
+    /// `p` is aligned to the vector and `LANES` values from it are writable.
+    unsafe fn store(self, p: *mut f32, v: Self::V);
+    fn splat(self, x: f32) -> Self::V;
+    fn add(self, a: Self::V, b: Self::V) -> Self::V;
+    fn sub(self, a: Self::V, b: Self::V) -> Self::V;
+    fn mul(self, a: Self::V, b: Self::V) -> Self::V;
+    fn div(self, a: Self::V, b: Self::V) -> Self::V;
+    /// `a * b + c`, fused where the ISA has it.
+    fn fmadd(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    fn max(self, a: Self::V, b: Self::V) -> Self::V;
+    /// [`TanhForm::Training`].
+    fn tanh(self, x: Self::V) -> Self::V;
+    /// [`TanhForm::Fast`].
+    fn fast_tanh(self, x: Self::V) -> Self::V;
+
+    /// Vector `i` of `buf`, `LANES` values from `i * LANES` (bounds checked).
+    #[inline(always)]
+    fn get(self, buf: &[f32], i: usize) -> Self::V {
+        let v = &buf[i * Self::LANES..(i + 1) * Self::LANES];
+        // SAFETY: the slice holds LANES values; buffers are cut from the
+        // line-aligned scratch at whole vectors.
+        unsafe { self.load(v.as_ptr()) }
+    }
+
+    /// Writes vector `i` of `buf` (bounds checked).
+    #[inline(always)]
+    fn set(self, buf: &mut [f32], i: usize, value: Self::V) {
+        let v = &mut buf[i * Self::LANES..(i + 1) * Self::LANES];
+        // SAFETY: as in `get`.
+        unsafe { self.store(v.as_mut_ptr(), value) }
+    }
+}
+
+/// The 7/6 minimax coefficients of [`TanhForm::Fast`] (fitted in f64 by
+/// Lawson-weighted least squares on |x| <= 7, 9e-7; tanh is within 1.7e-6
+/// of 1 beyond), numerator then denominator, highest power first.
+#[allow(clippy::excessive_precision)] // the fitted coefficients as printed
+const FAST_P: [f32; 4] = [3.929_982_1e-6, 2.276_983_1e-3, 0.123_021_774, 0.999_995_7];
+#[allow(clippy::excessive_precision)]
+const FAST_Q: [f32; 4] = [1.423_501_7e-4, 2.107_215_5e-2, 0.456_340_25, 1.0];
+const FAST_CLAMP: f32 = 7.0;
+
+// No closures in the vector code below: a closure does not inherit the
+// target features of the entry point it is inlined into, and one left out
+// of line would call every intrinsic in it.
+
+/// `sum c[i] x2^(N-1-i)` by Horner's rule.
+#[inline(always)]
+fn horner<S: Simd, const N: usize>(s: S, x2: S::V, c: [f32; N]) -> S::V {
+    let mut acc = s.splat(c[0]);
+    for &k in &c[1..] {
+        acc = s.fmadd(x2, acc, s.splat(k));
+    }
+    acc
+}
+
+/// The fast form's numerator `x P(x^2)` and denominator `Q(x^2)` at the
+/// clamped `x`, in any ISA; each path divides its own way.
+#[inline(always)]
+fn fast_tanh_parts<S: Simd>(s: S, x: S::V) -> (S::V, S::V) {
+    let x2 = s.mul(x, x);
+    (s.mul(horner(s, x2, FAST_P), x), horner(s, x2, FAST_Q))
+}
+
+/// AVX-512 F and DQ.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+struct Avx512(());
+
+#[cfg(target_arch = "x86_64")]
+impl Simd for Avx512 {
+    const LANES: usize = 16;
+    const ACC: usize = 24;
+    type V = __m512;
+
+    #[inline(always)]
+    unsafe fn load(self, p: *const f32) -> __m512 {
+        // SAFETY: the caller's; the token proves avx512f.
+        unsafe { _mm512_load_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32, v: __m512) {
+        // SAFETY: as in `load`.
+        unsafe { _mm512_store_ps(p, v) }
+    }
+    // SAFETY (the operations below): the token proves avx512f and avx512dq.
+    #[inline(always)]
+    fn splat(self, x: f32) -> __m512 {
+        unsafe { _mm512_set1_ps(x) }
+    }
+    #[inline(always)]
+    fn add(self, a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_add_ps(a, b) }
+    }
+    #[inline(always)]
+    fn sub(self, a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_sub_ps(a, b) }
+    }
+    #[inline(always)]
+    fn mul(self, a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    fn div(self, a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_div_ps(a, b) }
+    }
+    #[inline(always)]
+    fn fmadd(self, a: __m512, b: __m512, c: __m512) -> __m512 {
+        unsafe { _mm512_fmadd_ps(a, b, c) }
+    }
+    #[inline(always)]
+    fn max(self, a: __m512, b: __m512) -> __m512 {
+        unsafe { _mm512_max_ps(a, b) }
+    }
+    #[inline(always)]
+    fn tanh(self, x: __m512) -> __m512 {
+        unsafe { crate::dense512::tanh16(x) }
+    }
+    /// The clamp is one `vrangeps` (the smaller magnitude, the sign of x),
+    /// the divide the 14-bit reciprocal estimate (relative error 2^-14, so
+    /// |y| may pass 1 by as much): 11 operations against the training
+    /// form's 17. A Newton step on the reciprocal (13 operations, within
+    /// 1.2e-6) measured 65 % of the two-core peak against this form's 70 %.
+    #[inline(always)]
+    fn fast_tanh(self, x: __m512) -> __m512 {
+        let (p, q) = fast_tanh_parts(self, unsafe { _mm512_range_ps::<0b0010>(x, _mm512_set1_ps(FAST_CLAMP)) });
+        unsafe { _mm512_mul_ps(p, _mm512_rcp14_ps(q)) }
+    }
+}
+
+/// AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+struct Avx2(());
+
+#[cfg(target_arch = "x86_64")]
+impl Avx2 {
+    /// The 12-bit reciprocal estimate and one Newton step, `r (2 - q r)`:
+    /// ~1 ulp, without the divider (a ymm division is ~10 cycles a lane group).
+    #[inline(always)]
+    fn recip(self, q: __m256) -> __m256 {
+        // SAFETY: the token proves avx2 and fma.
+        unsafe {
+            let r = _mm256_rcp_ps(q);
+            _mm256_mul_ps(r, _mm256_fnmadd_ps(q, r, _mm256_set1_ps(2.0)))
+        }
+    }
+
+    #[inline(always)]
+    fn clamp(self, x: __m256, c: f32) -> __m256 {
+        // SAFETY: as in `recip`.
+        unsafe { _mm256_min_ps(_mm256_max_ps(x, _mm256_set1_ps(-c)), _mm256_set1_ps(c)) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Simd for Avx2 {
+    const LANES: usize = 8;
+    /// 12 accumulators, up to 3 input vectors and a broadcast of the 16 ymm.
+    const ACC: usize = 12;
+    type V = __m256;
+
+    #[inline(always)]
+    unsafe fn load(self, p: *const f32) -> __m256 {
+        // SAFETY: the caller's; the token proves avx2.
+        unsafe { _mm256_load_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32, v: __m256) {
+        // SAFETY: as in `load`.
+        unsafe { _mm256_store_ps(p, v) }
+    }
+    // SAFETY (the operations below): the token proves avx2 and fma.
+    #[inline(always)]
+    fn splat(self, x: f32) -> __m256 {
+        unsafe { _mm256_set1_ps(x) }
+    }
+    #[inline(always)]
+    fn add(self, a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_add_ps(a, b) }
+    }
+    #[inline(always)]
+    fn sub(self, a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_sub_ps(a, b) }
+    }
+    #[inline(always)]
+    fn mul(self, a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    fn div(self, a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_div_ps(a, b) }
+    }
+    #[inline(always)]
+    fn fmadd(self, a: __m256, b: __m256, c: __m256) -> __m256 {
+        unsafe { _mm256_fmadd_ps(a, b, c) }
+    }
+    #[inline(always)]
+    fn max(self, a: __m256, b: __m256) -> __m256 {
+        unsafe { _mm256_max_ps(a, b) }
+    }
+    /// The training's 13/6 rational, as [`crate::dense512::tanh16`] in 8 lanes.
+    #[inline(always)]
+    #[allow(clippy::excessive_precision)] // the published coefficients, verbatim
+    fn tanh(self, x: __m256) -> __m256 {
+        let x = self.clamp(x, 7.905_311);
+        let x2 = self.mul(x, x);
+        let p = horner(self, x2, [-2.760_768_5e-16, 2.000_187_9e-13, -8.604_672e-11, 5.122_297e-8, 1.485_722_4e-5, 6.372_619_3e-4, 4.893_524_6e-3]);
+        let q = horner(self, x2, [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-3]);
+        self.mul(self.mul(p, x), self.recip(q))
+    }
+    #[inline(always)]
+    fn fast_tanh(self, x: __m256) -> __m256 {
+        let (p, q) = fast_tanh_parts(self, self.clamp(x, FAST_CLAMP));
+        self.mul(p, self.recip(q))
+    }
+}
+
+/// Plain Rust over 8-lane arrays: the compiler vectorises the loops for
+/// the target's baseline. Multiply and add stay separate (`mul_add`
+/// without the `fma` feature is a library call).
+#[derive(Clone, Copy, Debug)]
+struct Portable;
+
+/// Eight lanes, aligned as AVX2's so the scratch layout is the same.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+struct P8([f32; 8]);
+
+impl Portable {
+    #[inline(always)]
+    fn map(a: P8, f: impl Fn(f32) -> f32) -> P8 {
+        P8(a.0.map(f))
+    }
+
+    #[inline(always)]
+    fn zip(a: P8, b: P8, f: impl Fn(f32, f32) -> f32) -> P8 {
+        P8(std::array::from_fn(|l| f(a.0[l], b.0[l])))
+    }
+}
+
+impl Simd for Portable {
+    const LANES: usize = 8;
+    /// 12 of the 16 SSE registers (two per 8-lane value).
+    const ACC: usize = 6;
+    type V = P8;
+
+    #[inline(always)]
+    unsafe fn load(self, p: *const f32) -> P8 {
+        // SAFETY: the caller's.
+        unsafe { p.cast::<P8>().read() }
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32, v: P8) {
+        // SAFETY: the caller's.
+        unsafe { p.cast::<P8>().write(v) }
+    }
+    #[inline(always)]
+    fn splat(self, x: f32) -> P8 {
+        P8([x; 8])
+    }
+    #[inline(always)]
+    fn add(self, a: P8, b: P8) -> P8 {
+        Self::zip(a, b, |a, b| a + b)
+    }
+    #[inline(always)]
+    fn sub(self, a: P8, b: P8) -> P8 {
+        Self::zip(a, b, |a, b| a - b)
+    }
+    #[inline(always)]
+    fn mul(self, a: P8, b: P8) -> P8 {
+        Self::zip(a, b, |a, b| a * b)
+    }
+    #[inline(always)]
+    fn div(self, a: P8, b: P8) -> P8 {
+        Self::zip(a, b, |a, b| a / b)
+    }
+    #[inline(always)]
+    fn fmadd(self, a: P8, b: P8, c: P8) -> P8 {
+        P8(std::array::from_fn(|l| a.0[l] * b.0[l] + c.0[l]))
+    }
+    #[inline(always)]
+    fn max(self, a: P8, b: P8) -> P8 {
+        Self::zip(a, b, f32::max)
+    }
+    #[inline(always)]
+    fn tanh(self, x: P8) -> P8 {
+        Self::map(x, crate::activation::fast_tanh)
+    }
+    #[inline(always)]
+    fn fast_tanh(self, x: P8) -> P8 {
+        let (p, q) = fast_tanh_parts(self, Self::map(x, |v| v.clamp(-FAST_CLAMP, FAST_CLAMP)));
+        self.div(p, q)
     }
 }
 
@@ -222,102 +524,123 @@ impl Act {
     const FAST_TANH: u8 = 3;
 }
 
-/// One activation on 16 lanes, `A` one of `Act`'s constants.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-#[inline]
-fn activate<const A: u8>(y: __m512) -> __m512 {
+/// One activation, `A` one of `Act`'s constants.
+#[inline(always)]
+fn activate<S: Simd, const A: u8>(s: S, y: S::V) -> S::V {
     match A {
-        Act::TANH => crate::dense512::tanh16(y),
-        Act::FAST_TANH => fast_tanh16(y),
-        Act::RELU => _mm512_max_ps(y, _mm512_setzero_ps()),
+        Act::TANH => s.tanh(y),
+        Act::FAST_TANH => s.fast_tanh(y),
+        Act::RELU => s.max(y, s.splat(0.0)),
         _ => y,
     }
 }
 
-/// [`TanhForm::Fast`]: `x P(x^2) / Q(x^2)`, degrees 7 / 6, minimax on
-/// |x| <= 7 (fitted in f64 by Lawson-weighted least squares, 9e-7),
-/// where tanh is within 1.7e-6 of 1. The clamp is one `vrangeps` (the
-/// smaller magnitude, the sign of x), the divide the 14-bit reciprocal
-/// estimate (relative error 2^-14, so |y| may pass 1 by as much): 11
-/// operations against the training form's 17. A Newton step on the
-/// reciprocal (13 operations, within 1.2e-6) measured 65 % of the
-/// two-core peak against this form's 70 %.
+/// One prediction's inputs, handed to a path's entry point.
+struct Job<'a> {
+    model: &'a Model,
+    shape: &'a Shape,
+    alpha: &'a [f32],
+    collapsed: Option<&'a Mlp>,
+    x: &'a [f32],
+    u: &'a [f32],
+    dt: &'a [f32],
+    tanh: TanhForm,
+}
+
+/// # Safety
+/// The CPU has avx512f and avx512dq.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-#[inline]
-#[allow(clippy::excessive_precision)] // the fitted coefficients as printed
-pub(crate) fn fast_tanh16(x: __m512) -> __m512 {
-    let x = _mm512_range_ps::<0b0010>(x, _mm512_set1_ps(7.0));
-    let x2 = _mm512_mul_ps(x, x);
-    let f = |acc: __m512, k: f32| _mm512_fmadd_ps(x2, acc, _mm512_set1_ps(k));
-    let mut p = f(_mm512_set1_ps(3.929_982_1e-6), 2.276_983_1e-3);
-    p = f(p, 0.123_021_774);
-    p = f(p, 0.999_995_7);
-    p = _mm512_mul_ps(p, x);
-    let mut q = f(_mm512_set1_ps(1.423_501_7e-4), 2.107_215_5e-2);
-    q = f(q, 0.456_340_25);
-    q = f(q, 1.0);
-    _mm512_mul_ps(p, _mm512_rcp14_ps(q))
+#[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+unsafe fn run_avx512(job: &Job<'_>, scratch: &mut Vec<Line>, out: &mut [f32]) {
+    run(Avx512(()), job, scratch, out)
+}
+
+/// # Safety
+/// The CPU has avx2 and fma.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_avx2(job: &Job<'_>, scratch: &mut Vec<Line>, out: &mut [f32]) {
+    run(Avx2(()), job, scratch, out)
+}
+
+/// Every tile of the job, `MAX_R` row vectors each (fewer for the last).
+#[inline(always)]
+fn run<S: Simd>(s: S, job: &Job<'_>, scratch: &mut Vec<Line>, out: &mut [f32]) {
+    let floats = job.shape.vectors() * S::LANES;
+    scratch.resize(floats.div_ceil(16), Line::default());
+    // SAFETY: Line is 16 f32 with no padding; the slice covers the Vec's lines.
+    let scratch = unsafe { std::slice::from_raw_parts_mut(scratch.as_mut_ptr().cast::<f32>(), floats) };
+    let rows = job.dt.len();
+    let mut r0 = 0;
+    while r0 < rows {
+        let take = (rows - r0).min(MAX_R * S::LANES);
+        match take.div_ceil(S::LANES) {
+            1 => tile::<S, 1>(s, job, r0, take, scratch, out),
+            2 => tile::<S, 2>(s, job, r0, take, scratch, out),
+            3 => tile::<S, 3>(s, job, r0, take, scratch, out),
+            _ => tile::<S, 4>(s, job, r0, take, scratch, out),
+        }
+        r0 += take;
+    }
 }
 
 /// Outputs `j0..j0 + Q` of one dense layer for `R` row vectors: `input`
 /// holds `i` values (`R` vectors each, value-major), `output` gets `o`.
 ///
 /// # Safety
-/// avx512f; `input` holds `i * R` vectors, `output` `o * R`; `w` is the
-/// layer's `i x o` input-major weight, `bias` its `o` values; `j0 + Q <= o`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-#[inline]
-unsafe fn block<const R: usize, const Q: usize, const A: u8>(
-    input: *const V,
+/// `input` holds `i * R` vectors, `output` `o * R`, both aligned; `w` is
+/// the layer's `i x o` input-major weight, `bias` its `o` values; `j0 + Q <= o`.
+#[inline(always)]
+unsafe fn block<S: Simd, const R: usize, const Q: usize, const A: u8>(
+    s: S,
+    input: *const f32,
     i: usize,
     w: *const f32,
     bias: *const f32,
     o: usize,
     j0: usize,
-    output: *mut V,
+    output: *mut f32,
 ) {
-    let mut acc = [[_mm512_setzero_ps(); R]; Q];
+    let l = S::LANES;
+    let mut acc = [[s.splat(0.0); R]; Q];
     for q in 0..Q {
         // SAFETY (all pointer arithmetic below): within the bounds the caller guarantees.
-        let b = _mm512_set1_ps(unsafe { *bias.add(j0 + q) });
-        acc[q] = [b; R];
+        acc[q] = [s.splat(unsafe { *bias.add(j0 + q) }); R];
     }
     for k in 0..i {
-        let a: [__m512; R] = std::array::from_fn(|r| unsafe { _mm512_load_ps(input.add(k * R + r).cast()) });
+        let mut a = [s.splat(0.0); R];
+        for r in 0..R {
+            a[r] = unsafe { s.load(input.add((k * R + r) * l)) };
+        }
         let wk = unsafe { w.add(k * o + j0) };
         for q in 0..Q {
-            let wq = _mm512_set1_ps(unsafe { *wk.add(q) });
+            let wq = s.splat(unsafe { *wk.add(q) });
             for r in 0..R {
-                acc[q][r] = _mm512_fmadd_ps(a[r], wq, acc[q][r]);
+                acc[q][r] = s.fmadd(a[r], wq, acc[q][r]);
             }
         }
     }
     for q in 0..Q {
         for r in 0..R {
-            unsafe { _mm512_store_ps(output.add((j0 + q) * R + r).cast(), activate::<A>(acc[q][r])) };
+            unsafe { s.store(output.add(((j0 + q) * R + r) * l), activate::<S, A>(s, acc[q][r])) };
         }
     }
 }
 
-/// One dense layer: blocks of `24 / R` outputs (24 accumulators, `R`
-/// input vectors and a broadcast: 26-29 of the 32 registers), the rest in
-/// blocks of 8, 4, 2 and 1.
+/// One dense layer: blocks of `ACC / R` outputs, the rest in blocks of
+/// 8, 4, 2 and 1.
 ///
 /// # Safety
 /// As [`block`] for every output of the layer.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn dense<const R: usize>(layer: &crate::Layer, input: *const V, act: Act, output: *mut V) {
+#[inline(always)]
+unsafe fn dense<S: Simd, const R: usize>(s: S, layer: &crate::Layer, input: *const f32, act: Act, output: *mut f32) {
     // SAFETY: as the caller's.
     unsafe {
         match act {
-            Act::Identity => dense_with::<R, { Act::IDENTITY }>(layer, input, output),
-            Act::Relu => dense_with::<R, { Act::RELU }>(layer, input, output),
-            Act::Tanh => dense_with::<R, { Act::TANH }>(layer, input, output),
-            Act::FastTanh => dense_with::<R, { Act::FAST_TANH }>(layer, input, output),
+            Act::Identity => dense_with::<S, R, { Act::IDENTITY }>(s, layer, input, output),
+            Act::Relu => dense_with::<S, R, { Act::RELU }>(s, layer, input, output),
+            Act::Tanh => dense_with::<S, R, { Act::TANH }>(s, layer, input, output),
+            Act::FastTanh => dense_with::<S, R, { Act::FAST_TANH }>(s, layer, input, output),
         }
     }
 }
@@ -326,22 +649,27 @@ unsafe fn dense<const R: usize>(layer: &crate::Layer, input: *const V, act: Act,
 ///
 /// # Safety
 /// As [`block`] for every output of the layer.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn dense_with<const R: usize, const A: u8>(layer: &crate::Layer, input: *const V, output: *mut V) {
+#[inline(always)]
+unsafe fn dense_with<S: Simd, const R: usize, const A: u8>(s: S, layer: &crate::Layer, input: *const f32, output: *mut f32) {
     let mut j0 = 0;
     // SAFETY: every block stays below the layer's outputs; the rest as the caller's.
+    // The widest block: AVX-512 24 / R (24, 12, 8, 6), AVX2 12 / R
+    // (12, 6, 4, 3), portable 6 / R (6, 3, 2, 1); the match folds away.
     unsafe {
-        match R {
-            1 => blocks::<R, 24, A>(layer, input, output, &mut j0),
-            2 => blocks::<R, 12, A>(layer, input, output, &mut j0),
-            3 => blocks::<R, 8, A>(layer, input, output, &mut j0),
-            _ => blocks::<R, 6, A>(layer, input, output, &mut j0),
+        match S::ACC / R {
+            24 => blocks::<S, R, 24, A>(s, layer, input, output, &mut j0),
+            12 => blocks::<S, R, 12, A>(s, layer, input, output, &mut j0),
+            8 => blocks::<S, R, 8, A>(s, layer, input, output, &mut j0),
+            6 => blocks::<S, R, 6, A>(s, layer, input, output, &mut j0),
+            4 => blocks::<S, R, 4, A>(s, layer, input, output, &mut j0),
+            3 => blocks::<S, R, 3, A>(s, layer, input, output, &mut j0),
+            2 => blocks::<S, R, 2, A>(s, layer, input, output, &mut j0),
+            _ => {}
         }
-        blocks::<R, 8, A>(layer, input, output, &mut j0);
-        blocks::<R, 4, A>(layer, input, output, &mut j0);
-        blocks::<R, 2, A>(layer, input, output, &mut j0);
-        blocks::<R, 1, A>(layer, input, output, &mut j0);
+        blocks::<S, R, 8, A>(s, layer, input, output, &mut j0);
+        blocks::<S, R, 4, A>(s, layer, input, output, &mut j0);
+        blocks::<S, R, 2, A>(s, layer, input, output, &mut j0);
+        blocks::<S, R, 1, A>(s, layer, input, output, &mut j0);
     }
 }
 
@@ -349,234 +677,235 @@ unsafe fn dense_with<const R: usize, const A: u8>(layer: &crate::Layer, input: *
 ///
 /// # Safety
 /// As [`block`].
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-#[inline]
-unsafe fn blocks<const R: usize, const Q: usize, const A: u8>(layer: &crate::Layer, input: *const V, output: *mut V, j0: &mut usize) {
+#[inline(always)]
+unsafe fn blocks<S: Simd, const R: usize, const Q: usize, const A: u8>(
+    s: S,
+    layer: &crate::Layer,
+    input: *const f32,
+    output: *mut f32,
+    j0: &mut usize,
+) {
     let (i, o, w, b) = (layer.inputs, layer.outputs, layer.weight.as_ptr(), layer.bias.as_ptr());
     while *j0 + Q <= o {
         // SAFETY: outputs j0..j0 + Q are below o.
-        unsafe { block::<R, Q, A>(input, i, w, b, o, *j0, output) };
+        unsafe { block::<S, R, Q, A>(s, input, i, w, b, o, *j0, output) };
         *j0 += Q;
     }
 }
 
-/// Buffers of one tile, `R` vectors per value.
-#[cfg(target_arch = "x86_64")]
-struct Tile<'a, const R: usize> {
+/// Buffers of one tile, `R` vectors per value, value-major.
+struct Tile<'a> {
     /// The rows' states and controls, transposed into lanes.
-    x: &'a mut [V],
-    u: &'a mut [V],
-    dt: &'a mut [V],
+    x: &'a mut [f32],
+    u: &'a mut [f32],
+    dt: &'a mut [f32],
     /// The RK4 stage's derivative, and the weighted sum of the stages'.
-    k: &'a mut [V],
-    sum: &'a mut [V],
+    k: &'a mut [f32],
+    sum: &'a mut [f32],
     /// The prediction being accumulated over the MLPs.
-    total: &'a mut [V],
+    total: &'a mut [f32],
     /// The normalised MLP input `[x, u]`, and the hidden layers' values.
-    z: &'a mut [V],
-    h: [&'a mut [V]; 2],
+    z: &'a mut [f32],
+    h: [&'a mut [f32]; 2],
 }
 
-/// Rows `r0..r0 + rows` (at most `16 R`) through the whole model.
-///
-/// # Safety
-/// avx512f; `scratch` holds `shape.len()` values; `x`, `u`, `out` are
-/// the model's rows x n, rows x m and rows x n slices with `r0 + rows`
-/// rows at least, `dt` as many values.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn tile<const R: usize>(
-    model: &Model,
-    shape: &Shape,
-    alpha: &[f32],
-    collapsed: Option<&Mlp>,
-    x: &[f32],
-    u: &[f32],
-    dt: &[f32],
-    tanh: TanhForm,
-    r0: usize,
-    rows: usize,
-    scratch: &mut [V],
-    out: &mut [f32],
-) {
+/// Rows `r0..r0 + rows` (at most `LANES R`) of the job through the whole model.
+#[inline(always)]
+fn tile<S: Simd, const R: usize>(s: S, job: &Job<'_>, r0: usize, rows: usize, scratch: &mut [f32], out: &mut [f32]) {
+    let (model, shape, l) = (job.model, job.shape, S::LANES);
     let (n, m, d) = (shape.n, shape.m, shape.n + shape.m);
-    let (xs, rest) = scratch.split_at_mut(n * R);
-    let (us, rest) = rest.split_at_mut(m * R);
-    let (dts, rest) = rest.split_at_mut(R);
-    let (k, rest) = rest.split_at_mut(n * R);
-    let (sum, rest) = rest.split_at_mut(n * R);
-    let (total, rest) = rest.split_at_mut(n * R);
-    let (z, rest) = rest.split_at_mut(d * R);
-    let (h0, rest) = rest.split_at_mut(shape.width * R);
-    let h1 = &mut rest[..shape.width * R];
+    let vectors = |values: usize| values * R * l;
+    let (xs, rest) = scratch.split_at_mut(vectors(n));
+    let (us, rest) = rest.split_at_mut(vectors(m));
+    let (dts, rest) = rest.split_at_mut(vectors(1));
+    let (k, rest) = rest.split_at_mut(vectors(n));
+    let (sum, rest) = rest.split_at_mut(vectors(n));
+    let (total, rest) = rest.split_at_mut(vectors(n));
+    let (z, rest) = rest.split_at_mut(vectors(d));
+    let (h0, rest) = rest.split_at_mut(vectors(shape.width));
+    let h1 = &mut rest[..vectors(shape.width)];
     // Rows past the end are zeros: finite, computed, never written out.
     for buf in [&mut *xs, &mut *us, &mut *dts, &mut *total] {
-        buf.fill(V::default());
+        buf.fill(0.0);
     }
+    // Row `row` of the tile is lane `row % l` of row vector `row / l`.
+    let lane = |value: usize, row: usize| (value * R + row / l) * l + row % l;
     for row in 0..rows {
-        let (r, l) = (row / LANES, row % LANES);
         let g = r0 + row;
         for c in 0..n {
-            xs[c * R + r].0[l] = x[g * n + c];
+            xs[lane(c, row)] = job.x[g * n + c];
         }
         for c in 0..m {
-            us[c * R + r].0[l] = u[g * m + c];
+            us[lane(c, row)] = job.u[g * m + c];
         }
-        dts[r].0[l] = dt[g];
+        dts[lane(0, row)] = job.dt[g];
     }
-    let mut t = Tile::<R> { x: xs, u: us, dt: dts, k, sum, total, z, h: [h0, h1] };
-    let act = Act::hidden(model.arch.activation, tanh);
-    // SAFETY: the tile's buffers were cut to the sizes `increment` reads.
-    unsafe {
-        normalise_controls(model, &mut t);
-        if let Some(head) = collapsed {
-            increment(model, model.network(head), 1.0, act, &mut t);
-        } else {
-            if let Some(avg) = &model.average {
-                increment(model, model.network(avg), 1.0, act, &mut t);
-            }
-            for (mlp, &a) in model.bases.iter().zip(alpha) {
-                if a != 0.0 {
-                    increment(model, model.network(mlp), a, act, &mut t);
-                }
-            }
-        }
+    let mut t = Tile { x: xs, u: us, dt: dts, k, sum, total, z, h: [h0, h1] };
+    let act = Act::hidden(model.arch.activation, job.tanh);
+    normalise_controls::<S, R>(s, model, &mut t);
+    // The collapsed head alone, or the average function and every basis whose alpha is not 0.
+    let networks = job.collapsed.map(|head| (head, 1.0)).into_iter().chain(
+        job.collapsed
+            .is_none()
+            .then(|| model.average.iter().map(|avg| (avg, 1.0)).chain(model.bases.iter().zip(job.alpha.iter().copied())))
+            .into_iter()
+            .flatten(),
+    );
+    for (mlp, a) in networks.filter(|(_, a)| *a != 0.0) {
+        increment::<S, R>(s, model, model.network(mlp), a, act, &mut t);
     }
     for row in 0..rows {
-        let (r, l) = (row / LANES, row % LANES);
         for c in 0..n {
-            out[(r0 + row) * n + c] = t.total[c * R + r].0[l];
+            out[(r0 + row) * n + c] = t.total[lane(c, row)];
         }
     }
 }
 
 /// The control part of the MLP input, the same for every stage and MLP.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn normalise_controls<const R: usize>(model: &Model, t: &mut Tile<'_, R>) {
+#[inline(always)]
+fn normalise_controls<S: Simd, const R: usize>(s: S, model: &Model, t: &mut Tile<'_>) {
     let (n, m, norm) = (model.arch.state_dim, model.arch.control_dim, &model.norm);
     for c in 0..m {
-        let (mean, std) = (_mm512_set1_ps(norm.input_mean[n + c]), _mm512_set1_ps(norm.input_std[n + c]));
+        let (mean, std) = (s.splat(norm.input_mean[n + c]), s.splat(norm.input_std[n + c]));
         for r in 0..R {
-            let v = load(&t.u[c * R + r]);
-            store(&mut t.z[(n + c) * R + r], _mm512_div_ps(_mm512_sub_ps(v, mean), std));
+            let v = s.get(t.u, c * R + r);
+            s.set(t.z, (n + c) * R + r, s.div(s.sub(v, mean), std));
         }
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-#[inline]
-fn load(v: &V) -> __m512 {
-    // SAFETY: V is 16 aligned f32.
-    unsafe { _mm512_load_ps(v.0.as_ptr()) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-#[inline]
-fn store(v: &mut V, value: __m512) {
-    // SAFETY: V is 16 aligned f32.
-    unsafe { _mm512_store_ps(v.0.as_mut_ptr(), value) }
 }
 
 /// `total += coef * increment(network)` over the tile, by the
 /// architecture's integrator (four stages for RK4, one for Euler), each
 /// stage the normalised stage state through every layer of the network
-/// (an MLP's, trunk included), scaled to dx/dt.
-///
-/// # Safety
-/// avx512f; the tile's buffers sized for the model (see [`tile`]), the
-/// network one that [`Shape::holds`] checked.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn increment<'a, const R: usize>(
+/// (an MLP's, trunk included), scaled to dx/dt. The network is one that
+/// [`Shape::holds`] checked.
+#[inline(always)]
+fn increment<'a, S: Simd, const R: usize>(
+    s: S,
     model: &Model,
     network: impl Iterator<Item = &'a crate::Layer> + Clone,
     coef: f32,
     act: Act,
-    t: &mut Tile<'_, R>,
+    t: &mut Tile<'_>,
 ) {
     let (n, norm) = (model.arch.state_dim, &model.norm);
     // Stage s is evaluated at x + frac[s] dt k_{s-1} and enters the sum with weight[s].
     let Tableau { frac, weight, divisor } = model.arch.integrator.tableau();
-    for s in 0..frac.len() {
+    for stage in 0..frac.len() {
         for c in 0..n {
-            let (mean, std) = (_mm512_set1_ps(norm.input_mean[c]), _mm512_set1_ps(norm.input_std[c]));
+            let (mean, std) = (s.splat(norm.input_mean[c]), s.splat(norm.input_std[c]));
             for r in 0..R {
                 let i = c * R + r;
-                let x = load(&t.x[i]);
-                let v = if s == 0 {
+                let x = s.get(t.x, i);
+                let v = if stage == 0 {
                     x
                 } else {
-                    let fdt = _mm512_mul_ps(_mm512_set1_ps(frac[s]), load(&t.dt[r]));
-                    _mm512_fmadd_ps(fdt, load(&t.k[i]), x)
+                    let fdt = s.mul(s.splat(frac[stage]), s.get(t.dt, r));
+                    s.fmadd(fdt, s.get(t.k, i), x)
                 };
-                store(&mut t.z[i], _mm512_div_ps(_mm512_sub_ps(v, mean), std));
+                s.set(t.z, i, s.div(s.sub(v, mean), std));
             }
         }
         // Layer l reads z (l = 0) or h[(l - 1) % 2] and writes h[l % 2], the last into k.
         let last = network.clone().count() - 1;
         for (l, layer) in network.clone().enumerate() {
-            let input: *const V = if l == 0 { t.z.as_ptr() } else { t.h[(l - 1) % 2].as_ptr() };
+            let input: *const f32 = if l == 0 { t.z.as_ptr() } else { t.h[(l - 1) % 2].as_ptr() };
             let (a, output) = if l == last { (Act::Identity, t.k.as_mut_ptr()) } else { (act, t.h[l % 2].as_mut_ptr()) };
             // SAFETY: z holds the layer's inputs (d), h the hidden widths
-            // (at most shape.width), k the n outputs; R vectors each.
-            unsafe { dense::<R>(layer, input, a, output) };
+            // (at most shape.width), k the n outputs; R vectors each, cut
+            // at whole vectors from the line-aligned scratch.
+            unsafe { dense::<S, R>(s, layer, input, a, output) };
         }
         for c in 0..n {
-            let scale = _mm512_set1_ps(norm.output_scale[c]);
+            let scale = s.splat(norm.output_scale[c]);
             for r in 0..R {
                 let i = c * R + r;
-                let kc = _mm512_mul_ps(load(&t.k[i]), scale);
-                store(&mut t.k[i], kc);
-                let acc = if s == 0 { kc } else { _mm512_fmadd_ps(_mm512_set1_ps(weight[s]), kc, load(&t.sum[i])) };
-                store(&mut t.sum[i], acc);
+                let kc = s.mul(s.get(t.k, i), scale);
+                s.set(t.k, i, kc);
+                let acc = if stage == 0 { kc } else { s.fmadd(s.splat(weight[stage]), kc, s.get(t.sum, i)) };
+                s.set(t.sum, i, acc);
             }
         }
     }
-    let scale = _mm512_set1_ps(coef / divisor);
+    let scale = s.splat(coef / divisor);
     for c in 0..n {
         for r in 0..R {
             let i = c * R + r;
-            let inc = _mm512_mul_ps(_mm512_mul_ps(scale, load(&t.dt[r])), load(&t.sum[i]));
-            let total = _mm512_add_ps(load(&t.total[i]), inc);
-            store(&mut t.total[i], total);
+            let inc = s.mul(s.mul(scale, s.get(t.dt, r)), s.get(t.sum, i));
+            s.set(t.total, i, s.add(s.get(t.total, i), inc));
         }
     }
 }
 
-#[cfg(all(test, target_arch = "x86_64"))]
+#[cfg(test)]
 mod tests {
     use super::*;
 
-    fn fast(x: &[f32; 16]) -> [f32; 16] {
+    /// The fast tanh of 16 values on `isa`, through the path's own code.
+    fn fast(isa: Isa, x: &[f32; 16]) -> [f32; 16] {
         let mut out = [0f32; 16];
-        // SAFETY: called only where `available()` said the CPU has the features.
-        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), fast_tanh16(_mm512_loadu_ps(x.as_ptr()))) };
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: called only for a path the CPU supports.
+            Isa::Avx512 => unsafe { fast_avx512(x, &mut out) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            Isa::Avx2Fma => unsafe { fast_avx2(x, &mut out) },
+            _ => {
+                for (x, o) in x.chunks_exact(8).zip(out.chunks_exact_mut(8)) {
+                    let mut v = [0f32; 8];
+                    v.copy_from_slice(x);
+                    o.copy_from_slice(&Portable.fast_tanh(P8(v)).0);
+                }
+            }
+        }
         out
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq")]
+    unsafe fn fast_avx512(x: &[f32; 16], out: &mut [f32; 16]) {
+        let s = Avx512(());
+        // SAFETY: 16 values each; unaligned loads.
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), s.fast_tanh(_mm512_loadu_ps(x.as_ptr()))) };
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn fast_avx2(x: &[f32; 16], out: &mut [f32; 16]) {
+        let s = Avx2(());
+        for h in 0..2 {
+            // SAFETY: 8 values from 8 h in each of the 16; unaligned loads.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(8 * h), s.fast_tanh(_mm256_loadu_ps(x.as_ptr().add(8 * h)))) };
+        }
+    }
+
     #[test]
-    fn the_fast_tanh_is_within_its_stated_error_everywhere() {
-        if !available() {
-            return;
-        }
-        let mut worst = 0f64;
-        for block in (-1_250_000i32..1_250_000).step_by(16) {
-            let x: [f32; 16] = std::array::from_fn(|l| (block + l as i32) as f32 * 1e-5);
-            let y = fast(&x);
-            for (x, y) in x.iter().zip(&y) {
-                worst = worst.max((f64::from(*y) - f64::from(*x).tanh()).abs());
-                assert!(y.abs() <= 1.0 + 6.2e-5, "tanh({x}) = {y}");
+    fn the_fast_tanh_is_within_its_stated_error_on_every_path() {
+        for isa in Isa::available() {
+            let mut worst = 0f64;
+            let mut from_training = 0f32;
+            for block in (-1_250_000i32..1_250_000).step_by(16) {
+                let x: [f32; 16] = std::array::from_fn(|l| (block + l as i32) as f32 * 1e-5);
+                let y = fast(isa, &x);
+                for (x, y) in x.iter().zip(&y) {
+                    worst = worst.max((f64::from(*y) - f64::from(*x).tanh()).abs());
+                    from_training = from_training.max((y - crate::activation::fast_tanh(*x)).abs());
+                    assert!(y.abs() <= 1.0 + 6.2e-5, "{isa}: tanh({x}) = {y}");
+                }
             }
+            assert!(worst <= 6.2e-5, "{isa}: max abs error {worst}");
+            // The 7/6 rational alone is 9e-7 from tanh; the training form 5e-7.
+            assert!(from_training > 5e-7, "{isa}: as close to the training's form as it ({from_training}): is the fast form evaluated?");
+            if isa == Isa::Avx512 {
+                assert!(worst > 1e-6, "{isa}: the 14-bit estimate alone should show ({worst})");
+            } else {
+                assert!(worst <= 1.5e-6, "{isa}: the divide should be exact to ~1 ulp ({worst})");
+            }
+            let y = fast(isa, &[0.0, -0.0, 50.0, -50.0, 1e30, -1e30, 7.0, -7.0, 1e-20, 0.5, -0.5, 3.0, -3.0, 6.9, 7.1, 100.0]);
+            assert_eq!(y[0], 0.0, "{isa}");
+            assert!((y[2] - 1.0).abs() <= 6.2e-5 && y[3] == -y[2] && y[4] == y[2] && y[5] == y[3], "{isa}: {y:?}");
+            assert_eq!(y[9], -y[10], "{isa}");
         }
-        assert!(worst <= 6.2e-5, "max abs error {worst}");
-        assert!(worst > 1e-6, "as accurate as the training's form ({worst}): is the fast form evaluated?");
-        let y = fast(&[0.0, -0.0, 50.0, -50.0, 1e30, -1e30, 7.0, -7.0, 1e-20, 0.5, -0.5, 3.0, -3.0, 6.9, 7.1, 100.0]);
-        assert_eq!(y[0], 0.0);
-        assert!((y[2] - 1.0).abs() <= 6.2e-5 && y[3] == -y[2] && y[4] == y[2] && y[5] == y[3], "{y:?}");
-        assert_eq!(y[9], -y[10]);
     }
 }

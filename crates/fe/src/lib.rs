@@ -20,9 +20,11 @@
 //!
 //! - [`model`]: architecture, normalisation, weights; scalar reference code.
 //! - [`phi`]: fast single-sample Phi and prediction (AVX2+FMA when present).
+//! - [`Isa`]: the instruction-set paths, chosen at run time or forced.
 //! - [`batch`]: GEMM-batched prediction over many states.
 //! - [`dense512`]: the batched dense layer in AVX-512, bias and activation fused.
-//! - [`lanes`]: the whole batched prediction in AVX-512, rows in the lanes.
+//! - [`lanes`]: the whole batched prediction with rows in the vector lanes,
+//!   one kernel for AVX-512, AVX2 + FMA and portable Rust ([`Isa`]).
 //! - [`lstsq`]: `(G + lambda I)^-1 F`.
 //! - [`checkpoint`]: safetensors + manifest, model id.
 

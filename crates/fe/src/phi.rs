@@ -23,12 +23,13 @@ impl PhiWorkspace {
         Self::with_isa(model, Isa::detect())
     }
 
-    /// Forces a kernel (tests compare the two).
+    /// Forces a kernel (tests compare them); one the CPU lacks gives way
+    /// to the best below it ([`Isa::or_supported`]).
     pub fn with_isa(model: &Model, isa: Isa) -> Self {
         let a = &model.arch;
         let n = a.state_dim;
         PhiWorkspace {
-            isa,
+            isa: isa.or_supported(),
             z: vec![0.0; a.input_dim()],
             h: [vec![0.0; a.max_width()], vec![0.0; a.max_width()]],
             k: std::array::from_fn(|_| vec![0.0; n]),
@@ -171,8 +172,8 @@ impl Model {
         }
         match ws.isa {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: Isa::Avx2Fma is only constructed after run-time detection of avx2 and fma.
-            Isa::Avx2Fma => unsafe { phi_avx2(self, x, u, dt, ws, phi) },
+            // SAFETY: the workspace's ISA was checked to be supported when it was made.
+            Isa::Avx512 | Isa::Avx2Fma => unsafe { phi_avx2(self, x, u, dt, ws, phi) },
             _ => phi_generic::<Plain>(self, x, u, dt, ws, phi),
         }
         Ok(())
@@ -187,7 +188,7 @@ impl Model {
         match ws.isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as in `phi`.
-            Isa::Avx2Fma => unsafe { average_avx2(self, x, u, dt, ws, out) },
+            Isa::Avx512 | Isa::Avx2Fma => unsafe { average_avx2(self, x, u, dt, ws, out) },
             _ => average_generic::<Plain>(self, x, u, dt, ws, out),
         }
         Ok(())

@@ -69,11 +69,7 @@ fn phi_matches_reference_in_every_isa() {
         let x = [0.3, -0.2, 0.1, 1.0, -0.5, 0.2];
         let u = [0.8, -0.3];
         let dt = 0.1;
-        let mut isas = vec![Isa::Portable];
-        if Isa::detect() != Isa::Portable {
-            isas.push(Isa::detect());
-        }
-        for isa in isas {
+        for isa in Isa::available() {
             let mut ws = PhiWorkspace::with_isa(&model, isa);
             let mut phi = vec![0.0; 6 * 3];
             model.phi(&x, &u, dt, &mut ws, &mut phi).unwrap();
@@ -136,8 +132,9 @@ fn batch_matches_single_sample(model: Model) {
     }
 }
 
-/// Every edge of the lanes kernel's tiles (1 to 4 row vectors: 16, 32,
-/// 48 and 64 rows, one more and one fewer), no
+/// Every edge of the lanes kernel's tiles on every path the machine runs
+/// (1 to 4 row vectors: 16, 32, 48 and 64 rows on AVX-512, 8 to 32 in
+/// eight lanes, one more and one fewer), no
 /// hidden layer, ReLU, widths that are not whole blocks of 8, bases whose
 /// alpha is 0: the same increments as the layer-at-a-time kernel.
 #[test]
@@ -157,7 +154,10 @@ fn the_lanes_kernel_agrees_with_the_tiles_on_every_tile_edge() {
         let model = random_model(shape, 20 + s as u64);
         let k = model.arch.num_basis;
         let alpha: Vec<f32> = (0..k).map(|j| if j == 1 { 0.0 } else { 0.3 * j as f32 - 0.5 }).collect();
-        for rows in [1, 15, 16, 17, 31, 32, 33, 47, 48, 49, 63, 64, 65, 100, 130] {
+        for (rows, isa) in [1, 7, 8, 9, 15, 16, 17, 23, 24, 25, 31, 32, 33, 47, 48, 49, 63, 64, 65, 100, 130]
+            .into_iter()
+            .flat_map(|rows| Isa::available().map(move |isa| (rows, isa)))
+        {
             let mut seed = rows as u64;
             let xs: Vec<f32> = (0..rows * 6).map(|_| 2.0 * lcg(&mut seed)).collect();
             let us: Vec<f32> = (0..rows * 2).map(|_| 2.0 * lcg(&mut seed)).collect();
@@ -166,13 +166,14 @@ fn the_lanes_kernel_agrees_with_the_tiles_on_every_tile_edge() {
             let mut tiles = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Tiles);
             model.predict_batch(&alpha, &xs, &us, &dts, &mut tiles, &mut want).unwrap();
             let mut got = vec![f32::NAN; rows * 6];
-            let mut lanes = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Lanes);
+            let mut lanes = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Lanes).with_isa(isa);
+            assert_eq!(lanes.isa(), isa);
             model.predict_batch(&alpha, &xs, &us, &dts, &mut lanes, &mut got).unwrap();
             // Relative to the batch's largest value: alpha-weighted bases cancel, so a small
             // output is the difference of larger terms, each rounded in its own order.
             let scale = want.iter().fold(1e-3f32, |a, w| a.max(w.abs()));
             for (i, (g, w)) in got.iter().zip(&want).enumerate() {
-                assert!((g - w).abs() <= 2e-5 * scale, "shape {s}, {rows} rows, [{i}]: {g} vs {w} (scale {scale})");
+                assert!((g - w).abs() <= 2e-5 * scale, "{isa}, shape {s}, {rows} rows, [{i}]: {g} vs {w} (scale {scale})");
             }
         }
     }
@@ -322,13 +323,16 @@ fn checkpoint_round_trips_bit_for_bit() {
 /// past its buffers.
 #[test]
 fn the_lanes_kernel_refuses_a_malformed_model() {
+    for isa in Isa::available() {
+        the_lanes_kernel_refuses_a_malformed_model_on(isa);
+    }
+}
+
+fn the_lanes_kernel_refuses_a_malformed_model_on(isa: Isa) {
     let good = random_model(arch(2, vec![16, 16], Activation::Tanh, true), 5);
     let (xs, us, dts) = (vec![0.1; 20 * 6], vec![0.2; 20 * 2], vec![0.1; 20]);
     let mut out = vec![0.0; 20 * 6];
-    if !grip_fe::lanes::available() {
-        return;
-    }
-    assert!(grip_fe::lanes::predict(&good, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_some());
+    assert!(grip_fe::lanes::predict_on(isa, &good, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_some());
     let mut wide = good.clone();
     wide.bases[1].layers[0] = grip_fe::Layer::zeros(8, 40);
     wide.bases[1].layers[1] = grip_fe::Layer::zeros(40, 16);
@@ -339,15 +343,15 @@ fn the_lanes_kernel_refuses_a_malformed_model() {
     // With a shared trunk: a trunk layer wider than the architecture, and
     // heads of two shapes (the collapsed head sums them element by element).
     let shared = random_model(trunk(euler(arch(2, vec![16, 16], Activation::Tanh, true))), 5);
-    assert!(grip_fe::lanes::predict(&shared, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_some());
+    assert!(grip_fe::lanes::predict_on(isa, &shared, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_some());
     let mut wide_trunk = shared.clone();
     wide_trunk.trunk.as_mut().unwrap().layers[1] = grip_fe::Layer::zeros(16, 40);
     let mut odd_head = shared.clone();
     odd_head.bases[1].layers[0] = grip_fe::Layer::zeros(12, 6);
     for bad in [wide, short_bias, short_norm, wide_trunk, odd_head] {
-        assert!(grip_fe::lanes::predict(&bad, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_none());
+        assert!(grip_fe::lanes::predict_on(isa, &bad, &[0.5, 0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_none());
     }
-    assert!(grip_fe::lanes::predict(&good, &[0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_none());
+    assert!(grip_fe::lanes::predict_on(isa, &good, &[0.5], &xs, &us, &dts, grip_fe::TanhForm::Training, &mut out).is_none());
 }
 
 /// The inference-only fast tanh moves a paper-size prediction by about its
@@ -362,19 +366,17 @@ fn the_fast_tanh_moves_predictions_by_little() {
     let us: Vec<f32> = (0..rows * 2).map(|_| 2.0 * lcg(&mut seed)).collect();
     let dts = vec![0.1; rows];
     let alpha: Vec<f32> = (0..8).map(|j| 0.25 * j as f32 - 1.0).collect();
-    let predict = |tanh| {
-        let mut ws = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Lanes).with_tanh(tanh);
+    let predict = |tanh, isa| {
+        let mut ws = BatchWorkspace::with_kernel(&model, rows, BatchKernel::Lanes).with_tanh(tanh).with_isa(isa);
         let mut out = vec![0.0; rows * 6];
         model.predict_batch(&alpha, &xs, &us, &dts, &mut ws, &mut out).unwrap();
         out
     };
-    let (training, fast) = (predict(TanhForm::Training), predict(TanhForm::Fast));
-    if !grip_fe::lanes::available() {
-        assert_eq!(training, fast, "without AVX-512 no kernel has the fast form");
-        return;
+    for isa in Isa::available() {
+        let (training, fast) = (predict(TanhForm::Training, isa), predict(TanhForm::Fast, isa));
+        let scale = training.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let worst = training.iter().zip(&fast).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(worst > 0.0, "{isa}: the fast form was not evaluated");
+        assert!(worst <= 1e-4 * scale, "{isa}: moved by {worst} (scale {scale})");
     }
-    let scale = training.iter().fold(0f32, |m, v| m.max(v.abs()));
-    let worst = training.iter().zip(&fast).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-    assert!(worst > 0.0, "the fast form was not evaluated");
-    assert!(worst <= 1e-4 * scale, "moved by {worst} (scale {scale})");
 }

@@ -6,11 +6,17 @@
 //! - `mppi/paper_k8_w128_256x25`: the paper's basis size (8 bases of
 //!   2 x 128) at 256 x 25, goal >= 20 Hz;
 //! - `mppi/paper_k8_w128_3000x100`: the paper's simulation configuration;
-//! - `..._2threads`: the same with the rollouts split over two threads;
+//! - `..._2threads`: the same with the rollouts split over two threads
+//!   (where a step is large enough to gain from it: the robot's is not,
+//!   so its row must match the one-thread row);
 //! - `..._euler`: the discrete-step basis (one evaluation a step, not four);
 //! - `..._euler_trunk`: the discrete-step basis with a shared trunk (one
 //!   trunk evaluation a step for all bases, then one collapsed head);
 //! - `..._fast_tanh`: the inference-only fast tanh (`grip_fe::TanhForm::Fast`).
+//!
+//! Every name starts with the instruction-set path it ran on,
+//! `mppi/<path>/...`: all rows on the CPU's best path, and the two
+//! control-rate rows (100 x 25 and 256 x 25) on every other path it runs.
 //!
 //! Random models (weights uniform in +-1/sqrt(fan-in), seed 0) with an
 //! average function, tanh, dt 0.1, lambda 0.1, noise sigma (0.5, 1.0),
@@ -20,7 +26,7 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use grip_fe::{Integrator, TanhForm};
+use grip_fe::{Integrator, Isa, TanhForm};
 use grip_mppi::examples::{benchmark_config, QuadraticGoal};
 use grip_mppi::Mppi;
 use grip_rollout::{benchmark_model, FeDynamics};
@@ -28,10 +34,12 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 fn bench(c: &mut Criterion) {
+    println!("CPU paths: {:?} (best: {})", Isa::available().collect::<Vec<_>>(), Isa::detect());
     let mut g = c.benchmark_group("mppi");
     let (rk4, euler, fast, training) = (Integrator::Rk4, Integrator::Euler, TanhForm::Fast, TanhForm::Training);
-    for (name, k, width, samples, horizon, threads, integrator, trunk, tanh) in [
+    for row in [
         ("robot_k3_w16_100x25", 3, 16, 100, 25, 1, rk4, false, training),
+        ("robot_k3_w16_100x25_2threads", 3, 16, 100, 25, 2, rk4, false, training),
         ("robot_k3_w16_100x25_fast_tanh", 3, 16, 100, 25, 1, rk4, false, fast),
         ("robot_k3_w16_100x25_euler", 3, 16, 100, 25, 1, euler, false, training),
         ("robot_k3_w16_100x25_euler_trunk", 3, 16, 100, 25, 1, euler, true, training),
@@ -44,11 +52,20 @@ fn bench(c: &mut Criterion) {
         ("paper_k8_w128_3000x100_2threads", 8, 128, 3000, 100, 2, rk4, false, training),
         ("paper_k8_w128_3000x100_2threads_euler", 8, 128, 3000, 100, 2, euler, false, training),
         ("paper_k8_w128_3000x100_2threads_euler_trunk", 8, 128, 3000, 100, 2, euler, true, training),
-    ] {
+    ]
+    .into_iter()
+    .flat_map(|row| Isa::available().map(move |isa| (isa, row)))
+    {
+        let (isa, (name, k, width, samples, horizon, threads, integrator, trunk, tanh)) = row;
+        let control_rate = ["robot_k3_w16_100x25", "robot_k3_w16_100x25_2threads", "paper_k8_w128_256x25_2threads"].contains(&name);
+        if isa != Isa::detect() && !control_rate {
+            continue;
+        }
         let mut mppi = Mppi::new(benchmark_config(samples, horizon), 2).unwrap();
         let model = Arc::new(benchmark_model(k, width, integrator, trunk).unwrap());
         let mut dynamics = FeDynamics::with_threads(model, samples, threads).unwrap();
         dynamics.set_tanh(tanh);
+        dynamics.set_isa(isa);
         dynamics.set_alpha(&vec![0.2; k]).unwrap();
         let cost = QuadraticGoal { goal: [5.0, 0.0] };
         let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
@@ -57,7 +74,7 @@ fn bench(c: &mut Criterion) {
         }
         // Rollout steps, the nominal's included.
         g.throughput(Throughput::Elements(((samples + 1) * horizon) as u64));
-        g.bench_function(name, |b| b.iter(|| mppi.plan(black_box(&x0), &mut dynamics, &cost).unwrap().cost));
+        g.bench_function(format!("{isa}/{name}"), |b| b.iter(|| mppi.plan(black_box(&x0), &mut dynamics, &cost).unwrap().cost));
     }
     g.finish();
 }

@@ -17,13 +17,15 @@
 //! spawns nothing. Steps too small to pay for the hand-over stay on the
 //! caller's thread.
 
-use grip_fe::{BatchWorkspace, Model, ModelError, TanhForm};
+use grip_fe::{BatchWorkspace, Isa, Model, ModelError, TanhForm};
 use grip_mppi::BatchDynamics;
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 use std::f32::consts::PI;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex, PoisonError};
+use std::time::{Duration, Instant};
 use std::thread::JoinHandle;
 
 /// Multiply-adds in a step below which the helper is not used: handing a
@@ -59,6 +61,7 @@ impl Lane {
         model: &Model,
         alpha: &[f32],
         tanh: TanhForm,
+        isa: Isa,
         states: &[f32],
         controls: &[f32],
         dt: f32,
@@ -69,6 +72,7 @@ impl Lane {
             *self = Lane::new(model, rows);
         }
         self.ws.set_tanh(tanh);
+        self.ws.set_isa(isa);
         for (input, s) in self.input.chunks_exact_mut(n).zip(states.chunks_exact(n)) {
             input[..3].fill(0.0);
             input[3..].copy_from_slice(&s[3..]);
@@ -96,6 +100,7 @@ struct Job {
     alpha: [f32; MAX_ALPHA],
     k: usize,
     tanh: TanhForm,
+    isa: Isa,
     states: *const f32,
     controls: *const f32,
     next: *mut f32,
@@ -108,33 +113,69 @@ struct Job {
 // `FeDynamics::step` with the slices borrowed (see `Helper::run`).
 unsafe impl Send for Job {}
 
-/// A one-value mailbox. std's channels register a waker the first time a
-/// receiver blocks (two heap calls, which the no-allocation test caught
-/// when timing made the first wait happen late); a mutex and a condvar
-/// (futexes on Linux) allocate nothing.
+/// A one-value mailbox that spins briefly before it parks. A step's two
+/// halves finish within microseconds of each other, and the next job
+/// follows a reply by the time MPPI takes to weigh one step, so a waiter
+/// that went to sleep in the kernel for each (a futex wait and wake, tens
+/// of microseconds on a loaded machine) lost more than a small step
+/// gains; between planning iterations the waiter parks. std's channels
+/// register a waker the first time a receiver blocks (two heap calls,
+/// which the no-allocation test caught); a mutex and a condvar allocate
+/// nothing, and `put` wakes the condvar only when the other side parked.
 #[derive(Debug)]
 struct Slot<T> {
-    value: Mutex<Option<T>>,
+    state: Mutex<SlotState<T>>,
+    /// Set with the value, for the spinning waiter to see without the lock.
+    full: AtomicBool,
     ready: Condvar,
 }
 
+#[derive(Debug)]
+struct SlotState<T> {
+    value: Option<T>,
+    parked: bool,
+}
+
+/// How long a waiter spins before it parks.
+const SPIN: Duration = Duration::from_micros(50);
+
 impl<T> Slot<T> {
     fn new() -> Self {
-        Slot { value: Mutex::new(None), ready: Condvar::new() }
+        Slot { state: Mutex::new(SlotState { value: None, parked: false }), full: AtomicBool::new(false), ready: Condvar::new() }
     }
 
     fn put(&self, v: T) {
-        *self.value.lock().unwrap_or_else(PoisonError::into_inner) = Some(v);
-        self.ready.notify_one();
+        let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        state.value = Some(v);
+        self.full.store(true, Ordering::Release);
+        if state.parked {
+            drop(state);
+            self.ready.notify_one();
+        }
     }
 
     fn take(&self) -> T {
-        let mut slot = self.value.lock().unwrap_or_else(PoisonError::into_inner);
+        let start = Instant::now();
+        'spin: while !self.full.load(Ordering::Acquire) {
+            for _ in 0..64 {
+                std::hint::spin_loop();
+                if self.full.load(Ordering::Acquire) {
+                    break 'spin;
+                }
+            }
+            if start.elapsed() >= SPIN {
+                break;
+            }
+        }
+        let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         loop {
-            if let Some(v) = slot.take() {
+            if let Some(v) = state.value.take() {
+                self.full.store(false, Ordering::Relaxed);
+                state.parked = false;
                 return v;
             }
-            slot = self.ready.wait(slot).unwrap_or_else(PoisonError::into_inner);
+            state.parked = true;
+            state = self.ready.wait(state).unwrap_or_else(PoisonError::into_inner);
         }
     }
 }
@@ -173,7 +214,7 @@ impl Helper {
                             std::slice::from_raw_parts_mut(job.next, job.rows * n),
                         )
                     };
-                    let step = || lane.step(&job.model, &job.alpha[..job.k], job.tanh, states, controls, job.dt, next);
+                    let step = || lane.step(&job.model, &job.alpha[..job.k], job.tanh, job.isa, states, controls, job.dt, next);
                     match catch_unwind(AssertUnwindSafe(step)) {
                         Ok(result) => theirs.replies.put(Some(result)),
                         Err(_) => {
@@ -203,6 +244,7 @@ pub struct FeDynamics {
     model: Arc<Model>,
     alpha: Vec<f32>,
     tanh: TanhForm,
+    isa: Isa,
     /// The model's parameter count, kept: `Architecture::num_params` allocates.
     params: usize,
     lane: Lane,
@@ -230,6 +272,7 @@ impl FeDynamics {
         Ok(FeDynamics {
             alpha: vec![0.0; a.num_basis],
             tanh: TanhForm::Training,
+            isa: Isa::detect(),
             params: a.num_params(),
             lane: Lane::new(&model, capacity),
             helper,
@@ -285,6 +328,17 @@ impl FeDynamics {
         self.tanh = tanh;
     }
 
+    /// The instruction-set path of the rollouts from now on (the CPU's best
+    /// by default); one the CPU lacks gives way to the best below it.
+    pub fn set_isa(&mut self, isa: Isa) {
+        self.isa = isa.or_supported();
+    }
+
+    /// The path the rollouts run on.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
     /// Hands rows `split..` to the helper, does the rest here, waits.
     fn step_split(&mut self, split: usize, states: &[f32], controls: &[f32], dt: f32, next: &mut [f32]) -> Result<(), ModelError> {
         let n = STATE_DIM;
@@ -298,6 +352,7 @@ impl FeDynamics {
             alpha,
             k: self.alpha.len(),
             tanh: self.tanh,
+            isa: self.isa,
             states: s1.as_ptr(),
             controls: c1.as_ptr(),
             next: n1.as_mut_ptr(),
@@ -305,7 +360,7 @@ impl FeDynamics {
             dt,
         };
         let sent = self.helper.as_ref().map(|h| h.boxes.jobs.put(Some(job))).is_some();
-        let mine = self.lane.step(&self.model, &self.alpha, self.tanh, s0, c0, dt, n0);
+        let mine = self.lane.step(&self.model, &self.alpha, self.tanh, self.isa, s0, c0, dt, n0);
         // The helper's half is borrowed until its answer arrives: wait for it whatever happened here.
         let theirs = if sent { self.helper.as_ref().and_then(|h| h.boxes.replies.take()) } else { None };
         match theirs {
@@ -314,7 +369,7 @@ impl FeDynamics {
                 // The helper is gone (it panicked): do its half here, and go on with one thread.
                 self.helper = None;
                 mine?;
-                self.lane.step(&self.model, &self.alpha, self.tanh, s1, c1, dt, n1)
+                self.lane.step(&self.model, &self.alpha, self.tanh, self.isa, s1, c1, dt, n1)
             }
         }
     }
@@ -353,7 +408,7 @@ impl BatchDynamics for FeDynamics {
         if self.helper.is_some() && rows >= 2 && self.step_macs(rows) >= PARALLEL_MIN_MACS {
             return self.step_split(lane_split(rows), states, controls, dt, next);
         }
-        self.lane.step(&self.model, &self.alpha, self.tanh, states, controls, dt, next)
+        self.lane.step(&self.model, &self.alpha, self.tanh, self.isa, states, controls, dt, next)
     }
 }
 
@@ -470,9 +525,19 @@ mod tests {
         let rows = 301;
         let states: Vec<f32> = (0..rows * 6).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
         let controls: Vec<f32> = (0..rows * 2).map(|i| ((i * 13 % 29) as f32 / 14.0) - 1.0).collect();
+        for isa in Isa::available() {
+            two_threads_step_as_one_does_on(isa, model.clone(), &states, &controls);
+        }
+    }
+
+    fn two_threads_step_as_one_does_on(isa: Isa, model: Arc<Model>, states: &[f32], controls: &[f32]) {
+        let rows = states.len() / 6;
         let mut one = FeDynamics::new(model.clone(), 16).unwrap();
         let mut two = FeDynamics::with_threads(model, 16, 2).unwrap();
         assert_eq!((one.threads(), two.threads()), (1, 2));
+        one.set_isa(isa);
+        two.set_isa(isa);
+        assert_eq!((one.isa(), two.isa()), (isa, isa));
         assert!(two.step_macs(rows) >= PARALLEL_MIN_MACS, "the test must take the two-thread path");
         for d in [&mut one, &mut two] {
             d.set_alpha(&[0.3, -0.2, 0.1, 0.5, -0.4, 0.2, 0.0, 0.7]).unwrap();
@@ -480,26 +545,26 @@ mod tests {
         let (mut a, mut b) = (vec![0.0; rows * 6], vec![0.0; rows * 6]);
         // Twice: the second step reuses the grown buffers on both threads.
         for _ in 0..2 {
-            one.step(&states, &controls, 0.1, &mut a).unwrap();
-            two.step(&states, &controls, 0.1, &mut b).unwrap();
+            one.step(states, controls, 0.1, &mut a).unwrap();
+            two.step(states, controls, 0.1, &mut b).unwrap();
             for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-                assert!((x - y).abs() <= 1e-6 * (1.0 + x.abs()), "[{i}]: {x} vs {y}");
+                assert!((x - y).abs() <= 1e-6 * (1.0 + x.abs()), "{isa} [{i}]: {x} vs {y}");
             }
         }
         // The fast tanh reaches the helper's half too: the two still agree,
-        // and (on AVX-512) both moved, by little.
+        // and both moved, by little.
         let training = a.clone();
         for d in [&mut one, &mut two] {
             d.set_tanh(TanhForm::Fast);
         }
-        one.step(&states, &controls, 0.1, &mut a).unwrap();
-        two.step(&states, &controls, 0.1, &mut b).unwrap();
+        one.step(states, controls, 0.1, &mut a).unwrap();
+        two.step(states, controls, 0.1, &mut b).unwrap();
         assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= 1e-6 * (1.0 + x.abs())));
         let moved = a.iter().zip(&training).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
-        assert!(moved <= 1e-4, "{moved}");
-        assert_eq!(moved > 0.0, grip_fe::lanes::available(), "{moved}");
+        assert!(moved <= 1e-4, "{isa}: {moved}");
+        assert!(moved > 0.0, "{isa}: the fast tanh was not evaluated");
         // Bad input is refused before any thread sees it.
-        assert!(two.step(&states, &controls[1..], 0.1, &mut b).is_err());
+        assert!(two.step(states, &controls[1..], 0.1, &mut b).is_err());
         assert_eq!(two.threads(), 2);
     }
 

@@ -1,10 +1,11 @@
 //! MPPI over the function encoder allocates nothing after its first
 //! iteration, with the lanes kernel on one thread and with the rollouts
 //! split over two (the helper's buffers are its own; this thread's heap
-//! calls are counted).
+//! calls are counted), on every instruction-set path the machine runs:
+//! an AVX-512 machine tests the AVX2 and portable paths too.
 #![allow(clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, Integrator, Model, ModelKind};
+use grip_fe::{Activation, Architecture, Integrator, Isa, Model, ModelKind};
 use grip_mppi::examples::{benchmark_config, QuadraticGoal};
 use grip_mppi::{Mppi, MppiConfig};
 use grip_rollout::FeDynamics;
@@ -19,6 +20,16 @@ static ALLOCATOR: Counting = Counting;
 
 #[test]
 fn an_mppi_iteration_over_the_model_does_not_allocate() {
+    let paths: Vec<Isa> = Isa::available().collect();
+    // Says which paths this machine tested (nextest shows it on failure, --no-capture always).
+    println!("paths: {paths:?} (best: {})", Isa::detect());
+    assert_eq!(paths.last(), Some(&Isa::Portable));
+    for isa in paths {
+        an_mppi_iteration_does_not_allocate_on(isa);
+    }
+}
+
+fn an_mppi_iteration_does_not_allocate_on(isa: Isa) {
     // The last: the shared-trunk Euler basis, whose heads the lanes kernel
     // folds into one per call (in per-thread scratch).
     let (rk4, euler) = (Integrator::Rk4, Integrator::Euler);
@@ -39,6 +50,8 @@ fn an_mppi_iteration_over_the_model_does_not_allocate() {
         let model = Arc::new(Model::seeded_uniform(arch, 1).unwrap());
         let mut dynamics = FeDynamics::with_threads(model, samples, threads).unwrap();
         assert_eq!(dynamics.threads(), threads);
+        dynamics.set_isa(isa);
+        assert_eq!(dynamics.isa(), isa);
         dynamics.set_alpha(&[0.2, -0.1, 0.3]).unwrap();
         let mut mppi = Mppi::new(MppiConfig { seed: 3, ..benchmark_config(samples, 20) }, 2).unwrap();
         let cost = QuadraticGoal { goal: [3.0, 1.0] };
@@ -54,7 +67,7 @@ fn an_mppi_iteration_over_the_model_does_not_allocate() {
                 }
             }
         });
-        assert_eq!(allocations, 0, "width {width}, {threads} thread(s), {integrator:?}: {allocations} heap calls in 20 iterations");
+        assert_eq!(allocations, 0, "{isa}, width {width}, {threads} thread(s), {integrator:?}: {allocations} heap calls in 20 iterations");
         assert_eq!(failures, 0);
         assert!(costs.iter().all(|c| c.is_finite()), "{costs:?}");
     }

@@ -162,10 +162,6 @@ const LABELS: [&str; 4] = ["FE + RLS", "batch FE oracle", "static neural ODE", "
 
 pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepSummary> {
     ensure!(opts.starts >= 1 && opts.horizon >= 1, "--starts and --horizon must be at least 1");
-    ensure!(
-        !opts.fast_tanh || grip_fe::lanes::available(),
-        "--fast-tanh: this CPU has no AVX-512 (F and DQ), so no kernel has the fast tanh"
-    );
     let split = Split::load(&opts.models)?;
     let seeds = seed_dirs(&opts.models)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;

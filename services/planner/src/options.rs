@@ -18,9 +18,17 @@ pub struct PlannerOptions {
     /// Scenario file (JSON) with obstacles and waypoints (default: the built-in demo).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
-    /// Planning iterations per second, per robot.
+    /// Planning iterations per second, per robot, at most. A plan starts
+    /// when fresh odometry arrives (so a command waits one MPPI iteration,
+    /// not for a timer), unless the last one started less than 0.8 / rate
+    /// ago; while odometry is missing a timer keeps planning (and so
+    /// stopping) every 1.5 / rate.
     #[arg(long, value_name = "HZ", default_value_t = 10.0)]
     pub rate: f64,
+    /// Plan on a fixed timer at --rate only, whatever the odometry does
+    /// (the behaviour before planning on fresh odometry; for comparisons).
+    #[arg(long)]
+    pub on_timer: bool,
     /// MPPI rollouts per iteration.
     #[arg(long, default_value_t = 256)]
     pub samples: usize,
@@ -77,10 +85,14 @@ pub struct PlannerOptions {
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
     pub rollout_threads: u8,
     /// Roll out with the inference-only fast tanh (a 7/6 rational within
-    /// 6.2e-5 of the training's; its k-step effect is in docs/benchmarks.md)
-    /// where the CPU has AVX-512; elsewhere it changes nothing.
+    /// 6.2e-5 of the training's; its k-step effect is in docs/benchmarks.md).
     #[arg(long)]
     pub fast_tanh: bool,
+    /// Instruction-set path of the rollouts: avx512, avx2 or portable
+    /// (default: the CPU's best; one the CPU lacks gives way to the best
+    /// below it, and the log says which ran).
+    #[arg(long, value_name = "PATH")]
+    pub isa: Option<grip_fe::Isa>,
 }
 
 impl PlannerOptions {
@@ -91,6 +103,7 @@ impl PlannerOptions {
             robots: Vec::new(),
             scenario: None,
             rate: 10.0,
+            on_timer: false,
             samples: 256,
             horizon: 20,
             dt: None,
@@ -108,6 +121,7 @@ impl PlannerOptions {
             lockstep_wait: 0.5,
             rollout_threads: 1,
             fast_tanh: false,
+            isa: None,
         }
     }
 

@@ -191,6 +191,9 @@ struct Robot {
     first_stamp: Option<f64>,
     /// Lockstep: the last odometry stamp planned; a resent sample is not planned twice.
     last_planned: Option<f64>,
+    /// When the last iteration started (local clock): the rate cap of
+    /// planning on fresh odometry, and the timer's fallback.
+    last_iteration: Option<Instant>,
     goal: Option<Goal>,
     goal_from_bus: bool,
     waypoint: usize,
@@ -213,6 +216,10 @@ impl Robot {
         if shared.opts.fast_tanh {
             dynamics.set_tanh(grip_fe::TanhForm::Fast);
         }
+        if let Some(isa) = shared.opts.isa {
+            dynamics.set_isa(isa);
+        }
+        tracing::info!(robot = %name, isa = %dynamics.isa(), threads = dynamics.threads(), "rollouts");
         Ok(Robot {
             shared,
             name,
@@ -223,6 +230,7 @@ impl Robot {
             adaptation,
             first_stamp: None,
             last_planned: None,
+            last_iteration: None,
             goal: None,
             goal_from_bus: false,
             waypoint: 0,
@@ -256,16 +264,22 @@ impl Robot {
         let delay = scenario_goal.as_ref().map_or(Duration::ZERO, |(_, d)| *d);
         let goal_timer = tokio::time::sleep_until(started.checked_add(delay).unwrap_or(started));
         tokio::pin!(goal_timer);
-        let mut tick = tokio::time::interval(self.shared.opts.period());
+        let (lockstep, on_timer) = (self.shared.opts.lockstep, self.shared.opts.on_timer);
+        let period = self.shared.opts.period();
+        // Planning on odometry, the timer is only the fallback: it checks twice a period.
+        let mut tick = tokio::time::interval(if on_timer { period } else { period / 2 });
         tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
-        let lockstep = self.shared.opts.lockstep;
         loop {
             tokio::select! {
                 s = odom.recv_async() => match s {
                     Ok(s) => {
-                        if self.on_odom(&s) && lockstep && self.not_planned_yet() {
+                        let fresh = self.on_odom(&s);
+                        if fresh && lockstep && self.not_planned_yet() {
                             self.lockstep_goal(&mut scenario_goal);
                             self.await_adaptation(&adaptations).await;
+                            self.iterate().await?;
+                        } else if fresh && !lockstep && !on_timer && self.since_last_iteration(period.mul_f64(0.8)) {
+                            self.shared.ctx.counters.incr("iterations.on_odometry");
                             self.iterate().await?;
                         }
                     }
@@ -278,10 +292,19 @@ impl Robot {
                         self.scenario_goal(goal);
                     }
                 }
-                _ = tick.tick(), if !lockstep => self.iterate().await?,
+                _ = tick.tick(), if !lockstep => {
+                    if on_timer || self.since_last_iteration(period.mul_f64(1.5)) {
+                        self.iterate().await?;
+                    }
+                }
             }
         }
         Ok(())
+    }
+
+    /// Whether the last iteration started at least `gap` ago (or none has).
+    fn since_last_iteration(&self, gap: Duration) -> bool {
+        self.last_iteration.is_none_or(|t| t.elapsed() >= gap)
     }
 
     /// Lockstep: true once per odometry stamp (the plant resends a sample
@@ -435,6 +458,7 @@ impl Robot {
 
     async fn iterate(&mut self) -> Result<()> {
         let now = Instant::now();
+        self.last_iteration = Some(now);
         // In lockstep the sample is current by construction: the plant waits for its answer.
         let lockstep = self.shared.opts.lockstep;
         let situation = Situation {
