@@ -93,7 +93,9 @@ fn benches(c: &mut Criterion) {
     rows_to_run.push(("gemm".to_string(), BatchKernel::Gemm, training, best));
     for (name, kernel, tanh, isa) in rows_to_run {
         let mut bws = BatchWorkspace::with_kernel(&model, rows, kernel).with_tanh(tanh).with_isa(isa);
-        g.bench_function(format!("paper_3000/{name}"), |b| b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap()));
+        g.bench_function(format!("paper_3000/{name}"), |b| {
+            b.iter(|| model.predict_batch(&alpha, &xs, &us, &dts, &mut bws, &mut out).unwrap())
+        });
     }
     for isa in Isa::available().filter(|isa| *isa != Isa::Portable) {
         for (name, tanh) in [("fastest_2threads", training), ("fastest_2threads_fast_tanh", fast)] {
@@ -222,7 +224,8 @@ unsafe fn fma_chains_avx2(iters: usize) -> f32 {
     }
     let sum = acc.iter().fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
     let mut lanes = [0f32; 8];
-    _mm256_storeu_ps(lanes.as_mut_ptr(), std::hint::black_box(sum));
+    // SAFETY: eight f32 into eight.
+    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), std::hint::black_box(sum)) };
     lanes.iter().sum()
 }
 

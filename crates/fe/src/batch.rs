@@ -104,7 +104,10 @@ impl BatchWorkspace {
 fn dense_batch(kernel: BatchKernel, isa: Isa, layer: &Layer, rows: usize, x: &[f32], out: &mut [f32], act: Option<crate::Activation>) {
     let (i, o) = (layer.inputs, layer.outputs);
     assert!(x.len() >= rows * i && out.len() >= rows * o && layer.weight.len() == i * o);
-    if kernel != BatchKernel::Gemm && isa == Isa::Avx512 && crate::dense512::dense(rows, i, o, x, &layer.weight, &layer.bias, act, out).is_some() {
+    if kernel != BatchKernel::Gemm
+        && isa == Isa::Avx512
+        && crate::dense512::dense(rows, i, o, x, &layer.weight, &layer.bias, act, out).is_some()
+    {
         return;
     }
     // SAFETY: the assert above bounds every index gemm touches: dst is

@@ -189,9 +189,12 @@ impl Shape {
 trait Simd: Copy {
     /// f32 per vector.
     const LANES: usize;
-    /// Accumulators a dense block keeps in registers, leaving room for the
-    /// `R` input vectors and the broadcast weight.
-    const ACC: usize;
+    /// Row vectors per tile at most (at most [`MAX_R`]).
+    const MAX_R: usize;
+    /// Outputs of a dense block for `R` row vectors (`Q[R - 1]`): `Q R`
+    /// accumulators, the `R` input vectors and the broadcast weight must
+    /// fit in the registers, and `Q R` must cover the FMA latency on both ports.
+    const Q: [usize; 4];
     type V: Copy;
 
     /// # Safety
@@ -270,7 +273,9 @@ struct Avx512(());
 #[cfg(target_arch = "x86_64")]
 impl Simd for Avx512 {
     const LANES: usize = 16;
-    const ACC: usize = 24;
+    const MAX_R: usize = 4;
+    /// 24 accumulators (26-29 of the 32 zmm registers).
+    const Q: [usize; 4] = [24, 12, 8, 6];
     type V = __m512;
 
     #[inline(always)]
@@ -356,8 +361,10 @@ impl Avx2 {
 #[cfg(target_arch = "x86_64")]
 impl Simd for Avx2 {
     const LANES: usize = 8;
-    /// 12 accumulators, up to 3 input vectors and a broadcast of the 16 ymm.
-    const ACC: usize = 12;
+    const MAX_R: usize = 2;
+    /// Of the 16 ymm registers: 12 accumulators + 1 or 2 inputs + the
+    /// broadcast, 12 + 3 + 1 at three vectors, 8 + 4 + 1 at four.
+    const Q: [usize; 4] = [12, 6, 4, 2];
     type V = __m256;
 
     #[inline(always)]
@@ -405,7 +412,11 @@ impl Simd for Avx2 {
     fn tanh(self, x: __m256) -> __m256 {
         let x = self.clamp(x, 7.905_311);
         let x2 = self.mul(x, x);
-        let p = horner(self, x2, [-2.760_768_5e-16, 2.000_187_9e-13, -8.604_672e-11, 5.122_297e-8, 1.485_722_4e-5, 6.372_619_3e-4, 4.893_524_6e-3]);
+        let p = horner(
+            self,
+            x2,
+            [-2.760_768_5e-16, 2.000_187_9e-13, -8.604_672e-11, 5.122_297e-8, 1.485_722_4e-5, 6.372_619_3e-4, 4.893_524_6e-3],
+        );
         let q = horner(self, x2, [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-3]);
         self.mul(self.mul(p, x), self.recip(q))
     }
@@ -441,8 +452,9 @@ impl Portable {
 
 impl Simd for Portable {
     const LANES: usize = 8;
-    /// 12 of the 16 SSE registers (two per 8-lane value).
-    const ACC: usize = 6;
+    const MAX_R: usize = 2;
+    /// Two SSE registers a value: 12 + 2 + 2 of the 16 at one vector, 8 + 4 + 2 at two.
+    const Q: [usize; 4] = [6, 2, 1, 1];
     type V = P8;
 
     #[inline(always)]
@@ -573,7 +585,7 @@ fn run<S: Simd>(s: S, job: &Job<'_>, scratch: &mut Vec<Line>, out: &mut [f32]) {
     let rows = job.dt.len();
     let mut r0 = 0;
     while r0 < rows {
-        let take = (rows - r0).min(MAX_R * S::LANES);
+        let take = (rows - r0).min(S::MAX_R * S::LANES);
         match take.div_ceil(S::LANES) {
             1 => tile::<S, 1>(s, job, r0, take, scratch, out),
             2 => tile::<S, 2>(s, job, r0, take, scratch, out),
@@ -627,8 +639,8 @@ unsafe fn block<S: Simd, const R: usize, const Q: usize, const A: u8>(
     }
 }
 
-/// One dense layer: blocks of `ACC / R` outputs, the rest in blocks of
-/// 8, 4, 2 and 1.
+/// One dense layer: blocks of `S::Q[R - 1]` outputs, the rest in blocks
+/// of 8, 4, 2 and 1.
 ///
 /// # Safety
 /// As [`block`] for every output of the layer.
@@ -653,10 +665,9 @@ unsafe fn dense<S: Simd, const R: usize>(s: S, layer: &crate::Layer, input: *con
 unsafe fn dense_with<S: Simd, const R: usize, const A: u8>(s: S, layer: &crate::Layer, input: *const f32, output: *mut f32) {
     let mut j0 = 0;
     // SAFETY: every block stays below the layer's outputs; the rest as the caller's.
-    // The widest block: AVX-512 24 / R (24, 12, 8, 6), AVX2 12 / R
-    // (12, 6, 4, 3), portable 6 / R (6, 3, 2, 1); the match folds away.
+    // The match on constants folds away.
     unsafe {
-        match S::ACC / R {
+        match S::Q[R - 1] {
             24 => blocks::<S, R, 24, A>(s, layer, input, output, &mut j0),
             12 => blocks::<S, R, 12, A>(s, layer, input, output, &mut j0),
             8 => blocks::<S, R, 8, A>(s, layer, input, output, &mut j0),

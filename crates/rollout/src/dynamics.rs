@@ -22,11 +22,11 @@ use grip_mppi::BatchDynamics;
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 use std::f32::consts::PI;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::sync::{Condvar, Mutex, PoisonError};
-use std::time::{Duration, Instant};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 /// Multiply-adds in a step below which the helper is not used: handing a
 /// half over and back costs a few microseconds, a step this small ~20 us.

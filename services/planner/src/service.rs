@@ -191,9 +191,10 @@ struct Robot {
     first_stamp: Option<f64>,
     /// Lockstep: the last odometry stamp planned; a resent sample is not planned twice.
     last_planned: Option<f64>,
-    /// When the last iteration started (local clock): the rate cap of
-    /// planning on fresh odometry, and the timer's fallback.
+    /// When the last iteration started (local clock), for the timer's fallback.
     last_iteration: Option<Instant>,
+    /// When the last iteration that fresh odometry started began: the rate cap.
+    last_on_odometry: Option<Instant>,
     goal: Option<Goal>,
     goal_from_bus: bool,
     waypoint: usize,
@@ -231,6 +232,7 @@ impl Robot {
             first_stamp: None,
             last_planned: None,
             last_iteration: None,
+            last_on_odometry: None,
             goal: None,
             goal_from_bus: false,
             waypoint: 0,
@@ -278,8 +280,9 @@ impl Robot {
                             self.lockstep_goal(&mut scenario_goal);
                             self.await_adaptation(&adaptations).await;
                             self.iterate().await?;
-                        } else if fresh && !lockstep && !on_timer && self.since_last_iteration(period.mul_f64(0.8)) {
+                        } else if fresh && !lockstep && !on_timer && since(self.last_on_odometry, period.mul_f64(0.8)) {
                             self.shared.ctx.counters.incr("iterations.on_odometry");
+                            self.last_on_odometry = Some(Instant::now());
                             self.iterate().await?;
                         }
                     }
@@ -293,18 +296,13 @@ impl Robot {
                     }
                 }
                 _ = tick.tick(), if !lockstep => {
-                    if on_timer || self.since_last_iteration(period.mul_f64(1.5)) {
+                    if on_timer || since(self.last_iteration, period.mul_f64(1.5)) {
                         self.iterate().await?;
                     }
                 }
             }
         }
         Ok(())
-    }
-
-    /// Whether the last iteration started at least `gap` ago (or none has).
-    fn since_last_iteration(&self, gap: Duration) -> bool {
-        self.last_iteration.is_none_or(|t| t.elapsed() >= gap)
     }
 
     /// Lockstep: true once per odometry stamp (the plant resends a sample
@@ -565,4 +563,9 @@ impl Robot {
             tracing::warn!(robot = self.name, "{e:#}");
         }
     }
+}
+
+/// Whether `last` is at least `gap` ago (or never).
+fn since(last: Option<Instant>, gap: Duration) -> bool {
+    last.is_none_or(|t| t.elapsed() >= gap)
 }

@@ -204,6 +204,62 @@ async fn the_scenario_gives_the_goal_after_the_delay_and_the_mean_model_drives()
     session.close().await.unwrap();
 }
 
+/// A plan starts when fresh odometry arrives, not on the next timer tick:
+/// at 0.05 Hz the timer's next tick is 20 s away (30 s for its fallback),
+/// yet the plan from a sample arrives within the 10 s `wait_for` allows.
+/// Samples faster than the rate are not each planned from.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_plan_starts_when_fresh_odometry_arrives() {
+    let dir = tempfile::tempdir().unwrap();
+    common::save(common::linear_vehicle(true), dir.path());
+    let session = session().await;
+    let keys = Keys::new("test-fresh").unwrap();
+    let ctx = ServiceContext::new(session.clone(), keys.clone(), "planner");
+    let counters = ctx.counters.clone();
+    let mut opts = PlannerOptions::new(dir.path());
+    opts.robots = vec![ROBOT.into()];
+    opts.rate = 0.05;
+    opts.dt = Some(0.1);
+    opts.stale_after = 60.0;
+    let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+    let service = tokio::spawn(grip_planner::run(ctx, opts));
+    // The timer's first tick, before any odometry.
+    wait_status(&plans, stopped("no odometry yet")).await;
+    let goal = Goal { schema_version: SCHEMA_VERSION, robot: ROBOT.into(), waypoints: vec![[3.0, 0.0]], tolerance: 0.3 };
+    put_json(&session, &keys.goal(ROBOT).unwrap(), &goal).await.unwrap();
+    // Goal and odometry travel on different keys: the sample goes once the goal is in.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while counters.get("goal.received") == 0 {
+        assert!(tokio::time::Instant::now() < deadline, "the planner did not take the goal");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let odom_key = keys.odom(ROBOT).unwrap();
+    let mut sample = odometry(0.0);
+    sample.stamp = 5.0;
+    // Several samples, faster than the rate: the first starts a plan.
+    let feeding = Arc::new(AtomicBool::new(true));
+    let feeder = {
+        let (session, key, on) = (session.clone(), odom_key.clone(), feeding.clone());
+        tokio::spawn(async move {
+            while on.load(Ordering::Relaxed) {
+                put_json(&session, &key, &sample).await.unwrap();
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+    };
+    let plan = wait_for(&plans, "a plan from the fresh sample", |b| {
+        decode::<PlanSummary>(b).ok().filter(|s| s.status == PlanStatus::Driving && s.odometry_stamp == Some(5.0))
+    })
+    .await;
+    assert!(plan.command[0] > 0.0, "{plan:?}");
+    feeding.store(false, Ordering::Relaxed);
+    feeder.await.unwrap();
+    // One plan on odometry: the samples after it came within 0.8 / rate.
+    assert_eq!(counters.get("iterations.on_odometry"), 1);
+    service.abort();
+    session.close().await.unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_maml_model_drives_with_the_adapted_weights_it_is_sent() {
     let dir = tempfile::tempdir().unwrap();
