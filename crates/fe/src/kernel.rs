@@ -156,6 +156,14 @@ impl Isa {
         Self::ALL.into_iter().filter(|isa| isa.supported())
     }
 
+    /// Rows per vector of the lanes kernel on this path.
+    pub fn lanes(self) -> usize {
+        match self {
+            Isa::Avx512 => 16,
+            Isa::Avx2Fma | Isa::Portable => 8,
+        }
+    }
+
     /// The name benchmarks, logs and `--isa` options use.
     pub fn name(self) -> &'static str {
         match self {

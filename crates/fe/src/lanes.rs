@@ -265,6 +265,52 @@ fn fast_tanh_parts<S: Simd>(s: S, x: S::V) -> (S::V, S::V) {
     (s.mul(horner(s, x2, FAST_P), x), horner(s, x2, FAST_Q))
 }
 
+/// The operations of [`Simd`] that are one intrinsic each, for an x86
+/// vector type. SAFETY (every intrinsic): the implementing token proves
+/// the CPU has the instruction set; loads and stores have the callers'
+/// guarantees.
+#[cfg(target_arch = "x86_64")]
+macro_rules! vector_ops {
+    ($v:ty, $load:ident, $store:ident, $splat:ident, $add:ident, $sub:ident, $mul:ident, $div:ident, $fmadd:ident, $max:ident) => {
+        #[inline(always)]
+        unsafe fn load(self, p: *const f32) -> $v {
+            unsafe { $load(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32, v: $v) {
+            unsafe { $store(p, v) }
+        }
+        #[inline(always)]
+        fn splat(self, x: f32) -> $v {
+            unsafe { $splat(x) }
+        }
+        #[inline(always)]
+        fn add(self, a: $v, b: $v) -> $v {
+            unsafe { $add(a, b) }
+        }
+        #[inline(always)]
+        fn sub(self, a: $v, b: $v) -> $v {
+            unsafe { $sub(a, b) }
+        }
+        #[inline(always)]
+        fn mul(self, a: $v, b: $v) -> $v {
+            unsafe { $mul(a, b) }
+        }
+        #[inline(always)]
+        fn div(self, a: $v, b: $v) -> $v {
+            unsafe { $div(a, b) }
+        }
+        #[inline(always)]
+        fn fmadd(self, a: $v, b: $v, c: $v) -> $v {
+            unsafe { $fmadd(a, b, c) }
+        }
+        #[inline(always)]
+        fn max(self, a: $v, b: $v) -> $v {
+            unsafe { $max(a, b) }
+        }
+    };
+}
+
 /// AVX-512 F and DQ.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
@@ -278,45 +324,18 @@ impl Simd for Avx512 {
     const Q: [usize; 4] = [24, 12, 8, 6];
     type V = __m512;
 
-    #[inline(always)]
-    unsafe fn load(self, p: *const f32) -> __m512 {
-        // SAFETY: the caller's; the token proves avx512f.
-        unsafe { _mm512_load_ps(p) }
-    }
-    #[inline(always)]
-    unsafe fn store(self, p: *mut f32, v: __m512) {
-        // SAFETY: as in `load`.
-        unsafe { _mm512_store_ps(p, v) }
-    }
-    // SAFETY (the operations below): the token proves avx512f and avx512dq.
-    #[inline(always)]
-    fn splat(self, x: f32) -> __m512 {
-        unsafe { _mm512_set1_ps(x) }
-    }
-    #[inline(always)]
-    fn add(self, a: __m512, b: __m512) -> __m512 {
-        unsafe { _mm512_add_ps(a, b) }
-    }
-    #[inline(always)]
-    fn sub(self, a: __m512, b: __m512) -> __m512 {
-        unsafe { _mm512_sub_ps(a, b) }
-    }
-    #[inline(always)]
-    fn mul(self, a: __m512, b: __m512) -> __m512 {
-        unsafe { _mm512_mul_ps(a, b) }
-    }
-    #[inline(always)]
-    fn div(self, a: __m512, b: __m512) -> __m512 {
-        unsafe { _mm512_div_ps(a, b) }
-    }
-    #[inline(always)]
-    fn fmadd(self, a: __m512, b: __m512, c: __m512) -> __m512 {
-        unsafe { _mm512_fmadd_ps(a, b, c) }
-    }
-    #[inline(always)]
-    fn max(self, a: __m512, b: __m512) -> __m512 {
-        unsafe { _mm512_max_ps(a, b) }
-    }
+    vector_ops!(
+        __m512,
+        _mm512_load_ps,
+        _mm512_store_ps,
+        _mm512_set1_ps,
+        _mm512_add_ps,
+        _mm512_sub_ps,
+        _mm512_mul_ps,
+        _mm512_div_ps,
+        _mm512_fmadd_ps,
+        _mm512_max_ps
+    );
     #[inline(always)]
     fn tanh(self, x: __m512) -> __m512 {
         unsafe { crate::dense512::tanh16(x) }
@@ -367,45 +386,18 @@ impl Simd for Avx2 {
     const Q: [usize; 4] = [12, 6, 4, 2];
     type V = __m256;
 
-    #[inline(always)]
-    unsafe fn load(self, p: *const f32) -> __m256 {
-        // SAFETY: the caller's; the token proves avx2.
-        unsafe { _mm256_load_ps(p) }
-    }
-    #[inline(always)]
-    unsafe fn store(self, p: *mut f32, v: __m256) {
-        // SAFETY: as in `load`.
-        unsafe { _mm256_store_ps(p, v) }
-    }
-    // SAFETY (the operations below): the token proves avx2 and fma.
-    #[inline(always)]
-    fn splat(self, x: f32) -> __m256 {
-        unsafe { _mm256_set1_ps(x) }
-    }
-    #[inline(always)]
-    fn add(self, a: __m256, b: __m256) -> __m256 {
-        unsafe { _mm256_add_ps(a, b) }
-    }
-    #[inline(always)]
-    fn sub(self, a: __m256, b: __m256) -> __m256 {
-        unsafe { _mm256_sub_ps(a, b) }
-    }
-    #[inline(always)]
-    fn mul(self, a: __m256, b: __m256) -> __m256 {
-        unsafe { _mm256_mul_ps(a, b) }
-    }
-    #[inline(always)]
-    fn div(self, a: __m256, b: __m256) -> __m256 {
-        unsafe { _mm256_div_ps(a, b) }
-    }
-    #[inline(always)]
-    fn fmadd(self, a: __m256, b: __m256, c: __m256) -> __m256 {
-        unsafe { _mm256_fmadd_ps(a, b, c) }
-    }
-    #[inline(always)]
-    fn max(self, a: __m256, b: __m256) -> __m256 {
-        unsafe { _mm256_max_ps(a, b) }
-    }
+    vector_ops!(
+        __m256,
+        _mm256_load_ps,
+        _mm256_store_ps,
+        _mm256_set1_ps,
+        _mm256_add_ps,
+        _mm256_sub_ps,
+        _mm256_mul_ps,
+        _mm256_div_ps,
+        _mm256_fmadd_ps,
+        _mm256_max_ps
+    );
     /// The training's 13/6 rational, as [`crate::dense512::tanh16`] in 8 lanes.
     #[inline(always)]
     #[allow(clippy::excessive_precision)] // the published coefficients, verbatim

@@ -58,6 +58,9 @@ enum Command {
         /// Iterations run first and not timed (buffers, caches, warm start).
         #[arg(long, default_value_t = 5)]
         warmup: usize,
+        /// Instruction-set path: avx512, avx2 or portable (default: the CPU's best).
+        #[arg(long)]
+        isa: Option<grip_fe::Isa>,
     },
 }
 
@@ -113,11 +116,15 @@ fn time(
     threads: usize,
     iterations: usize,
     warmup: usize,
+    isa: Option<grip_fe::Isa>,
 ) -> Result<serde_json::Value> {
     if iterations == 0 {
         bail!("--iterations must be at least 1");
     }
     let mut d = dynamics(dir, samples, threads)?;
+    if let Some(isa) = isa {
+        d.set_isa(isa);
+    }
     let mut mppi = Mppi::new(benchmark_config(samples, horizon), 2)?;
     let cost = QuadraticGoal { goal: [5.0, 0.0] };
     let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
@@ -131,15 +138,17 @@ fn time(
     }
     ms.sort_by(f64::total_cmp);
     let at = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
-    Ok(serde_json::json!({ "median_ms": at(0.5), "p10_ms": at(0.1), "p90_ms": at(0.9), "iterations": iterations, "threads": d.threads() }))
+    Ok(
+        serde_json::json!({ "median_ms": at(0.5), "p10_ms": at(0.1), "p90_ms": at(0.9), "iterations": iterations, "threads": d.threads(), "isa": d.isa().name() }),
+    )
 }
 
 fn main() -> Result<()> {
     let value = match Cli::parse().command {
         Command::Models { out } => return write_models(&out),
         Command::Rollout { model, rows, horizon } => rollout(&model, rows, horizon)?,
-        Command::Time { model, samples, horizon, threads, iterations, warmup } => {
-            time(&model, samples, horizon, threads, iterations, warmup)?
+        Command::Time { model, samples, horizon, threads, iterations, warmup, isa } => {
+            time(&model, samples, horizon, threads, iterations, warmup, isa)?
         }
     };
     println!("{value}");

@@ -204,6 +204,9 @@ def main():
         if not worst < 1e-3:
             sys.exit(f"the torch model does not reproduce grip's {name} rollouts ({worst:.2e}): no timing is comparable")
 
+    cpu = cpu_model()
+    print(f"CPU: {cpu['model']} ({cpu['cores']} cores; AVX-512 {'yes' if cpu['avx512'] else 'no'}, "
+          f"AVX2 + FMA {'yes' if cpu['avx2'] else 'no'})", flush=True)
     rows = []
     configs = [c for c in CONFIGS if not (args.quick and c[2] >= 1000)]
     for label, name, samples, horizon, threads, iterations in configs:
@@ -226,29 +229,44 @@ def main():
         t_pm = timed(lambda: ctrl.command(x0, shift_nominal_trajectory=True), iterations, warmup)
         row = {
             "configuration": label, "threads": threads, "iterations": iterations,
-            "grip_ms": ours["median_ms"], "torch_ms": t_torch, "pytorch_mppi_ms": t_pm,
+            "grip_ms": ours["median_ms"], "grip_path": ours["isa"], "torch_ms": t_torch, "pytorch_mppi_ms": t_pm,
         }
         rows.append(row)
         print(
-            f"{label}, {threads} thread(s): grip {row['grip_ms']:.3f} ms, torch {t_torch:.2f} ms "
+            f"{label}, {threads} thread(s): grip ({row['grip_path']}) {row['grip_ms']:.3f} ms, torch {t_torch:.2f} ms "
             f"({t_torch / row['grip_ms']:.1f}x), pytorch_mppi {t_pm:.2f} ms ({t_pm / row['grip_ms']:.1f}x)",
             flush=True,
         )
 
-    meta = {"torch": torch.__version__, "python": sys.version.split()[0], "rows": rows}
+    meta = {"torch": torch.__version__, "python": sys.version.split()[0], "cpu": cpu, "rows": rows}
     (args.out / "peers.json").write_text(json.dumps(meta, indent=2) + "\n")
     lines = [
-        "| configuration | threads | grip (ms) | PyTorch (ms) | pytorch_mppi (ms) | PyTorch / grip | pytorch_mppi / grip |",
-        "|---|---|---|---|---|---|---|",
+        f"CPU: {cpu['model']}, AVX-512 {'yes' if cpu['avx512'] else 'no'}; torch {torch.__version__}",
+        "",
+        "| configuration | threads | grip path | grip (ms) | PyTorch (ms) | pytorch_mppi (ms) | PyTorch / grip | pytorch_mppi / grip |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['configuration']} | {r['threads']} | {r['grip_ms']:.3g} | {r['torch_ms']:.3g} | {r['pytorch_mppi_ms']:.3g} "
+            f"| {r['configuration']} | {r['threads']} | {r['grip_path']} | {r['grip_ms']:.3g} | {r['torch_ms']:.3g} | {r['pytorch_mppi_ms']:.3g} "
             f"| {r['torch_ms'] / r['grip_ms']:.1f}x | {r['pytorch_mppi_ms'] / r['grip_ms']:.1f}x |"
         )
     (args.out / "peers.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {args.out / 'peers.json'} and {args.out / 'peers.md'}")
+
+
+def cpu_model() -> dict:
+    """The CPU as lscpu names it, and whether it has the vector paths grip picks from."""
+    info = pathlib.Path("/proc/cpuinfo").read_text() if pathlib.Path("/proc/cpuinfo").exists() else ""
+    model = next((l.split(":", 1)[1].strip() for l in info.splitlines() if l.startswith("model name")), "unknown")
+    flags = set(next((l.split(":", 1)[1].split() for l in info.splitlines() if l.startswith("flags")), []))
+    return {
+        "model": model,
+        "cores": info.count("processor\t:"),
+        "avx512": {"avx512f", "avx512dq"} <= flags,
+        "avx2": {"avx2", "fma"} <= flags,
+    }
 
 
 if __name__ == "__main__":

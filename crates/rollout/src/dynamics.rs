@@ -28,9 +28,12 @@ use std::sync::{Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// Multiply-adds in a step below which the helper is not used: handing a
-/// half over and back costs a few microseconds, a step this small ~20 us.
-const PARALLEL_MIN_MACS: usize = 4_000_000;
+/// Multiply-adds in a step below which the helper is not used. With the
+/// spinning hand-over (about a microsecond each way) two threads won from
+/// 24 rows of the robot's k = 3, 2 x 16 model (199 k multiply-adds a step,
+/// MPPI x 25 steps 0.41 -> 0.31 ms on AVX2) and lost at 16 (132 k, 0.29 ->
+/// 0.32 ms); at 100 rows 1.35 -> 0.93 ms (`mppi_peers time`, docs/benchmarks.md).
+const PARALLEL_MIN_MACS: usize = 150_000;
 
 /// Coefficients a job carries inline (the wire's limit too).
 const MAX_ALPHA: usize = 64;
@@ -375,10 +378,11 @@ impl FeDynamics {
     }
 }
 
-/// About half of `rows`, rounded up to whole vectors of the lanes kernel:
-/// 3000 rows as 1504 + 1496 fill 188 vectors where 1500 + 1500 fill 190.
-fn lane_split(rows: usize) -> usize {
-    (rows / 2).next_multiple_of(grip_fe::lanes::LANES).min(rows - 1)
+/// About half of `rows`, rounded up to whole vectors of `lanes` rows: in
+/// 16 lanes 3000 rows as 1504 + 1496 fill 188 vectors where 1500 + 1500
+/// fill 190.
+fn lane_split(rows: usize, lanes: usize) -> usize {
+    (rows / 2).next_multiple_of(lanes).min(rows - 1)
 }
 
 fn wrap_angle(a: f32) -> f32 {
@@ -405,8 +409,10 @@ impl BatchDynamics for FeDynamics {
                 return Err(ModelError::Shape { what, expected, got });
             }
         }
-        if self.helper.is_some() && rows >= 2 && self.step_macs(rows) >= PARALLEL_MIN_MACS {
-            return self.step_split(lane_split(rows), states, controls, dt, next);
+        // Each half at least a whole vector of the path, and enough work to pay for the hand-over.
+        let lanes = self.isa.lanes();
+        if self.helper.is_some() && rows >= 2 * lanes && self.step_macs(rows) >= PARALLEL_MIN_MACS {
+            return self.step_split(lane_split(rows, lanes), states, controls, dt, next);
         }
         self.lane.step(&self.model, &self.alpha, self.tanh, self.isa, states, controls, dt, next)
     }
@@ -571,7 +577,10 @@ mod tests {
     #[test]
     fn the_two_threads_split_at_whole_vectors() {
         for (rows, split) in [(3000, 1504), (256, 128), (100, 64), (17, 16), (2, 1), (33, 16)] {
-            assert_eq!(lane_split(rows), split, "{rows} rows");
+            assert_eq!(lane_split(rows, 16), split, "{rows} rows in 16 lanes");
+        }
+        for (rows, split) in [(3000, 1504), (100, 56), (24, 16), (17, 8), (16, 8)] {
+            assert_eq!(lane_split(rows, 8), split, "{rows} rows in 8 lanes");
         }
     }
 

@@ -34,7 +34,7 @@ fn an_mppi_iteration_does_not_allocate_on(isa: Isa) {
     // folds into one per call (in per-thread scratch).
     let (rk4, euler) = (Integrator::Rk4, Integrator::Euler);
     for (width, samples, threads, integrator, shared_trunk) in
-        [(16, 100, 1, rk4, false), (64, 256, 2, rk4, false), (64, 256, 2, euler, true)]
+        [(16, 100, 1, rk4, false), (16, 100, 2, rk4, false), (64, 256, 2, rk4, false), (64, 256, 2, euler, true)]
     {
         let arch = Architecture {
             kind: ModelKind::FunctionEncoder,

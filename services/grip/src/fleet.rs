@@ -48,6 +48,10 @@ pub struct UpArgs {
     /// The plant sends no terrain labels: changes are found from innovations.
     #[arg(long)]
     pub no_terrain_labels: bool,
+    /// Planners plan on their timer alone, not when fresh odometry arrives
+    /// (the planner's --on-timer: the behaviour before, for latency comparisons).
+    #[arg(long)]
+    pub planner_on_timer: bool,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -129,7 +133,8 @@ fn up(a: UpArgs) -> Result<()> {
     let estimator: grip_estimator::EstimatorOptions = options(&est_argv)?;
     let registry: grip_registry::RegistryOptions =
         options(&[s("--db"), db.display().to_string(), s("--model"), checkpoint.id().to_string()])?;
-    let planner: grip_planner::PlannerOptions = options(&[model_flag, robots, scenario_flag].concat())?;
+    let on_timer = if a.planner_on_timer { vec![s("--on-timer")] } else { vec![] };
+    let planner: grip_planner::PlannerOptions = options(&[model_flag, robots, scenario_flag, on_timer].concat())?;
 
     grip_node::init_tracing();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
