@@ -5,20 +5,22 @@
 //! scratch (17 KiB for a k = 3, 2 x 16 model, 74 KiB for k = 8, 2 x 128,
 //! in 16 lanes), so none of the per-row loops of [`crate::batch`] remain.
 //!
-//! The kernel is written once over [`Simd`], a vector of `L` f32 and the
-//! handful of operations it needs, and compiled for each [`Isa`]:
-//! AVX-512 (16 lanes, 24 accumulators), AVX2 + FMA (8 lanes, 12
-//! accumulators: 16 ymm registers) and portable Rust (8 lanes in arrays,
-//! which the compiler vectorises for the target's baseline: SSE2 on
-//! x86-64, NEON on aarch64). Each path's entry point carries its target
-//! features and everything below it is inlined into it.
+//! The kernel is written once over `Simd`, a vector of `L` f32 and the
+//! handful of operations it needs, and compiled for each [`crate::Isa`]:
+//! AVX-512 (16 lanes, blocks of 24 accumulators, tiles of up to four row
+//! vectors), AVX2 + FMA (8 lanes, 8-12 accumulators so that they, the
+//! inputs and the broadcast fit the 16 ymm registers, tiles of two) and
+//! portable Rust (8 lanes in arrays, which the compiler vectorises for the
+//! target's baseline: SSE2 on x86-64, NEON on aarch64). Each path's entry
+//! point carries its target features and everything below it is inlined
+//! into it.
 //!
 //! Each value of a layer is one vector per `L` rows: a dense layer is
 //! `out[j] = act(b[j] + sum_i in[i] w[i, j])` with the weight broadcast
 //! from memory (input-major, as [`crate::Layer`] keeps it, so a block of
-//! outputs reads consecutive weights) and `ACC` independent accumulators:
-//! `ACC / R` outputs x `R` row vectors. A 6-output layer fills every lane,
-//! which the row-major tiles of [`crate::dense512`] cannot (6 of 16 lanes).
+//! outputs reads consecutive weights) and `Q R` independent accumulators:
+//! `Q` outputs x `R` row vectors. A 6-output layer fills every lane, which
+//! the row-major tiles of [`crate::dense512`] cannot (6 of 16 lanes).
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -69,7 +71,7 @@ pub fn predict(model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], t
     predict_on(Isa::detect(), model, alpha, x, u, dt, tanh, out)
 }
 
-/// [`predict`] on the path `isa` ([`Isa::or_supported`] where the CPU lacks it).
+/// [`predict`] on the path `isa` ([`crate::Isa::or_supported`] where the CPU lacks it).
 pub fn predict_on(isa: Isa, model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], tanh: TanhForm, out: &mut [f32]) -> Option<()> {
     let (n, m, rows) = (model.arch.state_dim, model.arch.control_dim, dt.len());
     let shape = Shape::of(model);

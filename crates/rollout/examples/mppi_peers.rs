@@ -58,6 +58,11 @@ enum Command {
         /// Iterations run first and not timed (buffers, caches, warm start).
         #[arg(long, default_value_t = 5)]
         warmup: usize,
+        /// Keep warming up until this long has passed too: an idle core of
+        /// a virtual machine (or one at a low clock) takes a few hundred
+        /// milliseconds of work to come up to speed.
+        #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+        warmup_seconds: f64,
         /// Instruction-set path: avx512, avx2 or portable (default: the CPU's best).
         #[arg(long)]
         isa: Option<grip_fe::Isa>,
@@ -116,6 +121,7 @@ fn time(
     threads: usize,
     iterations: usize,
     warmup: usize,
+    warmup_seconds: f64,
     isa: Option<grip_fe::Isa>,
 ) -> Result<serde_json::Value> {
     if iterations == 0 {
@@ -128,18 +134,22 @@ fn time(
     let mut mppi = Mppi::new(benchmark_config(samples, horizon), 2)?;
     let cost = QuadraticGoal { goal: [5.0, 0.0] };
     let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
+    let warming = Instant::now();
+    let mut warmed = 0;
+    while warmed < warmup || warming.elapsed().as_secs_f64() < warmup_seconds {
+        std::hint::black_box(mppi.plan(&x0, &mut d, &cost)?.cost);
+        warmed += 1;
+    }
     let mut ms = Vec::with_capacity(iterations);
-    for i in 0..warmup + iterations {
+    for _ in 0..iterations {
         let start = Instant::now();
         std::hint::black_box(mppi.plan(&x0, &mut d, &cost)?.cost);
-        if i >= warmup {
-            ms.push(start.elapsed().as_secs_f64() * 1e3);
-        }
+        ms.push(start.elapsed().as_secs_f64() * 1e3);
     }
     ms.sort_by(f64::total_cmp);
     let at = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
     Ok(
-        serde_json::json!({ "median_ms": at(0.5), "p10_ms": at(0.1), "p90_ms": at(0.9), "iterations": iterations, "threads": d.threads(), "isa": d.isa().name() }),
+        serde_json::json!({ "median_ms": at(0.5), "p10_ms": at(0.1), "p90_ms": at(0.9), "iterations": iterations, "warmup_iterations": warmed, "threads": d.threads(), "isa": d.isa().name() }),
     )
 }
 
@@ -147,8 +157,8 @@ fn main() -> Result<()> {
     let value = match Cli::parse().command {
         Command::Models { out } => return write_models(&out),
         Command::Rollout { model, rows, horizon } => rollout(&model, rows, horizon)?,
-        Command::Time { model, samples, horizon, threads, iterations, warmup, isa } => {
-            time(&model, samples, horizon, threads, iterations, warmup, isa)?
+        Command::Time { model, samples, horizon, threads, iterations, warmup, warmup_seconds, isa } => {
+            time(&model, samples, horizon, threads, iterations, warmup, warmup_seconds, isa)?
         }
     };
     println!("{value}");

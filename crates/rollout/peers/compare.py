@@ -162,9 +162,20 @@ def pytorch_mppi_controller(model, samples, horizon):
     )
 
 
+# Every side warms up for at least this long as well as its iterations:
+# an idle core of a virtual machine (or one at a low clock) takes a few
+# hundred milliseconds of work to come up to speed, which showed as grip's
+# two-thread robot row at 1.69 ms after 3 warm-up iterations against
+# 0.85 ms after 400.
+WARM_S = 1.0
+
+
 def timed(call, iterations, warmup):
-    for _ in range(warmup):
+    start = time.perf_counter()
+    done = 0
+    while done < warmup or time.perf_counter() - start < WARM_S:
         call()
+        done += 1
     ms = []
     for _ in range(iterations):
         start = time.perf_counter()
@@ -217,7 +228,8 @@ def main():
         ours = json.loads(
             subprocess.run(
                 [args.grip, "time", "--model", str(models / name), "--samples", str(samples), "--horizon", str(horizon),
-                 "--threads", str(threads), "--iterations", str(iterations), "--warmup", str(warmup)],
+                 "--threads", str(threads), "--iterations", str(iterations), "--warmup", str(warmup),
+                 "--warmup-seconds", str(WARM_S)],
                 check=True, capture_output=True, text=True,
             ).stdout
         )
