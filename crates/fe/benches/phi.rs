@@ -128,7 +128,7 @@ fn benches(c: &mut Criterion) {
         const ITERS: usize = 1 << 20;
         let mut g = c.benchmark_group("fma_peak");
         // (path, f32 multiply-adds a round, the round): 24 zmm or 12 ymm chains.
-        let mut peaks: Vec<(Isa, usize, unsafe fn(usize) -> f32)> = Vec::new();
+        let mut peaks: Vec<(Isa, usize, FmaChains)> = Vec::new();
         if Isa::Avx512.supported() {
             peaks.push((Isa::Avx512, 24 * 16, fma_chains_avx512));
         }
@@ -183,6 +183,10 @@ unsafe fn dpbf16_chains(iters: usize) -> f32 {
     let sum = acc.iter().fold(_mm512_setzero_ps(), |s, v| _mm512_add_ps(s, *v));
     _mm512_reduce_add_ps(std::hint::black_box(sum))
 }
+
+/// `iters` rounds of a path's independent FMA chains (unsafe: the CPU must have the path).
+#[cfg(target_arch = "x86_64")]
+type FmaChains = unsafe fn(usize) -> f32;
 
 /// Independent AVX-512 FMA chains: enough to cover the FMA latency on both ports.
 const CHAINS: usize = 24;
