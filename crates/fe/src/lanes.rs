@@ -422,8 +422,8 @@ impl Simd for Avx2 {
 }
 
 /// Plain Rust over 8-lane arrays: the compiler vectorises the loops for
-/// the target's baseline. Multiply and add stay separate (`mul_add`
-/// without the `fma` feature is a library call).
+/// the target's baseline. Multiply and add stay separate where the
+/// baseline has no FMA (`mul_add` without the `fma` feature is a library call).
 #[derive(Clone, Copy, Debug)]
 struct Portable;
 
@@ -481,9 +481,18 @@ impl Simd for Portable {
     fn div(self, a: P8, b: P8) -> P8 {
         Self::zip(a, b, |a, b| a / b)
     }
+    /// Fused where the target has FMA in its baseline (aarch64 always:
+    /// one NEON `fmla`), else a multiply and an add.
     #[inline(always)]
     fn fmadd(self, a: P8, b: P8, c: P8) -> P8 {
-        P8(std::array::from_fn(|l| a.0[l] * b.0[l] + c.0[l]))
+        #[cfg(any(target_arch = "aarch64", target_feature = "fma"))]
+        {
+            P8(std::array::from_fn(|l| a.0[l].mul_add(b.0[l], c.0[l])))
+        }
+        #[cfg(not(any(target_arch = "aarch64", target_feature = "fma")))]
+        {
+            P8(std::array::from_fn(|l| a.0[l] * b.0[l] + c.0[l]))
+        }
     }
     #[inline(always)]
     fn max(self, a: P8, b: P8) -> P8 {
