@@ -177,9 +177,9 @@ impl Shape {
             })
     }
 
-    /// Vectors in the scratch, MAX_R row vectors per value.
-    fn vectors(&self) -> usize {
-        MAX_R * (5 * self.n + 2 * self.m + 1 + 2 * self.width)
+    /// Vectors in the scratch, `max_r` row vectors per value.
+    fn vectors(&self, max_r: usize) -> usize {
+        max_r * (5 * self.n + 2 * self.m + 1 + 2 * self.width)
     }
 }
 
@@ -581,7 +581,9 @@ unsafe fn run_avx2(job: &Job<'_>, scratch: &mut Vec<Line>, out: &mut [f32]) {
 /// Every tile of the job, `MAX_R` row vectors each (fewer for the last).
 #[inline(always)]
 fn run<S: Simd>(s: S, job: &Job<'_>, scratch: &mut Vec<Line>, out: &mut [f32]) {
-    let floats = job.shape.vectors() * S::LANES;
+    // `tile` is instantiated for 1 to MAX_R row vectors.
+    const { assert!(S::MAX_R >= 1 && S::MAX_R <= MAX_R) };
+    let floats = job.shape.vectors(S::MAX_R) * S::LANES;
     scratch.resize(floats.div_ceil(16), Line::default());
     // SAFETY: Line is 16 f32 with no padding; the slice covers the Vec's lines.
     let scratch = unsafe { std::slice::from_raw_parts_mut(scratch.as_mut_ptr().cast::<f32>(), floats) };

@@ -100,6 +100,8 @@ impl Drop for Fleet {
 struct Seen {
     tracer: Tracer,
     latencies_ms: Vec<f64>,
+    /// Of each, the MPPI iteration alone.
+    mppi_ms: Vec<f64>,
     first_plan: Option<Instant>,
     planned_since: BTreeMap<String, Instant>,
     max_x: BTreeMap<String, f64>,
@@ -150,6 +152,7 @@ async fn watch(session: &Session, seen: Arc<Mutex<Seen>>) -> Subs {
                     }
                     if let Some(l) = s.tracer.on_plan(&p) {
                         s.latencies_ms.push(l.total_ms);
+                        s.mppi_ms.push(l.compute_ms);
                     }
                 }
             })
@@ -346,12 +349,17 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
         assert!(back.get(terrain).is_some_and(|e| e.revision >= entry.revision), "{terrain} did not survive down/up");
     }
 
-    let latencies = seen.lock().unwrap_or_else(|p| p.into_inner()).latencies_ms.clone();
+    let (latencies, mppi) = {
+        let s = seen.lock().unwrap_or_else(|p| p.into_inner());
+        (s.latencies_ms.clone(), s.mppi_ms.clone())
+    };
     assert!(latencies.len() > 100, "only {} commands traced to their odometry", latencies.len());
     eprintln!(
-        "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining; router restart -> all planning {reconnect_s:.1} s",
+        "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands; of it MPPI p50 {:.1} ms, p99 {:.1} ms); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining; router restart -> all planning {reconnect_s:.1} s",
         quantile(&latencies, 0.5),
         quantile(&latencies, 0.99),
-        latencies.len()
+        latencies.len(),
+        quantile(&mppi, 0.5),
+        quantile(&mppi, 0.99)
     );
 }
