@@ -380,4 +380,9 @@ pub struct PlanSummary {
     /// a planner that does not say.
     #[serde(default)]
     pub odometry_stamp: Option<f64>,
+    /// Set when the plan did not use the robot's latest adaptation
+    /// because it was older than the planner's `--coeffs-max-age`: what
+    /// it used instead (the model's average function), and why.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fallback: Option<String>,
 }

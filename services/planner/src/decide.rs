@@ -13,6 +13,10 @@ pub enum StopReason {
     /// The model has no average function and no estimate has arrived:
     /// alpha = 0 would predict no motion at all.
     NoCoefficients,
+    /// The last estimate (or adapted weights) is older than
+    /// `--coeffs-max-age`, and the planner is not to fall back on the
+    /// model's average function (`--stale-coeffs stop`, or it has none).
+    StaleCoefficients,
     /// MPPI failed or its nominal left the finite numbers.
     PlanFailed,
 }
@@ -24,6 +28,7 @@ impl StopReason {
             StopReason::StaleOdometry => "stale_odometry",
             StopReason::NoGoal => "no_goal",
             StopReason::NoCoefficients => "no_coefficients",
+            StopReason::StaleCoefficients => "stale_coefficients",
             StopReason::PlanFailed => "plan_failed",
         }
     }
@@ -34,6 +39,7 @@ impl StopReason {
             StopReason::StaleOdometry => "stale odometry",
             StopReason::NoGoal => "no goal",
             StopReason::NoCoefficients => "no coefficients yet",
+            StopReason::StaleCoefficients => "stale coefficients",
             StopReason::PlanFailed => "planning failed",
         }
     }
@@ -65,6 +71,8 @@ pub struct Situation<'a> {
     pub waypoint: usize,
     /// An estimate arrived, or the model's average function makes alpha = 0 usable.
     pub coefficients_ready: bool,
+    /// The last estimate is too old and there is nothing to fall back on.
+    pub coefficients_stale: bool,
 }
 
 /// Waypoints are taken in order: every one within tolerance is passed, the
@@ -91,6 +99,9 @@ pub fn decide(s: &Situation<'_>) -> Decision {
     if !s.coefficients_ready {
         return Decision::Stop(StopReason::NoCoefficients);
     }
+    if s.coefficients_stale {
+        return Decision::Stop(StopReason::StaleCoefficients);
+    }
     Decision::Drive { waypoint }
 }
 
@@ -111,6 +122,7 @@ mod tests {
             goal,
             waypoint: 0,
             coefficients_ready: true,
+            coefficients_stale: false,
         }
     }
 
@@ -123,6 +135,8 @@ mod tests {
         assert_eq!(decide(&situation(None)), Decision::Stop(StopReason::NoGoal));
         let no_alpha = Situation { coefficients_ready: false, ..situation(Some(&g)) };
         assert_eq!(decide(&no_alpha), Decision::Stop(StopReason::NoCoefficients));
+        let old_alpha = Situation { coefficients_stale: true, ..situation(Some(&g)) };
+        assert_eq!(decide(&old_alpha), Decision::Stop(StopReason::StaleCoefficients));
         assert_eq!(decide(&situation(Some(&g))), Decision::Drive { waypoint: 0 });
     }
 

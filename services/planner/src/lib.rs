@@ -29,5 +29,5 @@ mod service;
 pub use cost::{CostWeights, GoalCost};
 pub use decide::{decide, Decision, Situation, StopReason};
 pub use grip_rollout::FeDynamics;
-pub use options::PlannerOptions;
+pub use options::{PlannerOptions, StaleCoeffs};
 pub use service::run;

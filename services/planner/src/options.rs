@@ -7,6 +7,16 @@ use grip_mppi::MppiConfig;
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// What a planner does when a robot's estimate is too old (`--stale-coeffs`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StaleCoeffs {
+    /// Plan with the model's average function (alpha = 0), the state before
+    /// the first estimate; stop where the model has none.
+    Average,
+    /// Stop the robot until a fresh estimate arrives.
+    Stop,
+}
+
 #[derive(Args, Clone, Debug)]
 pub struct PlannerOptions {
     /// Checkpoint directory of the dynamics model (weights.safetensors + manifest.json).
@@ -42,6 +52,17 @@ pub struct PlannerOptions {
     /// Odometry older than this (local clock, since it arrived) stops the robot.
     #[arg(long, value_name = "SECONDS", default_value_t = 0.5)]
     pub stale_after: f64,
+    /// An estimate (or adapted weights) older than this counts as gone
+    /// (local clock since it arrived; the plant's clock in lockstep): a
+    /// stopped estimator must not leave the robot driving on what it
+    /// believed seconds ago. Estimates come with every transition (10-20 Hz).
+    #[arg(long, value_name = "SECONDS", default_value_t = 2.0)]
+    pub coeffs_max_age: f64,
+    /// What the planner does once the estimate is older than
+    /// --coeffs-max-age: plan with the model's average function, as before
+    /// the first estimate (where the model has one; else it stops), or stop.
+    #[arg(long, value_enum, default_value_t = StaleCoeffs::Average)]
+    pub stale_coeffs: StaleCoeffs,
     /// MPPI temperature, in cost units (one cost unit is about one metre
     /// of distance to the waypoint for one step).
     #[arg(long, default_value_t = 0.1)]
@@ -108,6 +129,8 @@ impl PlannerOptions {
             horizon: 20,
             dt: None,
             stale_after: 0.5,
+            coeffs_max_age: 2.0,
+            stale_coeffs: StaleCoeffs::Average,
             lambda: 0.1,
             noise: vec![0.5, 1.0],
             max_speed: 2.0,
@@ -139,6 +162,10 @@ impl PlannerOptions {
             bail!("--rate: {} Hz is above the 1000 Hz a planner loop can keep", self.rate);
         }
         positive("--stale-after", self.stale_after)?;
+        positive("--coeffs-max-age", self.coeffs_max_age)?;
+        if Duration::try_from_secs_f64(self.coeffs_max_age).is_err() {
+            bail!("--coeffs-max-age: {} s is not a duration", self.coeffs_max_age);
+        }
         if Duration::try_from_secs_f64(self.stale_after).is_err() {
             bail!("--stale-after: {} s is not a duration", self.stale_after);
         }
@@ -170,6 +197,10 @@ impl PlannerOptions {
 
     pub fn stale_after(&self) -> Duration {
         Duration::try_from_secs_f64(self.stale_after).unwrap_or(Duration::ZERO)
+    }
+
+    pub fn coeffs_max_age(&self) -> Duration {
+        Duration::try_from_secs_f64(self.coeffs_max_age).unwrap_or(Duration::ZERO)
     }
 
     /// The MPPI configuration of the `index`-th robot (its own noise stream).
@@ -244,9 +275,11 @@ mod tests {
     #[test]
     fn bad_values_name_the_flag() {
         type Breaker = fn(&mut PlannerOptions);
-        let cases: [(&str, Breaker); 7] = [
+        let cases: [(&str, Breaker); 9] = [
             ("--rate", |o| o.rate = 0.0),
             ("--stale-after", |o| o.stale_after = -1.0),
+            ("--coeffs-max-age", |o| o.coeffs_max_age = 0.0),
+            ("--coeffs-max-age", |o| o.coeffs_max_age = 1e300),
             ("--noise", |o| o.noise = vec![0.5]),
             ("--noise", |o| o.noise = vec![0.5, 0.0]),
             ("--samples", |o| o.samples = 0),

@@ -14,7 +14,7 @@
 
 use crate::cost::{CostWeights, GoalCost};
 use crate::decide::{decide, Decision, Situation, StopReason};
-use crate::options::PlannerOptions;
+use crate::options::{PlannerOptions, StaleCoeffs};
 use anyhow::{anyhow, bail, Context, Result};
 use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
 use grip_mppi::Mppi;
@@ -116,6 +116,8 @@ struct PlanOutput {
     cost: f64,
     nominal: Vec<[f64; 2]>,
     ms: f64,
+    /// What the plan used instead of a stale adaptation (`PlanSummary::fallback`).
+    fallback: Option<String>,
 }
 
 impl Worker {
@@ -136,7 +138,13 @@ impl Worker {
             bail!("the nominal rollout diverged");
         }
         let nominal = plan.states.chunks_exact(6).map(|s| [f64::from(s[0]), f64::from(s[1])]).collect();
-        Ok(PlanOutput { command: [f64::from(plan.command[0]), f64::from(plan.command[1])], cost: plan.cost.into(), nominal, ms })
+        Ok(PlanOutput {
+            command: [f64::from(plan.command[0]), f64::from(plan.command[1])],
+            cost: plan.cost.into(),
+            nominal,
+            ms,
+            fallback: None,
+        })
     }
 }
 
@@ -186,6 +194,11 @@ struct Robot {
     adapted: Adapted,
     /// Stamp of the estimate or adapted weights last taken.
     adapted_stamp: Option<f64>,
+    /// When the latest adaptation arrived (local clock).
+    adapted_at: Option<Instant>,
+    /// The latest adaptation is older than --coeffs-max-age (logged and
+    /// counted when it turns so).
+    adaptation_stale: bool,
     adaptation: Adaptation,
     /// The first odometry stamp: the plant's time zero, for lockstep goals.
     first_stamp: Option<f64>,
@@ -228,6 +241,8 @@ impl Robot {
             odom: None,
             adapted: Adapted { alpha: (adaptation != Adaptation::Coefficients).then(|| vec![1.0]), model: None },
             adapted_stamp: None,
+            adapted_at: None,
+            adaptation_stale: false,
             adaptation,
             first_stamp: None,
             last_planned: None,
@@ -413,6 +428,7 @@ impl Robot {
                 self.shared.ctx.counters.incr("weights.received");
                 self.adapted.model = Some(Arc::new(model));
                 self.adapted_stamp = Some(w.stamp);
+                self.adapted_at = Some(Instant::now());
             }
             Err(e) => self.shared.rejects.reject("wrong_model", key, &e),
         }
@@ -438,6 +454,7 @@ impl Robot {
         self.shared.ctx.counters.incr("coeffs.received");
         self.adapted.alpha = Some(est.alpha);
         self.adapted_stamp = Some(est.stamp);
+        self.adapted_at = Some(Instant::now());
     }
 
     fn on_goal(&mut self, sample: &Sample) {
@@ -459,6 +476,9 @@ impl Robot {
         self.last_iteration = Some(now);
         // In lockstep the sample is current by construction: the plant waits for its answer.
         let lockstep = self.shared.opts.lockstep;
+        let stale = self.adaptation_age(now).filter(|age| *age > self.shared.opts.coeffs_max_age());
+        self.note_staleness(stale);
+        let fallback = stale.and_then(|age| self.fallback(age));
         let situation = Situation {
             odom_age: self.odom.as_ref().map(|(_, at)| if lockstep { Duration::ZERO } else { now.saturating_duration_since(*at) }),
             stale_after: self.shared.opts.stale_after(),
@@ -466,6 +486,7 @@ impl Robot {
             goal: self.goal.as_ref(),
             waypoint: self.waypoint,
             coefficients_ready: self.adapted.alpha.is_some() || self.shared.model.average.is_some(),
+            coefficients_stale: stale.is_some() && fallback.is_none(),
         };
         match decide(&situation) {
             Decision::Stop(reason) => self.stop(reason).await,
@@ -476,7 +497,7 @@ impl Robot {
             }
             Decision::Drive { waypoint } => {
                 self.waypoint = waypoint;
-                self.drive().await?;
+                self.drive(fallback).await?;
             }
         }
         Ok(())
@@ -488,13 +509,59 @@ impl Robot {
         self.publish(PlanStatus::Stopped(reason.message().to_owned()), None, None).await;
     }
 
-    async fn drive(&mut self) -> Result<()> {
+    /// How old the robot's latest estimate (or adapted weights) is: on the
+    /// plant's clock in lockstep (the plant waits for the planner), else
+    /// since it arrived. None for a fixed model or before the first.
+    fn adaptation_age(&self, now: Instant) -> Option<Duration> {
+        if self.adaptation == Adaptation::Fixed {
+            return None;
+        }
+        if self.shared.opts.lockstep {
+            let (odom, adapted) = (self.odom.as_ref()?.0.stamp, self.adapted_stamp?);
+            return Some(Duration::try_from_secs_f64(odom - adapted).unwrap_or(Duration::ZERO));
+        }
+        self.adapted_at.map(|at| now.saturating_duration_since(at))
+    }
+
+    /// Logs and counts the moment the adaptation turns stale (or fresh again).
+    fn note_staleness(&mut self, stale: Option<Duration>) {
+        if stale.is_some() != self.adaptation_stale {
+            self.adaptation_stale = stale.is_some();
+            if let Some(age) = stale {
+                self.shared.ctx.counters.incr("coeffs.expired");
+                let max = self.shared.opts.coeffs_max_age;
+                tracing::warn!(robot = self.name, age_s = age.as_secs_f64(), max_s = max, "the latest estimate is too old");
+            } else {
+                tracing::info!(robot = self.name, "fresh estimate: planning with it again");
+            }
+        }
+    }
+
+    /// What a stale adaptation gives way to, if anything: the average
+    /// function of a function encoder, where it has one and
+    /// `--stale-coeffs average` (the default) says so.
+    fn fallback(&self, age: Duration) -> Option<String> {
+        let average = self.adaptation == Adaptation::Coefficients && self.shared.model.average.is_some();
+        (average && self.shared.opts.stale_coeffs == StaleCoeffs::Average).then(|| {
+            format!(
+                "the average function: the latest estimate is {:.1} s old (--coeffs-max-age {} s)",
+                age.as_secs_f64(),
+                self.shared.opts.coeffs_max_age
+            )
+        })
+    }
+
+    async fn drive(&mut self, fallback: Option<String>) -> Result<()> {
         let (Some((odom, _)), Some(goal)) = (&self.odom, &self.goal) else { return Ok(()) };
         let (p, v, odometry_stamp) = (odom.pose, odom.twist, odom.stamp);
         let x0 = [p.x, p.y, p.yaw, v.vx, v.vy, v.wz].map(|s| s as f32);
         let cost = GoalCost::new(goal.waypoints[self.waypoint], &self.shared.scenario.obstacles, self.shared.weights.clone());
         // The weights move to the worker once; alpha is small and sent each time.
-        let adapted = Adapted { alpha: self.adapted.alpha.clone(), model: self.adapted.model.take() };
+        let alpha = match &fallback {
+            Some(_) => Some(vec![0.0; self.shared.model.num_basis()]),
+            None => self.adapted.alpha.clone(),
+        };
+        let adapted = Adapted { alpha, model: self.adapted.model.take() };
         let reset = std::mem::take(&mut self.reset);
         let mut worker = self.worker.take().ok_or_else(|| anyhow!("robot {}: planner state lost", self.name))?;
         let (worker, result) = tokio::task::spawn_blocking(move || {
@@ -505,7 +572,8 @@ impl Robot {
         .map_err(|e| anyhow!("robot {}: planning thread failed: {e}", self.name))?;
         self.worker = Some(worker);
         match result {
-            Ok(out) => {
+            Ok(mut out) => {
+                out.fallback = fallback;
                 self.failing = false;
                 let counters = &self.shared.ctx.counters;
                 counters.incr("iterations");
@@ -542,7 +610,7 @@ impl Robot {
             tracing::warn!(robot = self.name, "{e:#}");
         }
         self.seq += 1;
-        let (cost, iteration_ms, nominal) = plan.map_or((0.0, 0.0, Vec::new()), |p| (p.cost, p.ms, p.nominal));
+        let (cost, iteration_ms, nominal, fallback) = plan.map_or((0.0, 0.0, Vec::new(), None), |p| (p.cost, p.ms, p.nominal, p.fallback));
         let summary = PlanSummary {
             schema_version: SCHEMA_VERSION,
             robot: self.name.clone(),
@@ -558,6 +626,7 @@ impl Robot {
             waypoint: self.waypoint as u32,
             model_id: Some(self.shared.model_id.clone()),
             odometry_stamp,
+            fallback,
         };
         if let Err(e) = put_json(session, &self.keys.plan, &summary).await {
             tracing::warn!(robot = self.name, "{e:#}");

@@ -30,6 +30,7 @@ fn drives_around_the_obstacle_to_the_goal() {
             goal: Some(&goal),
             waypoint,
             coefficients_ready: true,
+            coefficients_stale: false,
         };
         let command = match decide(&situation) {
             Decision::Drive { waypoint: w } => {

@@ -9,7 +9,7 @@ mod common;
 
 use grip_node::zenoh::{self, Session};
 use grip_node::{get_one, put_json, ServiceContext};
-use grip_planner::PlannerOptions;
+use grip_planner::{PlannerOptions, StaleCoeffs};
 use grip_proto::msg::{
     AdaptedWeights, BodyTwist, CoeffEstimate, Goal, Health, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome,
 };
@@ -108,6 +108,8 @@ async fn stops_refuses_drives_and_arrives() {
     opts.robots = vec![ROBOT.into()];
     opts.rate = 20.0;
     opts.stale_after = 0.3;
+    // One estimate serves the whole test (expiry has its own).
+    opts.coeffs_max_age = 600.0;
     let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
     let cmds = session.declare_subscriber(keys.cmd(ROBOT).unwrap()).await.unwrap();
     let service = tokio::spawn(grip_planner::run(ctx, opts));
@@ -204,6 +206,58 @@ async fn the_scenario_gives_the_goal_after_the_delay_and_the_mean_model_drives()
     session.close().await.unwrap();
 }
 
+/// An estimate older than --coeffs-max-age counts as gone: with an
+/// average function the planner plans with it and says so in the plan
+/// summary (the default), with `--stale-coeffs stop` or without one it
+/// stops the robot; a fresh estimate brings the robot back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stale_estimate_gives_way_to_the_average_function_or_stops_the_robot() {
+    for (average, mode) in [(true, StaleCoeffs::Average), (true, StaleCoeffs::Stop), (false, StaleCoeffs::Average)] {
+        let dir = tempfile::tempdir().unwrap();
+        let checkpoint = common::save(common::linear_vehicle(average), dir.path());
+        let session = session().await;
+        let keys = Keys::new("test-stale").unwrap();
+        let ctx = ServiceContext::new(session.clone(), keys.clone(), "planner");
+        let counters = ctx.counters.clone();
+        let mut opts = PlannerOptions::new(dir.path());
+        opts.robots = vec![ROBOT.into()];
+        opts.rate = 20.0;
+        opts.coeffs_max_age = 0.3;
+        opts.stale_coeffs = mode;
+        let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+        let service = tokio::spawn(grip_planner::run(ctx, opts));
+        let feeding = Arc::new(AtomicBool::new(true));
+        odometry_feed(session.clone(), keys.odom(ROBOT).unwrap(), 0.0, feeding.clone());
+        // Subscribed (it heard the odometry) before goal and estimate go out.
+        wait_status(&plans, stopped("no goal")).await;
+        let goal = Goal { schema_version: SCHEMA_VERSION, robot: ROBOT.into(), waypoints: vec![[3.0, 0.0]], tolerance: 0.3 };
+        put_json(&session, &keys.goal(ROBOT).unwrap(), &goal).await.unwrap();
+        let coeffs_key = keys.coeffs(ROBOT).unwrap();
+        let fresh = |what| {
+            wait_for(&plans, what, |b| decode::<PlanSummary>(b).ok().filter(|s| s.status == PlanStatus::Driving && s.fallback.is_none()))
+        };
+        put_json(&session, &coeffs_key, &estimate(checkpoint.id().clone(), vec![1.0])).await.unwrap();
+        fresh("a plan with the estimate").await;
+        // No estimate after that one: 0.3 s later it is gone.
+        if average && mode == StaleCoeffs::Average {
+            let plan = wait_for(&plans, "a plan on the average function", |b| {
+                decode::<PlanSummary>(b).ok().filter(|s| s.status == PlanStatus::Driving && s.fallback.is_some())
+            })
+            .await;
+            assert!(plan.fallback.as_deref().is_some_and(|f| f.contains("average function")), "{plan:?}");
+        } else {
+            wait_status(&plans, stopped("stale coefficients")).await;
+            assert!(counters.get("stopped.stale_coefficients") > 0);
+        }
+        assert_eq!(counters.get("coeffs.expired"), 1, "average {average}, {mode:?}");
+        put_json(&session, &coeffs_key, &estimate(checkpoint.id().clone(), vec![1.0])).await.unwrap();
+        fresh("a plan with the fresh estimate").await;
+        feeding.store(false, Ordering::Relaxed);
+        service.abort();
+        session.close().await.unwrap();
+    }
+}
+
 /// A plan starts when fresh odometry arrives, not on the next timer tick:
 /// at 0.05 Hz the timer's next tick is 20 s away (30 s for its fallback),
 /// yet the plan from a sample arrives within the 10 s `wait_for` allows.
@@ -273,6 +327,7 @@ async fn a_maml_model_drives_with_the_adapted_weights_it_is_sent() {
     let counters = ctx.counters.clone();
     let mut opts = PlannerOptions::new(dir.path());
     opts.robots = vec![ROBOT.into()];
+    opts.coeffs_max_age = 600.0;
     opts.rate = 20.0;
     let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
     let feeding = Arc::new(AtomicBool::new(true));
