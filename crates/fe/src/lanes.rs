@@ -382,9 +382,12 @@ impl Avx2 {
 #[cfg(target_arch = "x86_64")]
 impl Simd for Avx2 {
     const LANES: usize = 8;
+    /// Tiles of two row vectors: 124 ms for MPPI 256 x 25 against 131 ms
+    /// with four (one thread, docs/benchmarks.md).
     const MAX_R: usize = 2;
     /// Of the 16 ymm registers: 12 accumulators + 1 or 2 inputs + the
-    /// broadcast, 12 + 3 + 1 at three vectors, 8 + 4 + 1 at four.
+    /// broadcast (12 + 3 + 1 at three vectors, 8 + 4 + 1 at four). Blocks
+    /// translated from AVX-512's 24 / R spilled at four vectors: 236 ms.
     const Q: [usize; 4] = [12, 6, 4, 2];
     type V = __m256;
 
