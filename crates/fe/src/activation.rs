@@ -77,25 +77,23 @@ unsafe fn bias_act_avx2(values: &mut [f32], bias: &[f32], act: Activation) {
     bias_act_generic(values, bias, act)
 }
 
+/// The training's tanh, `x P(x^2) / Q(x^2)` on |x| <= [`TANH_CLAMP`]
+/// (beyond it the f32 result rounds to +-1): the one definition every
+/// kernel's tanh evaluates. Coefficients highest power first.
+pub(crate) const TANH_CLAMP: f32 = 7.905_311;
+#[allow(clippy::excessive_precision)] // the published coefficients, verbatim
+pub(crate) const TANH_P: [f32; 7] =
+    [-2.760_768_5e-16, 2.000_187_9e-13, -8.604_672e-11, 5.122_297e-8, 1.485_722_4e-5, 6.372_619_3e-4, 4.893_524_6e-3];
+#[allow(clippy::excessive_precision)]
+pub(crate) const TANH_Q: [f32; 4] = [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-3];
+
 /// Branch-free rational tanh; vectorises under autovectorisation.
 #[inline(always)]
-#[allow(clippy::excessive_precision)] // the published coefficients, verbatim
 pub fn fast_tanh(x: f32) -> f32 {
-    // Beyond this the f32 result rounds to +-1.
-    const CLAMP: f32 = 7.905_311;
-    let x = x.clamp(-CLAMP, CLAMP);
+    let x = x.clamp(-TANH_CLAMP, TANH_CLAMP);
     let x2 = x * x;
-    let mut p = x2 * -2.760_768_5e-16 + 2.000_187_9e-13;
-    p = x2 * p + -8.604_672e-11;
-    p = x2 * p + 5.122_297e-8;
-    p = x2 * p + 1.485_722_4e-5;
-    p = x2 * p + 6.372_619_3e-4;
-    p = x2 * p + 4.893_524_6e-3;
-    p *= x;
-    let mut q = x2 * 1.198_258_4e-6 + 1.185_347_1e-4;
-    q = x2 * q + 2.268_434_6e-3;
-    q = x2 * q + 4.893_525e-3;
-    p / q
+    let horner = |c: &[f32]| c[1..].iter().fold(c[0], |acc, &k| x2 * acc + k);
+    x * horner(&TANH_P) / horner(&TANH_Q)
 }
 
 #[cfg(test)]

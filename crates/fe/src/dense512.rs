@@ -56,22 +56,13 @@ pub fn dense(rows: usize, i: usize, o: usize, x: &[f32], w: &[f32], bias: &[f32]
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-#[allow(clippy::excessive_precision)] // the published coefficients, verbatim
 pub(crate) fn tanh16(x: __m512) -> __m512 {
-    let c = 7.905_311f32;
-    let x = _mm512_min_ps(_mm512_max_ps(x, _mm512_set1_ps(-c)), _mm512_set1_ps(c));
+    use crate::activation::{TANH_CLAMP as C, TANH_P, TANH_Q};
+    let x = _mm512_min_ps(_mm512_max_ps(x, _mm512_set1_ps(-C)), _mm512_set1_ps(C));
     let x2 = _mm512_mul_ps(x, x);
-    let f = |acc: __m512, k: f32| _mm512_fmadd_ps(x2, acc, _mm512_set1_ps(k));
-    let mut p = f(_mm512_set1_ps(-2.760_768_5e-16), 2.000_187_9e-13);
-    p = f(p, -8.604_672e-11);
-    p = f(p, 5.122_297e-8);
-    p = f(p, 1.485_722_4e-5);
-    p = f(p, 6.372_619_3e-4);
-    p = f(p, 4.893_524_6e-3);
-    p = _mm512_mul_ps(p, x);
-    let mut q = f(_mm512_set1_ps(1.198_258_4e-6), 1.185_347_1e-4);
-    q = f(q, 2.268_434_6e-3);
-    q = f(q, 4.893_525e-3);
+    let horner = |c: &[f32]| c[1..].iter().fold(_mm512_set1_ps(c[0]), |acc, &k| _mm512_fmadd_ps(x2, acc, _mm512_set1_ps(k)));
+    let p = _mm512_mul_ps(horner(&TANH_P), x);
+    let q = horner(&TANH_Q);
     // p / q without the divider (one zmm division takes the divider ~10
     // cycles, longer than the rest of this function): the 14-bit reciprocal
     // estimate and one Newton step, r' = r (2 - q r), good to ~1 ulp.

@@ -156,8 +156,9 @@ impl Isa {
         Self::ALL.into_iter().filter(|isa| isa.supported())
     }
 
-    /// Rows per vector of the lanes kernel on this path.
-    pub fn lanes(self) -> usize {
+    /// Rows per vector of the lanes kernel on this path (the one definition
+    /// its `Simd` implementations take).
+    pub const fn lanes(self) -> usize {
         match self {
             Isa::Avx512 => 16,
             Isa::Avx2Fma | Isa::Portable => 8,

@@ -31,7 +31,7 @@ use crate::model::{Mlp, Model, Tableau};
 /// Rows per vector on the widest path (AVX-512). Every path's vector
 /// width divides it, so rows split at a multiple of it are whole vectors
 /// on every path.
-pub const LANES: usize = 16;
+pub const LANES: usize = Isa::Avx512.lanes();
 
 /// Row vectors per tile at most. Four against two on AVX-512, three
 /// interleaved runs each: the paper's basis over 3000 rows 134-136 against
@@ -320,7 +320,7 @@ struct Avx512(());
 
 #[cfg(target_arch = "x86_64")]
 impl Simd for Avx512 {
-    const LANES: usize = 16;
+    const LANES: usize = Isa::Avx512.lanes();
     const MAX_R: usize = 4;
     /// 24 accumulators (26-29 of the 32 zmm registers).
     const Q: [usize; 4] = [24, 12, 8, 6];
@@ -381,7 +381,7 @@ impl Avx2 {
 
 #[cfg(target_arch = "x86_64")]
 impl Simd for Avx2 {
-    const LANES: usize = 8;
+    const LANES: usize = Isa::Avx2Fma.lanes();
     /// Tiles of two row vectors: 124 ms for MPPI 256 x 25 against 131 ms
     /// with four (one thread, docs/benchmarks.md).
     const MAX_R: usize = 2;
@@ -405,16 +405,11 @@ impl Simd for Avx2 {
     );
     /// The training's 13/6 rational, as [`crate::dense512::tanh16`] in 8 lanes.
     #[inline(always)]
-    #[allow(clippy::excessive_precision)] // the published coefficients, verbatim
     fn tanh(self, x: __m256) -> __m256 {
-        let x = self.clamp(x, 7.905_311);
+        use crate::activation::{TANH_CLAMP, TANH_P, TANH_Q};
+        let x = self.clamp(x, TANH_CLAMP);
         let x2 = self.mul(x, x);
-        let p = horner(
-            self,
-            x2,
-            [-2.760_768_5e-16, 2.000_187_9e-13, -8.604_672e-11, 5.122_297e-8, 1.485_722_4e-5, 6.372_619_3e-4, 4.893_524_6e-3],
-        );
-        let q = horner(self, x2, [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-3]);
+        let (p, q) = (horner(self, x2, TANH_P), horner(self, x2, TANH_Q));
         self.mul(self.mul(p, x), self.recip(q))
     }
     #[inline(always)]
@@ -448,7 +443,7 @@ impl Portable {
 }
 
 impl Simd for Portable {
-    const LANES: usize = 8;
+    const LANES: usize = Isa::Portable.lanes();
     const MAX_R: usize = 2;
     /// Two SSE registers a value: 12 + 2 + 2 of the 16 at one vector, 8 + 4 + 2 at two.
     const Q: [usize; 4] = [6, 2, 1, 1];
