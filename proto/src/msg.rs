@@ -261,13 +261,66 @@ pub struct RegistryEntry {
     pub terrain: String,
     pub alpha: Vec<f64>,
     pub covariance: Vec<f64>,
-    /// Bumped by every fused contribution.
+    /// Bumped by every change of the entry (a fused contribution, a new
+    /// version): increases for the (model, terrain) across versions.
     pub revision: u64,
+    /// Which regime of the terrain this is: 1 for the first; a new version
+    /// opens when contributions consistently disagree with the current one
+    /// (the terrain changed). Older versions stay in the registry's history.
+    #[serde(default = "first_version")]
+    pub version: u32,
+    /// Estimated drift of the coefficients: variance per coefficient per
+    /// second without a confirming contribution. The entry's covariance at
+    /// time `t` is `covariance + drift * (t - updated) * I`.
+    #[serde(default)]
+    pub drift: f64,
+    /// Estimated spread of honest contributions beyond their own
+    /// covariances (variance per coefficient): the function encoder is an
+    /// approximation, so the coefficients that fit best depend on how a
+    /// robot drove. One robot's coefficients on this terrain are believed
+    /// with `covariance_at(t) + spread * I` (seed_covariance).
+    #[serde(default)]
+    pub spread: f64,
+    /// Contributions fused into this version.
     pub contributions: u64,
     pub contributors: Vec<String>,
     /// Unix seconds.
     pub created: f64,
     pub updated: f64,
+}
+
+fn first_version() -> u32 {
+    1
+}
+
+impl RegistryEntry {
+    /// The covariance believed at unix time `now`: the stored one plus the
+    /// drift since the last change (row-major; nothing added for a clock
+    /// that went backwards).
+    pub fn covariance_at(&self, now: f64) -> Vec<f64> {
+        let k = self.alpha.len();
+        let grown = self.drift * (now - self.updated).max(0.0);
+        let mut cov = self.covariance.clone();
+        if grown.is_finite() && grown > 0.0 && cov.len() == k * k {
+            for i in 0..k {
+                cov[i * k + i] += grown;
+            }
+        }
+        cov
+    }
+
+    /// What a robot seeded at unix time `now` should believe about its own
+    /// coefficients: [`Self::covariance_at`] plus the spread between robots.
+    pub fn seed_covariance(&self, now: f64) -> Vec<f64> {
+        let k = self.alpha.len();
+        let mut cov = self.covariance_at(now);
+        if self.spread.is_finite() && self.spread > 0.0 && cov.len() == k * k {
+            for i in 0..k {
+                cov[i * k + i] += self.spread;
+            }
+        }
+        cov
+    }
 }
 
 /// What the registry did with a contribution.
@@ -276,6 +329,10 @@ pub struct RegistryEntry {
 pub enum ContributionOutcome {
     Created,
     Fused,
+    /// The contribution completed the evidence that the terrain changed:
+    /// a new version of the entry was opened from the disagreeing
+    /// contributions (this one included); the old version is kept.
+    NewVersion,
     Rejected(String),
 }
 
@@ -299,6 +356,9 @@ pub struct ContributionRecord {
     pub received: f64,
     pub outcome: ContributionOutcome,
     pub revision_after: u64,
+    /// The entry's version after this record (0: no entry yet).
+    #[serde(default)]
+    pub version_after: u32,
 }
 
 /// Ask the registry which entry of a model best explains recent data:
@@ -322,6 +382,8 @@ pub struct MatchRequest {
 pub struct MatchScore {
     pub terrain: String,
     pub revision: u64,
+    #[serde(default = "first_version")]
+    pub version: u32,
     /// Mean squared residual of the entry's alpha on the request's data.
     pub mse: f64,
 }

@@ -223,6 +223,15 @@ message!(Contribution, "Contribution", |m| {
 
 message!(RegistryEntry, "RegistryEntry", |m| {
     name("terrain", &m.terrain)?;
+    if m.version == 0 {
+        return Err(("version", "versions count from 1".into()));
+    }
+    if !(m.drift.is_finite() && m.drift >= 0.0) {
+        return Err(("drift", format!("{} is not a finite variance rate >= 0", m.drift)));
+    }
+    if !(m.spread.is_finite() && m.spread >= 0.0) {
+        return Err(("spread", format!("{} is not a finite variance >= 0", m.spread)));
+    }
     coefficients(&m.alpha, &m.covariance)
 });
 

@@ -37,11 +37,22 @@ class ValidationTest(unittest.TestCase):
         doc["ground"]["min"], doc["ground"]["max"] = [0, 0], [1, 1]  # allowed, and the ground is still everywhere
         self.assertTrue(support.parse(doc).ground.contains(50, 50))
 
+    def test_payload_is_optional_and_adds_to_the_chassis(self):
+        from grip_sim.world import RobotGeometry, build_mjcf
+
+        self.assertEqual(support.parse(BASE).robots[0].payload, 0.0)
+        doc = copy.deepcopy(BASE)
+        doc["robots"][0]["payload"] = 20
+        s = support.parse(doc)
+        self.assertEqual(s.robots[0].payload, 20.0)
+        self.assertIn(f'mass="{RobotGeometry().chassis_mass + 20.0}"', build_mjcf(s))
+
     def test_errors_name_file_and_field(self):
         cases = [
             (lambda d: d["regions"][1].__setitem__("friction", -1), "scenario course.json: regions[1].friction: -1 is outside (0, 2]"),
             (lambda d: d["robots"][0].__setitem__("start", [0, 0]), "robots[0].start: expected 3 numbers"),
             (lambda d: d["robots"][0].__setitem__("speed", 2), "robots[0].speed: unknown field"),
+            (lambda d: d["robots"][0].__setitem__("payload", -1), "robots[0].payload: -1 kg is outside [0, 50]"),
             (lambda d: d.__setitem__("extra", 1), "extra: unknown field"),
             (lambda d: d["regions"][0].pop("max"), "regions[0].max: missing field"),
             (lambda d: d["regions"][1].__setitem__("min", [0, 0]), "regions[1]"),

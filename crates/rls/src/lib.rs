@@ -55,11 +55,13 @@ mod error;
 mod estimator;
 mod kernel;
 mod linalg;
+mod segment;
 
 pub use chi2::{chi_square_quantile, normal_quantile};
 pub use config::RlsConfig;
 pub use error::RlsError;
 pub use estimator::{Rls, RlsStats, Update};
+pub use segment::{SegmentEstimate, SegmentFit, MAX_BLOCKS};
 
 #[cfg(test)]
 mod tests;

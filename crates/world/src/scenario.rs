@@ -127,7 +127,16 @@ pub struct RobotSpec {
     /// Seconds after start-up before the robot's goal is given.
     #[serde(default)]
     pub start_delay: f64,
+    /// Extra mass carried on the chassis, kg (>= 0; a robot unlike the
+    /// others). The MuJoCo plant adds it; `grip_world::SkidSteer` is
+    /// kinematic and friction-limited, so mass does not enter it.
+    #[serde(default)]
+    pub payload: f64,
 }
+
+/// Heaviest payload a scenario may give a robot, kg (a Jackal-sized robot
+/// weighs 18 kg; its payload limit is 20 kg).
+pub const MAX_PAYLOAD: f64 = 50.0;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -182,6 +191,9 @@ impl Scenario {
             if !(r.start_delay >= 0.0 && r.start_delay.is_finite()) {
                 return bad(format!("robots[{i}].start_delay: {} must be >= 0", r.start_delay));
             }
+            if !(r.payload >= 0.0 && r.payload <= MAX_PAYLOAD) {
+                return bad(format!("robots[{i}].payload: {} kg is outside [0, {MAX_PAYLOAD}]", r.payload));
+            }
         }
         for (i, o) in self.obstacles.iter().enumerate() {
             if o.center.iter().any(|v| !v.is_finite()) {
@@ -230,8 +242,8 @@ impl Scenario {
             regions: vec![Region::rect("ice", 0.08, [6.0, -20.0], [16.0, 20.0])],
             obstacles: vec![Obstacle { center: [20.0, 2.5], radius: 1.0 }],
             robots: vec![
-                RobotSpec { name: "robot-a".into(), start: [0.0, 0.0, 0.0], waypoints: vec![[24.0, 0.0]], start_delay: 0.0 },
-                RobotSpec { name: "robot-b".into(), start: [0.0, 5.0, 0.0], waypoints: vec![[24.0, 5.0]], start_delay: 8.0 },
+                RobotSpec { name: "robot-a".into(), start: [0.0, 0.0, 0.0], waypoints: vec![[24.0, 0.0]], start_delay: 0.0, payload: 0.0 },
+                RobotSpec { name: "robot-b".into(), start: [0.0, 5.0, 0.0], waypoints: vec![[24.0, 5.0]], start_delay: 8.0, payload: 0.0 },
             ],
             friction_changes: Vec::new(),
         }

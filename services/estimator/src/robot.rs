@@ -5,7 +5,7 @@
 use grip_fe::{Checkpoint, PhiWorkspace};
 use grip_proto::msg::*;
 use grip_proto::{ModelId, SCHEMA_VERSION};
-use grip_rls::{Rls, RlsConfig, Update};
+use grip_rls::{Rls, RlsConfig, SegmentFit, Update};
 use std::collections::VecDeque;
 use std::sync::Arc;
 use thiserror::Error;
@@ -22,6 +22,9 @@ pub struct EstimatorConfig {
     pub min_segment_samples: u64,
     /// Transitions kept for a registry match request.
     pub match_window: usize,
+    /// Transitions per block of the contribution's calibration
+    /// ([`grip_rls::SegmentFit`]); a report needs two blocks.
+    pub calibration_block: u32,
 }
 
 impl EstimatorConfig {
@@ -31,7 +34,7 @@ impl EstimatorConfig {
         let mut rls = RlsConfig::new(checkpoint.model.state_dim());
         rls.measurement_noise = checkpoint.manifest.residual_variance.iter().map(|v| v.max(1e-10)).collect();
         rls.gate_probability = Some(0.9999);
-        EstimatorConfig { rls, contribute_every: 30, min_segment_samples: 20, match_window: 30 }
+        EstimatorConfig { rls, contribute_every: 30, min_segment_samples: 20, match_window: 30, calibration_block: 10 }
     }
 }
 
@@ -76,6 +79,8 @@ pub struct RobotEstimator {
     checkpoint: Arc<Checkpoint>,
     config: EstimatorConfig,
     rls: Rls,
+    /// The segment's least squares, what contributions report.
+    fit: SegmentFit,
     ws: PhiWorkspace,
     x: Vec<f32>,
     u: Vec<f32>,
@@ -111,11 +116,13 @@ impl RobotEstimator {
             return Err(format!("model has state/control dims {n}/{}, the fleet speaks {STATE_DIM}/{CONTROL_DIM}", m.control_dim()));
         }
         let rls = Rls::new(k, n, config.rls.clone()).map_err(|e| e.to_string())?;
+        let fit = SegmentFit::new(k, &config.rls.measurement_noise, config.calibration_block).map_err(|e| e.to_string())?;
         let ws = PhiWorkspace::new(m);
         Ok(RobotEstimator {
             robot: robot.to_owned(),
             config,
             rls,
+            fit,
             ws,
             x: vec![0.0; n],
             u: vec![0.0; CONTROL_DIM],
@@ -172,21 +179,24 @@ impl RobotEstimator {
         (0..self.y.len()).map(|i| self.y[i] - (0..k).map(|j| self.phi[i * k + j] * alpha[j]).sum::<f64>()).map(|e| e * e).sum()
     }
 
-    /// The segment's estimate for the registry. RLS's P assumes R is the
-    /// whole error; model error makes the innovations larger than that, so
-    /// P is inflated by the observed mean NIS per degree of freedom (never
-    /// shrunk) before others fuse it.
+    /// The segment's estimate for the registry: least squares over the
+    /// whole segment with a covariance calibrated out of sample on the
+    /// robot's own driving ([`grip_rls::SegmentFit`]), not RLS's forgetting
+    /// estimate and its noise-only P.
     fn contribution(&self) -> Option<Contribution> {
         let terrain = self.terrain.clone()?;
-        let inflation = (self.innovation.mean_nis / f64::from(self.innovation.dof.max(1))).max(1.0);
-        (self.segment_samples >= self.config.min_segment_samples).then(|| Contribution {
+        if self.fit.samples() < self.config.min_segment_samples {
+            return None;
+        }
+        let fit = self.fit.estimate()?;
+        Some(Contribution {
             schema_version: SCHEMA_VERSION,
             model_id: self.model_id().clone(),
             terrain,
             robot: self.robot.clone(),
-            alpha: self.rls.coefficients().to_vec(),
-            covariance: self.rls.covariance().iter().map(|p| p * inflation).collect(),
-            samples: self.segment_samples,
+            alpha: fit.alpha,
+            covariance: fit.covariance,
+            samples: fit.samples,
             stamp: 0.0,
         })
     }
@@ -196,6 +206,7 @@ impl RobotEstimator {
         self.segment += 1;
         self.segment_samples = 0;
         self.seeded = None;
+        self.fit.reset();
     }
 
     /// Predicts, then updates. A rejected transition changes nothing.
@@ -221,13 +232,23 @@ impl RobotEstimator {
             self.start_segment(t.terrain.clone());
             entered = t.terrain.clone();
         }
+        let regime_change = self.rls.stats().regime_changes > regime_changes;
+        let unlabelled_change = t.terrain.is_none() && regime_change;
+        if unlabelled_change {
+            self.start_segment(None);
+        } else if regime_change {
+            // The terrain under a label changed in place (rain, a groomed
+            // rink): report the old regime, then learn the new one apart.
+            contributions.extend(self.contribution());
+            self.fit.reset();
+        }
+        if !matches!(update, Update::Gated { .. }) {
+            // Sizes and finiteness were checked by the RLS update.
+            let _ = self.fit.push(&self.phi, &self.y);
+        }
         self.segment_samples += 1;
         if self.segment_samples.is_multiple_of(self.config.contribute_every) {
             contributions.extend(self.contribution());
-        }
-        let unlabelled_change = t.terrain.is_none() && self.rls.stats().regime_changes > regime_changes;
-        if unlabelled_change {
-            self.start_segment(None);
         }
         if self.recent.len() == self.config.match_window {
             self.recent.pop_front();
@@ -261,17 +282,19 @@ impl RobotEstimator {
         Ok(Observation { estimate, contributions, entered, unlabelled_change })
     }
 
-    /// Starts the current segment from a registry entry. Refused (nothing
-    /// changes) when it is for another model, another terrain than the one
-    /// the robot is on now, or not a valid covariance.
-    pub fn seed(&mut self, entry: &RegistryEntry, how: &str) -> Result<(), String> {
+    /// Starts the current segment from a registry entry, believed as the
+    /// registry would at unix time `now` (its covariance grown by the drift
+    /// since it was last confirmed, plus the spread between robots). Refused (nothing changes) when it is
+    /// for another model, another terrain than the one the robot is on now,
+    /// or not a valid covariance.
+    pub fn seed(&mut self, entry: &RegistryEntry, how: &str, now: f64) -> Result<(), String> {
         if &entry.model_id != self.model_id() {
             return Err(format!("entry is for model {}, this estimator runs {}", entry.model_id, self.model_id()));
         }
         if how == "label" && self.terrain.as_deref() != Some(entry.terrain.as_str()) {
             return Err(format!("entry is for terrain {}, robot is now on {:?}", entry.terrain, self.terrain));
         }
-        self.rls.seed(&entry.alpha, &entry.covariance).map_err(|e| e.to_string())?;
+        self.rls.seed(&entry.alpha, &entry.seed_covariance(now)).map_err(|e| e.to_string())?;
         if how == "match" {
             self.terrain = Some(entry.terrain.clone());
         }
@@ -395,6 +418,7 @@ mod tests {
         c.rls.gate_probability = None;
         c.contribute_every = 10;
         c.min_segment_samples = 5;
+        c.calibration_block = 5;
         c
     }
 
@@ -478,17 +502,20 @@ mod tests {
             alpha: vec![1.0, 2.0],
             covariance: cov,
             revision: 1,
+            version: 1,
+            drift: 0.0,
+            spread: 0.0,
             contributions: 1,
             contributors: vec!["x".into()],
             created: 0.0,
             updated: 0.0,
         };
         let id = e.model_id().clone();
-        assert!(e.seed(&entry(ModelId::from_digest(&[9; 16]), "grass", vec![1.0, 0.0, 0.0, 1.0]), "label").is_err());
-        assert!(e.seed(&entry(id.clone(), "ice", vec![1.0, 0.0, 0.0, 1.0]), "label").is_err());
-        assert!(e.seed(&entry(id.clone(), "grass", vec![1.0, 2.0, 2.0, 1.0]), "label").is_err(), "not positive definite");
+        assert!(e.seed(&entry(ModelId::from_digest(&[9; 16]), "grass", vec![1.0, 0.0, 0.0, 1.0]), "label", 0.0).is_err());
+        assert!(e.seed(&entry(id.clone(), "ice", vec![1.0, 0.0, 0.0, 1.0]), "label", 0.0).is_err());
+        assert!(e.seed(&entry(id.clone(), "grass", vec![1.0, 2.0, 2.0, 1.0]), "label", 0.0).is_err(), "not positive definite");
         assert_eq!(format!("{:?}", e.state(Default::default())), before);
-        e.seed(&entry(id, "grass", vec![0.5, 0.0, 0.0, 0.5]), "label").unwrap();
+        e.seed(&entry(id, "grass", vec![0.5, 0.0, 0.0, 0.5]), "label", 0.0).unwrap();
         assert_eq!(e.alpha(), &[1.0, 2.0]);
         assert_eq!(e.state(Default::default()).seeded.unwrap().terrain, "grass");
     }

@@ -34,6 +34,10 @@ pub struct EstimatorOptions {
     /// Report the segment's estimate to the registry every this many transitions.
     #[arg(long, default_value_t = 30)]
     pub contribute_every: u64,
+    /// Transitions per block of a report's out-of-sample calibration
+    /// (`grip_rls::SegmentFit`); a report needs two blocks.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    pub report_block: u32,
     /// Do not seed from or report to the registry (each robot alone, as in the paper).
     #[arg(long)]
     pub no_registry: bool,
@@ -128,6 +132,10 @@ impl Estimator {
                     lock(&outbox).answered(&ticket);
                     match ack.outcome {
                         ContributionOutcome::Created | ContributionOutcome::Fused => counters.incr("contributions.acknowledged"),
+                        ContributionOutcome::NewVersion => {
+                            counters.incr("contributions.acknowledged");
+                            counters.incr("contributions.new_version");
+                        }
                         ContributionOutcome::Rejected(why) => {
                             counters.incr("contributions.refused");
                             tracing::info!(
@@ -235,7 +243,7 @@ impl Estimator {
                 return;
             }
         }
-        match est.seed(&seed.entry, seed.how) {
+        match est.seed(&seed.entry, seed.how, unix_now()) {
             Ok(()) => {
                 c.incr("seeds.applied");
                 tracing::info!(
@@ -280,6 +288,7 @@ fn configure(opts: &EstimatorOptions) -> Result<(Arc<Checkpoint>, EstimatorConfi
         bail!("--contribute-every must be at least 1");
     }
     config.contribute_every = opts.contribute_every;
+    config.calibration_block = opts.report_block;
     config.rls.validate(checkpoint.model.num_basis(), checkpoint.model.state_dim()).map_err(|e| anyhow!("{e}"))?;
     // Fail now, not at the first transition, if the model does not fit the fleet's messages.
     RobotEstimator::new("check", Arc::new(checkpoint.clone()), config.clone())

@@ -173,6 +173,40 @@ enum Eval {
     /// Fleet seeding: the same loop with FE-RLS, registry on against off;
     /// what a robot gains on a terrain another robot crossed first.
     Seeding(SeedingArgs),
+    /// Fleet learning: N robots (2, 4, 8) over a lap of pavement, turf,
+    /// gravel and ice, turf getting wet mid-run, one robot heavier; registry
+    /// on against off, several seeds. Acceptance of honest contributions,
+    /// calibration of their covariances, time to the wet turf's new version,
+    /// seeded against lone arrivals (90th percentile), entry error against
+    /// contributions. Writes summary.md/json, CSVs and plots.
+    Fleet(FleetArgs),
+}
+
+#[derive(Debug, Args)]
+struct FleetArgs {
+    /// Fleet sizes, comma-separated (2 to 16 each).
+    #[arg(long, value_delimiter = ',', default_value = "2,4,8")]
+    robots: Vec<usize>,
+    /// Seeds per fleet size; each runs with the registry and alone.
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    /// Laps of the course (east and back) per robot.
+    #[arg(long, default_value_t = 1)]
+    laps: usize,
+    /// Sim second at which turf gets wet (friction 0.45 -> 0.12).
+    #[arg(long, default_value_t = 40.0)]
+    change_at: f64,
+    /// Payload (kg) on robot-2, in fleets of four or more.
+    #[arg(long, default_value_t = 25.0)]
+    payload: f64,
+    /// An estimator option for every run (repeatable), e.g.
+    /// `--estimator-arg=--report-block=30`.
+    #[arg(long = "estimator-arg", value_name = "ARG", allow_hyphen_values = true)]
+    estimator_args: Vec<String>,
+    #[arg(long, default_value = "runs/eval-fleet")]
+    out: PathBuf,
+    #[command(flatten)]
+    sim: SimArgs,
 }
 
 #[derive(Debug, Args)]
@@ -370,36 +404,40 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval(Eval::ClosedLoop(a)) => {
             let drivers = a.models.iter().map(|m| crate::closed_loop::Driver::parse(m)).collect::<Result<Vec<_>>>()?;
             let s = a.sim;
-            check_max_time(s.max_time)?;
             crate::eval_closed_loop::closed_loop(&crate::eval_closed_loop::ClosedLoopOptions {
                 scenario: a.scenario,
                 drivers,
                 runs: a.runs,
-                fe: s.fe,
+                fe: s.fe.clone(),
                 node: a.node,
                 maml: a.maml,
-                python: crate::closed_loop::python(s.python.as_deref()),
-                max_time: s.max_time,
-                samples: s.samples,
-                rollout_threads: s.rollout_threads,
-                fast_tanh: s.fast_tanh,
+                sim: sim(&s)?,
                 out: a.out,
             })
         }
         Command::Eval(Eval::Seeding(a)) => {
             let s = a.sim;
-            check_max_time(s.max_time)?;
             crate::eval_closed_loop::seeding(&crate::eval_closed_loop::SeedingOptions {
                 scenario: a.scenario,
                 robot: a.robot,
                 terrain: a.terrain,
                 runs: a.runs,
-                fe: s.fe,
-                python: crate::closed_loop::python(s.python.as_deref()),
-                max_time: s.max_time,
-                samples: s.samples,
-                rollout_threads: s.rollout_threads,
-                fast_tanh: s.fast_tanh,
+                fe: s.fe.clone(),
+                sim: sim(&s)?,
+                out: a.out,
+            })
+        }
+        Command::Eval(Eval::Fleet(a)) => {
+            let s = a.sim;
+            crate::eval_fleet::fleet(&crate::eval_fleet::FleetOptions {
+                robots: a.robots,
+                runs: a.runs,
+                laps: a.laps,
+                change_at: a.change_at,
+                payload: a.payload,
+                fe: s.fe.clone(),
+                sim: sim(&s)?,
+                estimator_args: a.estimator_args,
                 out: a.out,
             })
         }
@@ -599,6 +637,18 @@ impl Stages {
             b.finish();
         }
     }
+}
+
+/// The settings every closed-loop run of an evaluation shares.
+fn sim(s: &SimArgs) -> Result<crate::closed_loop::SimSettings> {
+    check_max_time(s.max_time)?;
+    Ok(crate::closed_loop::SimSettings {
+        python: crate::closed_loop::python(s.python.as_deref()),
+        max_time: s.max_time,
+        samples: s.samples,
+        rollout_threads: s.rollout_threads,
+        fast_tanh: s.fast_tanh,
+    })
 }
 
 fn check_max_time(t: f64) -> Result<()> {

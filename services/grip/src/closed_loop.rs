@@ -46,6 +46,21 @@ impl Driver {
     }
 }
 
+/// What every closed-loop run of an evaluation shares.
+#[derive(Clone, Debug)]
+pub struct SimSettings {
+    /// The interpreter with grip_sim installed.
+    pub python: PathBuf,
+    /// Sim seconds before the run is cut off.
+    pub max_time: f64,
+    /// MPPI samples per iteration.
+    pub samples: usize,
+    /// Threads the planner's rollouts run on.
+    pub rollout_threads: u8,
+    /// The planner's `--fast-tanh`.
+    pub fast_tanh: bool,
+}
+
 /// How to run one closed loop.
 #[derive(Clone, Debug)]
 pub struct RunSpec {
@@ -57,16 +72,9 @@ pub struct RunSpec {
     pub seed: u64,
     /// Registry seeding between robots (FE-RLS only).
     pub registry: bool,
-    /// Sim seconds before the run is cut off.
-    pub max_time: f64,
-    /// The interpreter with grip_sim installed.
-    pub python: PathBuf,
-    /// MPPI samples per iteration.
-    pub samples: usize,
-    /// Threads the planner's rollouts run on.
-    pub rollout_threads: u8,
-    /// The planner's `--fast-tanh`.
-    pub fast_tanh: bool,
+    pub sim: SimSettings,
+    /// More estimator options (`--report-block 30`, ...).
+    pub estimator_args: Vec<String>,
     pub dir: PathBuf,
 }
 
@@ -85,6 +93,31 @@ pub struct LoopRecording {
     pub wall_seconds: f64,
     /// What the plant printed on exit (its summary line).
     pub plant_summary: String,
+    /// (sim stamp, unix time) of odometry as it arrived: maps what the
+    /// services stamp on the wall clock (the registry's history) to sim time.
+    pub clock: Vec<(f64, f64)>,
+}
+
+impl LoopRecording {
+    /// The sim time at unix time `unix`, interpolated on [`Self::clock`]
+    /// (clamped at its ends; NaN when nothing was recorded).
+    pub fn sim_time(&self, unix: f64) -> f64 {
+        let c = &self.clock;
+        let (Some(first), Some(last)) = (c.first(), c.last()) else { return f64::NAN };
+        if unix <= first.1 {
+            return first.0;
+        }
+        if unix >= last.1 {
+            return last.0;
+        }
+        let i = c.partition_point(|p| p.1 <= unix);
+        let (a, b) = (c[i - 1], c[i]);
+        if b.1 > a.1 {
+            a.0 + (b.0 - a.0) * (unix - a.1) / (b.1 - a.1)
+        } else {
+            a.0
+        }
+    }
 }
 
 fn s(v: impl ToString) -> String {
@@ -139,6 +172,7 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     if !spec.registry {
         est_argv.push(s("--no-registry"));
     }
+    est_argv.extend(spec.estimator_args.iter().cloned());
     let estimator: grip_estimator::EstimatorOptions = crate::fleet::options(&est_argv)?;
     let adapter: grip_adapter::AdapterOptions = crate::fleet::options(&[model_flag.clone(), robot_flags.clone()].concat())?;
     let db = spec.dir.join("registry.redb");
@@ -149,8 +183,16 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
         model_flag,
         robot_flags,
         scenario_flag,
-        vec![s("--lockstep"), s("--seed"), s(spec.seed), s("--samples"), s(spec.samples), s("--rollout-threads"), s(spec.rollout_threads)],
-        if spec.fast_tanh { vec![s("--fast-tanh")] } else { vec![] },
+        vec![
+            s("--lockstep"),
+            s("--seed"),
+            s(spec.seed),
+            s("--samples"),
+            s(spec.sim.samples),
+            s("--rollout-threads"),
+            s(spec.sim.rollout_threads),
+        ],
+        if spec.sim.fast_tanh { vec![s("--fast-tanh")] } else { vec![] },
     ]
     .concat();
     let planner: grip_planner::PlannerOptions = crate::fleet::options(&planner_argv)?;
@@ -182,24 +224,24 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
 
         let trace = spec.dir.join("trace.csv");
         let log = std::fs::File::create(spec.dir.join("plant.log")).context("creating plant.log")?;
-        let child = Command::new(&spec.python)
+        let child = Command::new(&spec.sim.python)
             .args(["-m", "grip_sim", "run", "--clock", "lockstep", "--fleet", "eval", "--connect", &endpoint])
             .arg("--scenario")
             .arg(&spec.scenario)
             // The plant steps at the model's dt, so every odometry sample ends a transition.
             .args(["--rate", &s(1.0 / checkpoint.manifest.dt)])
-            .args(["--duration", &s(spec.max_time), "--trace"])
+            .args(["--duration", &s(spec.sim.max_time), "--trace"])
             .arg(&trace)
             .stdin(Stdio::null())
             .stdout(log.try_clone()?)
             .stderr(log)
             .spawn()
-            .with_context(|| format!("starting the plant with {}", spec.python.display()))?;
+            .with_context(|| format!("starting the plant with {}", spec.sim.python.display()))?;
         let mut plant = PlantProcess(child);
         let started = Instant::now();
         // Wall-clock guard: lockstep runs faster than real time; a stuck loop must not hang the eval.
-        let wall_limit =
-            Duration::try_from_secs_f64(60.0 + spec.max_time * 3.0).map_err(|_| anyhow!("max_time {} is not a duration", spec.max_time))?;
+        let wall_limit = Duration::try_from_secs_f64(60.0 + spec.sim.max_time * 3.0)
+            .map_err(|_| anyhow!("max_time {} is not a duration", spec.sim.max_time))?;
         let outcome: Result<()> = loop {
             tokio::time::sleep(Duration::from_millis(50)).await;
             let all_done = {
@@ -274,7 +316,13 @@ async fn on<M: Message + 'static>(
 
 async fn subscribe(session: &Session, keys: &Keys, rec: Arc<Mutex<LoopRecording>>) -> Result<Subs> {
     Ok(vec![
-        on(session, keys, &rec, "odom", |r, m: Odometry| r.odometry.entry(m.robot.clone()).or_default().push(m)).await?,
+        on(session, keys, &rec, "odom", |r, m: Odometry| {
+            if r.clock.last().is_none_or(|last| m.stamp > last.0) {
+                r.clock.push((m.stamp, grip_node::unix_now()));
+            }
+            r.odometry.entry(m.robot.clone()).or_default().push(m)
+        })
+        .await?,
         on(session, keys, &rec, "transition", |r, m: Transition| r.transitions.entry(m.robot.clone()).or_default().push(m)).await?,
         on(session, keys, &rec, "coeffs", |r, m: CoeffEstimate| r.estimates.entry(m.robot.clone()).or_default().push(m)).await?,
         on(session, keys, &rec, "weights", |r, m: AdaptedWeights| {

@@ -6,7 +6,7 @@
 //! measuring what a robot gains from what another learned (the first 2 s on
 //! a terrain, and the time until it is within 1.5x of the oracle).
 
-use crate::closed_loop::{self, Driver, LoopRecording, RunSpec};
+use crate::closed_loop::{self, Driver, LoopRecording, RunSpec, SimSettings};
 use crate::online::oracle_alpha;
 use crate::plot_map::{map_png, Track};
 use anyhow::{bail, Context, Result};
@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 /// Transitions in a 2 s window at the 0.1 s step of the shipped models
 /// (the plant runs at the model's dt; a model with another dt changes the
 /// window's length in seconds, not its count).
-const WINDOW: usize = 20;
+pub(crate) const WINDOW: usize = 20;
 
 #[derive(Clone, Debug)]
 pub struct ClosedLoopOptions {
@@ -30,11 +30,7 @@ pub struct ClosedLoopOptions {
     pub fe: PathBuf,
     pub node: PathBuf,
     pub maml: PathBuf,
-    pub python: PathBuf,
-    pub max_time: f64,
-    pub samples: usize,
-    pub rollout_threads: u8,
-    pub fast_tanh: bool,
+    pub sim: SimSettings,
     pub out: PathBuf,
 }
 
@@ -70,7 +66,7 @@ pub struct RunResult {
     pub wall_seconds: f64,
 }
 
-fn mean(v: &[f64]) -> f64 {
+pub(crate) fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         f64::NAN
     } else {
@@ -103,7 +99,7 @@ fn prediction_errors(driver: Driver, model: &Checkpoint, rec: &LoopRecording, ro
     Ok(ts.iter().filter_map(|t| by_seq.get(&t.seq).map(|e| (t.clone(), *e))).collect())
 }
 
-fn static_error(model: &Checkpoint, alpha: &[f32], t: &Transition) -> Result<f64> {
+pub(crate) fn static_error(model: &Checkpoint, alpha: &[f32], t: &Transition) -> Result<f64> {
     let m = &model.model;
     let (n, k) = (m.state_dim(), m.num_basis());
     let mut ws = PhiWorkspace::new(m);
@@ -172,7 +168,7 @@ fn evaluate(scenario: &Scenario, driver: Driver, model: &Checkpoint, run: usize,
 }
 
 /// A line above the bar, or on stdout when there is no terminal to draw on.
-fn say(bar: &indicatif::ProgressBar, line: String) {
+pub(crate) fn say(bar: &indicatif::ProgressBar, line: String) {
     if bar.is_hidden() {
         println!("{line}");
     } else {
@@ -280,11 +276,8 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
                 model: model_dir.to_path_buf(),
                 seed: run as u64,
                 registry: true,
-                max_time: opts.max_time,
-                python: opts.python.clone(),
-                samples: opts.samples,
-                rollout_threads: opts.rollout_threads,
-                fast_tanh: opts.fast_tanh,
+                sim: opts.sim.clone(),
+                estimator_args: Vec::new(),
                 dir: opts.out.join(format!("{}-{run:02}", driver.label())),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{} run {run}", driver.label()))?;
@@ -342,11 +335,7 @@ pub struct SeedingOptions {
     pub terrain: String,
     pub runs: usize,
     pub fe: PathBuf,
-    pub python: PathBuf,
-    pub max_time: f64,
-    pub samples: usize,
-    pub rollout_threads: u8,
-    pub fast_tanh: bool,
+    pub sim: SimSettings,
     pub out: PathBuf,
 }
 
@@ -379,10 +368,22 @@ fn terrain_errors(rec: &LoopRecording, robot: &str, terrain: &str) -> Vec<(Trans
     on
 }
 
-fn seeding_run(fe: &Checkpoint, registry: bool, run: usize, rec: &LoopRecording, robot: &str, terrain: &str) -> Result<SeedingRun> {
-    let on = terrain_errors(rec, robot, terrain);
+/// What a robot's visit of a terrain shows, from its transitions there with
+/// FE-RLS's one-step errors (at least two windows of them).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct VisitErrors {
+    /// Mean one-step error over the first 2 s.
+    pub first_window_error: f64,
+    /// Seconds until the error over the next 1 s is within 1.5x of the
+    /// oracle's over the same samples (None: never).
+    pub time_to_oracle: Option<f64>,
+    /// The batch oracle's mean error on the visit (its alpha fitted to all of it).
+    pub oracle_error: f64,
+}
+
+pub(crate) fn visit_errors(fe: &Checkpoint, on: &[(Transition, f64)]) -> Result<VisitErrors> {
     if on.len() < 2 * WINDOW {
-        bail!("run {run}: {robot} spent only {} transitions on {terrain}; the scenario must keep it there longer", on.len());
+        bail!("{} transitions; two windows of {WINDOW} are needed", on.len());
     }
     let xs: Vec<Sample32> = on
         .iter()
@@ -399,8 +400,21 @@ fn seeding_run(fe: &Checkpoint, registry: bool, run: usize, rec: &LoopRecording,
     let half = WINDOW / 2;
     let time_to_oracle =
         (0..err.len() - half).find(|&i| mean(&err[i..i + half]) <= 1.5 * mean(&oracle[i..i + half])).map(|i| on[i].0.stamp - start);
+    Ok(VisitErrors { first_window_error: mean(&err[..WINDOW]), time_to_oracle, oracle_error: mean(&oracle) })
+}
+
+fn seeding_run(fe: &Checkpoint, registry: bool, run: usize, rec: &LoopRecording, robot: &str, terrain: &str) -> Result<SeedingRun> {
+    let on = terrain_errors(rec, robot, terrain);
+    let v = visit_errors(fe, &on).with_context(|| format!("run {run}: {robot} on {terrain}: the scenario must keep it there longer"))?;
     let seeded = rec.estimates.get(robot).into_iter().flatten().any(|e| e.seeded.as_ref().is_some_and(|s| s.terrain == terrain));
-    Ok(SeedingRun { registry, run, first_window_error: mean(&err[..WINDOW]), time_to_oracle, oracle_error: mean(&oracle), seeded })
+    Ok(SeedingRun {
+        registry,
+        run,
+        first_window_error: v.first_window_error,
+        time_to_oracle: v.time_to_oracle,
+        oracle_error: v.oracle_error,
+        seeded,
+    })
 }
 
 fn spread(v: &[f64]) -> serde_json::Value {
@@ -437,11 +451,8 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
                 model: opts.fe.clone(),
                 seed: run as u64,
                 registry,
-                max_time: opts.max_time,
-                python: opts.python.clone(),
-                samples: opts.samples,
-                rollout_threads: opts.rollout_threads,
-                fast_tanh: opts.fast_tanh,
+                sim: opts.sim.clone(),
+                estimator_args: Vec::new(),
                 dir: opts.out.join(format!("{tag}-{run:02}")),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{tag} run {run}"))?;

@@ -6,6 +6,7 @@ pub mod closed_loop;
 pub mod dataset;
 pub mod deploy;
 pub mod eval_closed_loop;
+pub mod eval_fleet;
 pub mod eval_kstep;
 pub mod eval_stream;
 pub mod eval_vdp;

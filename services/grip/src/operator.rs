@@ -7,7 +7,7 @@ use clap::{Args, Subcommand};
 use grip_node::net::{open_session, Role};
 use grip_node::zenoh::Session;
 use grip_node::{get_all, get_one, put_json, CommonArgs};
-use grip_proto::msg::{CoeffEstimate, ContributionRecord, EstimatorState, Goal, RegistryEntry};
+use grip_proto::msg::{CoeffEstimate, ContributionOutcome, ContributionRecord, EstimatorState, Goal, RegistryEntry};
 use grip_proto::{decode, Keys, Message, ModelId, SCHEMA_VERSION};
 use std::collections::VecDeque;
 use std::io::Write;
@@ -219,15 +219,20 @@ pub fn registry(c: RegistryCommand) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&good)?);
                 return Ok(());
             }
-            println!("{:<32}  {:<12} {:>4} {:>6} {:>11}  contributors", "model", "terrain", "rev", "contr", "trace P");
+            println!(
+                "{:<32}  {:<12} {:>3} {:>4} {:>6} {:>11} {:>10}  contributors",
+                "model", "terrain", "ver", "rev", "contr", "trace P", "drift/s"
+            );
             for e in &good {
                 println!(
-                    "{:<32}  {:<12} {:>4} {:>6} {:>11.4e}  {}",
+                    "{:<32}  {:<12} {:>3} {:>4} {:>6} {:>11.4e} {:>10.2e}  {}",
                     e.model_id,
                     e.terrain,
+                    e.version,
                     e.revision,
                     e.contributions,
                     trace(e),
+                    e.drift,
                     e.contributors.join(",")
                 );
             }
@@ -245,13 +250,16 @@ pub fn registry(c: RegistryCommand) -> Result<()> {
                 return Ok(());
             }
             println!(
-                "model {}   terrain {}   revision {}   contributions {} from {}",
+                "model {}   terrain {}   version {}   revision {}   contributions {} from {}",
                 e.model_id,
                 e.terrain,
+                e.version,
                 e.revision,
                 e.contributions,
                 e.contributors.join(",")
             );
+            let age = (grip_node::unix_now() - e.updated).max(0.0);
+            println!("drift {:.3e} per coefficient per s; last confirmed {age:.1} s ago", e.drift);
             println!("alpha {}", vector(&e.alpha));
             println!("P (trace {:.4e})\n{}", trace(&e), matrix(&e.covariance, e.alpha.len()));
             Ok(())
@@ -263,11 +271,17 @@ pub fn registry(c: RegistryCommand) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&records)?);
                 return Ok(());
             }
-            println!("{:>14}  {:<12} {:>7} {:>5}  outcome", "received", "robot", "samples", "rev");
+            println!("{:>14}  {:<12} {:>7} {:>3} {:>5}  outcome", "received", "robot", "samples", "ver", "rev");
             for r in &records {
+                let outcome = match &r.outcome {
+                    ContributionOutcome::Created => "created".to_owned(),
+                    ContributionOutcome::Fused => "fused".to_owned(),
+                    ContributionOutcome::NewVersion => format!("new version {}", r.version_after),
+                    ContributionOutcome::Rejected(why) => format!("rejected: {why}"),
+                };
                 println!(
-                    "{:>14.3}  {:<12} {:>7} {:>5}  {:?}",
-                    r.received, r.contribution.robot, r.contribution.samples, r.revision_after, r.outcome
+                    "{:>14.3}  {:<12} {:>7} {:>3} {:>5}  {outcome}",
+                    r.received, r.contribution.robot, r.contribution.samples, r.version_after, r.revision_after
                 );
             }
             Ok(())

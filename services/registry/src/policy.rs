@@ -1,11 +1,59 @@
 //! What the registry does with a contribution, decided without I/O: create
-//! the entry, fuse into it, or reject with a reason. [`crate::store`] runs
-//! the decision inside a write transaction.
+//! the entry, fuse into it, open a new version of the terrain, or reject
+//! with a reason. [`crate::store`] runs the decision inside a write
+//! transaction.
+//!
+//! # The entry's model
+//!
+//! An entry is the fleet's belief `(alpha, P)` about one (model, terrain),
+//! and terrain changes: rain on turf, a groomed rink, wear. Two mechanisms
+//! say so, for the two speeds it changes at:
+//!
+//! - **Slow drift.** Between confirmations the coefficients are a random
+//!   walk, `alpha(t + dt) = alpha(t) + w`, `w ~ N(0, q dt I)`: an entry not
+//!   confirmed for `dt` seconds is believed with `P + q dt I`, in the
+//!   consistency gate and in the fusion. `q` (the entry's `drift`) starts
+//!   from a prior (the entry's own mean variance per
+//!   [`Policy::drift_prior_seconds`]) and is then estimated from the
+//!   contributions it fuses: under the model,
+//!   `E |a_c - a_e|^2 = tr(P_e + P_c) + k q dt`, so each fused contribution
+//!   gives the moment estimate `max(0, |a_c - a_e|^2 - tr(P_e + P_c)) / (k dt)`
+//!   and `q` follows them (exponential average, weight [`DRIFT_GAIN`]).
+//!   Repeats of correlated evidence make that estimate smaller, never
+//!   larger: the bias is towards trusting the entry, as before drift.
+//! - **Robots that drive differently.** The function encoder is an
+//!   approximation, so the coefficients that fit a robot's data best
+//!   depend on how it drove (turning, speed); honest reports of one terrain
+//!   scatter by more than their own covariances. As in a random-effects
+//!   meta-analysis, a contribution estimates the terrain's coefficients
+//!   with `P_c + s I`, `s` (the entry's `spread`) the variance between
+//!   reports; `s` starts at the first report's own mean variance and
+//!   follows the moment estimate `max(0, |a_c - a_e|^2 - tr(P_e(t) + P_c)) / k`
+//!   of each fused contribution (weight [`DRIFT_GAIN`]); drift's moment
+//!   is what is left beyond `k s`. Only fused contributions move either:
+//!   a refused one leaves the entry as it was, so no sender can widen the
+//!   gate by sending nonsense.
+//! - **A regime change.** A contribution the gate refuses is kept as
+//!   evidence: contributions that disagree with the entry but agree with
+//!   each other are fused (covariance intersection) into a *forming
+//!   version*; when it holds [`Policy::version_after`] of them within
+//!   [`Policy::version_window`] seconds, it becomes the terrain's new
+//!   version and the old one is retired to the history. One outlier, or
+//!   outliers that disagree with each other, start the forming version
+//!   over instead. Fusing never averages two regimes: a contribution is
+//!   fused only into the version it is consistent with.
 
 use crate::fusion::{consistency_gate, covariance_intersection, Estimate, FusionError};
 use grip_proto::msg::{Contribution, RegistryEntry};
 use grip_proto::{Message, ModelId, SCHEMA_VERSION};
 use std::fmt;
+
+/// Weight of one fused contribution's moment estimates in the entry's `drift` and `spread`.
+pub const DRIFT_GAIN: f64 = 0.2;
+
+/// A contribution less than this many seconds after the entry's last change
+/// says nothing about drift (its `dt` is too short to divide by).
+pub const MIN_DRIFT_INTERVAL: f64 = 1.0;
 
 /// The registry's acceptance rules.
 #[derive(Clone, Debug, PartialEq)]
@@ -16,11 +64,28 @@ pub struct Policy {
     pub gate_probability: f64,
     /// Fewest transitions a contribution must be based on.
     pub min_samples: u64,
+    /// Mutually consistent contributions that disagree with the entry and
+    /// open a new version of the terrain.
+    pub version_after: u64,
+    /// Seconds from a forming version's first contribution within which
+    /// the rest must arrive; older evidence is dropped.
+    pub version_window: f64,
+    /// The drift prior: an unconfirmed entry's variance grows by its own
+    /// mean diagonal in this many seconds, until fused contributions say
+    /// how fast the terrain really drifts.
+    pub drift_prior_seconds: f64,
 }
 
 impl Default for Policy {
     fn default() -> Self {
-        Policy { models: Vec::new(), gate_probability: 0.999, min_samples: 10 }
+        Policy {
+            models: Vec::new(),
+            gate_probability: 0.999,
+            min_samples: 10,
+            version_after: 3,
+            version_window: 60.0,
+            drift_prior_seconds: 120.0,
+        }
     }
 }
 
@@ -30,11 +95,25 @@ impl Policy {
         if !(self.gate_probability > 0.0 && self.gate_probability < 1.0) {
             return Err(format!("--gate-probability must be in (0, 1), got {}", self.gate_probability));
         }
+        if self.version_after == 0 {
+            return Err("--version-after must be at least 1".into());
+        }
+        if !(self.version_window.is_finite() && self.version_window > 0.0) {
+            return Err(format!("--version-window must be a positive number of seconds, got {}", self.version_window));
+        }
+        if !(self.drift_prior_seconds.is_finite() && self.drift_prior_seconds > 0.0) {
+            return Err(format!("--drift-prior-seconds must be a positive number of seconds, got {}", self.drift_prior_seconds));
+        }
         Ok(())
     }
 
     fn accepts(&self, model: &ModelId) -> bool {
         self.models.is_empty() || self.models.contains(model)
+    }
+
+    /// The prior drift of a new version with covariance `cov` (row-major k x k).
+    fn prior_drift(&self, cov: &[f64], k: usize) -> f64 {
+        (0..k).map(|i| cov[i * k + i]).sum::<f64>() / k as f64 / self.drift_prior_seconds
     }
 }
 
@@ -52,10 +131,14 @@ pub enum Rejection {
         got: usize,
     },
     NotPositiveDefinite(String),
+    /// Refused by the gate against the current version; kept as evidence
+    /// for a new one (`evidence` of `needed` so far).
     Inconsistent {
         d2: f64,
         threshold: f64,
         probability: f64,
+        evidence: u64,
+        needed: u64,
     },
     /// Failed message validation (for contributions that did not come through `decode`).
     Invalid(String),
@@ -92,12 +175,24 @@ impl fmt::Display for Rejection {
             Rejection::TooFewSamples { samples, min } => write!(f, "{samples} samples, at least {min} needed"),
             Rejection::DimensionMismatch { expected, got } => write!(f, "{got} coefficients, the model's entries have {expected}"),
             Rejection::NotPositiveDefinite(why) => write!(f, "{why}"),
-            Rejection::Inconsistent { d2, threshold, probability } => {
-                write!(f, "d2 = {d2:.4} exceeds {threshold:.4} (chi-square {probability} quantile)")
+            Rejection::Inconsistent { d2, threshold, probability, evidence, needed } => {
+                write!(
+                    f,
+                    "d2 = {d2:.4} exceeds {threshold:.4} (chi-square {probability} quantile); evidence of a new version: {evidence} of {needed}"
+                )
             }
             Rejection::Invalid(why) => write!(f, "{why}"),
         }
     }
+}
+
+/// What the registry knows about one (model, terrain) before a contribution.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TerrainState {
+    /// The current version.
+    pub current: Option<RegistryEntry>,
+    /// Contributions that disagree with it, fused (see the module docs).
+    pub forming: Option<RegistryEntry>,
 }
 
 /// What to do with a contribution.
@@ -105,21 +200,39 @@ impl fmt::Display for Rejection {
 pub enum Decision {
     Create(RegistryEntry),
     Fuse(RegistryEntry),
-    Reject(Rejection),
+    /// Not fused. `forming`: the forming version to store now (`None`:
+    /// leave it as it is).
+    Reject {
+        rejection: Rejection,
+        forming: Option<RegistryEntry>,
+    },
+    /// `entry` replaces `retired` as the current version; the forming
+    /// version is used up.
+    NewVersion {
+        entry: RegistryEntry,
+        retired: RegistryEntry,
+    },
 }
 
-/// Decides about `c` given the current entry for its (model, terrain) and
-/// the width `model_k` of the model's other entries, if any. An error means
-/// the *stored* entry is unusable, which is the registry's fault, not the
+/// `entry`'s belief at `now`: its covariance plus the drift since its last change.
+pub fn predicted(entry: &RegistryEntry, now: f64) -> Result<Estimate, FusionError> {
+    Estimate::new(&entry.alpha, &entry.covariance_at(now))
+}
+
+fn with_robot(list: &[String], robot: &str) -> Vec<String> {
+    let mut out = list.to_vec();
+    if !out.iter().any(|r| r == robot) {
+        out.push(robot.to_owned());
+    }
+    out
+}
+
+/// Decides about `c` given what is stored for its (model, terrain) and the
+/// width `model_k` of the model's other entries, if any. An error means a
+/// *stored* entry is unusable, which is the registry's fault, not the
 /// contributor's.
-pub fn decide(
-    current: Option<&RegistryEntry>,
-    model_k: Option<usize>,
-    c: &Contribution,
-    policy: &Policy,
-    now: f64,
-) -> Result<Decision, FusionError> {
-    let reject = |r| Ok(Decision::Reject(r));
+pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, policy: &Policy, now: f64) -> Result<Decision, FusionError> {
+    let reject = |rejection| Ok(Decision::Reject { rejection, forming: None });
     if c.schema_version != SCHEMA_VERSION {
         return reject(Rejection::Invalid(format!("schema_version {} (this build speaks {SCHEMA_VERSION})", c.schema_version)));
     }
@@ -133,7 +246,7 @@ pub fn decide(
         return reject(Rejection::TooFewSamples { samples: c.samples, min: policy.min_samples });
     }
     let k = c.alpha.len();
-    let expected = current.map(|e| e.alpha.len()).or(model_k);
+    let expected = state.current.as_ref().map(|e| e.alpha.len()).or(model_k);
     if let Some(expected) = expected.filter(|e| *e != k) {
         return reject(Rejection::DimensionMismatch { expected, got: k });
     }
@@ -141,39 +254,129 @@ pub fn decide(
         Ok(e) => e,
         Err(e) => return reject(Rejection::NotPositiveDefinite(e.to_string())),
     };
-    let Some(entry) = current else {
-        return Ok(Decision::Create(RegistryEntry {
-            schema_version: SCHEMA_VERSION,
-            model_id: c.model_id.clone(),
-            terrain: c.terrain.clone(),
-            alpha: incoming.alpha().to_vec(),
-            covariance: incoming.covariance(),
-            revision: 1,
-            contributions: 1,
-            contributors: vec![c.robot.clone()],
-            created: now,
-            updated: now,
-        }));
-    };
-    let stored = Estimate::new(&entry.alpha, &entry.covariance)?;
-    let gate = consistency_gate(&stored, &incoming, policy.gate_probability)?;
-    if !gate.consistent() {
-        return reject(Rejection::Inconsistent { d2: gate.d2, threshold: gate.threshold, probability: policy.gate_probability });
-    }
-    let fused = covariance_intersection(&stored, &incoming)?.estimate;
-    let mut contributors = entry.contributors.clone();
-    if !contributors.contains(&c.robot) {
-        contributors.push(c.robot.clone());
-    }
-    Ok(Decision::Fuse(RegistryEntry {
-        alpha: fused.alpha().to_vec(),
-        covariance: fused.covariance(),
-        revision: entry.revision + 1,
-        contributions: entry.contributions + 1,
-        contributors,
+    // A first report: the spread between robots is taken to be as large as
+    // its own uncertainty until other reports measure it.
+    let first_spread = mean_variance(&incoming);
+    let spread = state.current.as_ref().map_or(first_spread, |e| e.spread);
+    let as_terrain = widened(&incoming, spread)?;
+    let fresh = |version: u32, revision: u64| RegistryEntry {
+        schema_version: SCHEMA_VERSION,
+        model_id: c.model_id.clone(),
+        terrain: c.terrain.clone(),
+        alpha: as_terrain.alpha().to_vec(),
+        covariance: as_terrain.covariance(),
+        revision,
+        version,
+        drift: policy.prior_drift(&c.covariance, k),
+        spread,
+        contributions: 1,
+        contributors: vec![c.robot.clone()],
+        created: now,
         updated: now,
-        ..entry.clone()
-    }))
+    };
+    let Some(entry) = &state.current else {
+        return Ok(Decision::Create(fresh(1, 1)));
+    };
+    let stored = predicted(entry, now)?;
+    let gate = consistency_gate(&stored, &as_terrain, policy.gate_probability)?;
+    if gate.consistent() {
+        let fused = covariance_intersection(&stored, &as_terrain)?.estimate;
+        let (drift, spread) = updated_moments(entry, &incoming, now);
+        return Ok(Decision::Fuse(RegistryEntry {
+            alpha: fused.alpha().to_vec(),
+            covariance: fused.covariance(),
+            revision: entry.revision + 1,
+            drift,
+            spread,
+            contributions: entry.contributions + 1,
+            contributors: with_robot(&entry.contributors, &c.robot),
+            updated: now,
+            ..entry.clone()
+        }));
+    }
+    // Disagreement: evidence for a new version, if it agrees with the
+    // evidence so far; otherwise the evidence starts over from it.
+    let next = entry.version + 1;
+    let joined = match state.forming.as_ref().filter(|f| f.version == next && now - f.created <= policy.version_window) {
+        Some(forming) => {
+            let so_far = Estimate::new(&forming.alpha, &forming.covariance)?;
+            if consistency_gate(&so_far, &as_terrain, policy.gate_probability)?.consistent() {
+                let fused = covariance_intersection(&so_far, &as_terrain)?.estimate;
+                Some(RegistryEntry {
+                    alpha: fused.alpha().to_vec(),
+                    covariance: fused.covariance(),
+                    contributions: forming.contributions + 1,
+                    contributors: with_robot(&forming.contributors, &c.robot),
+                    updated: now,
+                    ..forming.clone()
+                })
+            } else {
+                None
+            }
+        }
+        None => None,
+    };
+    let forming = joined.unwrap_or_else(|| fresh(next, 0));
+    if forming.contributions >= policy.version_after {
+        let k = forming.alpha.len();
+        return Ok(Decision::NewVersion {
+            entry: RegistryEntry {
+                revision: entry.revision + 1,
+                drift: policy.prior_drift(&forming.covariance, k),
+                created: now,
+                updated: now,
+                ..forming
+            },
+            retired: entry.clone(),
+        });
+    }
+    Ok(Decision::Reject {
+        rejection: Rejection::Inconsistent {
+            d2: gate.d2,
+            threshold: gate.threshold,
+            probability: policy.gate_probability,
+            evidence: forming.contributions,
+            needed: policy.version_after,
+        },
+        forming: Some(forming),
+    })
+}
+
+fn mean_variance(e: &Estimate) -> f64 {
+    e.trace() / e.k() as f64
+}
+
+/// `e` with `spread` added to every coefficient's variance.
+fn widened(e: &Estimate, spread: f64) -> Result<Estimate, FusionError> {
+    let k = e.k();
+    let mut cov = e.covariance();
+    for i in 0..k {
+        cov[i * k + i] += spread;
+    }
+    Estimate::new(e.alpha(), &cov)
+}
+
+/// The entry's drift and spread after fusing `incoming` (its own
+/// covariance, before the spread; see the module docs): under the model
+/// `E |a_c - a_e|^2 = tr(P_e + P_c) + k s + k q dt`, and each moment takes
+/// what the other's current estimate leaves.
+fn updated_moments(entry: &RegistryEntry, incoming: &Estimate, now: f64) -> (f64, f64) {
+    let k = entry.alpha.len();
+    let kf = k as f64;
+    let distance: f64 = entry.alpha.iter().zip(incoming.alpha()).map(|(a, b)| (a - b).powi(2)).sum();
+    let excess = distance - (0..k).map(|i| entry.covariance[i * k + i]).sum::<f64>() - incoming.trace();
+    let dt = (now - entry.updated).max(0.0);
+    let follow = |old: f64, sample: f64| {
+        let new = old + DRIFT_GAIN * (sample.max(0.0) - old);
+        if new.is_finite() {
+            new
+        } else {
+            old
+        }
+    };
+    let spread = follow(entry.spread, (excess - kf * entry.drift * dt) / kf);
+    let drift = if dt >= MIN_DRIFT_INTERVAL { follow(entry.drift, (excess - kf * entry.spread) / (kf * dt)) } else { entry.drift };
+    (drift, spread)
 }
 
 #[cfg(test)]
@@ -199,10 +402,21 @@ mod tests {
         }
     }
 
+    fn on(current: &RegistryEntry) -> TerrainState {
+        TerrainState { current: Some(current.clone()), forming: None }
+    }
+
     fn created(c: &Contribution) -> RegistryEntry {
-        match decide(None, None, c, &Policy::default(), 10.0).unwrap() {
+        match decide(&TerrainState::default(), None, c, &Policy::default(), 10.0).unwrap() {
             Decision::Create(e) => e,
             d => panic!("expected create, got {d:?}"),
+        }
+    }
+
+    fn fused(d: Decision) -> RegistryEntry {
+        match d {
+            Decision::Fuse(e) => e,
+            d => panic!("expected fuse, got {d:?}"),
         }
     }
 
@@ -210,54 +424,203 @@ mod tests {
     fn create_then_fuse_counts_contributors_once() {
         let a = contribution("a", vec![1.0, 2.0]);
         let e = created(&a);
-        assert_eq!((e.revision, e.contributions, e.created, e.updated), (1, 1, 10.0, 10.0));
-        let Decision::Fuse(f) = decide(Some(&e), Some(2), &a, &Policy::default(), 20.0).unwrap() else { panic!() };
-        assert_eq!((f.revision, f.contributions, f.created, f.updated), (2, 2, 10.0, 20.0));
+        assert_eq!((e.revision, e.version, e.contributions, e.created, e.updated), (1, 1, 1, 10.0, 10.0));
+        // The prior drift: the report's mean variance per drift_prior_seconds;
+        // the prior spread between robots: that variance itself, which the
+        // entry's covariance includes (one report of one robot's driving).
+        assert!((e.drift - 0.1 / 120.0).abs() < 1e-15, "{}", e.drift);
+        assert!((e.spread - 0.1).abs() < 1e-15, "{}", e.spread);
+        assert!((e.covariance[0] - 0.2).abs() < 1e-15 && e.covariance[1] == 0.0, "{:?}", e.covariance);
+        let f = fused(decide(&on(&e), Some(2), &a, &Policy::default(), 20.0).unwrap());
+        assert_eq!((f.revision, f.version, f.contributions, f.created, f.updated), (2, 1, 2, 10.0, 20.0));
         assert_eq!(f.contributors, ["a"]);
         let b = contribution("b", vec![1.05, 2.0]);
-        let Decision::Fuse(g) = decide(Some(&f), Some(2), &b, &Policy::default(), 30.0).unwrap() else { panic!() };
+        let g = fused(decide(&on(&f), Some(2), &b, &Policy::default(), 30.0).unwrap());
         assert_eq!(g.contributors, ["a", "b"]);
     }
 
     #[test]
     fn each_rule_rejects_with_its_label() {
-        let label =
-            |current: Option<&RegistryEntry>, model_k, c: &Contribution, p: &Policy| match decide(current, model_k, c, p, 0.0).unwrap() {
-                Decision::Reject(r) => {
-                    let text = r.to_string();
-                    assert_eq!(Rejection::label_of(&text), Some(r.label()), "{text}");
-                    r.label()
-                }
-                d => panic!("expected a rejection, got {d:?}"),
-            };
+        let label = |state: &TerrainState, model_k, c: &Contribution, p: &Policy| match decide(state, model_k, c, p, 10.0).unwrap() {
+            Decision::Reject { rejection: r, .. } => {
+                let text = r.to_string();
+                assert_eq!(Rejection::label_of(&text), Some(r.label()), "{text}");
+                r.label()
+            }
+            d => panic!("expected a rejection, got {d:?}"),
+        };
+        let none = TerrainState::default();
         let c = contribution("a", vec![1.0, 2.0]);
         let only_other = Policy { models: vec![ModelId::from_digest(&[1; 16])], ..Policy::default() };
-        assert_eq!(label(None, None, &c, &only_other), "unknown_model");
+        assert_eq!(label(&none, None, &c, &only_other), "unknown_model");
         let few = Contribution { samples: 3, ..c.clone() };
-        assert_eq!(label(None, None, &few, &Policy::default()), "too_few_samples");
-        assert_eq!(label(None, Some(3), &c, &Policy::default()), "dimension_mismatch");
+        assert_eq!(label(&none, None, &few, &Policy::default()), "too_few_samples");
+        assert_eq!(label(&none, Some(3), &c, &Policy::default()), "dimension_mismatch");
         let e = created(&c);
         let wide = contribution("a", vec![1.0, 2.0, 3.0]);
-        assert_eq!(label(Some(&e), Some(2), &wide, &Policy::default()), "dimension_mismatch");
+        assert_eq!(label(&on(&e), Some(2), &wide, &Policy::default()), "dimension_mismatch");
         let far = contribution("b", vec![10.0, 2.0]);
-        assert_eq!(label(Some(&e), Some(2), &far, &Policy::default()), "inconsistent");
+        assert_eq!(label(&on(&e), Some(2), &far, &Policy::default()), "inconsistent");
         let indefinite = Contribution { covariance: vec![1.0, 2.0, 2.0, 1.0], ..c.clone() };
-        assert_eq!(label(None, None, &indefinite, &Policy::default()), "not_positive_definite");
+        assert_eq!(label(&none, None, &indefinite, &Policy::default()), "not_positive_definite");
         let nan = Contribution { alpha: vec![f64::NAN, 1.0], ..c.clone() };
-        assert_eq!(label(None, None, &nan, &Policy::default()), "invalid_field");
+        assert_eq!(label(&none, None, &nan, &Policy::default()), "invalid_field");
     }
 
     #[test]
-    fn inconsistent_text_names_d2_and_threshold() {
-        let r = Rejection::Inconsistent { d2: 50.0, threshold: 13.8155, probability: 0.999 };
-        assert_eq!(r.to_string(), "inconsistent: d2 = 50.0000 exceeds 13.8155 (chi-square 0.999 quantile)");
+    fn inconsistent_text_names_d2_threshold_and_the_evidence() {
+        let r = Rejection::Inconsistent { d2: 50.0, threshold: 13.8155, probability: 0.999, evidence: 2, needed: 3 };
+        assert_eq!(
+            r.to_string(),
+            "inconsistent: d2 = 50.0000 exceeds 13.8155 (chi-square 0.999 quantile); evidence of a new version: 2 of 3"
+        );
         assert_eq!(Rejection::label_of("nonsense"), None);
     }
 
     #[test]
     fn policy_validation_names_the_option() {
         assert!(Policy::default().validate().is_ok());
-        let bad = Policy { gate_probability: 1.0, ..Policy::default() };
-        assert!(bad.validate().unwrap_err().contains("--gate-probability"));
+        for (bad, option) in [
+            (Policy { gate_probability: 1.0, ..Policy::default() }, "--gate-probability"),
+            (Policy { version_after: 0, ..Policy::default() }, "--version-after"),
+            (Policy { version_window: f64::NAN, ..Policy::default() }, "--version-window"),
+            (Policy { drift_prior_seconds: 0.0, ..Policy::default() }, "--drift-prior-seconds"),
+        ] {
+            assert!(bad.validate().unwrap_err().contains(option), "{option}");
+        }
+    }
+
+    /// Applies `c` to `state` as the store would, returning the outcome's name.
+    fn apply(state: &mut TerrainState, c: &Contribution, policy: &Policy, now: f64) -> &'static str {
+        match decide(state, Some(c.alpha.len()), c, policy, now).unwrap() {
+            Decision::Create(e) | Decision::Fuse(e) => {
+                let created = state.current.is_none();
+                state.current = Some(e);
+                if created {
+                    "created"
+                } else {
+                    "fused"
+                }
+            }
+            Decision::Reject { forming, .. } => {
+                if forming.is_some() {
+                    state.forming = forming;
+                }
+                "rejected"
+            }
+            Decision::NewVersion { entry, retired } => {
+                assert_eq!(retired.version + 1, entry.version);
+                assert_eq!(Some(&retired), state.current.as_ref());
+                state.current = Some(entry);
+                state.forming = None;
+                "new_version"
+            }
+        }
+    }
+
+    #[test]
+    fn consistent_disagreement_opens_a_new_version_and_one_outlier_does_not() {
+        let policy = Policy::default();
+        let mut state = TerrainState::default();
+        assert_eq!(apply(&mut state, &contribution("a", vec![1.0, 2.0]), &policy, 0.0), "created");
+        // One outlier, then agreement again: no new version.
+        assert_eq!(apply(&mut state, &contribution("b", vec![9.0, 2.0]), &policy, 1.0), "rejected");
+        assert_eq!(apply(&mut state, &contribution("c", vec![1.1, 2.0]), &policy, 2.0), "fused");
+        assert_eq!(state.current.as_ref().unwrap().version, 1);
+        // Outliers that disagree with each other start the evidence over.
+        assert_eq!(apply(&mut state, &contribution("b", vec![-6.0, 2.0]), &policy, 3.0), "rejected");
+        assert_eq!(state.forming.as_ref().unwrap().contributions, 1);
+        assert_eq!(apply(&mut state, &contribution("b", vec![6.0, 9.0]), &policy, 4.0), "rejected");
+        assert_eq!(state.forming.as_ref().unwrap().contributions, 1);
+        // The terrain changed: three that agree with each other.
+        for (i, robot) in ["a", "b"].iter().enumerate() {
+            assert_eq!(apply(&mut state, &contribution(robot, vec![5.0 + 0.1 * i as f64, -1.0]), &policy, 5.0 + i as f64), "rejected");
+        }
+        let before = state.current.clone().unwrap();
+        assert_eq!(apply(&mut state, &contribution("c", vec![5.05, -1.0]), &policy, 8.0), "new_version");
+        let now = state.current.clone().unwrap();
+        assert_eq!((now.version, now.revision, now.contributions), (2, before.revision + 1, 3));
+        assert_eq!(now.contributors, ["a", "b", "c"]);
+        assert!((now.alpha[0] - 5.05).abs() < 0.1 && (now.alpha[1] + 1.0).abs() < 1e-9, "{:?}", now.alpha);
+        assert_eq!(now.created, 8.0);
+        // And the new version takes what agrees with it.
+        assert_eq!(apply(&mut state, &contribution("a", vec![5.0, -1.0]), &policy, 9.0), "fused");
+    }
+
+    #[test]
+    fn evidence_older_than_the_window_does_not_count() {
+        let policy = Policy { version_window: 10.0, ..Policy::default() };
+        let mut state = TerrainState::default();
+        apply(&mut state, &contribution("a", vec![1.0, 2.0]), &policy, 0.0);
+        apply(&mut state, &contribution("b", vec![5.0, -1.0]), &policy, 1.0);
+        apply(&mut state, &contribution("b", vec![5.0, -1.0]), &policy, 2.0);
+        assert_eq!(state.forming.as_ref().unwrap().contributions, 2);
+        // 12 s after the first piece of evidence: it starts over.
+        assert_eq!(apply(&mut state, &contribution("b", vec![5.0, -1.0]), &policy, 12.0), "rejected");
+        assert_eq!(state.forming.as_ref().unwrap().contributions, 1);
+        assert_eq!(state.current.as_ref().unwrap().version, 1);
+    }
+
+    #[test]
+    fn an_old_entry_is_trusted_less_and_drift_is_learnt_from_the_data() {
+        let policy = Policy::default();
+        let e = created(&contribution("a", vec![1.0, 2.0]));
+        // d^2 = 2.5^2 / (0.2 + 0.1 + 0.1 spread) = 15.6 > 13.8 right away;
+        // after ten minutes without confirmation the prior drift (variance
+        // 0.1 per 120 s) has made the entry's variance 0.7, and it is accepted.
+        let moved = contribution("b", vec![3.5, 2.0]);
+        assert!(matches!(decide(&on(&e), Some(2), &moved, &policy, 10.0).unwrap(), Decision::Reject { .. }));
+        let later = fused(decide(&on(&e), Some(2), &moved, &policy, 610.0).unwrap());
+        // It moved more than the covariances explain: the drift estimate rises.
+        assert!(later.drift > e.drift, "{} <= {}", later.drift, e.drift);
+        // Contributions that confirm the entry exactly bring it down.
+        let mut entry = e.clone();
+        let same = contribution("a", vec![1.0, 2.0]);
+        for i in 1..=20 {
+            entry = fused(decide(&on(&entry), Some(2), &same, &policy, 10.0 + 5.0 * i as f64).unwrap());
+        }
+        assert!(entry.drift < 0.05 * e.drift, "{} vs prior {}", entry.drift, e.drift);
+        // Confirmations less than a second apart say nothing about drift.
+        let quick =
+            fused(decide(&on(&entry), Some(2), &moved, &Policy { gate_probability: 0.999999999, ..policy }, entry.updated + 0.5).unwrap());
+        assert_eq!(quick.drift, entry.drift);
+    }
+
+    #[test]
+    fn the_spread_between_robots_is_learnt_from_what_is_fused_and_only_from_that() {
+        let policy = Policy::default();
+        // Honest robots whose reports scatter by 0.5 around (1, 2) though
+        // each claims a variance of 0.01.
+        let report = |robot: &str, a: [f64; 2]| Contribution { covariance: vec![0.01, 0.0, 0.0, 0.01], ..contribution(robot, a.to_vec()) };
+        let scatter = [[1.5, 2.0], [0.5, 2.0], [1.0, 2.5], [1.0, 1.5], [1.4, 2.3], [0.6, 1.7]];
+        let mut state = TerrainState::default();
+        let mut fused = 0;
+        for round in 0..5 {
+            for (i, a) in scatter.iter().enumerate() {
+                let now = 10.0 + (round * scatter.len() + i) as f64 * 0.5;
+                fused += usize::from(apply(&mut state, &report(&format!("r{i}"), *a), &policy, now) == "fused");
+            }
+        }
+        let entry = state.current.clone().unwrap();
+        // Variance per coefficient of the scatter: about 0.1.
+        assert!(entry.spread > 0.03, "spread {} did not grow towards the scatter", entry.spread);
+        assert!(fused >= 25, "only {fused} of 29 honest reports fused");
+        assert_eq!(entry.version, 1, "scatter is not a regime change");
+        // A refused report changes nothing, spread included.
+        let far = report("x", [40.0, 2.0]);
+        let Decision::Reject { .. } = decide(&on(&entry), Some(2), &far, &policy, 30.0).unwrap() else { panic!("far report fused") };
+    }
+
+    #[test]
+    fn predicted_adds_the_drift_since_the_last_change() {
+        let mut e = created(&contribution("a", vec![1.0, 2.0]));
+        e.drift = 0.01;
+        let p = predicted(&e, e.updated + 30.0).unwrap().covariance();
+        assert!((p[0] - 0.5).abs() < 1e-12 && (p[3] - 0.5).abs() < 1e-12 && p[1] == 0.0, "{p:?}");
+        // A seeded robot believes its own coefficients with the spread on top.
+        let seed = e.seed_covariance(e.updated + 30.0);
+        assert!((seed[0] - 0.5 - e.spread).abs() < 1e-12, "{seed:?}");
+        // A clock that went backwards adds nothing.
+        assert_eq!(predicted(&e, e.updated - 30.0).unwrap().covariance(), e.covariance);
     }
 }

@@ -36,6 +36,27 @@ pub struct RegistryOptions {
     /// Fewest transitions a contribution must be based on.
     #[arg(long, value_name = "N", default_value_t = 10)]
     pub min_samples: u64,
+    /// Contributions that disagree with an entry but agree with each other
+    /// and open a new version of the terrain (it changed).
+    #[arg(long, value_name = "N", default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
+    pub version_after: u64,
+    /// Seconds within which those contributions must arrive.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60.0, value_parser = parse_seconds)]
+    pub version_window: f64,
+    /// Prior on terrain drift: an unconfirmed entry's variance grows by its
+    /// own mean diagonal in this many seconds, until the contributions it
+    /// fuses measure the drift.
+    #[arg(long, value_name = "SECONDS", default_value_t = 120.0, value_parser = parse_seconds)]
+    pub drift_prior_seconds: f64,
+}
+
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not a positive number of seconds"))
+    }
 }
 
 fn parse_model(s: &str) -> Result<ModelId, String> {
@@ -53,7 +74,14 @@ fn parse_probability(s: &str) -> Result<f64, String> {
 
 impl RegistryOptions {
     pub fn policy(&self) -> Policy {
-        Policy { models: self.models.clone(), gate_probability: self.gate_probability, min_samples: self.min_samples }
+        Policy {
+            models: self.models.clone(),
+            gate_probability: self.gate_probability,
+            min_samples: self.min_samples,
+            version_after: self.version_after,
+            version_window: self.version_window,
+            drift_prior_seconds: self.drift_prior_seconds,
+        }
     }
 }
 
@@ -287,6 +315,12 @@ async fn answer_contribute(shared: &Shared, query: &Query) {
     match &ack.outcome {
         ContributionOutcome::Created => shared.counters.incr("contributions.created"),
         ContributionOutcome::Fused => shared.counters.incr("contributions.fused"),
+        ContributionOutcome::NewVersion => {
+            shared.counters.incr("contributions.new_version");
+            if let Some(e) = &ack.entry {
+                tracing::info!(terrain = e.terrain, version = e.version, contributors = ?e.contributors, "terrain changed: new version");
+            }
+        }
         ContributionOutcome::Rejected(why) => {
             let label = Rejection::label_of(why).unwrap_or("other");
             shared.counters.incr(&format!("contributions.rejected.{label}"));
@@ -314,7 +348,10 @@ async fn answer_match(shared: &Shared, query: &Query) {
         Ok(s) => s,
         Err(e) => return shared.refuse(query, "match.rejected", "dimension_mismatch", &e).await,
     };
-    let scores = scores.into_iter().map(|(e, mse)| MatchScore { terrain: e.terrain.clone(), revision: e.revision, mse }).collect();
+    let scores = scores
+        .into_iter()
+        .map(|(e, mse)| MatchScore { terrain: e.terrain.clone(), revision: e.revision, version: e.version, mse })
+        .collect();
     reply(shared, query, &key, &MatchReply { schema_version: SCHEMA_VERSION, scores }).await;
 }
 
@@ -344,7 +381,14 @@ mod tests {
         assert_eq!(cli.opts.db, PathBuf::from("grip-registry.redb"));
         let m = ModelId::from_digest(&[3; 16]);
         let cli = Cli::try_parse_from(["r", "--model", m.as_str(), "--gate-probability", "0.99", "--min-samples", "5"]).unwrap();
-        assert_eq!(cli.opts.policy(), Policy { models: vec![m], gate_probability: 0.99, min_samples: 5 });
+        assert_eq!(cli.opts.policy(), Policy { models: vec![m], gate_probability: 0.99, min_samples: 5, ..Policy::default() });
+        let cli = Cli::try_parse_from(["r", "--version-after", "2", "--version-window", "30", "--drift-prior-seconds", "600"]).unwrap();
+        assert_eq!(cli.opts.policy(), Policy { version_after: 2, version_window: 30.0, drift_prior_seconds: 600.0, ..Policy::default() });
+        for bad in ["--version-after=0", "--version-window=-1", "--drift-prior-seconds=inf"] {
+            let err = Cli::try_parse_from(["r", bad]).err().unwrap().to_string();
+            let option = bad.split('=').next().unwrap();
+            assert!(err.contains(option), "{err}");
+        }
         let err = Cli::try_parse_from(["r", "--gate-probability", "1.5"]).err().unwrap().to_string();
         assert!(err.contains("--gate-probability"), "{err}");
         let err = Cli::try_parse_from(["r", "--model", "XYZ"]).err().unwrap().to_string();

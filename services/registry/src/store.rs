@@ -1,18 +1,23 @@
-//! The registry's durable state: a redb file with two tables.
+//! The registry's durable state: a redb file with four tables.
 //!
 //! ```text
-//! entries  "<model>/<terrain>"          -> RegistryEntry JSON
-//! history  ("<model>/<terrain>", seq)   -> ContributionRecord JSON   (seq from 0)
+//! entries   "<model>/<terrain>"             -> RegistryEntry JSON (the current version)
+//! versions  ("<model>/<terrain>", version)  -> RegistryEntry JSON (retired versions)
+//! forming   "<model>/<terrain>"             -> RegistryEntry JSON (evidence of the next version)
+//! history   ("<model>/<terrain>", seq)      -> ContributionRecord JSON   (seq from 0)
 //! ```
 //!
-//! [`Store::apply`] reads, decides, writes the entry and its history record
-//! and commits in one write transaction; redb's default durability fsyncs
+//! A file written before versions existed opens as it is: its entries read
+//! as version 1 with no drift estimate, and the two new tables are created.
+//!
+//! [`Store::apply`] reads, decides, writes the entry, the forming version
+//! and the history record and commits in one write transaction; redb's default durability fsyncs
 //! on commit, so an acknowledgement is only returned for a contribution
 //! that survives a crash (kill -9, power loss), and a crash before the
 //! commit leaves the previous state whole.
 
 use crate::fusion::FusionError;
-use crate::policy::{decide, Decision, Policy};
+use crate::policy::{decide, Decision, Policy, TerrainState};
 use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, ContributionRecord, RegistryEntry};
 use grip_proto::{decode, encode, DecodeError, Message, ModelId, SCHEMA_VERSION};
 use redb::{Database, Durability, ReadableTable, ReadableTableMetadata, TableDefinition};
@@ -21,6 +26,8 @@ use thiserror::Error;
 
 const ENTRIES: TableDefinition<&str, &[u8]> = TableDefinition::new("entries");
 const HISTORY: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("history");
+const VERSIONS: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("versions");
+const FORMING: TableDefinition<&str, &[u8]> = TableDefinition::new("forming");
 
 /// What went wrong inside the store (never the contributor's fault: those
 /// are rejections inside a successful [`ContributionAck`]).
@@ -89,6 +96,8 @@ impl Store {
         let txn = db.begin_write().map_err(|e| open_err(e.into()))?;
         txn.open_table(ENTRIES).map_err(|e| open_err(e.into()))?;
         txn.open_table(HISTORY).map_err(|e| open_err(e.into()))?;
+        txn.open_table(VERSIONS).map_err(|e| open_err(e.into()))?;
+        txn.open_table(FORMING).map_err(|e| open_err(e.into()))?;
         txn.commit().map_err(|e| open_err(e.into()))?;
         Ok(Store { db })
     }
@@ -99,10 +108,10 @@ impl Store {
         self.apply_at(c, policy, grip_node::unix_now())
     }
 
-    /// Reads the entry, decides (created / fused / rejected), writes the
-    /// entry (unless rejected) and a history record (always), and returns
-    /// only after the commit is on disk. A rejection leaves the entry's
-    /// stored bytes and revision as they were.
+    /// Reads the entry, decides (created / fused / new version / rejected),
+    /// writes the entry, the forming version and a history record (always),
+    /// and returns only after the commit is on disk. A rejection leaves the
+    /// entry's stored bytes and revision as they were.
     pub fn apply_at(&self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
         let key = entry_key(&c.model_id, &c.terrain);
         let mut txn = self.db.begin_write().map_err(db)?;
@@ -111,41 +120,85 @@ impl Store {
         let ack = {
             let mut entries = txn.open_table(ENTRIES).map_err(db)?;
             let mut history = txn.open_table(HISTORY).map_err(db)?;
+            let mut versions = txn.open_table(VERSIONS).map_err(db)?;
+            let mut forming_table = txn.open_table(FORMING).map_err(db)?;
             let current: Option<RegistryEntry> = match entries.get(key.as_str()).map_err(db)? {
                 Some(v) => Some(parse(&key, v.value())?),
+                None => None,
+            };
+            let forming: Option<RegistryEntry> = match forming_table.get(key.as_str()).map_err(db)? {
+                Some(v) => Some(parse(&format!("{key} (forming)"), v.value())?),
                 None => None,
             };
             let model_k = match &current {
                 Some(_) => None,
                 None => model_width(&entries, &c.model_id)?,
             };
-            let decision =
-                decide(current.as_ref(), model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
+            let state = TerrainState { current, forming };
+            let decision = decide(&state, model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
             let (outcome, entry) = match decision {
                 Decision::Create(e) => (ContributionOutcome::Created, Some(e)),
                 Decision::Fuse(e) => (ContributionOutcome::Fused, Some(e)),
-                Decision::Reject(r) => (ContributionOutcome::Rejected(r.to_string()), None),
+                Decision::NewVersion { entry, retired } => {
+                    versions.insert((key.as_str(), u64::from(retired.version)), encode(&retired).as_slice()).map_err(db)?;
+                    forming_table.remove(key.as_str()).map_err(db)?;
+                    (ContributionOutcome::NewVersion, Some(entry))
+                }
+                Decision::Reject { rejection, forming } => {
+                    if let Some(f) = forming {
+                        forming_table.insert(key.as_str(), encode(&f).as_slice()).map_err(db)?;
+                    }
+                    (ContributionOutcome::Rejected(rejection.to_string()), None)
+                }
             };
             if let Some(e) = &entry {
                 entries.insert(key.as_str(), encode(e).as_slice()).map_err(db)?;
             }
-            let revision_after = entry.as_ref().or(current.as_ref()).map_or(0, |e| e.revision);
+            let after = entry.as_ref().or(state.current.as_ref());
             let record = ContributionRecord {
                 schema_version: SCHEMA_VERSION,
                 contribution: c.clone(),
                 received: now,
                 outcome: outcome.clone(),
-                revision_after,
+                revision_after: after.map_or(0, |e| e.revision),
+                version_after: after.map_or(0, |e| e.version),
             };
             let seq = match history.range((key.as_str(), 0)..=(key.as_str(), u64::MAX)).map_err(db)?.next_back() {
                 Some(last) => last.map_err(db)?.0.value().1 + 1,
                 None => 0,
             };
             history.insert((key.as_str(), seq), encode(&record).as_slice()).map_err(db)?;
-            ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(current) }
+            ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(state.current) }
         };
         txn.commit().map_err(db)?;
         Ok(ack)
+    }
+
+    /// Every version of one (model, terrain), oldest first: the retired
+    /// ones, then the current one.
+    pub fn versions(&self, model: &ModelId, terrain: &str) -> Result<Vec<RegistryEntry>> {
+        let key = entry_key(model, terrain);
+        let txn = self.db.begin_read().map_err(db)?;
+        let versions = txn.open_table(VERSIONS).map_err(db)?;
+        let mut out = Vec::new();
+        for item in versions.range((key.as_str(), 0)..=(key.as_str(), u64::MAX)).map_err(db)? {
+            let (k, v) = item.map_err(db)?;
+            out.push(parse(&format!("{key} version {}", k.value().1), v.value())?);
+        }
+        let entries = txn.open_table(ENTRIES).map_err(db)?;
+        if let Some(v) = entries.get(key.as_str()).map_err(db)? {
+            out.push(parse(&key, v.value())?);
+        }
+        Ok(out)
+    }
+
+    /// The evidence of a next version gathered so far, if any.
+    pub fn forming(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
+        let key = entry_key(model, terrain);
+        let txn = self.db.begin_read().map_err(db)?;
+        let forming = txn.open_table(FORMING).map_err(db)?;
+        let value = forming.get(key.as_str()).map_err(db)?;
+        value.map(|v| parse(&format!("{key} (forming)"), v.value())).transpose()
     }
 
     pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
@@ -298,6 +351,35 @@ mod tests {
         let outcomes: Vec<_> = history.iter().map(|r| (r.contribution.robot.as_str(), r.revision_after, r.received)).collect();
         assert_eq!(outcomes, [("a", 1, 100.0), ("b", 2, 200.0), ("c", 2, 300.0)]);
         assert!(matches!(history[2].outcome, ContributionOutcome::Rejected(_)));
+    }
+
+    #[test]
+    fn a_new_version_retires_the_old_one_and_history_keeps_both() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.redb");
+        let p = Policy::default();
+        {
+            let store = Store::open(&path).unwrap();
+            store.apply_at(&contribution("a", "ice", vec![1.0, 2.0]), &p, 100.0).unwrap();
+            for (i, robot) in ["a", "b"].into_iter().enumerate() {
+                let ack = store.apply_at(&contribution(robot, "ice", vec![4.0, -1.0]), &p, 101.0 + i as f64).unwrap();
+                assert!(rejected(&ack).contains(&format!("evidence of a new version: {} of 3", i + 1)), "{:?}", ack.outcome);
+                assert_eq!(store.forming(&model(), "ice").unwrap().unwrap().contributions, i as u64 + 1);
+            }
+            let ack = store.apply_at(&contribution("c", "ice", vec![4.0, -1.0]), &p, 103.0).unwrap();
+            assert_eq!(ack.outcome, ContributionOutcome::NewVersion);
+            assert_eq!(ack.entry.as_ref().unwrap().version, 2);
+        }
+        // Durable: all of it is there after reopening.
+        let store = Store::open(&path).unwrap();
+        assert_eq!(store.forming(&model(), "ice").unwrap(), None, "the evidence was used up");
+        let versions = store.versions(&model(), "ice").unwrap();
+        assert_eq!(versions.iter().map(|v| (v.version, v.revision)).collect::<Vec<_>>(), [(1, 1), (2, 2)]);
+        assert_eq!(versions[0].alpha, [1.0, 2.0]);
+        assert_eq!(store.get(&model(), "ice").unwrap().as_ref(), versions.last());
+        let history = store.history(&model(), "ice").unwrap();
+        let after: Vec<_> = history.iter().map(|r| (r.version_after, r.revision_after)).collect();
+        assert_eq!(after, [(1, 1), (1, 1), (1, 1), (2, 2)]);
     }
 
     #[test]

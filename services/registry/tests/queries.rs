@@ -76,8 +76,15 @@ impl Fleet {
         let b = open(NetworkArgs { connect: vec![endpoint], ..Default::default() }, Role::Connect).await;
         let keys = Keys::new("qtest").unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let opts =
-            RegistryOptions { db: dir.path().join("registry.redb"), models: vec![model()], gate_probability: 0.999, min_samples: 10 };
+        let opts = RegistryOptions {
+            db: dir.path().join("registry.redb"),
+            models: vec![model()],
+            gate_probability: 0.999,
+            min_samples: 10,
+            version_after: 3,
+            version_window: 60.0,
+            drift_prior_seconds: 120.0,
+        };
         let ctx = ServiceContext::new(a, keys.clone(), "registry-test");
         let counters = ctx.counters.clone();
         let service = tokio::spawn(run(ctx, opts));

@@ -14,6 +14,8 @@ from grip_sim.proto import DecodeError, loads_strict
 
 NameCheck = Callable[[Any], "str | None"]
 
+MAX_PAYLOAD = 50.0  # kg; as grip_world::scenario::MAX_PAYLOAD
+
 
 class ScenarioError(Exception):
     pass
@@ -52,6 +54,7 @@ class RobotSpec:
     start: tuple[float, float, float]
     waypoints: list[tuple[float, float]]
     start_delay: float = 0.0
+    payload: float = 0.0  # kg on the chassis: a robot unlike the others
 
 
 @dataclass
@@ -245,14 +248,17 @@ def _region(v: Any, where: str, check: NameCheck, ground: bool) -> Region:
 
 
 def _robot(v: Any, where: str, check: NameCheck) -> RobotSpec:
-    r = _obj(v, where, {"name", "start", "waypoints"}, {"start_delay"})
+    r = _obj(v, where, {"name", "start", "waypoints"}, {"start_delay", "payload"})
     name = _name(r["name"], _join(where, "name"), check)
     start = _nums(r["start"], _join(where, "start"), 3)
     wps = [_nums(p, _join(_join(where, "waypoints"), i), 2) for i, p in enumerate(_list(r["waypoints"], _join(where, "waypoints")))]
     delay = _num(r.get("start_delay", 0.0), _join(where, "start_delay"))
     if delay < 0:
         raise _Bad(_join(where, "start_delay"), f"{_fmt(delay)} is negative")
-    return RobotSpec(name, start, wps, delay)
+    payload = _num(r.get("payload", 0.0), _join(where, "payload"))
+    if not 0.0 <= payload <= MAX_PAYLOAD:
+        raise _Bad(_join(where, "payload"), f"{payload:g} kg is outside [0, {MAX_PAYLOAD:g}]")
+    return RobotSpec(name, start, wps, delay, payload)
 
 
 def parse_scenario(doc: Any, check: NameCheck, source: str = "<memory>") -> Scenario:

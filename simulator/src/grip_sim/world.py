@@ -61,7 +61,7 @@ class TerrainMap:
                 r.friction = friction
 
 
-def _robot_xml(name: str, start: tuple[float, float, float], g: RobotGeometry) -> str:
+def _robot_xml(name: str, start: tuple[float, float, float], g: RobotGeometry, payload: float = 0.0) -> str:
     x, y, yaw = start
     hx, hy, hz = g.chassis_half
     # Chassis origin at axle height; wheels start touching the plane.
@@ -85,7 +85,7 @@ def _robot_xml(name: str, start: tuple[float, float, float], g: RobotGeometry) -
         f'<body name="{name}/chassis" pos="{x} {y} {g.wheel_radius + 0.001}" quat="{quat}">'
         f'<freejoint name="{name}/root"/>'
         f'<geom name="{name}/chassis" type="box" size="{hx} {hy} {hz}" pos="0 0 {hz * 0.66:.4f}" '
-        f'mass="{g.chassis_mass}" rgba="0.9 0.7 0.1 1"/>' + "".join(wheels) + "</body>"
+        f'mass="{g.chassis_mass + payload}" rgba="0.9 0.7 0.1 1"/>' + "".join(wheels) + "</body>"
     )
 
 
@@ -95,7 +95,7 @@ def build_mjcf(scenario: Scenario, geometry: RobotGeometry = RobotGeometry(), ti
         f'rgba="0.6 0.2 0.2 1"/>'
         for i, o in enumerate(scenario.obstacles)
     )
-    robots = "".join(_robot_xml(r.name, r.start, geometry) for r in scenario.robots)
+    robots = "".join(_robot_xml(r.name, r.start, geometry, r.payload) for r in scenario.robots)
     actuators = "".join(
         f'<velocity name="{r.name}/{w}" joint="{r.name}/{w}" kv="{geometry.kv}" '
         f'forcelimited="true" forcerange="{-geometry.max_torque} {geometry.max_torque}"/>'

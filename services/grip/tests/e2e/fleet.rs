@@ -55,8 +55,8 @@ fn scenario() -> Scenario {
     // Weaving keeps the yaw rate changing, which is where ice shows.
     let weave = |y0: f64| (1..=12).map(|i| [3.0 * i as f64, y0 + if i % 2 == 0 { 1.5 } else { -1.5 }]).collect::<Vec<_>>();
     s.robots = vec![
-        RobotSpec { name: "robot-a".into(), start: [0.0, 0.0, 0.0], waypoints: weave(0.0), start_delay: 0.0 },
-        RobotSpec { name: "robot-b".into(), start: [0.0, 6.0, 0.0], waypoints: weave(6.0), start_delay: 14.0 },
+        RobotSpec { name: "robot-a".into(), start: [0.0, 0.0, 0.0], waypoints: weave(0.0), start_delay: 0.0, payload: 0.0 },
+        RobotSpec { name: "robot-b".into(), start: [0.0, 6.0, 0.0], waypoints: weave(6.0), start_delay: 14.0, payload: 0.0 },
     ];
     s
 }

@@ -35,18 +35,27 @@ fn the_simulator_unit_tests_pass() {
 /// output folder (which must outlive the checks).
 fn one_run(model: &str, max_time: &str) -> (serde_json::Value, tempfile::TempDir) {
     let out = tempfile::tempdir().unwrap();
-    let run = Command::new(env!("CARGO_BIN_EXE_grip"))
-        .current_dir(repo())
-        .args(["eval", "closed-loop", "--models", model, "--runs", "1", "--max-time", max_time, "--python"])
-        .arg(python())
-        .arg("--out")
-        .arg(out.path())
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(run.status.success(), "closed loop failed:\n{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+    eval(&["closed-loop", "--models", model, "--runs", "1", "--max-time", max_time], out.path());
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap()).unwrap();
     (summary["runs"][0].clone(), out)
+}
+
+/// `grip eval <args> --python <the test environment> --out <out>`, which
+/// must succeed; its stdout.
+fn eval(args: &[&str], out: &Path) -> String {
+    let run = Command::new(env!("CARGO_BIN_EXE_grip"))
+        .current_dir(repo())
+        .arg("eval")
+        .args(args)
+        .arg("--python")
+        .arg(python())
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(run.status.success(), "grip eval {args:?} failed:\n{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+    stdout
 }
 
 #[test]
@@ -96,4 +105,25 @@ fn a_malformed_scenario_names_the_field() {
     assert!(!check.status.success());
     let msg = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
     assert!(msg.contains("obstacles[0].radius"), "{msg}");
+}
+
+/// The short version of `grip eval fleet` (docs/fleet.md has the long one):
+/// two robots, one seed, 60 sim s. The registry run seeds the robot that
+/// comes second, fuses honest reports, and every output is written.
+#[test]
+fn the_fleet_evaluation_runs_and_seeds_the_second_robot() {
+    let out = tempfile::tempdir().unwrap();
+    let stdout = eval(&["fleet", "--robots", "2", "--runs", "1", "--max-time", "60", "--change-at", "30", "--samples", "128"], out.path());
+    for file in ["summary.md", "summary.json", "arrivals.csv", "contributions.csv", "nis.csv", "knowledge.csv", "versions.csv"] {
+        assert!(out.path().join(file).exists(), "{file} missing:\n{stdout}");
+    }
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap()).unwrap();
+    let two = &summary["robots_2"];
+    assert!(two["paired_arrivals"].as_u64().unwrap() >= 2, "robot-1 arrived nowhere after robot-0: {two}");
+    assert!(two["seeded_arrivals"].as_u64().unwrap() >= 1, "the second robot was never seeded: {two}");
+    let (fused, all) = (two["accepted_unchanged"].as_u64().unwrap(), two["contributions_unchanged"].as_u64().unwrap());
+    assert!(all >= 5 && fused >= all / 2, "{fused} of {all} honest contributions fused: {two}");
+    assert!(summary["calibration"]["pairs"].as_u64().unwrap() >= 1, "{summary}");
+    let contributions = std::fs::read_to_string(out.path().join("contributions.csv")).unwrap();
+    assert!(contributions.lines().count() > all as usize, "one line per contribution and a header");
 }
