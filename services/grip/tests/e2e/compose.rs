@@ -306,11 +306,14 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     // consistency gate, with its reason, is an answer too).
     let answered = |h: &Health| counter(h, "contributions.acknowledged") + counter(h, "contributions.refused");
     let before = answered(&inside1["estimator"]);
-    within(Duration::from_secs(60), "robot-2's kept contributions answered after the partition", &fleet, || async {
+    let after = within(Duration::from_secs(60), "robot-2's kept contributions answered after the partition", &fleet, || async {
         let h = health(&session, "estimator", "robot-2").await?;
-        (answered(&h) > before && pending(&h) == 0.0).then_some(())
+        (answered(&h) > before && pending(&h) == 0.0).then_some(h)
     })
     .await;
+    // Merged or refused (printed below; docs/fleet.md keeps the figures).
+    let grown = |name: &str| counter(&after, name).saturating_sub(counter(&inside1["estimator"], name));
+    let (merged, refused) = (grown("contributions.acknowledged"), grown("contributions.refused"));
     let rejoin_s = cut.elapsed().as_secs_f64() - cut_s;
 
     // The router restarted: everything reconnects by itself.
@@ -355,7 +358,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     };
     assert!(latencies.len() > 100, "only {} commands traced to their odometry", latencies.len());
     eprintln!(
-        "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands; of it MPPI p50 {:.1} ms, p99 {:.1} ms); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining; router restart -> all planning {reconnect_s:.1} s",
+        "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands; of it MPPI p50 {:.1} ms, p99 {:.1} ms); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining ({merged} fused, {refused} refused); router restart -> all planning {reconnect_s:.1} s",
         quantile(&latencies, 0.5),
         quantile(&latencies, 0.99),
         latencies.len(),
