@@ -12,7 +12,7 @@ pub mod wire;
 
 pub use keys::Keys;
 pub use names::check_name;
-pub use wire::{decode, encode, DecodeError, Message};
+pub use wire::{decode, encode, DecodeError, Message, MAX_CONTRIBUTORS};
 
 use serde::{Deserialize, Serialize};
 use std::fmt;

@@ -283,6 +283,9 @@ pub struct RegistryEntry {
     pub spread: f64,
     /// Contributions fused into this version.
     pub contributions: u64,
+    /// The robots whose contributions were fused, in the order they first
+    /// were; at most [`crate::MAX_CONTRIBUTORS`] (the oldest go first), so an entry
+    /// stays small however many names contribute.
     pub contributors: Vec<String>,
     /// Unix seconds.
     pub created: f64,

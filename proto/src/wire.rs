@@ -16,6 +16,8 @@ pub const MAX_PAYLOAD: usize = 1 << 20;
 
 /// Largest coefficient count a message may carry (covariance is k x k).
 pub const MAX_COEFFS: usize = 64;
+/// Robots a registry entry names as its contributors (the oldest are dropped beyond it).
+pub const MAX_CONTRIBUTORS: usize = 64;
 
 /// Largest weight count an `AdaptedWeights` may carry: as JSON, ~12 bytes
 /// a value, it must stay under [`MAX_PAYLOAD`].

@@ -97,6 +97,12 @@ impl Estimate {
     pub fn trace(&self) -> f64 {
         self.cov.trace()
     }
+
+    /// Smallest and largest eigenvalue of the covariance.
+    pub fn eigenvalue_range(&self) -> (f64, f64) {
+        let eig = nalgebra::SymmetricEigen::new(self.cov.clone()).eigenvalues;
+        (eig.min(), eig.max())
+    }
 }
 
 /// Result of [`covariance_intersection`].

@@ -45,11 +45,18 @@
 
 use crate::fusion::{consistency_gate, covariance_intersection, Estimate, FusionError};
 use grip_proto::msg::{Contribution, RegistryEntry};
-use grip_proto::{Message, ModelId, SCHEMA_VERSION};
+use grip_proto::{Message, ModelId, MAX_CONTRIBUTORS, SCHEMA_VERSION};
 use std::fmt;
 
 /// Weight of one fused contribution's moment estimates in the entry's `drift` and `spread`.
 pub const DRIFT_GAIN: f64 = 0.2;
+
+/// A contribution's covariance must have its eigenvalues in this range
+/// and a condition number below [`MAX_CONDITION`]: outside it a robot either
+/// claims knowledge no odometry gives or knows nothing, and inverting it
+/// (the gate, the fusion) would lose all precision or overflow.
+pub const VARIANCE_RANGE: (f64, f64) = (1e-12, 1e6);
+pub const MAX_CONDITION: f64 = 1e12;
 
 /// A contribution less than this many seconds after the entry's last change
 /// says nothing about drift (its `dt` is too short to divide by).
@@ -131,6 +138,8 @@ pub enum Rejection {
         got: usize,
     },
     NotPositiveDefinite(String),
+    /// Eigenvalues or condition number outside [`VARIANCE_RANGE`], [`MAX_CONDITION`].
+    ImplausibleCovariance(String),
     /// Refused by the gate against the current version; kept as evidence
     /// for a new one (`evidence` of `needed` so far).
     Inconsistent {
@@ -146,8 +155,15 @@ pub enum Rejection {
 
 impl Rejection {
     /// Every label, for counters and for [`Rejection::label_of`].
-    pub const LABELS: [&'static str; 6] =
-        ["unknown_model", "too_few_samples", "dimension_mismatch", "not_positive_definite", "inconsistent", "invalid_field"];
+    pub const LABELS: [&'static str; 7] = [
+        "unknown_model",
+        "too_few_samples",
+        "dimension_mismatch",
+        "not_positive_definite",
+        "implausible_covariance",
+        "inconsistent",
+        "invalid_field",
+    ];
 
     pub fn label(&self) -> &'static str {
         match self {
@@ -155,6 +171,7 @@ impl Rejection {
             Rejection::TooFewSamples { .. } => "too_few_samples",
             Rejection::DimensionMismatch { .. } => "dimension_mismatch",
             Rejection::NotPositiveDefinite(_) => "not_positive_definite",
+            Rejection::ImplausibleCovariance(_) => "implausible_covariance",
             Rejection::Inconsistent { .. } => "inconsistent",
             Rejection::Invalid(_) => "invalid_field",
         }
@@ -174,7 +191,7 @@ impl fmt::Display for Rejection {
             Rejection::UnknownModel(m) => write!(f, "model {m} is not served by this registry"),
             Rejection::TooFewSamples { samples, min } => write!(f, "{samples} samples, at least {min} needed"),
             Rejection::DimensionMismatch { expected, got } => write!(f, "{got} coefficients, the model's entries have {expected}"),
-            Rejection::NotPositiveDefinite(why) => write!(f, "{why}"),
+            Rejection::NotPositiveDefinite(why) | Rejection::ImplausibleCovariance(why) => write!(f, "{why}"),
             Rejection::Inconsistent { d2, threshold, probability, evidence, needed } => {
                 write!(
                     f,
@@ -219,11 +236,15 @@ pub fn predicted(entry: &RegistryEntry, now: f64) -> Result<Estimate, FusionErro
     Estimate::new(&entry.alpha, &entry.covariance_at(now))
 }
 
+/// `list` with `robot` added at the end if new, the oldest dropped beyond
+/// [`MAX_CONTRIBUTORS`].
 fn with_robot(list: &[String], robot: &str) -> Vec<String> {
     let mut out = list.to_vec();
     if !out.iter().any(|r| r == robot) {
         out.push(robot.to_owned());
     }
+    let excess = out.len().saturating_sub(MAX_CONTRIBUTORS);
+    out.drain(..excess);
     out
 }
 
@@ -254,6 +275,14 @@ pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, po
         Ok(e) => e,
         Err(e) => return reject(Rejection::NotPositiveDefinite(e.to_string())),
     };
+    let (low, high) = incoming.eigenvalue_range();
+    let (min, max) = VARIANCE_RANGE;
+    if !(low >= min && high <= max && high <= MAX_CONDITION * low) {
+        return reject(Rejection::ImplausibleCovariance(format!(
+            "covariance eigenvalues {low:.3e} to {high:.3e} (condition {:.3e}); allowed {min:e} to {max:e}, condition at most {MAX_CONDITION:e}",
+            high / low
+        )));
+    }
     // A first report: the spread between robots is taken to be as large as
     // its own uncertainty until other reports measure it.
     let first_spread = mean_variance(&incoming);
@@ -465,6 +494,26 @@ mod tests {
         assert_eq!(label(&none, None, &indefinite, &Policy::default()), "not_positive_definite");
         let nan = Contribution { alpha: vec![f64::NAN, 1.0], ..c.clone() };
         assert_eq!(label(&none, None, &nan, &Policy::default()), "invalid_field");
+        // Claims no odometry supports, or knowledge of nothing, or a
+        // covariance whose inverse would overflow: refused before any inversion.
+        for cov in [vec![1e-309, 0.0, 0.0, 1e-309], vec![1e-14, 0.0, 0.0, 0.1], vec![1e7, 0.0, 0.0, 1.0], vec![1e5, 0.0, 0.0, 1e-8]] {
+            let odd = Contribution { covariance: cov.clone(), ..c.clone() };
+            assert_eq!(label(&none, None, &odd, &Policy::default()), "implausible_covariance", "{cov:?}");
+        }
+    }
+
+    #[test]
+    fn an_entry_names_at_most_max_contributors_robots() {
+        let policy = Policy::default();
+        let mut state = TerrainState::default();
+        for i in 0..MAX_CONTRIBUTORS + 10 {
+            apply(&mut state, &contribution(&format!("r{i}"), vec![1.0, 2.0]), &policy, 10.0 + i as f64);
+        }
+        let e = state.current.unwrap();
+        assert_eq!(e.contributions, (MAX_CONTRIBUTORS + 10) as u64);
+        assert_eq!(e.contributors.len(), MAX_CONTRIBUTORS);
+        assert_eq!(e.contributors.first().map(String::as_str), Some("r10"), "the oldest go first");
+        assert_eq!(e.contributors.last().map(String::as_str), Some(format!("r{}", MAX_CONTRIBUTORS + 9).as_str()));
     }
 
     #[test]
