@@ -284,9 +284,9 @@ impl RobotEstimator {
 
     /// Starts the current segment from a registry entry, believed as the
     /// registry would at unix time `now` (its covariance grown by the drift
-    /// since it was last confirmed, plus the spread between robots). Refused (nothing changes) when it is
-    /// for another model, another terrain than the one the robot is on now,
-    /// or not a valid covariance.
+    /// since it was last confirmed, plus the spread between robots).
+    /// Refused (nothing changes) when it is for another model, another
+    /// terrain than the one the robot is on now, or not a valid covariance.
     pub fn seed(&mut self, entry: &RegistryEntry, how: &str, now: f64) -> Result<(), String> {
         if &entry.model_id != self.model_id() {
             return Err(format!("entry is for model {}, this estimator runs {}", entry.model_id, self.model_id()));
@@ -482,6 +482,44 @@ mod tests {
         assert_eq!((c.terrain.as_str(), c.samples, &c.model_id), ("grass", 25, e.model_id()));
         assert_eq!(obs.estimate.terrain.as_deref(), Some("ice"));
         assert_eq!(obs.estimate.segment_samples, 1);
+    }
+
+    /// The terrain under one label changes in place: the old regime is
+    /// reported, and later reports hold only the new regime's transitions.
+    #[test]
+    fn a_change_under_one_label_reports_the_old_regime_and_starts_again() {
+        let ck = checkpoint();
+        let mut c = config();
+        c.rls.gate_probability = Some(0.9999);
+        c.contribute_every = 1000;
+        let mut e = RobotEstimator::new("r", ck.clone(), c).unwrap();
+        let (dry, wet) = ([0.7f32, -0.3], [-2.0f32, 1.5]);
+        for s in 1..=60 {
+            assert!(e.observe(&generated(&ck, s, &dry)).unwrap().contributions.is_empty());
+        }
+        let mut reports = Vec::new();
+        let mut changed_at = None;
+        for s in 61..=120 {
+            let obs = e.observe(&generated(&ck, s, &wet)).unwrap();
+            if obs.estimate.outcome == UpdateOutcome::RegimeChange && changed_at.is_none() {
+                changed_at = Some(s);
+            }
+            reports.extend(obs.contributions);
+        }
+        let at = changed_at.expect("the RLS gate never saw the change");
+        assert_eq!(reports.len(), 1, "one report of the old regime: {reports:?}");
+        let old = &reports[0];
+        assert_eq!(old.terrain, "grass");
+        assert!(old.samples >= 60 && old.samples < at, "the old regime's transitions only: {} (change at {at})", old.samples);
+        for (a, t) in old.alpha.iter().zip(dry) {
+            assert!((a - f64::from(t)).abs() < 0.05, "old regime's alpha {:?}", old.alpha);
+        }
+        // What is reported next is the new regime alone.
+        let next = e.contribution().expect("enough of the new regime to report");
+        assert!(next.samples <= 120 - at + 1, "{} samples since the change at {at}", next.samples);
+        for (a, t) in next.alpha.iter().zip(wet) {
+            assert!((a - f64::from(t)).abs() < 0.05, "new regime's alpha {:?}", next.alpha);
+        }
     }
 
     #[test]
