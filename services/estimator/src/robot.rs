@@ -506,7 +506,7 @@ mod tests {
             }
             reports.extend(obs.contributions);
         }
-        let at = changed_at.expect("the RLS gate never saw the change");
+        let Some(at) = changed_at else { panic!("the RLS gate never saw the change") };
         assert_eq!(reports.len(), 1, "one report of the old regime: {reports:?}");
         let old = &reports[0];
         assert_eq!(old.terrain, "grass");
@@ -515,7 +515,7 @@ mod tests {
             assert!((a - f64::from(t)).abs() < 0.05, "old regime's alpha {:?}", old.alpha);
         }
         // What is reported next is the new regime alone.
-        let next = e.contribution().expect("enough of the new regime to report");
+        let Some(next) = e.contribution() else { panic!("not enough of the new regime to report") };
         assert!(next.samples <= 120 - at + 1, "{} samples since the change at {at}", next.samples);
         for (a, t) in next.alpha.iter().zip(wet) {
             assert!((a - f64::from(t)).abs() < 0.05, "new regime's alpha {:?}", next.alpha);
