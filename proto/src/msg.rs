@@ -277,8 +277,8 @@ pub struct RegistryEntry {
     /// Estimated spread of honest contributions beyond their own
     /// covariances (variance per coefficient): the function encoder is an
     /// approximation, so the coefficients that fit best depend on how a
-    /// robot drove. One robot's coefficients on this terrain are believed
-    /// with `covariance_at(t) + spread * I` (seed_covariance).
+    /// robot drove. The registry adds it to each contribution's covariance
+    /// before the gate and the fusion, so `covariance` already includes it.
     #[serde(default)]
     pub spread: f64,
     /// Contributions fused into this version.
@@ -307,19 +307,6 @@ impl RegistryEntry {
         if grown.is_finite() && grown > 0.0 && cov.len() == k * k {
             for i in 0..k {
                 cov[i * k + i] += grown;
-            }
-        }
-        cov
-    }
-
-    /// What a robot seeded at unix time `now` should believe about its own
-    /// coefficients: [`Self::covariance_at`] plus the spread between robots.
-    pub fn seed_covariance(&self, now: f64) -> Vec<f64> {
-        let k = self.alpha.len();
-        let mut cov = self.covariance_at(now);
-        if self.spread.is_finite() && self.spread > 0.0 && cov.len() == k * k {
-            for i in 0..k {
-                cov[i * k + i] += self.spread;
             }
         }
         cov

@@ -284,8 +284,8 @@ impl RobotEstimator {
 
     /// Starts the current segment from a registry entry, believed as the
     /// registry would at unix time `now` (its covariance grown by the drift
-    /// since it was last confirmed, plus the spread between robots).
-    /// Refused (nothing changes) when it is for another model, another
+    /// since it was last confirmed; the spread between robots is already
+    /// in it). Refused (nothing changes) when it is for another model, another
     /// terrain than the one the robot is on now, or not a valid covariance.
     pub fn seed(&mut self, entry: &RegistryEntry, how: &str, now: f64) -> Result<(), String> {
         if &entry.model_id != self.model_id() {
@@ -294,7 +294,7 @@ impl RobotEstimator {
         if how == "label" && self.terrain.as_deref() != Some(entry.terrain.as_str()) {
             return Err(format!("entry is for terrain {}, robot is now on {:?}", entry.terrain, self.terrain));
         }
-        self.rls.seed(&entry.alpha, &entry.seed_covariance(now)).map_err(|e| e.to_string())?;
+        self.rls.seed(&entry.alpha, &entry.covariance_at(now)).map_err(|e| e.to_string())?;
         if how == "match" {
             self.terrain = Some(entry.terrain.clone());
         }

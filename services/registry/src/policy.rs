@@ -666,9 +666,6 @@ mod tests {
         e.drift = 0.01;
         let p = predicted(&e, e.updated + 30.0).unwrap().covariance();
         assert!((p[0] - 0.5).abs() < 1e-12 && (p[3] - 0.5).abs() < 1e-12 && p[1] == 0.0, "{p:?}");
-        // A seeded robot believes its own coefficients with the spread on top.
-        let seed = e.seed_covariance(e.updated + 30.0);
-        assert!((seed[0] - 0.5 - e.spread).abs() < 1e-12, "{seed:?}");
         // A clock that went backwards adds nothing.
         assert_eq!(predicted(&e, e.updated - 30.0).unwrap().covariance(), e.covariance);
     }
