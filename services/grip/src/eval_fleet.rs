@@ -23,7 +23,7 @@
 //!   its seeded arrivals against its lone ones.
 
 use crate::closed_loop::{self, Driver, LoopRecording, RunSpec, SimSettings};
-use crate::eval_closed_loop::{mean, say, static_error, visit_errors, WINDOW};
+use crate::eval_closed_loop::{mean, say, static_error, visit_errors};
 use crate::plot::{line_chart_png, LineChart, Series};
 use crate::plot_intervals::{interval_chart_png, IntervalChart};
 use anyhow::{bail, Context, Result};
@@ -825,7 +825,6 @@ fn plots(opts: &FleetOptions, arrivals: &[Arrival], nis: &[NisRow], knowledge: &
             },
         )?;
     }
-    let _ = WINDOW;
     Ok(())
 }
 
