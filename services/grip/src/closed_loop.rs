@@ -131,6 +131,22 @@ fn free_port() -> Result<u16> {
     Ok(l.local_addr()?.port())
 }
 
+/// Opens the run's session on a free loopback port. Another process may
+/// take the port between the probe and Zenoh's bind (parallel tests,
+/// outgoing connections); the bind then fails and a fresh port is tried.
+async fn open_on_a_free_port() -> Result<(Session, String)> {
+    let mut last = None;
+    for _ in 0..5 {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        let net = NetworkArgs { listen: vec![endpoint.clone()], ..NetworkArgs::default() };
+        match open_session(&net, Role::Listen).await {
+            Ok(session) => return Ok((session, endpoint)),
+            Err(e) => last = Some(e),
+        }
+    }
+    Err(last.unwrap_or_else(|| anyhow!("no free port")).context("listening on a free loopback port (5 tries)"))
+}
+
 /// Stops the plant when dropped, whatever path the run takes.
 struct PlantProcess(Child);
 
@@ -161,8 +177,6 @@ impl PlantProcess {
 pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     std::fs::create_dir_all(&spec.dir).with_context(|| format!("creating {}", spec.dir.display()))?;
     let checkpoint = grip_fe::Checkpoint::load(&spec.model).with_context(|| format!("loading model {}", spec.model.display()))?;
-    let port = free_port()?;
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     let robot_flags: Vec<String> = robots.iter().flat_map(|r| [s("--robot"), r.clone()]).collect();
     let model_flag = vec![s("--model"), spec.model.display().to_string()];
     let scenario_flag = vec![s("--scenario"), spec.scenario.display().to_string()];
@@ -200,8 +214,7 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {
         let keys = Keys::new("eval")?;
-        let net = NetworkArgs { listen: vec![endpoint.clone()], ..NetworkArgs::default() };
-        let session = open_session(&net, Role::Listen).await?;
+        let (session, endpoint) = open_on_a_free_port().await?;
         let ctx = |name: &str| ServiceContext::new(session.clone(), keys.clone(), name);
         let mut tasks = tokio::task::JoinSet::new();
         match spec.driver {

@@ -343,7 +343,8 @@ pub struct SeedingOptions {
 pub struct SeedingRun {
     pub registry: bool,
     pub run: usize,
-    /// Mean one-step error over the first 2 s on the terrain.
+    /// Mean one-step error over the first 2 s on the terrain after the
+    /// label transition ([`crate::fleet_log::visit_windows`]).
     pub first_window_error: f64,
     /// Seconds on the terrain until the error over the next 1 s is within
     /// 1.5x of the oracle's over the same samples (None: never).
@@ -372,7 +373,8 @@ fn terrain_errors(rec: &LoopRecording, robot: &str, terrain: &str) -> Vec<(Trans
 /// FE-RLS's one-step errors (at least two windows of them).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct VisitErrors {
-    /// Mean one-step error over the first 2 s.
+    /// Mean one-step error over the first 2 s after the label transition
+    /// ([`crate::fleet_log::visit_windows`]).
     pub first_window_error: f64,
     /// Seconds until the error over the next 1 s is within 1.5x of the
     /// oracle's over the same samples (None: never).
@@ -400,7 +402,8 @@ pub(crate) fn visit_errors(fe: &Checkpoint, on: &[(Transition, f64)]) -> Result<
     let half = WINDOW / 2;
     let time_to_oracle =
         (0..err.len() - half).find(|&i| mean(&err[i..i + half]) <= 1.5 * mean(&oracle[i..i + half])).map(|i| on[i].0.stamp - start);
-    Ok(VisitErrors { first_window_error: mean(&err[..WINDOW]), time_to_oracle, oracle_error: mean(&oracle) })
+    let (first_window_error, _) = crate::fleet_log::visit_windows(&err);
+    Ok(VisitErrors { first_window_error, time_to_oracle, oracle_error: mean(&oracle) })
 }
 
 fn seeding_run(fe: &Checkpoint, registry: bool, run: usize, rec: &LoopRecording, robot: &str, terrain: &str) -> Result<SeedingRun> {

@@ -16,6 +16,21 @@ use std::time::{Duration, Instant};
 /// Transitions in the "first 2 s" of a segment at the model's 0.1 s step.
 pub const FIRST_WINDOW: usize = 20;
 
+/// The mean one-step error over a terrain visit's first 2 s, from its
+/// second transition on, and over the rest of the visit (NaN when there is
+/// none). The first transition is the one whose label told the estimator
+/// the terrain changed: it was predicted with the previous terrain's
+/// coefficients before a seed could be asked for or an update made, so it
+/// measures the old terrain, not what the robot knows about the new one.
+/// Being one sample against nineteen, it would dominate the window (often
+/// 0.1-0.7 against 1e-3 for a seeded robot's next ones) and make a seed's
+/// gain depend on how the robot happened to cross the boundary.
+pub fn visit_windows(errors: &[f64]) -> (f64, f64) {
+    let after_label = errors.get(1..).unwrap_or_default();
+    let split = after_label.len().min(FIRST_WINDOW);
+    (mean(after_label[..split].iter().copied()), mean(after_label[split..].iter().copied()))
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Record {
     /// Seconds since the recorder started.
@@ -37,7 +52,8 @@ pub struct Segment {
     pub terrain: Option<String>,
     pub start_t: f64,
     pub samples: usize,
-    /// Mean one-step prediction error over the first [`FIRST_WINDOW`] transitions.
+    /// Mean one-step prediction error over the first [`FIRST_WINDOW`]
+    /// transitions after the one that brought the label ([`visit_windows`]).
     pub first_window_error: f64,
     /// Mean over the rest of the segment (NaN when there is no rest).
     pub later_error: f64,
@@ -65,13 +81,15 @@ pub fn segments(records: &[Record]) -> Vec<Segment> {
         for i in 1..=mine.len() {
             if i == mine.len() || mine[i].terrain != mine[start].terrain {
                 let seg = &mine[start..i];
+                let errors: Vec<f64> = seg.iter().map(|r| r.prediction_error).collect();
+                let (first_window_error, later_error) = visit_windows(&errors);
                 out.push(Segment {
                     robot: robot.to_owned(),
                     terrain: seg[0].terrain.clone(),
                     start_t: seg[0].t,
                     samples: seg.len(),
-                    first_window_error: mean(seg.iter().take(FIRST_WINDOW).map(|r| r.prediction_error)),
-                    later_error: mean(seg.iter().skip(FIRST_WINDOW).map(|r| r.prediction_error)),
+                    first_window_error,
+                    later_error,
                     seeded_from: seg.iter().find_map(|r| r.seeded_from.clone()),
                 });
                 start = i;
@@ -332,12 +350,16 @@ mod tests {
     #[test]
     fn segments_split_on_terrain_and_average_windows() {
         let mut r: Vec<Record> = (0..30).map(|i| rec(i as f64, "a", "grass", 1.0)).collect();
-        r.extend((30..70).map(|i| rec(i as f64, "a", "ice", if i < 50 { 4.0 } else { 2.0 })));
+        // The label transition (predicted as grass) is left out of both windows.
+        r.push(rec(30.0, "a", "ice", 100.0));
+        r.extend((31..71).map(|i| rec(i as f64, "a", "ice", if i < 51 { 4.0 } else { 2.0 })));
         r.push(rec(0.0, "b", "grass", 9.0));
         let s = segments(&r);
         assert_eq!(s.len(), 3);
-        assert_eq!((s[1].terrain.as_deref(), s[1].samples, s[1].first_window_error, s[1].later_error), (Some("ice"), 40, 4.0, 2.0));
+        assert_eq!((s[1].terrain.as_deref(), s[1].samples, s[1].first_window_error, s[1].later_error), (Some("ice"), 41, 4.0, 2.0));
         assert_eq!(s[2].robot, "b");
-        assert!(s[2].later_error.is_nan());
+        assert!(s[2].first_window_error.is_nan() && s[2].later_error.is_nan());
+        let (first, later) = visit_windows(&[9.0, 1.0, 3.0]);
+        assert!(first == 2.0 && later.is_nan(), "{first} {later}");
     }
 }

@@ -205,12 +205,28 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     assert!(a.later_error < a.first_window_error, "robot-a's error did not drop on ice: {a:?}");
     assert!(a.seeded_from.is_none(), "robot-a was first on the ice and had nothing to be seeded from: {a:?}");
     assert_eq!(b.seeded_from.as_deref(), Some("ice"), "robot-b was not seeded: {segs:#?}\n{}", fleet.logs());
+    // Each robot's first transition on the ice is predicted as grass (the
+    // label arrives with it); the windows start after it. Issue 18's goal:
+    // at most a fifth. Printed on failure: the first 2 s per transition,
+    // "s" where the estimate was seeded.
+    let first_errors = |robot: &str| {
+        records
+            .iter()
+            .filter(|r| r.robot == robot && r.terrain.as_deref() == Some("ice"))
+            .take(1 + grip::fleet_log::FIRST_WINDOW)
+            .map(|r| format!("{:.1e}{}", r.prediction_error, if r.seeded_from.is_some() { "s" } else { "" }))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     assert!(
-        b.first_window_error < 0.7 * a.first_window_error,
-        "seeded robot-b's first 2 s on ice ({:.3e}) not measurably better than robot-a's ({:.3e})",
+        b.first_window_error < 0.2 * a.first_window_error,
+        "seeded robot-b's first 2 s on ice ({:.3e}) not measurably better than robot-a's ({:.3e})\nrobot-a: {}\nrobot-b: {}",
         b.first_window_error,
-        a.first_window_error
+        a.first_window_error,
+        first_errors("robot-a"),
+        first_errors("robot-b")
     );
+    eprintln!("first 2 s on ice: robot-a {:.3e}, seeded robot-b {:.3e}", a.first_window_error, b.first_window_error);
 
     // Operators see alpha and P of both robots.
     let k = checkpoint.model.num_basis();
