@@ -7,6 +7,7 @@ pub mod cdr;
 pub mod keys;
 pub mod msg;
 pub mod names;
+pub mod order;
 pub mod schema;
 pub mod wire;
 

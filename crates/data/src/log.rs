@@ -74,6 +74,7 @@ pub fn build_transitions(log: &RobotLog, config: &BuilderConfig) -> (Vec<Transit
             Ok(Accepted::NoCommand) => count(&mut report.breaks, "no_command"),
             Ok(Accepted::CommandChanged) => count(&mut report.breaks, "command_changed"),
             Ok(Accepted::PoseJump { .. }) => count(&mut report.breaks, "pose_jump"),
+            Ok(Accepted::ClockRestarted) => count(&mut report.breaks, "clock_restarted"),
             Err(reject) => count(&mut report.dropped, reject.reason()),
         }
     }

@@ -108,6 +108,11 @@ pub enum Accepted {
     /// The transition ending here moved implausibly fast (m/s or rad/s):
     /// dropped, the next one starts here (counted).
     PoseJump { speed: f64 },
+    /// The publisher's clock restarted (a restarted plant stamping from 0),
+    /// or the last stamp was an outlier far ahead: this sample continues the
+    /// one refused just before it as `time_backwards`, so the stream is
+    /// followed from here (counted).
+    ClockRestarted,
 }
 
 #[derive(Clone, Debug)]
@@ -125,6 +130,9 @@ pub struct TransitionBuilder {
     start: Option<Start>,
     command: Option<(f64, [f64; CONTROL_DIM])>,
     seq: u64,
+    /// Stamp of the last sample refused as `time_backwards`: the next one,
+    /// if it continues this stamp, confirms that the clock restarted.
+    refused_stamp: Option<f64>,
 }
 
 fn wrap(angle: f64) -> f64 {
@@ -133,7 +141,7 @@ fn wrap(angle: f64) -> f64 {
 
 impl TransitionBuilder {
     pub fn new(robot: &str, config: BuilderConfig) -> Self {
-        TransitionBuilder { robot: robot.to_owned(), config, last: None, start: None, command: None, seq: 0 }
+        TransitionBuilder { robot: robot.to_owned(), config, last: None, start: None, command: None, seq: 0, refused_stamp: None }
     }
 
     /// Stamp of the last accepted odometry sample.
@@ -189,9 +197,28 @@ impl TransitionBuilder {
         Ok(())
     }
 
-    /// Takes one odometry sample; a rejected sample changes nothing.
+    /// Takes one odometry sample; a rejected sample changes nothing but the
+    /// memory of a backwards stamp, so that a restarted clock (or a stamp
+    /// far ahead, then normal ones) costs two samples, not the stream.
     pub fn on_odometry(&mut self, odom: &Odometry) -> Result<Accepted, Reject> {
-        self.check(odom)?;
+        match self.check(odom) {
+            Ok(()) => self.refused_stamp = None,
+            Err(e @ Reject::TimeBackwards { .. }) => {
+                let continues = self.refused_stamp.is_some_and(|r| odom.stamp > r && odom.stamp - r <= self.config.max_gap);
+                if !continues {
+                    self.refused_stamp = Some(odom.stamp);
+                    return Err(e);
+                }
+                // Same robot, a new clock: start over from this sample. The
+                // held command was stamped on the old clock.
+                self.refused_stamp = None;
+                self.command = None;
+                self.last = Some(odom.clone());
+                self.start = Some(Start { odom: odom.clone(), command: None });
+                return Ok(Accepted::ClockRestarted);
+            }
+            Err(e) => return Err(e),
+        }
         let gap = self.last.as_ref().is_some_and(|l| odom.stamp - l.stamp > self.config.max_gap);
         self.last = Some(odom.clone());
         let start = match self.start.take() {
@@ -338,12 +365,52 @@ mod tests {
         b.on_odometry(&odom(1.0, 0.0, 0.0, 0.0, 1.0)).unwrap();
         let before = format!("{b:?}");
         assert_eq!(b.on_odometry(&odom(1.0, 0.0, 0.0, 0.0, 1.0)).unwrap_err(), Reject::DuplicateStamp);
-        assert_eq!(b.on_odometry(&odom(0.9, 0.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "time_backwards");
         assert_eq!(b.on_odometry(&odom(1.05, 0.0, 0.0, 0.0, 50.0)).unwrap_err().reason(), "implausible_jump");
         let mut other = odom(1.05, 0.0, 0.0, 0.0, 1.0);
         other.robot = "s".into();
         assert_eq!(b.on_odometry(&other).unwrap_err().reason(), "wrong_robot");
         assert_eq!(format!("{b:?}"), before);
+        // A late sample is refused and only remembered: the stream goes on.
+        assert_eq!(b.on_odometry(&odom(0.9, 0.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "time_backwards");
+        assert!(b.on_odometry(&odom(1.05, 0.0, 0.0, 0.0, 1.0)).is_ok());
+        assert_eq!(b.on_odometry(&odom(0.95, 0.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "time_backwards", "1.05 cleared 0.9");
+    }
+
+    /// Feeds a moving robot at 10 Hz from `t0` with a command at every
+    /// sample; returns how many transitions came out.
+    fn drive(b: &mut TransitionBuilder, t0: f64, n: usize) -> usize {
+        (0..n)
+            .filter(|i| {
+                let t = t0 + 0.1 * *i as f64;
+                let got = b.on_odometry(&odom(t, t, 0.0, 0.0, 1.0));
+                b.on_command(&cmd(t, 1.0)).unwrap();
+                matches!(got, Ok(Accepted::Transition(_)))
+            })
+            .count()
+    }
+
+    #[test]
+    fn a_restarted_clock_costs_two_samples_not_the_stream() {
+        let mut b = builder();
+        assert_eq!(drive(&mut b, 100.0, 10), 9);
+        // The plant restarts and stamps from 0 again.
+        assert_eq!(b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 1.0)).unwrap_err().reason(), "time_backwards");
+        assert_eq!(b.on_odometry(&odom(0.1, 0.1, 0.0, 0.0, 1.0)).unwrap(), Accepted::ClockRestarted);
+        b.on_command(&cmd(0.1, 1.0)).unwrap();
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.2, 0.2, 0.0, 0.0, 1.0)).unwrap() else {
+            panic!("no transition after the restart")
+        };
+        assert!((t.stamp - 0.1).abs() < 1e-12 && t.control == [1.0, 0.0]);
+    }
+
+    #[test]
+    fn a_stamp_far_ahead_does_not_wedge_the_stream() {
+        let mut b = builder();
+        drive(&mut b, 1.0, 5);
+        assert_eq!(b.on_odometry(&odom(1e300, 1.5, 0.0, 0.0, 1.0)).unwrap(), Accepted::AfterGap);
+        assert_eq!(b.on_odometry(&odom(1.5, 1.5, 0.0, 0.0, 1.0)).unwrap_err().reason(), "time_backwards");
+        assert_eq!(b.on_odometry(&odom(1.6, 1.6, 0.0, 0.0, 1.0)).unwrap(), Accepted::ClockRestarted);
+        assert_eq!(drive(&mut b, 1.7, 5), 4, "transitions flow again");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 use grip_fe::{Checkpoint, Model, ModelKind, PhiWorkspace};
 use grip_proto::msg::{AdaptedWeights, Transition};
+use grip_proto::order::{InOrder, SeqOrder, Stale};
 use grip_proto::SCHEMA_VERSION;
 use grip_train::maml::MamlAdapter;
 use std::sync::Arc;
@@ -51,6 +52,9 @@ pub struct Step {
     /// transition (`every`), or the inner steps produced non-finite weights.
     pub adapted: bool,
     pub diverged: bool,
+    /// The transition numbering restarted (ingest restarted) and is followed
+    /// from this transition on ([`grip_proto::order`]).
+    pub numbering_restarted: bool,
 }
 
 #[derive(Debug)]
@@ -64,7 +68,7 @@ pub struct RobotAdapter {
     ws: PhiWorkspace,
     phi: Vec<f32>,
     pred: Vec<f32>,
-    last_seq: Option<u64>,
+    order: SeqOrder,
     since_adapted: u64,
 }
 
@@ -88,7 +92,7 @@ impl RobotAdapter {
             checkpoint,
             config,
             maml,
-            last_seq: None,
+            order: SeqOrder::default(),
             since_adapted: 0,
         })
     }
@@ -107,9 +111,7 @@ impl RobotAdapter {
         if t.robot != self.robot {
             return Err(TransitionReject::WrongRobot { got: t.robot.clone(), want: self.robot.clone() });
         }
-        if let Some(last) = self.last_seq.filter(|&last| t.seq <= last) {
-            return Err(TransitionReject::StaleSeq { got: t.seq, last });
-        }
+        let in_order = self.order.admit(t.seq).map_err(|Stale { got, last }| TransitionReject::StaleSeq { got, last })?;
         let x: Vec<f32> = t.state.iter().map(|&v| v as f32).collect();
         let u: Vec<f32> = t.control.iter().map(|&v| v as f32).collect();
         let y: Vec<f32> = t.next.iter().zip(&t.state).map(|(b, a)| (b - a) as f32).collect();
@@ -120,7 +122,7 @@ impl RobotAdapter {
         let prediction_error = y.iter().zip(&self.pred).map(|(a, b)| f64::from(a - b).powi(2)).sum();
         // Committed from here on: the transition is valid data.
         self.maml.observe(&x, &u, dt, &y);
-        self.last_seq = Some(t.seq);
+        self.order.take(t.seq);
         self.since_adapted += 1;
         let (mut adapted, mut diverged) = (false, false);
         if self.since_adapted >= self.config.every {
@@ -145,7 +147,7 @@ impl RobotAdapter {
             steps: self.maml.inner_steps() as u32,
             params: self.current.params(),
         };
-        Ok(Step { weights, adapted, diverged })
+        Ok(Step { weights, adapted, diverged, numbering_restarted: matches!(in_order, InOrder::Restarted { .. }) })
     }
 }
 

@@ -105,6 +105,10 @@ impl Adapter {
         } else {
             "updates.skipped"
         });
+        if step.numbering_restarted {
+            c.incr("restarted.numbering");
+            tracing::warn!(robot = t.robot, seq = t.seq, "transition numbering restarted (ingest restarted?): following it");
+        }
         let out = self.ctx.keys.weights(&t.robot)?;
         if let Err(e) = put_json(&self.ctx.session, &out, &step.weights).await {
             c.incr("errors.publish");

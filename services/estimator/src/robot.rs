@@ -4,6 +4,7 @@
 
 use grip_fe::{Checkpoint, PhiWorkspace};
 use grip_proto::msg::*;
+use grip_proto::order::{InOrder, SeqOrder, Stale};
 use grip_proto::{ModelId, SCHEMA_VERSION};
 use grip_rls::{Rls, RlsConfig, SegmentFit, Update};
 use std::collections::VecDeque;
@@ -40,7 +41,7 @@ impl EstimatorConfig {
 
 #[derive(Debug, Error, PartialEq)]
 pub enum TransitionReject {
-    #[error("transition seq {got} is not after {last} (duplicate or reordered)")]
+    #[error("transition seq {got} is not after {last} (duplicate, reordered, or a restart not yet confirmed)")]
     StaleSeq { got: u64, last: u64 },
     #[error("transition is for robot {got:?}, this estimator is {want:?}")]
     WrongRobot { got: String, want: String },
@@ -71,6 +72,9 @@ pub struct Observation {
     pub entered: Option<String>,
     /// Unlabelled regime change: ask the registry which entry fits recent data.
     pub unlabelled_change: bool,
+    /// The transition numbering restarted (ingest restarted) and is followed
+    /// from this transition on ([`grip_proto::order`]).
+    pub numbering_restarted: bool,
 }
 
 #[derive(Clone)]
@@ -95,7 +99,7 @@ pub struct RobotEstimator {
     segment_samples: u64,
     seeded: Option<SeedInfo>,
     innovation: InnovationStats,
-    last_seq: Option<u64>,
+    order: SeqOrder,
 }
 
 impl std::fmt::Debug for RobotEstimator {
@@ -136,7 +140,7 @@ impl RobotEstimator {
             segment_samples: 0,
             seeded: None,
             innovation: InnovationStats { dof: n as u32, ..Default::default() },
-            last_seq: None,
+            order: SeqOrder::default(),
             checkpoint,
         })
     }
@@ -214,17 +218,13 @@ impl RobotEstimator {
         if t.robot != self.robot {
             return Err(TransitionReject::WrongRobot { got: t.robot.clone(), want: self.robot.clone() });
         }
-        if let Some(last) = self.last_seq {
-            if t.seq <= last {
-                return Err(TransitionReject::StaleSeq { got: t.seq, last });
-            }
-        }
+        let in_order = self.order.admit(t.seq).map_err(|Stale { got, last }| TransitionReject::StaleSeq { got, last })?;
         self.measure(t)?;
         let prediction_error = self.prior_error();
         let regime_changes = self.rls.stats().regime_changes;
         let update = self.rls.update(&self.phi, &self.y).map_err(|e| TransitionReject::Rls(e.to_string()))?;
         // Committed from here on.
-        self.last_seq = Some(t.seq);
+        self.order.take(t.seq);
         let mut contributions = Vec::new();
         let mut entered = None;
         if t.terrain.is_some() && t.terrain != self.terrain {
@@ -279,7 +279,8 @@ impl RobotEstimator {
             segment_samples: self.segment_samples,
             seeded: self.seeded.clone(),
         };
-        Ok(Observation { estimate, contributions, entered, unlabelled_change })
+        let numbering_restarted = matches!(in_order, InOrder::Restarted { .. });
+        Ok(Observation { estimate, contributions, entered, unlabelled_change, numbering_restarted })
     }
 
     /// Starts the current segment from a registry entry, believed as the
@@ -339,7 +340,7 @@ impl RobotEstimator {
             covariance: self.rls.covariance().to_vec(),
             covariance_trace: self.rls.covariance_trace(),
             innovation: self.innovation.clone(),
-            last_seq: self.last_seq,
+            last_seq: self.order.last(),
             segment: self.segment,
             segment_samples: self.segment_samples,
             seeded: self.seeded.clone(),
@@ -520,6 +521,23 @@ mod tests {
         for (a, t) in next.alpha.iter().zip(wet) {
             assert!((a - f64::from(t)).abs() < 0.05, "new regime's alpha {:?}", next.alpha);
         }
+    }
+
+    #[test]
+    fn a_restarted_ingest_is_followed_after_one_transition() {
+        let mut e = RobotEstimator::new("r", checkpoint(), config()).unwrap();
+        for s in [1, 2, 3, u64::MAX] {
+            e.observe(&transition(s, "grass")).unwrap();
+        }
+        let before = format!("{:?}", e.state(Default::default()));
+        // Numbered from 1 again (a restart, or after u64::MAX): one refused...
+        assert_eq!(e.observe(&transition(1, "grass")).unwrap_err().reason(), "stale_seq");
+        assert_eq!(format!("{:?}", e.state(Default::default())), before, "a refused transition changes no estimate");
+        // ...and its successor is taken, and so is everything after it.
+        assert!(e.observe(&transition(2, "grass")).unwrap().numbering_restarted);
+        let next = e.observe(&transition(3, "grass")).unwrap();
+        assert!(!next.numbering_restarted);
+        assert_eq!(e.state(Default::default()).last_seq, Some(3));
     }
 
     #[test]

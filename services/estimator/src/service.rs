@@ -118,6 +118,10 @@ impl Estimator {
         let segment = est.segment();
         let request = obs.unlabelled_change.then(|| est.match_request()).flatten();
         c.incr("updates");
+        if obs.numbering_restarted {
+            c.incr("restarted.numbering");
+            tracing::warn!(robot = t.robot, seq = t.seq, "transition numbering restarted (ingest restarted?): following it");
+        }
         self.publish(&t.robot, obs, segment, request).await;
     }
 

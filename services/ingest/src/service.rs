@@ -370,6 +370,7 @@ impl Ingest {
                         Accepted::NoCommand => Some("no_command"),
                         Accepted::CommandChanged => Some("command_changed"),
                         Accepted::PoseJump { .. } => Some("pose_jump"),
+                        Accepted::ClockRestarted => Some("clock_restarted"),
                         Accepted::Pending | Accepted::Transition(_) => None,
                     };
                     if let Some(why) = cut {
@@ -387,6 +388,10 @@ impl Ingest {
             Ok(Accepted::NoCommand) => c.incr("skipped.no_command"),
             Ok(Accepted::CommandChanged) => c.incr("restarted.command_changed"),
             Ok(Accepted::PoseJump { .. }) => c.incr("dropped.pose_jump"),
+            Ok(Accepted::ClockRestarted) => {
+                c.incr("restarted.clock");
+                tracing::warn!(robot, stamp = odom.stamp, "odometry clock restarted (plant restarted?): following it");
+            }
             Ok(Accepted::Transition(t)) => match self.ctx.keys.transition(&robot) {
                 Ok(out) => match put_json(&self.ctx.session, &out, &t).await {
                     Ok(()) => {
