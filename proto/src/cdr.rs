@@ -19,6 +19,8 @@ pub enum CdrError {
     Invalid { message: &'static str, field: &'static str, why: String },
     #[error("{message}: {extra} bytes left after the last field")]
     Trailing { message: &'static str, extra: usize },
+    #[error("{message}: payload of {len} bytes exceeds the {}-byte limit", crate::wire::MAX_PAYLOAD)]
+    TooLarge { message: &'static str, len: usize },
 }
 
 /// `builtin_interfaces/Time` as seconds.
@@ -83,6 +85,10 @@ struct Reader<'a> {
 
 impl<'a> Reader<'a> {
     fn new(message: &'static str, bytes: &'a [u8]) -> Result<Self, CdrError> {
+        // The JSON decoder's cap: no CDR message grip reads comes near it.
+        if bytes.len() > crate::wire::MAX_PAYLOAD {
+            return Err(CdrError::TooLarge { message, len: bytes.len() });
+        }
         if bytes.len() < 4 {
             return Err(CdrError::Truncated { message, field: "encapsulation header", len: bytes.len(), need: 4 - bytes.len() });
         }
@@ -321,6 +327,9 @@ mod tests {
         assert!(matches!(decode_odometry(&longer), Err(CdrError::Trailing { .. })));
         assert!(matches!(decode_odometry(&[1, 2, 3, 4, 5]), Err(CdrError::Encapsulation { .. })));
         assert!(matches!(decode_twist(&[0, 1]), Err(CdrError::Truncated { .. })));
+        let mut huge = bytes.clone();
+        huge.resize(crate::wire::MAX_PAYLOAD + 1, 0);
+        assert!(matches!(decode_odometry(&huge), Err(CdrError::TooLarge { .. })), "checked before any field");
         // A TwistStamped sent where a Twist is expected is refused, not misread.
         let stamped = Ros2TwistStamped {
             stamp: Stamp { sec: 1, nanosec: 0 },

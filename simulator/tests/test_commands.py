@@ -39,13 +39,19 @@ class CommandGateTest(unittest.TestCase):
             (cmd(turbo=True), "schema"),
             (cmd(schema_version=2), "schema"),
             (b'{"robot":"r"}', "schema"),
+            # Deep enough to exhaust Python's recursion limit (json, _finite or
+            # the schema validator): refused, not raised in zenoh's callback.
+            (b"[" * 100_000 + b"]" * 100_000, "decode"),
+            (b'{"a":' * 5000 + b"1" + b"}" * 5000, "decode"),
+            (b" " * (1 << 20) + b"{}", "too_large"),
         ]
         for payload, reason in bad:
             with self.subTest(payload=payload):
                 self.assertEqual(self.gate.offer("r", payload), reason)
         counts = self.gate.counters.snapshot()
         self.assertEqual(counts["rejected.non_finite"], 3)
-        self.assertEqual(counts["rejected.decode"], 2)
+        self.assertEqual(counts["rejected.decode"], 4)
+        self.assertEqual(counts["rejected.too_large"], 1)
         self.assertEqual(counts["rejected.out_of_range"], 2)
         self.assertEqual(counts["rejected.wrong_robot"], 1)
         self.assertEqual(counts["rejected.schema"], 4)

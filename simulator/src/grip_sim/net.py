@@ -86,8 +86,12 @@ class ZenohLink:
             key = self.proto.robot_key("cmd", self.fleet, r)
 
             def on_cmd(sample: zenoh.Sample, robot: str = r) -> None:
-                if sample.kind == zenoh.SampleKind.PUT:
+                if sample.kind != zenoh.SampleKind.PUT:
+                    return
+                try:
                     gate.offer(robot, sample.payload.to_bytes())
+                except Exception as e:  # offer counts every known refusal; nothing may kill zenoh's thread
+                    log.error("cmd for %s: unexpected %s: %s", robot, type(e).__name__, e)
 
             self._subs.append(self.session.declare_subscriber(key, on_cmd))
 

@@ -72,18 +72,30 @@ class DecodeError(Exception):
         self.detail = detail
 
 
+# The same cap as grip_proto::wire::MAX_PAYLOAD: checked before parsing.
+MAX_PAYLOAD = 1 << 20
+
+
 def loads_strict(text: str | bytes, **json_kw: Any) -> Any:
     """JSON as serde_json reads it: no NaN/Infinity, no number that overflows
-    to infinity. Raises DecodeError(reason=decode|non_finite)."""
+    to infinity, at most MAX_PAYLOAD bytes. Raises
+    DecodeError(reason=decode|non_finite|too_large)."""
+    size = len(text.encode("utf-8") if isinstance(text, str) else text)
+    if size > MAX_PAYLOAD:
+        raise DecodeError("too_large", f"payload of {size} bytes exceeds the {MAX_PAYLOAD}-byte limit")
     try:
         if isinstance(text, (bytes, bytearray, memoryview)):
             text = bytes(text).decode("utf-8")
         value = json.loads(text, parse_constant=_reject_constant, **json_kw)
+        finite = _finite(value)
     except _NonFinite as e:
         raise DecodeError("non_finite", str(e)) from None
     except (UnicodeDecodeError, ValueError) as e:
         raise DecodeError("decode", str(e)) from None
-    if not _finite(value):
+    except RecursionError:
+        # "[[[[..." deep enough: json and _finite recurse once per level.
+        raise DecodeError("decode", "nested too deeply") from None
+    if not finite:
         raise DecodeError("non_finite", "a number overflows to infinity")
     return value
 
@@ -209,7 +221,10 @@ class Proto:
     def decode(self, message: str, payload: bytes | str) -> dict:
         """An incoming message, strictly parsed and validated (DecodeError)."""
         value = loads_strict(payload)
-        why = self.schema_error(message, value)
+        try:
+            why = self.schema_error(message, value)
+        except RecursionError:
+            raise DecodeError("decode", "nested too deeply") from None
         if why:
             raise DecodeError("schema", why)
         return value
