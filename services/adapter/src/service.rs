@@ -81,14 +81,27 @@ impl Adapter {
     async fn adapt(&mut self, key: &str, t: Transition) -> Result<()> {
         let c = self.ctx.counters.clone();
         let slot = self.robots.get_mut(&t.robot).ok_or_else(|| anyhow!("robot {} vanished", t.robot))?;
-        let mut adapter = slot.take().ok_or_else(|| anyhow!("robot {}: adapter state lost", t.robot))?;
+        let Some(mut adapter) = slot.take() else {
+            // Its adaptation panicked earlier: the robot's weights stay
+            // stale (the planner falls back or stops it), the others go on.
+            self.rejects.reject("adapter_failed", key, &format!("robot {:?}'s adapter failed earlier", t.robot));
+            return Ok(());
+        };
         let started = std::time::Instant::now();
-        let (adapter, result, t) = tokio::task::spawn_blocking(move || {
+        let robot = t.robot.clone();
+        let joined = tokio::task::spawn_blocking(move || {
             let result = adapter.observe(&t);
             (adapter, result, t)
         })
-        .await
-        .map_err(|e| anyhow!("adaptation thread failed: {e}"))?;
+        .await;
+        let (adapter, result, t) = match joined {
+            Ok(done) => done,
+            Err(e) => {
+                c.incr("robot_loops.failed");
+                tracing::error!(robot, "adaptation panicked ({e}); this robot is no longer adapted, the others go on");
+                return Ok(());
+            }
+        };
         self.robots.insert(t.robot.clone(), Some(adapter));
         let step = match result {
             Ok(s) => s,

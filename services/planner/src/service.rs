@@ -24,6 +24,7 @@ use grip_proto::msg::{AdaptedWeights, CoeffEstimate, Goal, HealthStatus, Odometr
 use grip_proto::{decode, Message, SCHEMA_VERSION};
 use grip_rollout::FeDynamics;
 use grip_world::Scenario;
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -54,6 +55,10 @@ impl HealthSource for PlannerHealth {
         &self.counters
     }
     fn status(&self) -> HealthStatus {
+        let n = self.counters.get("robot_loops.failed");
+        if n > 0 {
+            return HealthStatus::Degraded(format!("{n} robot loop(s) failed; those robots are stopped"));
+        }
         match self.counters.gauges().get("iteration_ms.last") {
             Some(&ms) if ms > self.period_ms => {
                 HealthStatus::Degraded(format!("last iteration took {ms:.1} ms, more than the {:.0} ms period", self.period_ms))
@@ -95,14 +100,55 @@ pub async fn run(ctx: ServiceContext, opts: PlannerOptions) -> Result<()> {
     });
     let started = tokio::time::Instant::now();
     let mut loops = JoinSet::new();
+    let mut names = HashMap::new();
     for (i, name) in robots.into_iter().enumerate() {
-        let robot = Robot::new(shared.clone(), name, i as u64)?;
-        loops.spawn(robot.run(started));
+        let robot = Robot::new(shared.clone(), name.clone(), i as u64)?;
+        names.insert(loops.spawn(robot.run(started)).id(), name);
     }
-    while let Some(done) = loops.join_next().await {
-        done.map_err(|e| anyhow!("a robot loop panicked: {e}"))??;
+    let stop = |robot: String| {
+        let shared = shared.clone();
+        async move { stop_robot(&shared, &robot).await }
+    };
+    supervise(loops, names, &shared.ctx.counters, stop).await
+}
+
+/// Waits for the robots' loops. Each is on its own: one that fails or
+/// panics is counted (`robot_loops.failed`), its robot is stopped, and the
+/// others go on. Only when every loop has failed does the service fail
+/// (and its supervisor restart it).
+async fn supervise<F: std::future::Future<Output = ()>>(
+    mut loops: JoinSet<Result<()>>,
+    names: HashMap<tokio::task::Id, String>,
+    counters: &Counters,
+    stop: impl Fn(String) -> F,
+) -> Result<()> {
+    let (total, mut failed) = (names.len(), 0);
+    while let Some(done) = loops.join_next_with_id().await {
+        let (id, why) = match done {
+            Ok((_, Ok(()))) => continue,
+            Ok((id, Err(e))) => (id, format!("{e:#}")),
+            Err(e) => (e.id(), format!("panicked: {e}")),
+        };
+        let robot = names.get(&id).cloned().unwrap_or_default();
+        failed += 1;
+        counters.incr("robot_loops.failed");
+        tracing::error!(robot, "robot loop ended: {why}; that robot is stopped, the others go on");
+        stop(robot.clone()).await;
+        if failed == total {
+            bail!("every robot loop failed; the last ({robot}): {why}");
+        }
     }
     Ok(())
+}
+
+/// A zero command for a robot whose loop has ended, so that it stops now
+/// rather than when the plant's command watchdog fires.
+async fn stop_robot(shared: &Shared, robot: &str) {
+    let Ok(key) = shared.ctx.keys.cmd(robot) else { return };
+    let twist = Twist { schema_version: SCHEMA_VERSION, robot: robot.to_owned(), stamp: unix_now(), linear: 0.0, angular: 0.0 };
+    if let Err(e) = put_json(&shared.ctx.session, &key, &twist).await {
+        tracing::warn!(robot, "stop command: {e:#}");
+    }
 }
 
 /// The CPU side of one robot, moved to a blocking thread for each plan.
@@ -637,4 +683,52 @@ impl Robot {
 /// Whether `last` is at least `gap` ago (or never).
 fn since(last: Option<Instant>, gap: Duration) -> bool {
     last.is_none_or(|t| t.elapsed() >= gap)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use std::sync::Mutex;
+
+    #[tokio::test]
+    async fn one_robots_failure_stops_that_robot_only() {
+        let counters = Counters::default();
+        let stopped = Mutex::new(Vec::new());
+        let (go_on, finish) = tokio::sync::oneshot::channel::<()>();
+        let go_on = Mutex::new(Some(go_on));
+        let mut loops: JoinSet<Result<()>> = JoinSet::new();
+        let mut names = HashMap::new();
+        names.insert(loops.spawn(async { panic!("a bug in robot-a's loop") }).id(), "robot-a".to_owned());
+        names.insert(loops.spawn(async { Err(anyhow!("robot-b's model failed")) }).id(), "robot-b".to_owned());
+        let last = loops.spawn(async move {
+            finish.await.unwrap();
+            Ok(())
+        });
+        names.insert(last.id(), "robot-c".to_owned());
+        let stop = |robot: String| {
+            let mut s = stopped.lock().unwrap();
+            s.push(robot);
+            // Both failures were handled while robot-c still ran: let it end.
+            if s.len() == 2 {
+                let _ = go_on.lock().unwrap().take().unwrap().send(());
+            }
+            std::future::ready(())
+        };
+        supervise(loops, names, &counters, stop).await.unwrap();
+        let mut s = stopped.into_inner().unwrap();
+        s.sort();
+        assert_eq!(s, ["robot-a", "robot-b"]);
+        assert_eq!(counters.get("robot_loops.failed"), 2);
+    }
+
+    #[tokio::test]
+    async fn the_service_fails_when_every_robot_has() {
+        let counters = Counters::default();
+        let mut loops: JoinSet<Result<()>> = JoinSet::new();
+        let mut names = HashMap::new();
+        names.insert(loops.spawn(async { Err(anyhow!("no model")) }).id(), "robot-a".to_owned());
+        let err = supervise(loops, names, &counters, |_| std::future::ready(())).await.unwrap_err();
+        assert!(err.to_string().contains("robot-a") && err.to_string().contains("no model"), "{err}");
+    }
 }
