@@ -13,7 +13,7 @@
 //! grip/<fleet>/<robot>/collision    plant -> operators       Collision
 //! grip/<fleet>/health/<service>/<robot-or-instance>  queryable: Health
 //! grip/<fleet>/registry/entry/<model>/<terrain>      queryable: RegistryEntry
-//! grip/<fleet>/registry/contribute  query with payload: Contribution -> ContributionAck
+//! grip/<fleet>/registry/contribute/<robot>          query with payload: Contribution -> ContributionAck
 //! grip/<fleet>/registry/match       query with payload: MatchRequest -> MatchReply
 //! grip/<fleet>/registry/history/<model>/<terrain>    queryable: ContributionRecord, one reply per record
 //! grip/<fleet>/alive/<service>/<instance>            liveliness tokens
@@ -212,8 +212,22 @@ impl Keys {
     pub fn registry_history_all(&self) -> String {
         format!("grip/{}/registry/history/*/*", self.fleet)
     }
-    pub fn registry_contribute(&self) -> String {
-        format!("grip/{}/registry/contribute", self.fleet)
+    /// Where `robot` contributes: the key names the sender, so access
+    /// control (which robot may query which key) binds identity to it, and
+    /// the registry refuses a payload naming another robot.
+    pub fn registry_contribute(&self, robot: &str) -> Result<String, NameError> {
+        check_name("robot", robot)?;
+        Ok(format!("grip/{}/registry/contribute/{robot}", self.fleet))
+    }
+    pub fn registry_contribute_all(&self) -> String {
+        format!("grip/{}/registry/contribute/*", self.fleet)
+    }
+    /// The robot a contribute key names (None for any other key, a
+    /// wildcard included).
+    pub fn contributor_of<'k>(&self, key: &'k str) -> Option<&'k str> {
+        let prefix = format!("grip/{}/registry/contribute/", self.fleet);
+        let robot = key.strip_prefix(prefix.as_str())?;
+        check_name("robot", robot).ok().map(|_| robot)
     }
     pub fn registry_match(&self) -> String {
         format!("grip/{}/registry/match", self.fleet)
@@ -257,6 +271,11 @@ mod tests {
         let e = k.registry_entry(&m, "ice").unwrap();
         assert_eq!(k.registry_parts(&e), Some((m.as_str(), "ice")));
         assert!(k.registry_entry(&m, "**").is_err());
+        let c = k.registry_contribute("robot-a").unwrap();
+        assert_eq!(k.contributor_of(&c), Some("robot-a"));
+        assert_eq!(k.contributor_of(&k.registry_contribute_all()), None, "a wildcard names no one");
+        assert_eq!(k.contributor_of("grip/demo/registry/contribute/a/b"), None);
+        assert!(k.registry_contribute("*").is_err());
     }
 
     #[test]

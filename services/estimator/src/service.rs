@@ -127,9 +127,11 @@ impl Estimator {
 
     /// Sends one contribution; without an answer it goes to the outbox.
     fn contribute(&self, segment: u64, contribution: Contribution) {
+        // The robot's name was checked when it was configured.
+        let Ok(key) = self.ctx.keys.registry_contribute(&contribution.robot) else { return };
         let ticket = lock(&self.outbox).send(segment, &contribution);
-        let (session, key, counters, timeout, outbox) =
-            (self.ctx.session.clone(), self.ctx.keys.registry_contribute(), self.ctx.counters.clone(), self.timeout(), self.outbox.clone());
+        let (session, counters, timeout, outbox) =
+            (self.ctx.session.clone(), self.ctx.counters.clone(), self.timeout(), self.outbox.clone());
         tokio::spawn(async move {
             match get_one::<ContributionAck>(&session, &key, Some(encode(&contribution)), timeout).await {
                 Ok(ack) => {

@@ -151,11 +151,16 @@ pub enum Rejection {
     },
     /// Failed message validation (for contributions that did not come through `decode`).
     Invalid(String),
+    /// The payload names another robot than the key it was sent on.
+    WrongRobot {
+        key: String,
+        payload: String,
+    },
 }
 
 impl Rejection {
     /// Every label, for counters and for [`Rejection::label_of`].
-    pub const LABELS: [&'static str; 7] = [
+    pub const LABELS: [&'static str; 8] = [
         "unknown_model",
         "too_few_samples",
         "dimension_mismatch",
@@ -163,6 +168,7 @@ impl Rejection {
         "implausible_covariance",
         "inconsistent",
         "invalid_field",
+        "wrong_robot",
     ];
 
     pub fn label(&self) -> &'static str {
@@ -174,6 +180,7 @@ impl Rejection {
             Rejection::ImplausibleCovariance(_) => "implausible_covariance",
             Rejection::Inconsistent { .. } => "inconsistent",
             Rejection::Invalid(_) => "invalid_field",
+            Rejection::WrongRobot { .. } => "wrong_robot",
         }
     }
 
@@ -199,6 +206,7 @@ impl fmt::Display for Rejection {
                 )
             }
             Rejection::Invalid(why) => write!(f, "{why}"),
+            Rejection::WrongRobot { key, payload } => write!(f, "sent on {key}, the contribution names robot {payload:?}"),
         }
     }
 }

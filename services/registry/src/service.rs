@@ -14,7 +14,7 @@ use grip_node::zenoh::handlers::FifoChannelHandler;
 use grip_node::zenoh::key_expr::KeyExpr;
 use grip_node::zenoh::query::{Query, Queryable};
 use grip_node::{reply_json, Counters, HealthSource, RejectLog, ServiceContext};
-use grip_proto::msg::{Contribution, ContributionOutcome, HealthStatus, MatchReply, MatchRequest, MatchScore};
+use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, HealthStatus, MatchReply, MatchRequest, MatchScore};
 use grip_proto::{check_name, decode, Keys, Message, ModelId, SCHEMA_VERSION};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -135,7 +135,7 @@ pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
     };
     let entries = declare(ctx.keys.registry_entries(None)).await?;
     let history = declare(ctx.keys.registry_history_all()).await?;
-    let contribute = declare(ctx.keys.registry_contribute()).await?;
+    let contribute = declare(ctx.keys.registry_contribute_all()).await?;
     let matching = declare(ctx.keys.registry_match()).await?;
     ctx.spawn_health("registry", shared.clone());
     tokio::join!(
@@ -301,16 +301,25 @@ fn addressed(shared: &Shared, query: &Query, key: &str) -> bool {
 
 /// Decodes, applies and commits a contribution, then acknowledges it.
 async fn answer_contribute(shared: &Shared, query: &Query) {
-    let key = shared.keys.registry_contribute();
-    if !addressed(shared, query, &key) {
+    // Only a key that names one robot: a wildcard query is not a write.
+    let key = query.key_expr().as_str().to_owned();
+    let Some(sender) = shared.keys.contributor_of(&key).map(str::to_owned) else {
+        shared.counters.incr("queries.ignored_wildcard");
         return;
-    }
+    };
     shared.counters.incr("contributions.received");
     let Some(contribution) = shared.payload::<Contribution>(query, "contributions.rejected").await else { return };
-    let policy = shared.policy.clone();
-    let ack = match shared.blocking(move |s| s.apply(&contribution, &policy)).await {
-        Ok(ack) => ack,
-        Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
+    let ack = if contribution.robot == sender {
+        let policy = shared.policy.clone();
+        match shared.blocking(move |s| s.apply(&contribution, &policy)).await {
+            Ok(ack) => ack,
+            Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
+        }
+    } else {
+        // Nothing is stored: who sent it is what the key (and so the
+        // access control) says, not what the payload claims.
+        let why = Rejection::WrongRobot { key: key.clone(), payload: contribution.robot.clone() };
+        ContributionAck { schema_version: SCHEMA_VERSION, outcome: ContributionOutcome::Rejected(why.to_string()), entry: None }
     };
     match &ack.outcome {
         ContributionOutcome::Created => shared.counters.incr("contributions.created"),

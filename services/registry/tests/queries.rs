@@ -100,12 +100,18 @@ impl Fleet {
         Fleet { b, keys, counters, _dir: dir, service }
     }
 
-    async fn contribute_raw(&self, payload: Option<Vec<u8>>) -> anyhow::Result<ContributionAck> {
-        get_one::<ContributionAck>(&self.b, &self.keys.registry_contribute(), payload, TIMEOUT).await
+    /// Sends `payload` on `robot`'s contribute key.
+    async fn contribute_as(&self, robot: &str, payload: Option<Vec<u8>>) -> anyhow::Result<ContributionAck> {
+        get_one::<ContributionAck>(&self.b, &self.keys.registry_contribute(robot).unwrap(), payload, TIMEOUT).await
     }
 
+    async fn contribute_raw(&self, payload: Option<Vec<u8>>) -> anyhow::Result<ContributionAck> {
+        self.contribute_as("robot-a", payload).await
+    }
+
+    /// Sends `c` as the robot it names.
     async fn contribute(&self, c: &Contribution) -> ContributionAck {
-        self.contribute_raw(Some(encode(c))).await.unwrap()
+        self.contribute_as(&c.robot, Some(encode(c))).await.unwrap()
     }
 
     async fn entry(&self, terrain: &str) -> RegistryEntry {
@@ -173,11 +179,15 @@ async fn contribute_get_list_history_and_match_over_zenoh() {
         let ack = fleet.contribute(c).await;
         assert!(rejected(&ack).starts_with(&format!("{reason}: ")), "{:?}", ack.outcome);
     }
+    // A robot contributes only as itself: the key names the sender.
+    let impostor = encode(&contribution("robot-c", "ice", vec![1.0, 2.0, 3.0]));
+    let ack = fleet.contribute_as("robot-a", Some(impostor)).await.unwrap();
+    assert!(rejected(&ack).starts_with("wrong_robot: "), "{:?}", ack.outcome);
     assert_eq!(fleet.entry("ice").await, ice, "refusals left the entry as it was");
 
     let c = &fleet.counters;
     for (name, want) in [
-        ("contributions.received", 13),
+        ("contributions.received", 14),
         ("contributions.created", 2),
         ("contributions.fused", 1),
         ("contributions.rejected.bad_json", 4),
@@ -187,6 +197,7 @@ async fn contribute_get_list_history_and_match_over_zenoh() {
         ("contributions.rejected.dimension_mismatch", 1),
         ("contributions.rejected.inconsistent", 1),
         ("contributions.rejected.too_few_samples", 1),
+        ("contributions.rejected.wrong_robot", 1),
         ("rejected.bad_json", 4),
     ] {
         assert_eq!(c.get(name), want, "{name}");

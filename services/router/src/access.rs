@@ -91,7 +91,8 @@ fn robot_ingress(keys: &Keys, robot: &str) -> Result<Allowances, NameError> {
         (PUT, vec![own.clone()]),
         (SUBSCRIBE, vec![own.clone()]),
         (SERVE, vec![own, keys.health_of_instance(robot)?]),
-        (QUERY, vec![keys.registry_contribute(), keys.registry_match(), keys.registry_entry_all()]),
+        // Contributions only under its own name: the registry refuses a payload naming another robot.
+        (QUERY, vec![keys.registry_contribute(robot)?, keys.registry_match(), keys.registry_entry_all()]),
         (TOKEN, vec![keys.alive_of_instance(robot)?]),
     ])
 }

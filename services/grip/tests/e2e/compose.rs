@@ -260,7 +260,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     assert_eq!(code, "200", "GET state: {body}");
     let state: serde_json::Value = serde_json::from_str(&body).expect("state JSON");
     assert_eq!(state[0]["value"]["alpha"].as_array().map(Vec::len), Some(ice.alpha.len()), "GET state: {body}");
-    let (code, _) = get(&format!("grip/{FLEET}/registry/contribute"));
+    let (code, _) = get(&format!("grip/{FLEET}/registry/contribute/robot-1"));
     assert_eq!(code, "403", "the gateway passed a registry write on");
 
     // The registry SIGKILLed mid-run: every acknowledged entry is back.

@@ -292,17 +292,22 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
         stamp: 0.0,
     };
     for g in garbage.iter().cloned().chain([encode(&wrong_model)]) {
-        let r = get_one::<ContributionAck>(&session, &keys.registry_contribute(), Some(g), Duration::from_secs(2)).await;
+        let r = get_one::<ContributionAck>(&session, &keys.registry_contribute("intruder").unwrap(), Some(g), Duration::from_secs(2)).await;
         if let Ok(ack) = r {
             assert!(matches!(ack.outcome, ContributionOutcome::Rejected(_)), "{ack:?}");
         }
     }
     wrong_model.model_id = checkpoint.id().clone();
     wrong_model.alpha.iter_mut().for_each(|a| *a += 1e6);
-    let ack = get_one::<ContributionAck>(&session, &keys.registry_contribute(), Some(encode(&wrong_model)), Duration::from_secs(2))
-        .await
-        .unwrap();
+    let contribute_as = |robot: &str| keys.registry_contribute(robot).unwrap();
+    let ack =
+        get_one::<ContributionAck>(&session, &contribute_as("intruder"), Some(encode(&wrong_model)), Duration::from_secs(2)).await.unwrap();
     assert!(matches!(ack.outcome, ContributionOutcome::Rejected(_)), "an inconsistent contribution was fused: {ack:?}");
+    // Posing as robot-a with robot-a's own entry: refused, the key names the sender.
+    let impostor = Contribution { robot: "robot-a".into(), alpha: before[0].alpha.clone(), ..wrong_model.clone() };
+    let ack =
+        get_one::<ContributionAck>(&session, &contribute_as("intruder"), Some(encode(&impostor)), Duration::from_secs(2)).await.unwrap();
+    assert!(matches!(&ack.outcome, ContributionOutcome::Rejected(why) if why.starts_with("wrong_robot")), "{ack:?}");
     tokio::time::sleep(Duration::from_millis(800)).await;
 
     assert!(fleet.procs.dead().iter().all(|n| n == "plant"), "bad input killed {:?}\n{}", fleet.procs.dead(), fleet.logs());

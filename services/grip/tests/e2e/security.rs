@@ -213,8 +213,8 @@ async fn an_operator_cannot_publish_commands_or_contributions() {
     assert!(!got.contains(&key("robot-1/cmd")), "an operator published a command: {got:?}");
     assert!(!got.contains(&key("robot-1/coeffs")), "an operator published coefficients: {got:?}");
 
-    // Contributions are queries to the registry: robots may, operators not,
-    // not even through a wildcard that covers the contribute key.
+    // Contributions are queries to the registry: robots may, as themselves
+    // only; operators not, not even through a wildcard that covers the key.
     let contribute = registry.declare_queryable(key("registry/**")).await.expect("queryable");
     settle().await;
     let ask = |s: &Session, k: String| {
@@ -224,9 +224,12 @@ async fn an_operator_cannot_publish_commands_or_contributions() {
             while replies.recv_async().await.is_ok() {}
         }
     };
-    ask(&operator, key("registry/contribute")).await;
+    ask(&operator, key("registry/contribute/robot-1")).await;
     ask(&operator, key("registry/*")).await;
-    ask(&robot1, key("registry/contribute")).await;
+    // A robot contributes only under its own name.
+    ask(&robot1, key("registry/contribute/robot-2")).await;
+    ask(&robot1, key("registry/contribute/*")).await;
+    ask(&robot1, key("registry/contribute/robot-1")).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut asked = Vec::new();
     while let Ok(q) = contribute.try_recv() {
@@ -235,5 +238,5 @@ async fn an_operator_cannot_publish_commands_or_contributions() {
             None => break,
         }
     }
-    assert_eq!(asked, vec![key("registry/contribute")], "the registry was asked by robot-1 only");
+    assert_eq!(asked, vec![key("registry/contribute/robot-1")], "the registry was asked by robot-1, as itself, only");
 }

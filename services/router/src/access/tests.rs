@@ -60,7 +60,11 @@ fn a_robot_may_publish_and_serve_only_its_own_keys() {
         );
     }
     let queries = may(&acl, "robot-1", "query");
-    assert!(queries.contains(&keys().registry_contribute()));
+    assert!(queries.contains(&keys().registry_contribute("robot-1").expect("key")));
+    assert!(
+        !queries.iter().any(|k| k == &keys().registry_contribute("robot-2").expect("key") || k == &keys().registry_contribute_all()),
+        "robot-1 may contribute only as itself: {queries:?}"
+    );
     assert!(queries.iter().all(|k| k.starts_with("grip/f/registry/")), "{queries:?}");
 }
 
@@ -81,10 +85,7 @@ fn only_the_registry_answers_registry_keys_and_operators_cannot_command() {
     assert!(may(&acl, REGISTRY, "put").is_empty());
     assert_eq!(may(&acl, OPERATOR, "put"), vec![keys().any_robot("goal")]);
     let reads = may(&acl, OPERATOR, "query");
-    assert!(
-        !reads.contains(&keys().registry_contribute()) && !reads.iter().any(|k| k == "grip/f/**" || k == &keys().registry_all()),
-        "{reads:?}"
-    );
+    assert!(!reads.iter().any(|k| k.contains("/registry/contribute") || k == "grip/f/**" || k == &keys().registry_all()), "{reads:?}");
     assert!(may(&acl, OPERATOR, "declare_queryable").is_empty());
 }
 
