@@ -327,7 +327,7 @@ fn registry_run(dir: &Path, robots: usize, run: usize, change_at: f64, rec: &Loo
     let mut new_version_at = None;
     let mut turf_versions = 0;
     for (model, terrain) in store.history_keys()? {
-        let history = store.history(&model, &terrain)?;
+        let history = store.history(&model, &terrain)?.complete()?;
         if terrain == CHANGING {
             turf_versions = store.versions(&model, &terrain)?.len();
         }

@@ -81,6 +81,8 @@ pub struct Policy {
     /// mean diagonal in this many seconds, until fused contributions say
     /// how fast the terrain really drifts.
     pub drift_prior_seconds: f64,
+    /// History records kept per (model, terrain); older ones are dropped.
+    pub history_keep: u64,
 }
 
 impl Default for Policy {
@@ -92,6 +94,7 @@ impl Default for Policy {
             version_after: 3,
             version_window: 60.0,
             drift_prior_seconds: 120.0,
+            history_keep: 20_000,
         }
     }
 }

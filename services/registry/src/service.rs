@@ -7,7 +7,7 @@
 
 use crate::fusion::rank;
 use crate::policy::{Policy, Rejection};
-use crate::store::{Store, StoreError};
+use crate::store::{Readable, Store, StoreError};
 use anyhow::{anyhow, Context, Result};
 use grip_node::zenoh::bytes::Encoding;
 use grip_node::zenoh::handlers::FifoChannelHandler;
@@ -48,6 +48,10 @@ pub struct RegistryOptions {
     /// fuses measure the drift.
     #[arg(long, value_name = "SECONDS", default_value_t = 120.0, value_parser = parse_seconds)]
     pub drift_prior_seconds: f64,
+    /// History records kept per (model, terrain): the oldest are dropped
+    /// beyond this (about 1 KB each).
+    #[arg(long, value_name = "N", default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub history_keep: u64,
 }
 
 fn parse_seconds(s: &str) -> Result<f64, String> {
@@ -81,6 +85,7 @@ impl RegistryOptions {
             version_after: self.version_after,
             version_window: self.version_window,
             drift_prior_seconds: self.drift_prior_seconds,
+            history_keep: self.history_keep,
         }
     }
 }
@@ -157,6 +162,16 @@ where
 }
 
 impl Shared {
+    /// The readable values; each unreadable one is counted
+    /// (`store.unreadable`) and logged, and the reply goes on without it.
+    fn report_unreadable<T>(&self, read: Readable<T>) -> Vec<T> {
+        for e in &read.unreadable {
+            self.counters.incr("store.unreadable");
+            tracing::error!("skipped: {e} (export what is readable with `grip registry list --json`; see docs/fleet.md)");
+        }
+        read.items
+    }
+
     /// Runs store work on the blocking pool and keeps the health status.
     async fn blocking<T, F>(&self, f: F) -> Result<T, String>
     where
@@ -236,7 +251,7 @@ async fn answer_entries(shared: &Shared, query: &Query) {
     shared.counters.incr("queries.get");
     let (model, _) = exact_parts(&shared.keys, query);
     let entries = match shared.blocking(move |s| s.list(model.as_ref())).await {
-        Ok(e) => e,
+        Ok(e) => shared.report_unreadable(e),
         Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
     };
     for entry in entries {
@@ -280,7 +295,7 @@ async fn answer_history(shared: &Shared, query: &Query) {
     };
     for (key, model, terrain) in found.into_iter().filter(|(key, _, _)| intersects(key, query)) {
         let records = match shared.blocking(move |s| s.history(&model, &terrain)).await {
-            Ok(r) => r,
+            Ok(r) => shared.report_unreadable(r),
             Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
         };
         for record in &records {
@@ -349,7 +364,7 @@ async fn answer_match(shared: &Shared, query: &Query) {
     let Some(request) = shared.payload::<MatchRequest>(query, "match.rejected").await else { return };
     let model = request.model_id.clone();
     let entries = match shared.blocking(move |s| s.list(Some(&model))).await {
-        Ok(e) => e,
+        Ok(e) => shared.report_unreadable(e),
         Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
     };
     let candidates = entries.iter().map(|e| (e, e.alpha.as_slice()));

@@ -80,6 +80,38 @@ fn parse<M: Message>(key: &str, bytes: &[u8]) -> Result<M> {
     decode::<M>(bytes).map_err(|source| StoreError::Corrupt { key: key.to_owned(), source })
 }
 
+/// What a read over many stored values found: the readable ones, and what
+/// could not be read (skipped, so one bad value hides nothing else).
+#[derive(Debug)]
+pub struct Readable<T> {
+    pub items: Vec<T>,
+    pub unreadable: Vec<StoreError>,
+}
+
+impl<T> Default for Readable<T> {
+    fn default() -> Self {
+        Readable { items: Vec::new(), unreadable: Vec::new() }
+    }
+}
+
+impl<T> Readable<T> {
+    /// Every value, or the first that could not be read (for readers that
+    /// need all of them, such as an evaluation over its own fresh store).
+    pub fn complete(self) -> Result<Vec<T>> {
+        match self.unreadable.into_iter().next() {
+            Some(e) => Err(e),
+            None => Ok(self.items),
+        }
+    }
+
+    fn take(&mut self, item: Result<T>) {
+        match item {
+            Ok(v) => self.items.push(v),
+            Err(e) => self.unreadable.push(e),
+        }
+    }
+}
+
 /// The registry database. `Send + Sync`: readers run concurrently, writers
 /// one at a time (redb serialises write transactions).
 #[derive(Debug)]
@@ -163,11 +195,23 @@ impl Store {
                 revision_after: after.map_or(0, |e| e.revision),
                 version_after: after.map_or(0, |e| e.version),
             };
-            let seq = match history.range((key.as_str(), 0)..=(key.as_str(), u64::MAX)).map_err(db)?.next_back() {
+            let all = (key.as_str(), 0)..=(key.as_str(), u64::MAX);
+            let seq = match history.range(all.clone()).map_err(db)?.next_back() {
                 Some(last) => last.map_err(db)?.0.value().1 + 1,
                 None => 0,
             };
             history.insert((key.as_str(), seq), encode(&record).as_slice()).map_err(db)?;
+            // Retention: the oldest records go once there are more than
+            // `history_keep` (records are numbered without gaps, so the
+            // count is last - first + 1).
+            let first = match history.range(all).map_err(db)?.next() {
+                Some(first) => first.map_err(db)?.0.value().1,
+                None => seq,
+            };
+            let keep = policy.history_keep.max(1);
+            for old in first..(seq + 1).saturating_sub(keep) {
+                history.remove((key.as_str(), old)).map_err(db)?;
+            }
             ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(state.current) }
         };
         txn.commit().map_err(db)?;
@@ -209,32 +253,34 @@ impl Store {
         value.map(|v| parse(&key, v.value())).transpose()
     }
 
-    /// Every entry, or every entry of one model, in key order.
-    pub fn list(&self, model: Option<&ModelId>) -> Result<Vec<RegistryEntry>> {
+    /// Every entry, or every entry of one model, in key order; an entry
+    /// that cannot be read is skipped and reported.
+    pub fn list(&self, model: Option<&ModelId>) -> Result<Readable<RegistryEntry>> {
         let txn = self.db.begin_read().map_err(db)?;
         let entries = txn.open_table(ENTRIES).map_err(db)?;
         let prefix = model.map(|m| format!("{m}/")).unwrap_or_default();
-        let mut out = Vec::new();
+        let mut out = Readable::default();
         for item in entries.range(prefix.as_str()..).map_err(db)? {
             let (k, v) = item.map_err(db)?;
             if !k.value().starts_with(&prefix) {
                 break;
             }
-            out.push(parse(k.value(), v.value())?);
+            out.take(parse(k.value(), v.value()));
         }
         Ok(out)
     }
 
-    /// Every record of one (model, terrain), oldest first; rejected
-    /// contributions included.
-    pub fn history(&self, model: &ModelId, terrain: &str) -> Result<Vec<ContributionRecord>> {
+    /// The records kept of one (model, terrain), oldest first, rejected
+    /// contributions included (at most [`Policy::history_keep`]); a record
+    /// that cannot be read is skipped and reported.
+    pub fn history(&self, model: &ModelId, terrain: &str) -> Result<Readable<ContributionRecord>> {
         let key = entry_key(model, terrain);
         let txn = self.db.begin_read().map_err(db)?;
         let history = txn.open_table(HISTORY).map_err(db)?;
-        let mut out = Vec::new();
+        let mut out = Readable::default();
         for item in history.range((key.as_str(), 0)..=(key.as_str(), u64::MAX)).map_err(db)? {
             let (k, v) = item.map_err(db)?;
-            out.push(parse(&format!("{key}#{}", k.value().1), v.value())?);
+            out.take(parse(&format!("{key}#{}", k.value().1), v.value()));
         }
         Ok(out)
     }
@@ -347,7 +393,7 @@ mod tests {
         assert_eq!(ack.entry.as_ref(), Some(&fused), "a rejection acknowledges the unchanged entry");
 
         assert_eq!(store.get(&model(), "ice").unwrap(), Some(fused.clone()));
-        let history = store.history(&model(), "ice").unwrap();
+        let history = store.history(&model(), "ice").unwrap().items;
         let outcomes: Vec<_> = history.iter().map(|r| (r.contribution.robot.as_str(), r.revision_after, r.received)).collect();
         assert_eq!(outcomes, [("a", 1, 100.0), ("b", 2, 200.0), ("c", 2, 300.0)]);
         assert!(matches!(history[2].outcome, ContributionOutcome::Rejected(_)));
@@ -377,7 +423,7 @@ mod tests {
         assert_eq!(versions.iter().map(|v| (v.version, v.revision)).collect::<Vec<_>>(), [(1, 1), (2, 2)]);
         assert_eq!(versions[0].alpha, [1.0, 2.0]);
         assert_eq!(store.get(&model(), "ice").unwrap().as_ref(), versions.last());
-        let history = store.history(&model(), "ice").unwrap();
+        let history = store.history(&model(), "ice").unwrap().items;
         let after: Vec<_> = history.iter().map(|r| (r.version_after, r.revision_after)).collect();
         assert_eq!(after, [(1, 1), (1, 1), (1, 1), (2, 2)]);
     }
@@ -400,7 +446,7 @@ mod tests {
             assert!(rejected(&ack).starts_with(label), "{:?}", ack.outcome);
             assert_eq!(raw_entry(&store, &key).unwrap(), before, "{label} changed the entry");
         }
-        assert_eq!(store.history(&model(), "ice").unwrap().len(), 4);
+        assert_eq!(store.history(&model(), "ice").unwrap().items.len(), 4);
         // A new terrain of the same model must have the model's width too.
         let ack = store.apply_at(&contribution("b", "mud", vec![1.0]), &p, 3.0).unwrap();
         assert!(rejected(&ack).starts_with("dimension_mismatch"));
@@ -425,14 +471,50 @@ mod tests {
             }
         }
         let store = Store::open(&path).unwrap();
-        let listed = store.list(None).unwrap();
+        let listed = store.list(None).unwrap().items;
         assert_eq!(listed.len(), 3);
         for e in acked.chunks(2).map(|pair| &pair[1]) {
             assert_eq!(store.get(&e.model_id, &e.terrain).unwrap().as_ref(), Some(e));
         }
-        assert_eq!(store.list(Some(&model())).unwrap(), listed);
-        assert!(store.list(Some(&ModelId::from_digest(&[9; 16]))).unwrap().is_empty());
-        assert_eq!(store.history(&model(), "mud").unwrap().len(), 2);
+        assert_eq!(store.list(Some(&model())).unwrap().items, listed);
+        assert!(store.list(Some(&ModelId::from_digest(&[9; 16]))).unwrap().items.is_empty());
+        assert_eq!(store.history(&model(), "mud").unwrap().items.len(), 2);
+    }
+
+    #[test]
+    fn history_keeps_the_newest_records_up_to_the_cap() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path().join("r.redb")).unwrap();
+        let policy = Policy { history_keep: 3, ..Policy::default() };
+        for i in 0..5 {
+            store.apply_at(&contribution(&format!("r{i}"), "ice", vec![1.0]), &policy, i as f64).unwrap();
+        }
+        let kept: Vec<f64> = store.history(&model(), "ice").unwrap().items.iter().map(|r| r.received).collect();
+        assert_eq!(kept, [2.0, 3.0, 4.0], "the oldest two were dropped");
+        // A larger cap later keeps everything from then on.
+        let wide = Policy { history_keep: 10, ..Policy::default() };
+        store.apply_at(&contribution("r5", "ice", vec![1.0]), &wide, 5.0).unwrap();
+        assert_eq!(store.history(&model(), "ice").unwrap().items.len(), 4);
+    }
+
+    #[test]
+    fn one_unreadable_value_is_skipped_and_reported_by_reads_over_many() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path().join("r.redb")).unwrap();
+        store.apply_at(&contribution("a", "mud", vec![1.0]), &Policy::default(), 1.0).unwrap();
+        {
+            let txn = store.db.begin_write().unwrap();
+            txn.open_table(ENTRIES).unwrap().insert(entry_key(&model(), "ice").as_str(), b"{not json".as_slice()).unwrap();
+            txn.open_table(HISTORY).unwrap().insert((entry_key(&model(), "mud").as_str(), 7), b"\xff".as_slice()).unwrap();
+            txn.commit().unwrap();
+        }
+        let listed = store.list(None).unwrap();
+        assert_eq!(listed.items.iter().map(|e| e.terrain.as_str()).collect::<Vec<_>>(), ["mud"]);
+        assert_eq!(listed.unreadable.len(), 1);
+        assert!(listed.unreadable[0].to_string().contains("/ice"), "{}", listed.unreadable[0]);
+        let history = store.history(&model(), "mud").unwrap();
+        assert_eq!((history.items.len(), history.unreadable.len()), (1, 1));
+        assert!(history.unreadable[0].to_string().contains("mud#7"), "{}", history.unreadable[0]);
     }
 
     #[test]
@@ -448,10 +530,10 @@ mod tests {
         let err = store.get(&model(), "ice").unwrap_err();
         assert!(matches!(err, StoreError::Corrupt { .. }));
         assert!(err.to_string().contains(&key), "{err}");
-        assert!(store.list(None).is_err());
+        assert_eq!(store.list(None).unwrap().unreadable.len(), 1, "reported, not fatal");
         let err = store.apply_at(&contribution("a", "ice", vec![1.0]), &Policy::default(), 1.0).unwrap_err();
         assert!(err.to_string().contains(&key), "{err}");
-        assert!(store.history(&model(), "ice").unwrap().is_empty(), "the failed apply wrote nothing");
+        assert!(store.history(&model(), "ice").unwrap().items.is_empty(), "the failed apply wrote nothing");
     }
 
     #[test]

@@ -66,7 +66,7 @@ fn acknowledged_writes_survive_sigkill() {
     let store = Store::open(&path).unwrap();
     let entry = store.get(&contribution(0).model_id, "gravel").unwrap().unwrap();
     assert!(entry.revision >= last_acked, "acknowledged revision {last_acked}, stored {}", entry.revision);
-    let history = store.history(&entry.model_id, "gravel").unwrap();
+    let history = store.history(&entry.model_id, "gravel").unwrap().complete().unwrap();
     assert!(history.len() as u64 >= last_acked);
     assert_eq!(history.last().unwrap().revision_after, entry.revision, "entry and history committed together");
 }

@@ -84,6 +84,7 @@ impl Fleet {
             version_after: 3,
             version_window: 60.0,
             drift_prior_seconds: 120.0,
+            history_keep: 20_000,
         };
         let ctx = ServiceContext::new(a, keys.clone(), "registry-test");
         let counters = ctx.counters.clone();
