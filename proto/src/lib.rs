@@ -4,6 +4,8 @@
 //! ROS 2 CDR codec. One definition of each; no I/O.
 
 pub mod cdr;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod keys;
 pub mod msg;
 pub mod names;
