@@ -39,16 +39,21 @@ pub fn json_messages(bytes: &[u8]) {
 }
 
 /// The ROS 2 CDR decoders; an accepted message must re-encode to the same
-/// message.
+/// message. CDR carries raw doubles, NaN included (ingest refuses the
+/// non-finite fields it uses), so "the same" is compared as printed: NaN
+/// is not equal to itself.
 pub fn cdr_messages(bytes: &[u8]) {
+    fn same<T: std::fmt::Debug>(again: Result<T, cdr::CdrError>, first: &T) {
+        assert_eq!(again.map(|a| format!("{a:?}")).ok(), Some(format!("{first:?}")), "CDR did not survive a round trip");
+    }
     if let Ok(o) = cdr::decode_odometry(bytes) {
-        assert_eq!(cdr::decode_odometry(&cdr::encode_odometry(&o)).ok(), Some(o));
+        same(cdr::decode_odometry(&cdr::encode_odometry(&o)), &o);
     }
     if let Ok(t) = cdr::decode_twist(bytes) {
-        assert_eq!(cdr::decode_twist(&cdr::encode_twist(&t)).ok(), Some(t));
+        same(cdr::decode_twist(&cdr::encode_twist(&t)), &t);
     }
     if let Ok(t) = cdr::decode_twist_stamped(bytes) {
-        assert_eq!(cdr::decode_twist_stamped(&cdr::encode_twist_stamped(&t)).ok(), Some(t));
+        same(cdr::decode_twist_stamped(&cdr::encode_twist_stamped(&t)), &t);
     }
 }
 

@@ -47,6 +47,12 @@ fn seeds() -> Vec<Vec<u8>> {
     out.push(cdr::encode_odometry(&odom));
     out.push(cdr::encode_twist(&twist));
     out.push(cdr::encode_twist_stamped(&Ros2TwistStamped { stamp: odom.stamp, frame_id: "base".into(), twist }));
+    // Found by cargo-fuzz (cdr_messages): a big-endian Twist of NaNs, which
+    // the round-trip check compared with == (NaN != NaN).
+    out.push(vec![
+        0, 0, 0, 125, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 50, 0, 0, 0, 0,
+        0, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 255, 125, 125, 125, 0,
+    ]);
     out.push(b"grip/f/registry/contribute/robot-a".to_vec());
     out.push(b"grip/f/robot-a/odom".to_vec());
     out
