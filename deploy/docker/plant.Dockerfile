@@ -11,5 +11,8 @@ RUN python3 -m venv /opt/venv \
  && /opt/venv/bin/pip install --no-index --no-cache-dir --find-links /tmp/wheels grip-sim \
  && rm -rf /tmp/wheels
 COPY proto/ /opt/grip/proto/
+# Not root (see grip.Dockerfile).
+RUN useradd --system --uid 10001 --user-group --no-create-home --shell /usr/sbin/nologin grip
+USER 10001:10001
 ENV PATH=/opt/venv/bin:$PATH GRIP_PROTO=/opt/grip/proto PYTHONUNBUFFERED=1
 STOPSIGNAL SIGTERM

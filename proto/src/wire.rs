@@ -14,6 +14,12 @@ use thiserror::Error;
 /// largest legitimate message (a match request) a few tens of KiB.
 pub const MAX_PAYLOAD: usize = 1 << 20;
 
+/// Zenoh's receive limit on every link of a grip process: a fragmented
+/// message larger than this is dropped while it is reassembled, before it
+/// is copied or decoded (Zenoh's own default is 1 GiB). The room above
+/// [`MAX_PAYLOAD`] is for the key expression, attachment and framing.
+pub const LINK_RX_LIMIT: usize = MAX_PAYLOAD + (64 << 10);
+
 /// Largest coefficient count a message may carry (covariance is k x k).
 pub const MAX_COEFFS: usize = 64;
 /// Robots a registry entry names as its contributors (the oldest are dropped beyond it).

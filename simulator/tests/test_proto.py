@@ -32,6 +32,18 @@ class ProtoTest(unittest.TestCase):
         with self.assertRaises(ProtoError):
             p.encode("Collision", {"schema_version": 1, "robot": "r", "stamp": 0, "obstacle": -1, "position": [0, 0], "speed": 1})
 
+    def test_the_plant_takes_grips_receive_limit_unless_its_file_sets_one(self):
+        from grip_sim.net import configured_rx_limit, make_config
+
+        limit = support.PROTO.link_rx_limit
+        self.assertGreater(limit, support.PROTO.keys["limits"]["max_payload"])
+        self.assertEqual(configured_rx_limit(make_config(None, None, None, limit)), limit)
+        self.assertEqual(configured_rx_limit(make_config(None, None, None)), 1 << 30)
+        with tempfile.TemporaryDirectory() as d:
+            own = Path(d) / "own.json5"
+            own.write_text('{ mode: "client", transport: { link: { rx: { max_message_size: 8388608 } } } }')
+            self.assertEqual(configured_rx_limit(make_config(None, None, str(own), limit)), 8 << 20)
+
     def test_find(self):
         here = Path.cwd()
         try:

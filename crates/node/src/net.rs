@@ -40,8 +40,15 @@ fn endpoints_json(endpoints: &[String]) -> Result<String> {
     serde_json::to_string(endpoints).context("encoding endpoints")
 }
 
+/// Where Zenoh keeps the receive limit of every link.
+const RX_LIMIT_KEY: &str = "transport/link/rx/max_message_size";
+/// Zenoh's own default for it (1 GiB).
+const ZENOH_DEFAULT_RX_LIMIT: usize = 1 << 30;
+
 /// Builds the configuration: the file, or the loopback default for `role`,
-/// then the flags on top.
+/// then the flags on top, then grip's receive limit
+/// ([`grip_proto::wire::LINK_RX_LIMIT`]) unless the file chose its own
+/// (a router that also carries camera images needs more).
 pub fn zenoh_config(args: &NetworkArgs, role: Role) -> Result<Config> {
     let mut config = match &args.zenoh_config {
         Some(path) => Config::from_file(path).map_err(|e| anyhow!("zenoh config {}: {e}", path.display()))?,
@@ -65,7 +72,16 @@ pub fn zenoh_config(args: &NetworkArgs, role: Role) -> Result<Config> {
     if !args.connect.is_empty() {
         config.insert_json5("connect/endpoints", &endpoints_json(&args.connect)?).map_err(|e| anyhow!("--connect: {e}"))?;
     }
+    if rx_limit(&config) == ZENOH_DEFAULT_RX_LIMIT {
+        let limit = grip_proto::wire::LINK_RX_LIMIT.to_string();
+        config.insert_json5(RX_LIMIT_KEY, &limit).map_err(|e| anyhow!("setting {RX_LIMIT_KEY}: {e}"))?;
+    }
     Ok(config)
+}
+
+/// The largest message the configuration lets a link reassemble.
+pub fn rx_limit(config: &Config) -> usize {
+    config.get_json(RX_LIMIT_KEY).ok().and_then(|v| v.parse().ok()).unwrap_or(ZENOH_DEFAULT_RX_LIMIT)
 }
 
 pub async fn open_session(args: &NetworkArgs, role: Role) -> Result<Session> {

@@ -448,7 +448,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Goal(a) => crate::operator::goal(a),
         Command::Deploy(Deploy::Render(a)) => crate::deploy::run(a),
         Command::Deploy(Deploy::Certs { robots }) => {
-            println!("{}", crate::deploy::certificate_names(robots).join(" "));
+            println!("{}", crate::deploy::certificate_names(robots)?.join(" "));
             Ok(())
         }
         Command::Eval(Eval::Vdp(a)) => {

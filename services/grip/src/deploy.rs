@@ -14,8 +14,8 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use grip_proto::{check_name, Keys};
+use grip_router::access::{self, onboard_identity, OnboardService, OPERATOR, REGISTRY, ROUTER};
 use grip_router::tls::{self, Credentials};
-use grip_router::{access, access::OPERATOR, access::REGISTRY, access::ROUTER};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -27,6 +27,13 @@ const SCENARIO: &str = "/etc/grip/scenario.json";
 const MODEL: &str = "/opt/grip/model";
 const PORT: u16 = 7447;
 const REST_PORT: u16 = 8000;
+/// The HTTP gateway's bearer token, beside the certificates (deploy/fleet
+/// makes it; only the fleet router's container mounts it).
+pub const GATEWAY_TOKEN: &str = "gateway.token";
+/// Where the registry keeps its database and start-up backup, on the host
+/// (relative to the rendered folder) and in its container.
+const REGISTRY_DATA: &str = "./data/registry";
+const REGISTRY_DIR: &str = "/var/lib/grip";
 /// Laps (there and back) of the compose scenario: about ten minutes.
 const LAPS: usize = 10;
 
@@ -63,11 +70,25 @@ pub fn robot_names(n: usize) -> Vec<String> {
 }
 
 /// The certificates `deploy/certs.sh` must make for `n` robots, as
-/// `name:dns,dns` (the router names are the hosts clients connect to).
-pub fn certificate_names(n: usize) -> Vec<String> {
+/// `name:dns,dns` (the router names are the hosts clients connect to):
+/// the fleet's roles, then per robot its on-board router's and one for each
+/// service on board.
+pub fn certificate_names(n: usize) -> Result<Vec<String>> {
     let mut names = vec![format!("{ROUTER}:localhost"), REGISTRY.to_owned(), OPERATOR.to_owned()];
-    names.extend(robot_names(n).into_iter().map(|r| format!("{r}:{r}-router")));
-    names
+    for r in robot_names(n) {
+        names.push(format!("{r}:{r}-router"));
+        for service in OnboardService::ALL {
+            names.push(onboard_identity(&r, service)?);
+        }
+    }
+    Ok(names)
+}
+
+/// The bind mounts of one identity's certificate, key and the CA
+/// certificate: a container holds no other key, and never the CA's.
+fn tls_mounts(name: &str) -> Vec<String> {
+    let file = |f: &str| format!("./tls/{f}:{TLS_DIR}/{f}:ro");
+    vec![file("ca.pem"), file(&format!("{name}.pem")), file(&format!("{name}.key"))]
 }
 
 fn creds(name: &str) -> Credentials {
@@ -109,7 +130,12 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     for robot in &robots {
         let onboard = format!("{robot}-router");
         add(format!("{onboard}.json5"), tls::router(&listen, &tls_endpoint(ROUTER), &creds(robot), access::onboard_router(&keys, robot)?))?;
+        // The robot's own identity, for tools run in its router's container.
         add(format!("{robot}.json5"), tls::client(&tls_endpoint(&onboard), &creds(robot)))?;
+        for service in OnboardService::ALL {
+            let id = onboard_identity(robot, service)?;
+            add(format!("{id}.json5"), tls::client(&tls_endpoint(&onboard), &creds(&id)))?;
+        }
     }
     // Operators run on the host, through the port the fleet router publishes.
     let host_creds = Credentials::in_dir(&args.out.join("tls"), OPERATOR);
@@ -169,13 +195,30 @@ fn list(items: &[String]) -> String {
     format!("[{}]", items.iter().map(|s| q(s)).collect::<Vec<_>>().join(", "))
 }
 
-fn service(out: &mut String, name: &str, image: &str, command: &[String], networks: &[String], extra: &str) -> Result<()> {
-    writeln!(out, "  {name}:")?;
-    writeln!(out, "    <<: *{image}")?;
-    writeln!(out, "    hostname: {}", q(name))?;
-    writeln!(out, "    command: {}", list(command))?;
-    writeln!(out, "    networks: {}", list(networks))?;
-    out.push_str(extra);
+/// One container: its image's defaults, command, networks, and the files
+/// it may see (the shared read-only ones, then its own).
+struct Container<'a> {
+    name: &'a str,
+    image: &'a str,
+    command: &'a [String],
+    networks: &'a [String],
+    volumes: Vec<String>,
+    extra: &'a str,
+}
+
+fn service(out: &mut String, c: Container) -> Result<()> {
+    writeln!(out, "  {}:", c.name)?;
+    writeln!(out, "    <<: *{}", c.image)?;
+    writeln!(out, "    hostname: {}", q(c.name))?;
+    writeln!(out, "    command: {}", list(c.command))?;
+    writeln!(out, "    networks: {}", list(c.networks))?;
+    let mut volumes = vec![format!("./zenoh:{ZENOH_DIR}:ro")];
+    volumes.extend(c.volumes);
+    writeln!(out, "    volumes:")?;
+    for v in &volumes {
+        writeln!(out, "      - {}", q(v))?;
+    }
+    out.push_str(c.extra);
     Ok(())
 }
 
@@ -191,83 +234,88 @@ fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &st
 # Rendered by `grip deploy render --robots {n}` (deploy/fleet up runs it;
 # ROBOTS=N deploy/fleet up for another N);
 # edit the renderer (services/grip/src/deploy.rs), not this file.
+# Each container mounts only its own certificate and key (and the CA's
+# certificate, never its key) and runs as an unprivileged user: GRIP_UID,
+# GRIP_GID (deploy/fleet sets them to whoever owns the key files).
 version: "2.4"
 
 x-grip: &grip
   image: "grip:local"
+  user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
   environment:
     GRIP_FLEET: {fleet}
     RUST_LOG: "info"
-  volumes:
-    - "./tls:{TLS_DIR}:ro"
-    - "./zenoh:{ZENOH_DIR}:ro"
-    - "./scenario.json:{SCENARIO}:ro"
-    - {model}
   restart: "on-failure"
 
 x-plant: &plant
   image: "grip-plant:local"
-  volumes:
-    - "./tls:{TLS_DIR}:ro"
-    - "./zenoh:{ZENOH_DIR}:ro"
-    - "./scenario.json:{SCENARIO}:ro"
+  user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
   restart: "on-failure"
 
 services:
 "#,
         n = robots.len(),
         fleet = q(fleet),
-        model = q(&format!("{}:{MODEL}:ro", model_dir.display())),
     ));
+    let model = format!("{}:{MODEL}:ro", model_dir.display());
+    let scenario = format!("./scenario.json:{SCENARIO}:ro");
+    let token = format!("./tls/{GATEWAY_TOKEN}:{TLS_DIR}/{GATEWAY_TOKEN}:ro");
     let mut router = vec![s("grip-router"), s("--instance"), s(ROUTER), s("--rest"), format!("0.0.0.0:{REST_PORT}")];
+    router.extend([s("--rest-token-file"), format!("{TLS_DIR}/{GATEWAY_TOKEN}")]);
     router.extend(zcfg(ROUTER));
-    service(
-        &mut out,
-        ROUTER,
-        "grip",
-        &router,
-        &[s("fleet")],
-        &format!("    ports: [\"127.0.0.1:{}:{PORT}\", \"127.0.0.1:{}:{REST_PORT}\"]\n", args.port, args.rest_port),
-    )?;
-    let mut registry =
-        vec![s("grip-registry"), s("--instance"), s(REGISTRY), s("--db"), s("/var/lib/grip/registry.redb"), s("--model"), s(model_id)];
+    let ports = format!("    ports: [\"127.0.0.1:{}:{PORT}\", \"127.0.0.1:{}:{REST_PORT}\"]\n", args.port, args.rest_port);
+    let networks = [s("fleet")];
+    let volumes = [tls_mounts(ROUTER), vec![token]].concat();
+    service(&mut out, Container { name: ROUTER, image: "grip", command: &router, networks: &networks, volumes, extra: &ports })?;
+    let mut registry = vec![s("grip-registry"), s("--instance"), s(REGISTRY), s("--db"), format!("{REGISTRY_DIR}/registry.redb")];
+    registry.extend([s("--model"), s(model_id)]);
     registry.extend(zcfg(REGISTRY));
-    let volumes = format!(
-        "    volumes:\n      - \"./tls:{TLS_DIR}:ro\"\n      - \"./zenoh:{ZENOH_DIR}:ro\"\n      - \"registry-data:/var/lib/grip\"\n"
-    );
-    service(&mut out, REGISTRY, "grip", &registry, &[s("fleet")], &volumes)?;
+    let volumes = [tls_mounts(REGISTRY), vec![format!("{REGISTRY_DATA}:{REGISTRY_DIR}")]].concat();
+    service(&mut out, Container { name: REGISTRY, image: "grip", command: &registry, networks: &networks, volumes, extra: "" })?;
     for robot in robots {
         let onboard = format!("{robot}-router");
         let net = format!("{robot}-net");
         let mut r = vec![s("grip-router"), s("--instance"), robot.clone()];
         r.extend(zcfg(&onboard));
-        service(&mut out, &onboard, "grip", &r, &[s("fleet"), net.clone()], "")?;
+        let both = [s("fleet"), net.clone()];
+        let volumes = tls_mounts(robot);
+        service(&mut out, Container { name: &onboard, image: "grip", command: &r, networks: &both, volumes, extra: "" })?;
         let net = std::slice::from_ref(&net);
-        let common = |bin: &str| {
-            let mut v = vec![s(bin), s("--instance"), robot.clone(), s("--robot"), robot.clone()];
-            v.extend(zcfg(robot));
-            v
-        };
-        let mut plant = vec![s("python3"), s("-m"), s("grip_sim"), s("run"), s("--scenario"), s(SCENARIO), s("--robot"), robot.clone()];
-        plant.extend([s("--fleet"), s(fleet), s("--instance"), robot.clone(), s("--rate"), format!("{}", 1.0 / dt)]);
-        plant.extend(zcfg(robot));
-        service(&mut out, &format!("{robot}-plant"), "plant", &plant, net, "")?;
-        let mut ingest = common("grip-ingest");
-        ingest.extend([s("--dt"), format!("{dt}")]);
-        service(&mut out, &format!("{robot}-ingest"), "grip", &ingest, net, "")?;
-        let mut estimator = common("grip-estimator");
-        estimator.extend([s("--model"), s(MODEL)]);
-        service(&mut out, &format!("{robot}-estimator"), "grip", &estimator, net, "")?;
-        let mut planner = common("grip-planner");
-        planner.extend([s("--model"), s(MODEL), s("--scenario"), s(SCENARIO)]);
-        service(&mut out, &format!("{robot}-planner"), "grip", &planner, net, "")?;
+        for role in OnboardService::ALL {
+            let id = onboard_identity(robot, role)?;
+            let mut command = match role {
+                OnboardService::Plant => {
+                    let mut v =
+                        vec![s("python3"), s("-m"), s("grip_sim"), s("run"), s("--scenario"), s(SCENARIO), s("--robot"), robot.clone()];
+                    v.extend([s("--fleet"), s(fleet), s("--instance"), robot.clone(), s("--rate"), format!("{}", 1.0 / dt)]);
+                    v
+                }
+                _ => vec![format!("grip-{}", role.name()), s("--instance"), robot.clone(), s("--robot"), robot.clone()],
+            };
+            command.extend(zcfg(&id));
+            let mut volumes = tls_mounts(&id);
+            match role {
+                OnboardService::Plant => volumes.push(scenario.clone()),
+                OnboardService::Ingest => command.extend([s("--dt"), format!("{dt}")]),
+                OnboardService::Estimator => {
+                    command.extend([s("--model"), s(MODEL)]);
+                    volumes.push(model.clone());
+                }
+                OnboardService::Planner => {
+                    command.extend([s("--model"), s(MODEL), s("--scenario"), s(SCENARIO)]);
+                    volumes.extend([model.clone(), scenario.clone()]);
+                }
+            }
+            let image = if role == OnboardService::Plant { "plant" } else { "grip" };
+            let name = format!("{robot}-{}", role.name());
+            service(&mut out, Container { name: &name, image, command: &command, networks: net, volumes, extra: "" })?;
+        }
     }
     out.push_str("\nnetworks:\n  fleet: {}\n");
     for robot in robots {
         // A robot's own network: its containers and its on-board router only.
         out.push_str(&format!("  {robot}-net:\n    internal: true\n"));
     }
-    out.push_str("\nvolumes:\n  registry-data: {}\n");
     Ok(out)
 }
 
@@ -336,10 +384,39 @@ mod tests {
         }
         let scenario: Value = serde_json::from_str(&file("scenario.json")).expect("scenario");
         assert_eq!(scenario["robots"].as_array().map(Vec::len), Some(5));
-        assert_eq!(
-            certificate_names(2),
-            vec!["router:localhost", "registry", "operator", "robot-1:robot-1-router", "robot-2:robot-2-router"]
-        );
+        let names = certificate_names(2).expect("names");
+        assert_eq!(names[..4], ["router:localhost", "registry", "operator", "robot-1:robot-1-router"]);
+        assert_eq!(names[4..9], ["robot-1-plant", "robot-1-ingest", "robot-1-estimator", "robot-1-planner", "robot-2:robot-2-router"]);
+        assert_eq!(names.len(), 3 + 2 * 5);
+    }
+
+    #[test]
+    fn each_container_holds_only_its_own_key_and_never_the_cas() {
+        let rendered = render_for(&args(2), "0123456789abcdef0123456789abcdef", 0.1).expect("render");
+        let compose = &rendered.files.iter().find(|(p, _)| p == Path::new("docker-compose.yml")).expect("compose").1;
+        assert!(!compose.contains("ca.key") && !compose.contains("\"./tls:"), "the CA key or the whole folder is mounted");
+        // Per container (a block starts at "  <name>:"), the keys it mounts.
+        let mut blocks: Vec<(String, Vec<String>)> = Vec::new();
+        for line in compose.lines() {
+            if let Some(name) = line.strip_prefix("  ").and_then(|l| l.strip_suffix(':')).filter(|n| !n.starts_with(' ')) {
+                blocks.push((name.to_owned(), Vec::new()));
+            } else if let (Some(key), Some(block)) = (line.split("/tls/").nth(1), blocks.last_mut()) {
+                let file = key.split(':').next().unwrap_or("");
+                if file.ends_with(".key") || file == GATEWAY_TOKEN {
+                    block.1.push(file.to_owned());
+                }
+            }
+        }
+        let keys_of = |name: &str| blocks.iter().find(|(n, _)| n == name).map(|(_, k)| k.clone()).expect(name);
+        assert_eq!(keys_of("router"), ["router.key", GATEWAY_TOKEN]);
+        assert_eq!(keys_of("registry"), ["registry.key"]);
+        assert_eq!(keys_of("robot-1-router"), ["robot-1.key"]);
+        for service in ["plant", "ingest", "estimator", "planner"] {
+            assert_eq!(keys_of(&format!("robot-2-{service}")), [format!("robot-2-{service}.key")]);
+            let config = &rendered.files.iter().find(|(p, _)| p == Path::new(&format!("zenoh/robot-2-{service}.json5"))).expect("config").1;
+            assert!(config.contains(&format!("/etc/grip/tls/robot-2-{service}.key")), "{config}");
+        }
+        assert!(compose.matches("user: \"${GRIP_UID:-10001}:${GRIP_GID:-10001}\"").count() == 2, "both images run unprivileged");
     }
 
     #[test]

@@ -150,7 +150,8 @@ fn up(a: UpArgs) -> Result<()> {
         tasks.spawn(named("ingest", grip_ingest::run(ctx("ingest"), ingest)));
         tasks.spawn(named("planner", grip_planner::run(ctx("planner"), planner)));
         tasks.spawn(named("plant", grip_plant::run(ctx("plant"), plant)));
-        let recorder = Recorder::start(&session, &keys).await?;
+        let names: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
+        let recorder = Recorder::start(&session, &keys, &names).await?;
         println!(
             "fleet {:?} up: scenario {:?}, {} robots, model {} (k = {}); operators connect to {}",
             keys.fleet(),

@@ -10,6 +10,8 @@ use grip_proto::msg::{CoeffEstimate, Odometry, PlanSummary, Twist};
 use grip_proto::{decode, Keys};
 use serde::Serialize;
 use std::collections::HashMap;
+use std::collections::HashSet;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -128,6 +130,8 @@ pub struct Tracer {
 fn prune(map: &mut HashMap<(String, i64), Instant>, now: Instant) {
     if map.len() > MAX_PENDING {
         map.retain(|_, at| now.saturating_duration_since(*at) < KEEP_FOR);
+        // A burst must not leave its capacity behind.
+        map.shrink_to(2 * map.len());
     }
 }
 
@@ -179,11 +183,16 @@ enum Arrival {
 /// from the odometry sample that ended its transition (plant -> ingest ->
 /// estimator -> here, all over Zenoh), and how long each planner command
 /// took from the odometry sample its plan started from (plant -> planner).
+///
+/// Only the fleet's own robots are recorded: a sample on another robot
+/// name is dropped in Zenoh's callback and counted ([`Recorder::ignored`]),
+/// so a flood of made-up names costs no memory.
 #[derive(Clone, Debug, Default)]
 pub struct Recorder {
     records: Arc<Mutex<Vec<Record>>>,
     latencies_ms: Arc<Mutex<Vec<f64>>>,
     command_latencies: Arc<Mutex<Vec<CommandLatency>>>,
+    ignored: Arc<AtomicU64>,
 }
 
 /// Odometry stamps are matched to estimates at microsecond resolution.
@@ -202,28 +211,34 @@ pub fn quantile(v: &[f64], p: f64) -> f64 {
 }
 
 impl Recorder {
-    pub async fn start(session: &Session, keys: &Keys) -> Result<Recorder> {
+    /// Records `robots` of the fleet `keys` names.
+    pub async fn start(session: &Session, keys: &Keys, robots: &[String]) -> Result<Recorder> {
         // Each sample is stamped in Zenoh's delivery callback and queued, in
         // delivery order, for one task: a command is therefore handled
         // before the plan summary published after it.
         let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(Instant, Arrival)>();
+        let rec = Recorder::default();
+        let robots: Arc<HashSet<String>> = Arc::new(robots.iter().cloned().collect());
         for (leaf, tag) in [
             ("odom", Arrival::Odometry as fn(Sample) -> Arrival),
             ("coeffs", Arrival::Estimate),
             ("cmd", Arrival::Command),
             ("plan", Arrival::Plan),
         ] {
-            let tx = tx.clone();
+            let (tx, robots, keys, ignored) = (tx.clone(), robots.clone(), keys.clone(), rec.ignored.clone());
             session
                 .declare_subscriber(keys.any_robot(leaf))
                 .callback(move |s| {
-                    let _ = tx.send((Instant::now(), tag(s)));
+                    if keys.robot_of(s.key_expr().as_str()).is_some_and(|r| robots.contains(r)) {
+                        let _ = tx.send((Instant::now(), tag(s)));
+                    } else {
+                        ignored.fetch_add(1, Ordering::Relaxed);
+                    }
                 })
                 .background()
                 .await
                 .map_err(|e| anyhow!("subscribe {leaf}: {e}"))?;
         }
-        let rec = Recorder::default();
         let (records, latencies, commands) = (rec.records.clone(), rec.latencies_ms.clone(), rec.command_latencies.clone());
         let started = Instant::now();
         tokio::spawn(async move {
@@ -282,6 +297,11 @@ impl Recorder {
     /// Odometry -> command latencies seen so far (commands of plans that ran).
     pub fn command_latencies(&self) -> Vec<CommandLatency> {
         lock(&self.command_latencies).clone()
+    }
+
+    /// Samples dropped because they named a robot not in the fleet.
+    pub fn ignored(&self) -> u64 {
+        self.ignored.load(Ordering::Relaxed)
     }
 }
 
@@ -361,5 +381,52 @@ mod tests {
         assert!(s[2].first_window_error.is_nan() && s[2].later_error.is_nan());
         let (first, later) = visit_windows(&[9.0, 1.0, 3.0]);
         assert!(first == 2.0 && later.is_nan(), "{first} {later}");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    #[allow(clippy::unwrap_used)]
+    async fn only_the_fleets_own_robots_are_recorded() {
+        use grip_proto::msg::UpdateOutcome;
+        use grip_proto::{encode, ModelId};
+        // A session of its own, linked to nothing: samples are delivered
+        // in the publishing put, so counts are final when it returns.
+        let config =
+            r#"{ mode: "peer", listen: { endpoints: [] }, connect: { endpoints: [] }, scouting: { multicast: { enabled: false } } }"#;
+        let session = zenoh::open(zenoh::Config::from_json5(config).unwrap()).await.unwrap();
+        let keys = Keys::new("recorder-test").unwrap();
+        let recorder = Recorder::start(&session, &keys, &["robot-a".to_owned()]).await.unwrap();
+        let estimate = |robot: &str| CoeffEstimate {
+            schema_version: SCHEMA_VERSION,
+            robot: robot.into(),
+            model_id: ModelId::from_digest(&[7; 16]),
+            seq: 1,
+            stamp: 0.5,
+            terrain: Some("ice".into()),
+            alpha: vec![1.0],
+            covariance: vec![0.1],
+            prediction_error: 0.01,
+            nis: 1.0,
+            outcome: UpdateOutcome::Accepted,
+            segment_samples: 1,
+            seeded: None,
+        };
+        let flood = 2_000;
+        for i in 0..flood {
+            let name = format!("stranger-{i}");
+            session.put(keys.coeffs(&name).unwrap(), encode(&estimate(&name))).await.unwrap();
+            session.put(keys.odom(&name).unwrap(), "garbage").await.unwrap();
+        }
+        session.put(keys.coeffs("robot-a").unwrap(), encode(&estimate("robot-a"))).await.unwrap();
+        assert_eq!(recorder.ignored(), 2 * flood);
+        // The recorder's task takes what was queued in order: robot-a's
+        // record arrives, and nothing else ever does.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while recorder.snapshot().is_empty() {
+            assert!(Instant::now() < deadline, "robot-a's estimate was never recorded");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let robots: Vec<String> = recorder.snapshot().into_iter().map(|r| r.robot).collect();
+        assert_eq!(robots, ["robot-a"]);
+        session.close().await.unwrap();
     }
 }

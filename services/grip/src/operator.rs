@@ -11,6 +11,7 @@ use grip_proto::msg::{CoeffEstimate, ContributionOutcome, ContributionRecord, Es
 use grip_proto::{decode, Keys, Message, ModelId, SCHEMA_VERSION};
 use std::collections::VecDeque;
 use std::io::Write;
+use std::path::PathBuf;
 use std::time::Duration;
 
 #[derive(Debug, Args)]
@@ -62,6 +63,29 @@ pub enum RegistryCommand {
         json: bool,
         #[command(flatten)]
         common: CommonArgs,
+    },
+    /// Write a registry database file as a snapshot (JSON Lines, one
+    /// stored value a line). Reads the file, not the network: stop the
+    /// registry first, or use the backup it takes at every start
+    /// (`<db>.backup.jsonl`). Unreadable values are left out and named,
+    /// and the exit status says so.
+    Export {
+        /// The registry's database file.
+        #[arg(long, value_name = "FILE")]
+        db: PathBuf,
+        /// Where to write the snapshot (default: standard output).
+        #[arg(long, short, value_name = "FILE")]
+        output: Option<PathBuf>,
+    },
+    /// Build a new registry database file from a snapshot (`export`'s
+    /// output or a start-up backup), all or nothing; refuses a file that
+    /// exists.
+    Import {
+        /// The database file to create.
+        #[arg(long, value_name = "FILE")]
+        db: PathBuf,
+        /// The snapshot to read.
+        snapshot: PathBuf,
     },
 }
 
@@ -204,6 +228,35 @@ fn trace(e: &RegistryEntry) -> f64 {
 
 pub fn registry(c: RegistryCommand) -> Result<()> {
     match c {
+        RegistryCommand::Export { db, output } => {
+            let store = grip_registry::Store::open(&db)
+                .with_context(|| format!("opening {} (a running registry holds it: stop it, or use its start-up backup)", db.display()))?;
+            let exported = match &output {
+                Some(path) => store.export_to(path)?,
+                None => {
+                    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+                    let exported = store.export(&mut out)?;
+                    std::io::Write::flush(&mut out).context("writing the snapshot")?;
+                    exported
+                }
+            };
+            let to = output.as_ref().map_or("standard output".to_owned(), |p| p.display().to_string());
+            eprintln!("exported {} to {to}", exported.counts);
+            for e in &exported.unreadable {
+                eprintln!("left out: {e}");
+            }
+            if !exported.unreadable.is_empty() {
+                bail!("{} stored values were unreadable and are not in the snapshot (named above)", exported.unreadable.len());
+            }
+            Ok(())
+        }
+        RegistryCommand::Import { db, snapshot } => {
+            let file = std::fs::File::open(&snapshot).with_context(|| format!("opening {}", snapshot.display()))?;
+            let counts = grip_registry::store::import(&db, std::io::BufReader::new(file))
+                .with_context(|| format!("importing {} into {}", snapshot.display(), db.display()))?;
+            eprintln!("imported {counts} into {}", db.display());
+            Ok(())
+        }
         RegistryCommand::List { json: as_json, common } => {
             let entries =
                 with_session(&common, async |s, keys| get_all::<RegistryEntry>(s, &keys.registry_entries(None), None, TIMEOUT).await)?;

@@ -6,9 +6,11 @@
 //! coefficients `alpha` of length `k` and covariance `P`, `k x k`). The
 //! registry then, in one durable transaction ([`Store::apply`]):
 //!
-//! 1. refuses it if its model is not served, it rests on too few samples,
-//!    its `k` differs from the model's entries, or `P` is not positive
-//!    definite;
+//! 1. refuses it if its robot sends faster than its rate limit ([`limit`];
+//!    checked first, nothing is read or stored), it names another robot
+//!    than the key it came on, its model is not served, it rests on too
+//!    few samples, its `k` differs from the model's entries, or `P` is not
+//!    positive definite or implausible;
 //! 2. creates the entry if there is none;
 //! 3. otherwise gates it: with `d = a1 - a2`, the contribution is
 //!    *inconsistent* and refused when
@@ -26,7 +28,7 @@
 //! ```text
 //! grip/<fleet>/registry/entry/<model>/<terrain>    get: RegistryEntry (wildcards: one reply per entry)
 //! grip/<fleet>/registry/history/<model>/<terrain>  get: one ContributionRecord reply each, oldest first
-//! grip/<fleet>/registry/contribute                 get with Contribution -> ContributionAck
+//! grip/<fleet>/registry/contribute/<robot>         get with Contribution -> ContributionAck
 //! grip/<fleet>/registry/match                      get with MatchRequest -> MatchReply
 //! ```
 //!
@@ -37,15 +39,17 @@
 //! `contributions.rejected.<reason>` (decode reasons such as `bad_json`,
 //! `too_large`, `missing_payload`, and the store's `unknown_model`,
 //! `too_few_samples`, `dimension_mismatch`, `not_positive_definite`,
-//! `inconsistent`), `match.rejected.<reason>`, `rejected.<reason>` (every
+//! `implausible_covariance`, `inconsistent`, `wrong_robot`,
+//! `rate_limited`), `match.rejected.<reason>`, `rejected.<reason>` (every
 //! refusal, as in every grip service), `queries.{get,history,match}`,
-//! `queries.ignored_wildcard`, `errors.store`, `replies.failed`; gauge
+//! `queries.ignored_wildcard`, `errors.store`, `store.unreadable`, `replies.failed`; gauge
 //! `store.last_call_ms`. Health turns `degraded` while the store fails.
 //!
 //! [`Contribution`]: grip_proto::msg::Contribution
 //! [`ContributionAck`]: grip_proto::msg::ContributionAck
 
 pub mod fusion;
+pub mod limit;
 pub mod policy;
 pub mod service;
 pub mod store;

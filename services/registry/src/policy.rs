@@ -159,11 +159,17 @@ pub enum Rejection {
         key: String,
         payload: String,
     },
+    /// The robot sent more than its rate limit allows; nothing was read or stored.
+    RateLimited {
+        robot: String,
+        per_second: f64,
+        burst: f64,
+    },
 }
 
 impl Rejection {
     /// Every label, for counters and for [`Rejection::label_of`].
-    pub const LABELS: [&'static str; 8] = [
+    pub const LABELS: [&'static str; 9] = [
         "unknown_model",
         "too_few_samples",
         "dimension_mismatch",
@@ -172,6 +178,7 @@ impl Rejection {
         "inconsistent",
         "invalid_field",
         "wrong_robot",
+        "rate_limited",
     ];
 
     pub fn label(&self) -> &'static str {
@@ -184,6 +191,7 @@ impl Rejection {
             Rejection::Inconsistent { .. } => "inconsistent",
             Rejection::Invalid(_) => "invalid_field",
             Rejection::WrongRobot { .. } => "wrong_robot",
+            Rejection::RateLimited { .. } => "rate_limited",
         }
     }
 
@@ -210,6 +218,9 @@ impl fmt::Display for Rejection {
             }
             Rejection::Invalid(why) => write!(f, "{why}"),
             Rejection::WrongRobot { key, payload } => write!(f, "sent on {key}, the contribution names robot {payload:?}"),
+            Rejection::RateLimited { robot, per_second, burst } => {
+                write!(f, "robot {robot} is over its limit of {per_second} contributions a second (burst {burst})")
+            }
         }
     }
 }
@@ -535,6 +546,9 @@ mod tests {
             "inconsistent: d2 = 50.0000 exceeds 13.8155 (chi-square 0.999 quantile); evidence of a new version: 2 of 3"
         );
         assert_eq!(Rejection::label_of("nonsense"), None);
+        let limited = Rejection::RateLimited { robot: "r".into(), per_second: 2.0, burst: 300.0 };
+        assert_eq!(Rejection::label_of(&limited.to_string()), Some("rate_limited"));
+        assert_eq!(limited.to_string(), "rate_limited: robot r is over its limit of 2 contributions a second (burst 300)");
     }
 
     #[test]

@@ -6,8 +6,9 @@
 //! the interleaving (redb serialises writers; readers see committed state).
 
 use crate::fusion::rank;
+use crate::limit::{Limiter, RateLimit};
 use crate::policy::{Policy, Rejection};
-use crate::store::{Readable, Store, StoreError};
+use crate::store::{default_backup_path, Readable, Store, StoreError};
 use anyhow::{anyhow, Context, Result};
 use grip_node::zenoh::bytes::Encoding;
 use grip_node::zenoh::handlers::FifoChannelHandler;
@@ -52,6 +53,23 @@ pub struct RegistryOptions {
     /// beyond this (about 1 KB each).
     #[arg(long, value_name = "N", default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub history_keep: u64,
+    /// Contributions a second each robot may send, sustained; more are
+    /// refused (`rate_limited`) before they are read or stored. An honest
+    /// estimator sends one every 3 s per robot.
+    #[arg(long, value_name = "PER_SECOND", default_value_t = 2.0)]
+    pub rate_limit: f64,
+    /// Contributions a robot may send at once: room for an estimator's
+    /// whole outbox (256) when it rejoins after a partition.
+    #[arg(long, value_name = "N", default_value_t = 300.0)]
+    pub rate_burst: f64,
+    /// Where to write the backup taken at every start, a snapshot that
+    /// `grip registry import` turns back into a database (default:
+    /// `<db>.backup.jsonl`).
+    #[arg(long, value_name = "PATH", conflicts_with = "no_backup")]
+    pub backup: Option<PathBuf>,
+    /// Take no backup at start.
+    #[arg(long)]
+    pub no_backup: bool,
 }
 
 fn parse_seconds(s: &str) -> Result<f64, String> {
@@ -88,6 +106,10 @@ impl RegistryOptions {
             history_keep: self.history_keep,
         }
     }
+
+    pub fn rate_limit(&self) -> RateLimit {
+        RateLimit { per_second: self.rate_limit, burst: self.rate_burst }
+    }
 }
 
 /// State shared by the queryables and the health reply.
@@ -99,6 +121,9 @@ struct Shared {
     rejects: RejectLog,
     /// The last store failure, until a store call succeeds again.
     store_fault: Mutex<Option<String>>,
+    limiter: Mutex<Limiter>,
+    /// The limiter's clock.
+    started: Instant,
 }
 
 impl HealthSource for Shared {
@@ -119,20 +144,52 @@ type Handler = Queryable<FifoChannelHandler<Query>>;
 pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
     let policy = opts.policy();
     policy.validate().map_err(|e| anyhow!(e))?;
+    let rate_limit = opts.rate_limit();
+    rate_limit.validate().map_err(|e| anyhow!(e))?;
     let path = opts.db.clone();
-    let store = tokio::task::spawn_blocking(move || Store::open(&path))
-        .await
-        .context("opening the registry database")?
-        .with_context(|| format!("opening the registry database {}", opts.db.display()))?;
+    let backup = (!opts.no_backup).then(|| opts.backup.clone().unwrap_or_else(|| default_backup_path(&opts.db)));
+    let recovery = backup.clone().unwrap_or_else(|| default_backup_path(&opts.db));
+    let store =
+        tokio::task::spawn_blocking(move || Store::open(&path)).await.context("opening the registry database")?.with_context(|| {
+            format!(
+                "opening the registry database {} (if the file is damaged, rebuild it from the backup taken at the last start: \
+                 `grip registry import --db NEW.redb {}`, then start with --db NEW.redb; see docs/reliability.md)",
+                opts.db.display(),
+                recovery.display()
+            )
+        })?;
     let entries = store.len().unwrap_or(0);
     tracing::info!(db = %opts.db.display(), entries, models = policy.models.len(), "registry store open");
+    let store = Arc::new(store);
+    if let Some(path) = backup {
+        let (store, counters) = (store.clone(), ctx.counters.clone());
+        let taken = tokio::task::spawn_blocking(move || store.backup_to(&path)).await.context("taking the start-up backup")?;
+        // A backup that cannot be written is a fault to fix, not a reason to
+        // leave the fleet without its registry.
+        match taken {
+            Ok(b) if b.exported.unreadable.is_empty() => tracing::info!(path = %b.written.display(), "backup: {}", b.exported.counts),
+            Ok(b) => {
+                for e in &b.exported.unreadable {
+                    counters.incr("store.unreadable");
+                    tracing::error!("backup skipped: {e}");
+                }
+                tracing::error!(path = %b.written.display(), "backup incomplete ({} unreadable values): the last complete backup is kept", b.exported.unreadable.len());
+            }
+            Err(e) => {
+                counters.incr("errors.backup");
+                tracing::error!("start-up backup failed: {e}");
+            }
+        }
+    }
     let shared = Arc::new(Shared {
-        store: Arc::new(store),
+        store,
         policy,
         keys: ctx.keys.clone(),
         counters: ctx.counters.clone(),
         rejects: RejectLog::new(ctx.counters.clone()),
         store_fault: Mutex::new(None),
+        limiter: Mutex::new(Limiter::new(rate_limit)),
+        started: Instant::now(),
     });
     let declare = |key: String| {
         let session = ctx.session.clone();
@@ -167,7 +224,7 @@ impl Shared {
     fn report_unreadable<T>(&self, read: Readable<T>) -> Vec<T> {
         for e in &read.unreadable {
             self.counters.incr("store.unreadable");
-            tracing::error!("skipped: {e} (export what is readable with `grip registry list --json`; see docs/fleet.md)");
+            tracing::error!("skipped: {e} (the rest is readable; `grip registry export` saves it, see docs/reliability.md)");
         }
         read.items
     }
@@ -323,6 +380,14 @@ async fn answer_contribute(shared: &Shared, query: &Query) {
         return;
     };
     shared.counters.incr("contributions.received");
+    let allowed = shared.limiter.lock().unwrap_or_else(|p| p.into_inner()).allow(&sender, shared.started.elapsed().as_secs_f64());
+    if !allowed {
+        // Refused before the payload is read: a flood costs no decoding and no fsync.
+        let limit = shared.limiter.lock().unwrap_or_else(|p| p.into_inner()).limit();
+        let why = Rejection::RateLimited { robot: sender, per_second: limit.per_second, burst: limit.burst };
+        let ack = ContributionAck { schema_version: SCHEMA_VERSION, outcome: ContributionOutcome::Rejected(why.to_string()), entry: None };
+        return acknowledge(shared, query, &key, ack).await;
+    }
     let Some(contribution) = shared.payload::<Contribution>(query, "contributions.rejected").await else { return };
     let ack = if contribution.robot == sender {
         let policy = shared.policy.clone();
@@ -336,6 +401,11 @@ async fn answer_contribute(shared: &Shared, query: &Query) {
         let why = Rejection::WrongRobot { key: key.clone(), payload: contribution.robot.clone() };
         ContributionAck { schema_version: SCHEMA_VERSION, outcome: ContributionOutcome::Rejected(why.to_string()), entry: None }
     };
+    acknowledge(shared, query, &key, ack).await;
+}
+
+/// Counts the outcome and replies with the acknowledgement.
+async fn acknowledge(shared: &Shared, query: &Query, key: &str, ack: ContributionAck) {
     match &ack.outcome {
         ContributionOutcome::Created => shared.counters.incr("contributions.created"),
         ContributionOutcome::Fused => shared.counters.incr("contributions.fused"),
@@ -348,10 +418,10 @@ async fn answer_contribute(shared: &Shared, query: &Query) {
         ContributionOutcome::Rejected(why) => {
             let label = Rejection::label_of(why).unwrap_or("other");
             shared.counters.incr(&format!("contributions.rejected.{label}"));
-            shared.rejects.reject(label, &key, why);
+            shared.rejects.reject(label, key, why);
         }
     }
-    reply(shared, query, &key, &ack).await;
+    reply(shared, query, key, &ack).await;
 }
 
 /// Scores the model's entries on the request's data, best first.

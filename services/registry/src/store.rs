@@ -24,6 +24,9 @@ use redb::{Database, Durability, ReadableTable, ReadableTableMetadata, TableDefi
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
+mod snapshot;
+pub use snapshot::{default_backup_path, import, Backup, Exported, SnapshotCounts, SnapshotLine};
+
 const ENTRIES: TableDefinition<&str, &[u8]> = TableDefinition::new("entries");
 const HISTORY: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("history");
 const VERSIONS: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("versions");
@@ -56,6 +59,14 @@ pub enum StoreError {
         #[source]
         source: FusionError,
     },
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("snapshot line {line}: {why}")]
+    BadSnapshot { line: usize, why: String },
 }
 
 type Result<T> = std::result::Result<T, StoreError>;
@@ -336,11 +347,11 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
-    fn model() -> ModelId {
+    pub(super) fn model() -> ModelId {
         ModelId::from_digest(&[0x42; 16])
     }
 
-    fn contribution(robot: &str, terrain: &str, alpha: Vec<f64>) -> Contribution {
+    pub(super) fn contribution(robot: &str, terrain: &str, alpha: Vec<f64>) -> Contribution {
         let k = alpha.len();
         let mut covariance = vec![0.0; k * k];
         for i in 0..k {
@@ -543,5 +554,28 @@ mod tests {
         let _first = Store::open(&path).unwrap();
         let err = Store::open(&path).unwrap_err();
         assert!(err.to_string().contains("r.redb"), "{err}");
+    }
+
+    #[test]
+    fn a_damaged_file_is_an_error_naming_it_and_its_backup_rebuilds_the_registry() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.redb");
+        let backup = default_backup_path(&path);
+        {
+            let store = Store::open(&path).unwrap();
+            store.apply_at(&contribution("a", "ice", vec![1.0, 2.0]), &Policy::default(), 1.0).unwrap();
+            assert!(store.backup_to(&backup).unwrap().exported.unreadable.is_empty());
+        }
+        // The file's header and first pages overwritten (a torn disk write, a bad copy).
+        let mut bytes = std::fs::read(&path).unwrap();
+        let damaged = 4096.min(bytes.len());
+        bytes[..damaged].fill(0xa5);
+        std::fs::write(&path, &bytes).unwrap();
+        let err = Store::open(&path).unwrap_err();
+        assert!(matches!(err, StoreError::Open { .. }) && err.to_string().contains("r.redb"), "{err}");
+        let rebuilt = dir.path().join("rebuilt.redb");
+        import(&rebuilt, std::io::BufReader::new(std::fs::File::open(&backup).unwrap())).unwrap();
+        let store = Store::open(&rebuilt).unwrap();
+        assert_eq!(store.get(&model(), "ice").unwrap().unwrap().contributors, ["a"]);
     }
 }

@@ -71,12 +71,16 @@ struct Fleet {
 
 impl Fleet {
     async fn start() -> Fleet {
+        Fleet::start_with(|_| {}).await
+    }
+
+    async fn start_with(adjust: impl FnOnce(&mut RegistryOptions)) -> Fleet {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let a = open(NetworkArgs { listen: vec![endpoint.clone()], ..Default::default() }, Role::Listen).await;
         let b = open(NetworkArgs { connect: vec![endpoint], ..Default::default() }, Role::Connect).await;
         let keys = Keys::new("qtest").unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let opts = RegistryOptions {
+        let mut opts = RegistryOptions {
             db: dir.path().join("registry.redb"),
             models: vec![model()],
             gate_probability: 0.999,
@@ -85,7 +89,12 @@ impl Fleet {
             version_window: 60.0,
             drift_prior_seconds: 120.0,
             history_keep: 20_000,
+            rate_limit: 2.0,
+            rate_burst: 300.0,
+            backup: None,
+            no_backup: false,
         };
+        adjust(&mut opts);
         let ctx = ServiceContext::new(a, keys.clone(), "registry-test");
         let counters = ctx.counters.clone();
         let service = tokio::spawn(run(ctx, opts));
@@ -257,5 +266,37 @@ async fn contribute_get_list_history_and_match_over_zenoh() {
     assert_eq!(fleet.counters.get("contributions.received"), received);
 
     assert!(!fleet.service.is_finished(), "the service is still serving");
+    fleet.service.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_over_its_rate_limit_is_refused_before_the_store_and_others_go_on() {
+    // A refill of one token in ~3 hours: nothing refills during the test.
+    let fleet = Fleet::start_with(|o| {
+        o.rate_limit = 1e-4;
+        o.rate_burst = 3.0;
+    })
+    .await;
+    let mut outcomes = Vec::new();
+    for i in 0..6 {
+        let ack = fleet.contribute(&contribution("robot-a", "ice", vec![1.0 + 0.01 * i as f64, 2.0, 3.0])).await;
+        outcomes.push(match ack.outcome {
+            ContributionOutcome::Rejected(why) => why.split(':').next().unwrap().to_owned(),
+            o => format!("{o:?}"),
+        });
+    }
+    assert_eq!(outcomes, ["Created", "Fused", "Fused", "rate_limited", "rate_limited", "rate_limited"]);
+    // Garbage on the flooded key is refused by the limit too, unread.
+    let ack = fleet.contribute_raw(Some(b"garbage".to_vec())).await.unwrap();
+    assert!(rejected(&ack).starts_with("rate_limited: robot robot-a is over its limit"), "{:?}", ack.outcome);
+    // Another robot is not limited by the first one's flood.
+    let ack = fleet.contribute(&contribution("robot-b", "ice", vec![1.0, 2.0, 3.0])).await;
+    assert_eq!(ack.outcome, ContributionOutcome::Fused);
+    // Nothing refused by the limit reached the store.
+    let ice_key = fleet.keys.registry_history(&model(), "ice").unwrap();
+    let robots: Vec<_> = fleet.history(&ice_key).await[&ice_key].iter().map(|r| r.contribution.robot.clone()).collect();
+    assert_eq!(robots, ["robot-a", "robot-a", "robot-a", "robot-b"]);
+    assert_eq!(fleet.counters.get("contributions.rejected.rate_limited"), 4);
+    assert_eq!(fleet.entry("ice").await.revision, 4);
     fleet.service.abort();
 }

@@ -3,8 +3,9 @@
 //! common name. Everything not allowed here is refused (default deny);
 //! what the router sends out is not restricted, what comes in is.
 //!
-//! - a robot (its on-board router and services) publishes and serves only
-//!   its own keys, asks the registry, and holds its own health/liveliness;
+//! - a robot (its on-board router) publishes and serves only its own keys,
+//!   asks the registry, and holds its own health/liveliness; on board, each
+//!   of its services may use only the keys of its role ([`onboard_router`]);
 //! - the registry alone answers registry keys;
 //! - operators read state, health and the registry and send goals, but
 //!   cannot publish commands, coefficients or contributions.
@@ -127,14 +128,104 @@ pub fn fleet_router(keys: &Keys, robots: &[String]) -> Result<Value, NameError> 
     Ok(acl.build(keys))
 }
 
-/// Access control of a robot's on-board router: its own services and
-/// plant (the robot's certificate) and the uplink to the fleet router may
-/// do anything on the fleet's keys; no one else may.
+/// A service on a robot; each has a certificate of its own,
+/// `<robot>-<service>` ([`onboard_identity`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnboardService {
+    Plant,
+    Ingest,
+    Estimator,
+    Planner,
+}
+
+impl OnboardService {
+    pub const ALL: [OnboardService; 4] =
+        [OnboardService::Plant, OnboardService::Ingest, OnboardService::Estimator, OnboardService::Planner];
+
+    /// The service name in health and liveliness keys.
+    pub fn name(self) -> &'static str {
+        match self {
+            OnboardService::Plant => "plant",
+            OnboardService::Ingest => "ingest",
+            OnboardService::Estimator => "estimator",
+            OnboardService::Planner => "planner",
+        }
+    }
+}
+
+/// The certificate common name of one service on one robot.
+pub fn onboard_identity(robot: &str, service: OnboardService) -> Result<String, NameError> {
+    let name = format!("{robot}-{}", service.name());
+    check_name("on-board identity", &name)?;
+    Ok(name)
+}
+
+/// What one on-board service may send into its robot's router (ingress)
+/// and what data the router may send on to it (egress): exactly the keys
+/// its role uses, so a compromised service can neither command the robot
+/// (unless it is the planner) nor feed the estimator (unless it is ingest).
+fn onboard_role(keys: &Keys, robot: &str, service: OnboardService) -> Result<(Allowances, Allowances), NameError> {
+    let health = keys.health(service.name(), robot)?;
+    let mut ingress: Allowances = vec![(TOKEN, vec![keys.alive(service.name(), robot)?])];
+    let egress: Allowances = match service {
+        OnboardService::Plant => {
+            ingress.extend([
+                (PUT, vec![keys.odom(robot)?, keys.cmd_applied(robot)?, keys.collision(robot)?]),
+                (SUBSCRIBE, vec![keys.cmd(robot)?]),
+                (SERVE, vec![health]),
+                // Lockstep runs wait for a planner's liveliness token.
+                (WATCH_ALIVE, vec![keys.alive_all()]),
+            ]);
+            vec![(PUT, vec![keys.cmd(robot)?]), (REPLY, vec![keys.alive_all()])]
+        }
+        OnboardService::Ingest => {
+            ingress.extend([
+                (SUBSCRIBE, vec![keys.odom(robot)?, keys.cmd_applied(robot)?]),
+                (PUT, vec![keys.transition(robot)?]),
+                (SERVE, vec![health]),
+            ]);
+            vec![(PUT, vec![keys.odom(robot)?, keys.cmd_applied(robot)?])]
+        }
+        OnboardService::Estimator => {
+            ingress.extend([
+                (SUBSCRIBE, vec![keys.transition(robot)?]),
+                (PUT, vec![keys.coeffs(robot)?]),
+                (SERVE, vec![keys.state(robot)?, health]),
+                (QUERY, vec![keys.registry_contribute(robot)?, keys.registry_match(), keys.registry_entry_all()]),
+            ]);
+            vec![(PUT, vec![keys.transition(robot)?]), (REPLY, vec![keys.registry_all()])]
+        }
+        OnboardService::Planner => {
+            let inputs = vec![keys.odom(robot)?, keys.coeffs(robot)?, keys.weights(robot)?, keys.goal(robot)?];
+            ingress.extend([(SUBSCRIBE, inputs.clone()), (PUT, vec![keys.cmd(robot)?, keys.plan(robot)?]), (SERVE, vec![health])]);
+            vec![(PUT, inputs)]
+        }
+    };
+    Ok((ingress, egress))
+}
+
+/// Access control of a robot's on-board router. Each [`OnboardService`]
+/// may use only its role's keys (planner: `cmd`, `plan`; plant: `odom`,
+/// `cmd_applied`, `collision`; ingest: `transition`; estimator: `coeffs`,
+/// `state`, registry queries; each subscribing to its inputs only);
+/// the robot's own certificate, which the router presents upstream, lets
+/// a local tool (`grip fleet status` in the router's container) read
+/// health and state; the uplink (the fleet router, whose access control
+/// decides what reaches this robot) may do anything on the fleet's keys.
+/// No other certificate may do anything.
 pub fn onboard_router(keys: &Keys, robot: &str) -> Result<Value, NameError> {
     check_name("robot", robot)?;
     let mut acl = Acl::new();
+    for service in OnboardService::ALL {
+        let (ingress, egress) = onboard_role(keys, robot, service)?;
+        acl.subject(&onboard_identity(robot, service)?, ingress, egress);
+    }
+    acl.subject(
+        robot,
+        vec![(QUERY, vec![keys.health_all(), keys.state(robot)?, keys.registry_entry_all()]), (WATCH_ALIVE, vec![keys.alive_all()])],
+        vec![(REPLY, vec![keys.fleet_all()])],
+    );
     let everything = || vec![(ALL, vec![keys.fleet_all()])];
-    acl.subject(robot, everything(), everything());
     acl.subject(ROUTER, everything(), everything());
     Ok(acl.build(keys))
 }

@@ -24,6 +24,23 @@ pub struct RouterOptions {
     /// How long an HTTP GET waits for answers (ms).
     #[arg(long, default_value_t = 2000)]
     pub rest_timeout_ms: u64,
+    /// A file holding the gateway's bearer token: every request must send
+    /// `Authorization: Bearer <token>`. Required unless --rest is a
+    /// loopback address.
+    #[arg(long, value_name = "FILE", requires = "rest")]
+    pub rest_token_file: Option<std::path::PathBuf>,
+}
+
+/// The gateway's token, or why the gateway may not start: off loopback,
+/// a gateway without one would answer anyone on the network.
+fn gateway_token(addr: SocketAddr, file: Option<&std::path::Path>) -> Result<Option<String>> {
+    match file {
+        Some(path) => Ok(Some(rest::read_token(path)?)),
+        None if addr.ip().is_loopback() => Ok(None),
+        None => Err(anyhow!(
+            "--rest {addr} is reachable from the network: give --rest-token-file (operators then send `Authorization: Bearer <token>`), or listen on 127.0.0.1"
+        )),
+    }
 }
 
 /// Runs the router until Ctrl-C / SIGTERM. Without a configuration file
@@ -31,6 +48,10 @@ pub struct RouterOptions {
 pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> {
     grip_node::init_tracing();
     let keys = Keys::new(&common.fleet)?;
+    let token = match opts.rest {
+        Some(addr) => gateway_token(addr, opts.rest_token_file.as_deref())?,
+        None => None,
+    };
     let mut config = grip_node::net::zenoh_config(&common.net, Role::Listen)?;
     config.insert_json5("mode", r#""router""#).map_err(|e| anyhow!("setting router mode: {e}"))?;
     let session = zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh router: {e}"))?;
@@ -43,8 +64,12 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
         match opts.rest {
             Some(addr) => {
                 let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("--rest {addr}"))?;
-                tracing::info!(%addr, "HTTP gateway listening");
-                let gateway = rest::Gateway::new(session.clone(), &keys, ctx.counters.clone(), Duration::from_millis(opts.rest_timeout_ms));
+                tracing::info!(%addr, authenticated = token.is_some(), "HTTP gateway listening");
+                let mut gateway =
+                    rest::Gateway::new(session.clone(), &keys, ctx.counters.clone(), Duration::from_millis(opts.rest_timeout_ms));
+                if let Some(token) = token.clone() {
+                    gateway = gateway.with_token(token);
+                }
                 gateway.serve(listener).await
             }
             None => std::future::pending::<Result<()>>().await,
@@ -56,4 +81,18 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
     };
     session.close().await.map_err(|e| anyhow!("closing the router: {e}"))?;
     result
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn a_gateway_off_loopback_needs_a_token() {
+        let err = gateway_token("0.0.0.0:8000".parse().unwrap(), None).unwrap_err().to_string();
+        assert!(err.contains("--rest-token-file"), "{err}");
+        assert!(gateway_token("127.0.0.1:8000".parse().unwrap(), None).unwrap().is_none());
+        assert!(gateway_token("[::1]:8000".parse().unwrap(), None).unwrap().is_none());
+    }
 }

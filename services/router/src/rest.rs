@@ -3,11 +3,15 @@
 //! `[{"key": ..., "value": ...}]`. Only what an operator may read is asked
 //! (`access::operator_reads`); anything else is 403 and never reaches the
 //! fleet, so the port gives no more than an operator certificate does.
+//!
+//! With a token ([`Gateway::with_token`]) every request must carry
+//! `Authorization: Bearer <token>`, or it is 401 before anything else is
+//! looked at; the router requires one on any address but loopback.
 
 use crate::access::operator_reads;
 use anyhow::{anyhow, Result};
 use axum::extract::{Path, State};
-use axum::http::StatusCode;
+use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
@@ -25,13 +29,49 @@ pub struct Gateway {
     readable: Arc<Vec<OwnedKeyExpr>>,
     counters: Counters,
     timeout: Duration,
+    token: Option<Arc<str>>,
+}
+
+/// Shortest token accepted: a guessable one is no authentication.
+pub const MIN_TOKEN_LEN: usize = 16;
+
+/// Reads the gateway's token from a file (surrounding whitespace dropped).
+pub fn read_token(path: &std::path::Path) -> Result<String> {
+    let text = std::fs::read_to_string(path).map_err(|e| anyhow!("--rest-token-file {}: {e}", path.display()))?;
+    let token = text.trim();
+    if token.len() < MIN_TOKEN_LEN || token.chars().any(|c| c.is_whitespace() || c.is_control()) {
+        return Err(anyhow!(
+            "--rest-token-file {}: the token must be at least {MIN_TOKEN_LEN} printable characters without spaces (e.g. `openssl rand -hex 32`)",
+            path.display()
+        ));
+    }
+    Ok(token.to_owned())
+}
+
+/// Equal without an early exit, so the time taken says nothing about how
+/// much of a guess was right.
+fn same(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
 impl Gateway {
     pub fn new(session: Session, keys: &Keys, counters: Counters, timeout: Duration) -> Self {
         // The patterns are built by Keys from checked names: always valid.
         let readable = operator_reads(keys).into_iter().filter_map(|k| OwnedKeyExpr::autocanonize(k).ok()).collect();
-        Gateway { session, readable: Arc::new(readable), counters, timeout }
+        Gateway { session, readable: Arc::new(readable), counters, timeout, token: None }
+    }
+
+    /// Requires `Authorization: Bearer <token>` on every request.
+    pub fn with_token(mut self, token: String) -> Self {
+        self.token = Some(token.into());
+        self
+    }
+
+    /// Whether the request carries the token (always, without one).
+    fn authorized(&self, headers: &HeaderMap) -> bool {
+        let Some(token) = &self.token else { return true };
+        let given = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+        given.is_some_and(|g| same(g.trim().as_bytes(), token.as_bytes()))
     }
 
     pub async fn serve(self, listener: tokio::net::TcpListener) -> Result<()> {
@@ -53,8 +93,17 @@ impl Gateway {
     }
 }
 
-async fn answer(State(gw): State<Gateway>, Path(key): Path<String>) -> Response {
+async fn answer(State(gw): State<Gateway>, headers: HeaderMap, Path(key): Path<String>) -> Response {
     gw.counters.incr("rest.requests");
+    if !gw.authorized(&headers) {
+        gw.counters.incr("rest.rejected.unauthorized");
+        return (
+            StatusCode::UNAUTHORIZED,
+            [(header::WWW_AUTHENTICATE, "Bearer")],
+            "a bearer token is required (Authorization: Bearer <token>)",
+        )
+            .into_response();
+    }
     let ke = match gw.may_read(&key) {
         Ok(ke) => ke,
         Err((status, why)) => {
@@ -84,4 +133,64 @@ async fn query(gw: &Gateway, ke: &OwnedKeyExpr) -> Result<Vec<Value>> {
             Err(e) => json!({ "error": format!("{e:#}") }),
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+    /// The status code of one plain HTTP/1.1 GET.
+    async fn status(addr: std::net::SocketAddr, path: &str, authorization: Option<&str>) -> u16 {
+        let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let auth = authorization.map(|a| format!("Authorization: {a}\r\n")).unwrap_or_default();
+        let request = format!("GET {path} HTTP/1.1\r\nHost: gateway\r\n{auth}Connection: close\r\n\r\n");
+        stream.write_all(request.as_bytes()).await.unwrap();
+        let mut response = String::new();
+        stream.read_to_string(&mut response).await.unwrap();
+        response.split_whitespace().nth(1).and_then(|code| code.parse().ok()).unwrap_or(0)
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn without_the_token_nothing_is_asked_and_with_it_only_operator_reads() {
+        let config =
+            r#"{ mode: "peer", listen: { endpoints: [] }, connect: { endpoints: [] }, scouting: { multicast: { enabled: false } } }"#;
+        let session = zenoh::open(zenoh::Config::from_json5(config).unwrap()).await.unwrap();
+        let keys = Keys::new("gw").unwrap();
+        let counters = Counters::default();
+        let token = "0123456789abcdef0123456789abcdef";
+        let gateway = Gateway::new(session.clone(), &keys, counters.clone(), Duration::from_millis(200)).with_token(token.to_owned());
+        // Bound here, before serving: the address is ours, no race for a port.
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let server = tokio::spawn(gateway.serve(listener));
+        let state = "/grip/gw/robot-1/state";
+        let bearer = format!("Bearer {token}");
+        assert_eq!(status(addr, state, None).await, 401);
+        assert_eq!(status(addr, state, Some("Bearer 0123456789abcdef0123456789abcdeX")).await, 401);
+        assert_eq!(status(addr, state, Some(&format!("Basic {token}"))).await, 401);
+        assert_eq!(status(addr, "/grip/gw/registry/contribute/robot-1", None).await, 401, "authentication comes first");
+        assert_eq!(counters.get("rest.rejected.unauthorized"), 4);
+        assert_eq!(status(addr, state, Some(&bearer)).await, 200);
+        assert_eq!(status(addr, "/grip/gw/registry/contribute/robot-1", Some(&bearer)).await, 403);
+        assert_eq!(counters.get("rest.requests"), 6);
+        server.abort();
+        session.close().await.unwrap();
+    }
+
+    #[test]
+    fn a_short_or_missing_token_file_is_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("grip-token-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("token");
+        std::fs::write(&file, "short\n").unwrap();
+        assert!(read_token(&file).unwrap_err().to_string().contains("at least 16"));
+        std::fs::write(&file, "  0123456789abcdef0123456789abcdef\n").unwrap();
+        assert_eq!(read_token(&file).unwrap(), "0123456789abcdef0123456789abcdef");
+        let missing = dir.join("missing");
+        assert!(read_token(&missing).unwrap_err().to_string().contains("--rest-token-file"));
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(same(b"abc", b"abc") && !same(b"abc", b"abd") && !same(b"abc", b"abcd"));
+    }
 }

@@ -124,7 +124,7 @@ def cmd_run(args) -> int:
     counters = Counters()
     clock = time.monotonic if args.clock == "realtime" else (lambda: plant.time)
     gate = CommandGate(proto, [r.name for r in scenario.robots], clock, watchdog=args.watchdog, counters=counters)
-    link = ZenohLink(proto, make_config(args.connect, args.listen, args.zenoh_config), args.fleet,
+    link = ZenohLink(proto, make_config(args.connect, args.listen, args.zenoh_config, proto.link_rx_limit), args.fleet,
                      gate.robots, args.instance)  # fmt: skip
     trace = TraceWriter(args.trace) if args.trace else None
     opts = clocks.LoopOptions(args.duration, not args.no_terrain_labels, args.lockstep_timeout)

@@ -20,9 +20,18 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 JSON = zenoh.Encoding.APPLICATION_JSON
 
 
-def make_config(connect: list[str] | None, listen: list[str] | None, config_file: str | None) -> zenoh.Config:
+# Where Zenoh keeps a link's receive limit, and its own default (1 GiB).
+RX_LIMIT_KEY = "transport/link/rx/max_message_size"
+ZENOH_DEFAULT_RX_LIMIT = 1 << 30
+
+
+def make_config(connect: list[str] | None, listen: list[str] | None, config_file: str | None,
+                rx_limit: int | None = None) -> zenoh.Config:
     """The embedded default (a peer on loopback, multicast scouting off, so
-    nothing leaves the machine), or a config file; --connect/--listen on top."""
+    nothing leaves the machine), or a config file; --connect/--listen on top.
+    `rx_limit` (keys.json's limits.link_rx_limit) replaces Zenoh's 1 GiB
+    receive limit unless the file chose its own, so an oversized message is
+    dropped while it is reassembled, before any copy or decode."""
     if config_file:
         if not Path(config_file).is_file():
             raise ValueError(f"--zenoh-config {config_file}: no such file")
@@ -48,7 +57,17 @@ def make_config(connect: list[str] | None, listen: list[str] | None, config_file
             config.insert_json5("listen/endpoints", json.dumps(listen))
     except zenoh.ZError as e:
         raise ValueError(f"zenoh endpoints {connect or ''} {listen or ''}: {e}") from None
+    if rx_limit is not None and configured_rx_limit(config) == ZENOH_DEFAULT_RX_LIMIT:
+        config.insert_json5(RX_LIMIT_KEY, str(int(rx_limit)))
     return config
+
+
+def configured_rx_limit(config: zenoh.Config) -> int:
+    """The largest message the configuration lets a link reassemble."""
+    try:
+        return int(json.loads(config.get_json(RX_LIMIT_KEY)))
+    except (zenoh.ZError, ValueError, TypeError):
+        return ZENOH_DEFAULT_RX_LIMIT
 
 
 class ZenohLink:

@@ -111,6 +111,9 @@ class Proto:
             self._name_re = re.compile(self.keys["name"]["pattern"])
             self._name_max = int(self.keys["name"]["max_len"])
             self.services = list(self.keys["services"])
+            self.link_rx_limit = int(self.keys["limits"]["link_rx_limit"])
+            if int(self.keys["limits"]["max_payload"]) != MAX_PAYLOAD:
+                raise ValueError(f"limits.max_payload is {self.keys['limits']['max_payload']}, this plant caps at {MAX_PAYLOAD}")
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ProtoError(f"{self.dir / 'keys.json'}: {e!r}") from None
         self._validators: dict[str, Any] = {}

@@ -232,6 +232,29 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     .await;
     let to_first_plan = first.duration_since(up).as_secs_f64();
 
+    // Least privilege, as deployed: no container runs as root, and each
+    // sees its own certificate and key and the CA's certificate, nothing else.
+    let mut services = vec!["router".to_owned(), "registry".to_owned()];
+    for robot in ROBOTS {
+        services.extend(["router", "plant", "ingest", "estimator", "planner"].map(|s| format!("{robot}-{s}")));
+    }
+    for service in &services {
+        let exec = |args: &[&str]| {
+            let out = run(Command::new("docker").args(["exec", &fleet.container(service)]).args(args));
+            String::from_utf8_lossy(&out.stdout).trim().to_owned()
+        };
+        assert_ne!(exec(&["id", "-u"]), "0", "{service} runs as root");
+        let identity = service.strip_suffix("-router").unwrap_or(service);
+        let mut want = vec!["ca.pem".to_owned(), format!("{identity}.key"), format!("{identity}.pem")];
+        if service == "router" {
+            want.push("gateway.token".to_owned());
+        }
+        want.sort();
+        let mut files: Vec<String> = exec(&["ls", "/etc/grip/tls"]).lines().map(str::to_owned).collect();
+        files.sort();
+        assert_eq!(files, want, "what {service} can read of the fleet's keys");
+    }
+
     // Three robots drive, and the registry fuses what more than one of them learnt on ice.
     let ice = within(Duration::from_secs(180), "a fused ice entry from two robots", &fleet, || async {
         entries(&session).await.remove("ice").filter(|e| e.contributors.len() >= 2)
@@ -248,19 +271,27 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
 
-    // Operators over HTTP: the router's gateway reads state, and nothing else.
-    let get = |path: &str| {
-        let out =
-            run(Command::new("curl").args(["-s", "-m", "10", "-w", "\n%{http_code}"]).arg(format!("http://127.0.0.1:{rest_port}/{path}")));
+    // Operators over HTTP, with the gateway's token: the router's gateway
+    // reads state, and nothing else; without the token, nothing.
+    let token = std::fs::read_to_string(fleet.dir.path().join("tls/gateway.token")).expect("gateway token");
+    let get = |path: &str, token: Option<&str>| {
+        let mut curl = Command::new("curl");
+        curl.args(["-s", "-m", "10", "-w", "\n%{http_code}"]);
+        if let Some(t) = token {
+            curl.args(["-H", &format!("Authorization: Bearer {}", t.trim())]);
+        }
+        let out = run(curl.arg(format!("http://127.0.0.1:{rest_port}/{path}")));
         let text = String::from_utf8_lossy(&out.stdout).into_owned();
         let (body, code) = text.rsplit_once('\n').unwrap_or(("", ""));
         (code.to_owned(), body.to_owned())
     };
-    let (code, body) = get(&format!("grip/{FLEET}/robot-1/state"));
+    let state_path = format!("grip/{FLEET}/robot-1/state");
+    let (code, body) = get(&state_path, Some(&token));
     assert_eq!(code, "200", "GET state: {body}");
     let state: serde_json::Value = serde_json::from_str(&body).expect("state JSON");
     assert_eq!(state[0]["value"]["alpha"].as_array().map(Vec::len), Some(ice.alpha.len()), "GET state: {body}");
-    let (code, _) = get(&format!("grip/{FLEET}/registry/contribute/robot-1"));
+    assert_eq!(get(&state_path, None).0, "401", "the gateway answered without its token");
+    let (code, _) = get(&format!("grip/{FLEET}/registry/contribute/robot-1"), Some(&token));
     assert_eq!(code, "403", "the gateway passed a registry write on");
 
     // The registry SIGKILLed mid-run: every acknowledged entry is back.

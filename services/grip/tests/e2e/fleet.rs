@@ -170,7 +170,7 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     };
     let session = zenoh::open(zenoh_config(&net, Role::Listen).unwrap()).await.unwrap();
     let keys = Keys::new(FLEET).unwrap();
-    let recorder = Recorder::start(&session, &keys).await.unwrap();
+    let recorder = Recorder::start(&session, &keys, &["robot-a".to_owned(), "robot-b".to_owned()]).await.unwrap();
     // Everyone up before the robots move.
     let deadline = Instant::now() + Duration::from_secs(20);
     for service in ["registry", "estimator", "ingest", "planner"] {

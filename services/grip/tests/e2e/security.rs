@@ -39,16 +39,21 @@ fn certs(dir: &Path, names: &[&str]) {
 }
 
 fn start_router() -> Router {
+    let robots = vec!["robot-1".to_owned(), "robot-2".to_owned()];
+    let acl = grip_router::access::fleet_router(&Keys::new(FLEET).expect("fleet name"), &robots).expect("acl");
+    start_router_as("router", &["router:localhost", "registry", "operator", "robot-1", "robot-2"], acl)
+}
+
+/// A grip-router presenting `own`'s certificate, with these certificates
+/// made by one CA (and a rogue robot-1 by another) and this access control.
+fn start_router_as(own: &str, names: &[&str], acl: Value) -> Router {
     let dir = tempfile::tempdir().expect("tempdir");
     let tls_dir = dir.path().join("tls");
-    certs(&tls_dir, &["router:localhost", "registry", "operator", "robot-1", "robot-2"]);
+    certs(&tls_dir, names);
     // Same names, another CA: certificates nobody here trusts.
     certs(&dir.path().join("rogue"), &["robot-1"]);
     let port = super::fleet::free_port();
-    let keys = Keys::new(FLEET).expect("fleet name");
-    let robots = vec!["robot-1".to_owned(), "robot-2".to_owned()];
-    let acl = grip_router::access::fleet_router(&keys, &robots).expect("acl");
-    let config = tls::router(&[format!("tls/127.0.0.1:{port}")], &[], &Credentials::in_dir(&tls_dir, "router"), acl);
+    let config = tls::router(&[format!("tls/127.0.0.1:{port}")], &[], &Credentials::in_dir(&tls_dir, own), acl);
     let file = dir.path().join("router.json5");
     std::fs::write(&file, serde_json::to_string_pretty(&config).expect("json")).expect("write config");
     let log = std::fs::File::create(dir.path().join("router.log")).expect("log");
@@ -104,20 +109,31 @@ async fn inbox(session: &Session, key: &str) -> Inbox {
 }
 
 impl Inbox {
-    /// The keys received until `want` arrives (or 10 s), plus 300 ms.
-    async fn until(&self, want: &str) -> Vec<String> {
+    /// What `item` reads of each sample received until it reads `want` (or
+    /// 10 s pass), plus 300 ms for anything that should not have come.
+    async fn collect_until(&self, want: &str, item: fn(&zenoh::sample::Sample) -> String) -> Vec<String> {
         let mut got = Vec::new();
         let until = Instant::now() + Duration::from_secs(10);
         while Instant::now() < until && !got.iter().any(|k| k == want) {
             if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(100), self.0.recv_async()).await {
-                got.push(s.key_expr().as_str().to_owned());
+                got.push(item(&s));
             }
         }
         tokio::time::sleep(Duration::from_millis(300)).await;
         while let Ok(Some(s)) = self.0.try_recv() {
-            got.push(s.key_expr().as_str().to_owned());
+            got.push(item(&s));
         }
         got
+    }
+
+    /// The keys received until `want` arrives.
+    async fn until(&self, want: &str) -> Vec<String> {
+        self.collect_until(want, |s| s.key_expr().as_str().to_owned()).await
+    }
+
+    /// The payloads received until `want` arrives.
+    async fn payloads_until(&self, want: &str) -> Vec<String> {
+        self.collect_until(want, |s| String::from_utf8_lossy(&s.payload().to_bytes()).into_owned()).await
     }
 }
 
@@ -239,4 +255,58 @@ async fn an_operator_cannot_publish_commands_or_contributions() {
         }
     }
     assert_eq!(asked, vec![key("registry/contribute/robot-1")], "the registry was asked by robot-1, as itself, only");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_board_each_service_may_use_only_its_roles_keys() {
+    let acl = grip_router::access::onboard_router(&Keys::new(FLEET).expect("fleet name"), "robot-1").expect("acl");
+    let names = ["robot-1:localhost", "robot-1-plant", "robot-1-ingest", "robot-1-estimator", "robot-1-planner", "robot-2-planner"];
+    let router = start_router_as("robot-1", &names, acl);
+    let plant = router.as_("robot-1-plant").await;
+    let ingest = router.as_("robot-1-ingest").await;
+    let estimator = router.as_("robot-1-estimator").await;
+    let planner = router.as_("robot-1-planner").await;
+    // A valid certificate of the fleet, but another robot's service.
+    let stranger = router.as_("robot-2-planner").await;
+    let at_plant = inbox(&plant, &key("robot-1/cmd")).await;
+    let at_ingest = inbox(&ingest, &key("robot-1/odom")).await;
+    let at_estimator = inbox(&estimator, &key("robot-1/transition")).await;
+    let at_planner = inbox(&planner, &key("robot-1/coeffs")).await;
+    settle().await;
+
+    // Each key from every service that must not write it, then from the one
+    // that may. (Not from the receiver itself: a session hears its own puts
+    // without the router.)
+    for who in [&ingest, &estimator, &stranger] {
+        who.put(key("robot-1/cmd"), "forged").await.expect("put");
+    }
+    planner.put(key("robot-1/cmd"), "planner").await.expect("put");
+    let got = at_plant.payloads_until("planner").await;
+    assert_eq!(got, ["planner"], "commands the plant received");
+
+    for who in [&estimator, &planner, &stranger] {
+        who.put(key("robot-1/odom"), "forged").await.expect("put");
+    }
+    plant.put(key("robot-1/odom"), "plant").await.expect("put");
+    assert_eq!(at_ingest.payloads_until("plant").await, ["plant"], "odometry ingest received");
+
+    for who in [&plant, &planner, &stranger] {
+        who.put(key("robot-1/transition"), "forged").await.expect("put");
+    }
+    ingest.put(key("robot-1/transition"), "ingest").await.expect("put");
+    assert_eq!(at_estimator.payloads_until("ingest").await, ["ingest"], "transitions the estimator received");
+
+    for who in [&plant, &ingest, &stranger] {
+        who.put(key("robot-1/coeffs"), "forged").await.expect("put");
+    }
+    estimator.put(key("robot-1/coeffs"), "estimator").await.expect("put");
+    assert_eq!(at_planner.payloads_until("estimator").await, ["estimator"], "coefficients the planner received");
+
+    // A service cannot listen beyond its role: the plant subscribing to
+    // the coefficients hears nothing while the planner does.
+    let eavesdrop = inbox(&plant, &key("robot-1/coeffs")).await;
+    settle().await;
+    estimator.put(key("robot-1/coeffs"), "again").await.expect("put");
+    assert_eq!(at_planner.payloads_until("again").await, ["again"]);
+    assert!(eavesdrop.payloads_until("never").await.is_empty(), "the plant heard the coefficients");
 }

@@ -95,3 +95,41 @@ fn names_that_would_widen_a_key_are_refused() {
     assert!(fleet_router(&keys(), &["a/b".to_owned()]).is_err());
     assert!(onboard_router(&keys(), "**").is_err());
 }
+
+#[test]
+fn on_board_each_service_may_use_only_its_roles_keys() {
+    let acl = onboard_router(&keys(), "robot-1").expect("acl");
+    let id = |s: OnboardService| onboard_identity("robot-1", s).expect("identity");
+    let k = keys();
+    let puts = |s: OnboardService| may(&acl, &id(s), "put");
+    // Who may command the robot, feed its estimator, report its motion.
+    let only = |key: String, service: OnboardService| {
+        for other in OnboardService::ALL {
+            let allowed = puts(other).contains(&key);
+            assert_eq!(allowed, other == service, "{} put {key}: {allowed}", other.name());
+        }
+    };
+    only(k.cmd("robot-1").expect("key"), OnboardService::Planner);
+    only(k.transition("robot-1").expect("key"), OnboardService::Ingest);
+    only(k.odom("robot-1").expect("key"), OnboardService::Plant);
+    only(k.coeffs("robot-1").expect("key"), OnboardService::Estimator);
+    for service in OnboardService::ALL {
+        for message in ["put", "declare_subscriber", "declare_queryable", "liveliness_token"] {
+            let allowed = may(&acl, &id(service), message);
+            assert!(allowed.iter().all(|key| key.starts_with("grip/f/robot-1/") || key.ends_with("/robot-1")), "{message}: {allowed:?}");
+            assert!(!allowed.iter().any(|key| key.contains('*')), "{} {message} a wildcard: {allowed:?}", service.name());
+        }
+        let queries = may(&acl, &id(service), "query");
+        assert_eq!(!queries.is_empty(), service == OnboardService::Estimator, "{}: {queries:?}", service.name());
+    }
+    assert!(!may(&acl, &id(OnboardService::Estimator), "query").contains(&k.registry_contribute_all()));
+    // The robot's own certificate reads, and writes nothing.
+    for message in ["put", "declare_queryable", "reply", "liveliness_token"] {
+        assert!(may(&acl, "robot-1", message).is_empty(), "robot-1 may {message}");
+    }
+    assert!(may(&acl, "robot-1", "query").contains(&k.health_all()));
+    // Nobody else: robot-2's services have no policy on robot-1's router.
+    let subjects: Vec<&str> = acl["subjects"].as_array().into_iter().flatten().filter_map(|s| s["id"].as_str()).collect();
+    assert!(!subjects.iter().any(|s| s.contains("robot-2")), "{subjects:?}");
+    assert!(onboard_identity(&"r".repeat(60), OnboardService::Estimator).is_err(), "an identity longer than a name");
+}
