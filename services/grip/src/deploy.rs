@@ -34,8 +34,10 @@ pub const GATEWAY_TOKEN: &str = "gateway.token";
 /// (relative to the rendered folder) and in its container.
 const REGISTRY_DATA: &str = "./data/registry";
 const REGISTRY_DIR: &str = "/var/lib/grip";
-/// Laps (there and back) of the compose scenario: about ten minutes.
-const LAPS: usize = 10;
+/// Laps (there and back) of the compose scenario: about half an hour, so
+/// the robots still drive at the end of a 10-minute chaos run or memory
+/// watch (tests/chaos.sh, deploy/planner-memory.sh).
+const LAPS: usize = 30;
 
 #[derive(Debug, Args)]
 pub struct RenderArgs {

@@ -105,6 +105,43 @@ pub fn decide(s: &Situation<'_>) -> Decision {
     Decision::Drive { waypoint }
 }
 
+/// Where the plant's run began on its own clock: the stamp its first
+/// odometry sample (seq 1) had, from any two samples (their spacing gives
+/// the period). A scenario's start delay counts from there, so a planner
+/// that starts, or restarts, in the middle of a run does not hold its robot
+/// for the delay again; a plant that restarts (its seq goes back) begins a
+/// new run.
+#[derive(Clone, Debug, Default)]
+pub struct PlantClock {
+    last: Option<(u64, f64)>,
+    origin: Option<f64>,
+}
+
+impl PlantClock {
+    pub fn observe(&mut self, seq: u64, stamp: f64) {
+        if let Some((seq0, stamp0)) = self.last {
+            if seq < seq0 {
+                self.origin = None;
+            } else if seq > seq0 && stamp > stamp0 && self.origin.is_none() {
+                let period = (stamp - stamp0) / (seq - seq0) as f64;
+                self.origin = Some(stamp - seq.saturating_sub(1) as f64 * period);
+            }
+        }
+        self.last = Some((seq, stamp));
+    }
+
+    /// Seconds of the plant's run at `stamp`, once two samples have told.
+    pub fn elapsed(&self, stamp: f64) -> Option<f64> {
+        self.origin.map(|o| stamp - o)
+    }
+
+    /// Whether a goal delayed by `delay` is due at `stamp` (a zero delay
+    /// is due at once).
+    pub fn due(&self, delay: Duration, stamp: f64) -> bool {
+        delay.is_zero() || self.elapsed(stamp).is_some_and(|t| t >= delay.as_secs_f64())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -156,5 +193,34 @@ mod tests {
         // An index from a longer, older goal is clamped.
         let old = Situation { waypoint: 7, ..situation(Some(&g)) };
         assert_eq!(decide(&old), Decision::Drive { waypoint: 1 });
+    }
+
+    #[test]
+    fn the_start_delay_counts_from_the_plants_first_sample() {
+        let delay = Duration::from_secs(5);
+        // From the start of the run: samples 1, 2, ... every 0.1 s from t = 100.
+        let mut clock = PlantClock::default();
+        clock.observe(1, 100.0);
+        assert!(!clock.due(delay, 100.0), "one sample says nothing of the period");
+        assert!(clock.due(Duration::ZERO, 100.0));
+        clock.observe(2, 100.1);
+        assert!(!clock.due(delay, 100.1));
+        assert!(clock.due(delay, 105.0 + 1e-9));
+        // Joining mid-run (a restarted planner): sample 201 is 20 s in.
+        let mut late = PlantClock::default();
+        late.observe(201, 120.0);
+        late.observe(202, 120.1);
+        assert!((late.elapsed(120.1).unwrap_or(f64::NAN) - 20.1).abs() < 1e-9);
+        assert!(late.due(delay, 120.1), "the delay is long over");
+        // The plant restarted (seq back to 1): a new run, a new delay.
+        late.observe(1, 500.0);
+        assert!(!late.due(delay, 500.0));
+        late.observe(2, 500.1);
+        assert!(!late.due(delay, 500.1) && late.due(delay, 505.0));
+        // Resent or frozen samples give no period.
+        let mut frozen = PlantClock::default();
+        frozen.observe(7, 1.0);
+        frozen.observe(7, 1.0);
+        assert_eq!(frozen.elapsed(1.0), None);
     }
 }

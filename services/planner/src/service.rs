@@ -13,7 +13,7 @@
 //! steps.
 
 use crate::cost::{CostWeights, GoalCost};
-use crate::decide::{decide, Decision, Situation, StopReason};
+use crate::decide::{decide, Decision, PlantClock, Situation, StopReason};
 use crate::options::{PlannerOptions, StaleCoeffs};
 use anyhow::{anyhow, bail, Context, Result};
 use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
@@ -98,12 +98,11 @@ pub async fn run(ctx: ServiceContext, opts: PlannerOptions) -> Result<()> {
         opts,
         max_ms_bits: AtomicU64::new(0),
     });
-    let started = tokio::time::Instant::now();
     let mut loops = JoinSet::new();
     let mut names = HashMap::new();
     for (i, name) in robots.into_iter().enumerate() {
         let robot = Robot::new(shared.clone(), name.clone(), i as u64)?;
-        names.insert(loops.spawn(robot.run(started)).id(), name);
+        names.insert(loops.spawn(robot.run()).id(), name);
     }
     let stop = |robot: String| {
         let shared = shared.clone();
@@ -246,8 +245,8 @@ struct Robot {
     /// counted when it turns so).
     adaptation_stale: bool,
     adaptation: Adaptation,
-    /// The first odometry stamp: the plant's time zero, for lockstep goals.
-    first_stamp: Option<f64>,
+    /// The plant's run on its clock: when the scenario's goal is due.
+    plant_clock: PlantClock,
     /// Lockstep: the last odometry stamp planned; a resent sample is not planned twice.
     last_planned: Option<f64>,
     /// When the last iteration started (local clock), for the timer's fallback.
@@ -290,7 +289,7 @@ impl Robot {
             adapted_at: None,
             adaptation_stale: false,
             adaptation,
-            first_stamp: None,
+            plant_clock: PlantClock::default(),
             last_planned: None,
             last_iteration: None,
             last_on_odometry: None,
@@ -304,7 +303,7 @@ impl Robot {
         })
     }
 
-    async fn run(mut self, started: tokio::time::Instant) -> Result<()> {
+    async fn run(mut self) -> Result<()> {
         let session = self.shared.ctx.session.clone();
         let subscribe = |key: String| {
             let session = session.clone();
@@ -324,9 +323,6 @@ impl Robot {
             // A delay that is no duration (negative, NaN) means now.
             (goal, Duration::try_from_secs_f64(r.start_delay).unwrap_or(Duration::ZERO))
         });
-        let delay = scenario_goal.as_ref().map_or(Duration::ZERO, |(_, d)| *d);
-        let goal_timer = tokio::time::sleep_until(started.checked_add(delay).unwrap_or(started));
-        tokio::pin!(goal_timer);
         let (lockstep, on_timer) = (self.shared.opts.lockstep, self.shared.opts.on_timer);
         let period = self.shared.opts.period();
         // Planning on odometry, the timer is only the fallback: it checks twice a period.
@@ -337,8 +333,10 @@ impl Robot {
                 s = odom.recv_async() => match s {
                     Ok(s) => {
                         let fresh = self.on_odom(&s);
+                        if fresh {
+                            self.due_goal(&mut scenario_goal);
+                        }
                         if fresh && lockstep && self.not_planned_yet() {
-                            self.lockstep_goal(&mut scenario_goal);
                             self.await_adaptation(&adaptations).await;
                             self.iterate().await?;
                         } else if fresh && !lockstep && !on_timer && since(self.last_on_odometry, period.mul_f64(0.8)) {
@@ -351,11 +349,6 @@ impl Robot {
                 },
                 s = adaptations.recv_async() => match s { Ok(s) => self.on_adaptation(&s), Err(_) => break },
                 s = goals.recv_async() => match s { Ok(s) => self.on_goal(&s), Err(_) => break },
-                () = &mut goal_timer, if scenario_goal.is_some() && !lockstep => {
-                    if let Some((goal, _)) = scenario_goal.take() {
-                        self.scenario_goal(goal);
-                    }
-                }
                 _ = tick.tick(), if !lockstep => {
                     if on_timer || since(self.last_iteration, period.mul_f64(1.5)) {
                         self.iterate().await?;
@@ -390,10 +383,11 @@ impl Robot {
         }
     }
 
-    /// Lockstep: the scenario's start delay counts on the plant's clock.
-    fn lockstep_goal(&mut self, pending: &mut Option<(Goal, Duration)>) {
-        let (Some((odom, _)), Some(first)) = (&self.odom, self.first_stamp) else { return };
-        let due = pending.as_ref().is_some_and(|(_, delay)| odom.stamp - first >= delay.as_secs_f64());
+    /// The scenario's start delay counts on the plant's clock, from the
+    /// start of its run ([`PlantClock`]), in lockstep and in real time.
+    fn due_goal(&mut self, pending: &mut Option<(Goal, Duration)>) {
+        let Some((odom, _)) = &self.odom else { return };
+        let due = pending.as_ref().is_some_and(|(_, delay)| self.plant_clock.due(*delay, odom.stamp));
         if let Some((goal, _)) = pending.take_if(|_| due) {
             self.scenario_goal(goal);
         }
@@ -448,7 +442,7 @@ impl Robot {
     fn on_odom(&mut self, sample: &Sample) -> bool {
         let Some(odom) = self.decode::<Odometry>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return false };
         self.shared.ctx.counters.incr("odom.received");
-        self.first_stamp.get_or_insert(odom.stamp);
+        self.plant_clock.observe(odom.seq, odom.stamp);
         self.odom = Some((odom, Instant::now()));
         true
     }

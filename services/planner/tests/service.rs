@@ -60,11 +60,20 @@ fn estimate(model_id: ModelId, alpha: Vec<f64>) -> CoeffEstimate {
     }
 }
 
-/// Publishes odometry at `x` every 20 ms while `on` is set.
+/// Publishes odometry at `x` every 20 ms while `on` is set, numbered from
+/// 1 and stamped 0.02 s apart, as a plant that just started.
 fn odometry_feed(session: Session, key: String, x: f64, on: Arc<AtomicBool>) {
+    odometry_feed_from(session, key, x, on, 1);
+}
+
+/// The same, from sample `first` of the plant's run.
+fn odometry_feed_from(session: Session, key: String, x: f64, on: Arc<AtomicBool>, first: u64) {
     tokio::spawn(async move {
+        let mut seq = first;
         while on.load(Ordering::Relaxed) {
-            put_json(&session, &key, &odometry(x)).await.unwrap();
+            let o = Odometry { seq, stamp: seq as f64 * 0.02, ..odometry(x) };
+            put_json(&session, &key, &o).await.unwrap();
+            seq += 1;
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     });
@@ -171,34 +180,61 @@ async fn stops_refuses_drives_and_arrives() {
     session.close().await.unwrap();
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_scenario_gives_the_goal_after_the_delay_and_the_mean_model_drives() {
+/// A planner for ROBOT on a linear model with an average function (alpha =
+/// 0 is the mean model: no estimate needed), whose scenario sends it to
+/// (4, 0) after `start_delay`.
+async fn scenario_planner(start_delay: f64, fleet: &str) -> (tempfile::TempDir, Session, Keys, ServiceContext, PlannerOptions) {
     let dir = tempfile::tempdir().unwrap();
-    // With an average function, alpha = 0 is the mean model: no estimate needed.
     common::save(common::linear_vehicle(true), dir.path());
     let mut scenario = grip_world::Scenario::demo();
     scenario.robots[0].name = ROBOT.into();
     scenario.robots[0].waypoints = vec![[4.0, 0.0]];
-    scenario.robots[0].start_delay = 0.5;
+    scenario.robots[0].start_delay = start_delay;
     let scenario_file = dir.path().join("scenario.json");
     std::fs::write(&scenario_file, serde_json::to_string(&scenario).unwrap()).unwrap();
-
     let session = session().await;
-    let keys = Keys::new("test2").unwrap();
+    let keys = Keys::new(fleet).unwrap();
     let ctx = ServiceContext::new(session.clone(), keys.clone(), "planner");
     let mut opts = PlannerOptions::new(dir.path());
     opts.robots = vec![ROBOT.into()];
     opts.scenario = Some(scenario_file);
     opts.rate = 20.0;
+    (dir, session, keys, ctx, opts)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_scenario_gives_the_goal_after_the_delay_and_the_mean_model_drives() {
+    let (_dir, session, keys, ctx, opts) = scenario_planner(0.5, "test2").await;
     let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
     let feeding = Arc::new(AtomicBool::new(true));
-    odometry_feed(session.clone(), keys.odom(ROBOT).unwrap(), 0.0, feeding.clone());
+    // The delay counts on the plant's clock: its samples come 20 ms apart
+    // or slower, so 0.5 s of them take at least 0.5 s from the first.
     let started = tokio::time::Instant::now();
+    odometry_feed(session.clone(), keys.odom(ROBOT).unwrap(), 0.0, feeding.clone());
     let service = tokio::spawn(grip_planner::run(ctx, opts));
 
     wait_status(&plans, stopped("no goal")).await;
     let driving = wait_status(&plans, PlanStatus::Driving).await;
     assert!(started.elapsed() >= Duration::from_millis(500), "the goal came before its delay");
+    assert!(driving.command[0] > 0.0, "{driving:?}");
+
+    feeding.store(false, Ordering::Relaxed);
+    service.abort();
+    session.close().await.unwrap();
+}
+
+/// A planner (re)started in the middle of a plant's run takes the
+/// scenario's goal at once: the start delay counts from the plant's
+/// start, which is long past (sample 2,000 at 50 Hz: 40 s in; delay 30 s).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_planner_that_joins_a_run_under_way_does_not_wait_the_start_delay_again() {
+    let (_dir, session, keys, ctx, opts) = scenario_planner(30.0, "test-rejoin").await;
+    let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+    let feeding = Arc::new(AtomicBool::new(true));
+    odometry_feed_from(session.clone(), keys.odom(ROBOT).unwrap(), 0.0, feeding.clone(), 2_000);
+    let service = tokio::spawn(grip_planner::run(ctx, opts));
+    // Within wait_status's 10 s, long before the 30 s delay.
+    let driving = wait_status(&plans, PlanStatus::Driving).await;
     assert!(driving.command[0] > 0.0, "{driving:?}");
 
     feeding.store(false, Ordering::Relaxed);

@@ -40,8 +40,13 @@ fn base(mode: &str, listen: &[String], connect: &[String], creds: &Credentials) 
         "mode": mode,
         "listen": { "endpoints": listen },
         // A client retries its router forever instead of failing at start
-        // (compose starts containers in any order; routers restart).
-        "connect": { "endpoints": connect, "timeout_ms": -1, "exit_on_failure": false },
+        // (compose starts containers in any order; routers restart), every
+        // 250 ms at first and at most every second, so a restarted router
+        // is found again within a second (Zenoh's default backs off to 4 s).
+        "connect": {
+            "endpoints": connect, "timeout_ms": -1, "exit_on_failure": false,
+            "retry": { "period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2 },
+        },
         "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
         "transport": { "link": creds.link() },
     })

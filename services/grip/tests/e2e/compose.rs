@@ -18,37 +18,67 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Session;
 
-const FLEET: &str = "demo";
-const ROBOTS: [&str; 3] = ["robot-1", "robot-2", "robot-3"];
+pub(crate) const FLEET: &str = "demo";
+pub(crate) const ROBOTS: [&str; 3] = ["robot-1", "robot-2", "robot-3"];
 
-fn repo() -> PathBuf {
+pub(crate) fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().expect("repo")
 }
 
-fn run(cmd: &mut Command) -> Output {
+pub(crate) fn run(cmd: &mut Command) -> Output {
     let out = cmd.output().unwrap_or_else(|e| panic!("{cmd:?}: {e}"));
     assert!(out.status.success(), "{cmd:?} failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     out
 }
 
-struct Fleet {
-    dir: tempfile::TempDir,
-    project: String,
+/// A compose fleet of its own: files in a temporary folder, a project
+/// name and host ports no other fleet here uses.
+pub(crate) struct Fleet {
+    pub(crate) dir: tempfile::TempDir,
+    pub(crate) project: String,
+    pub(crate) port: u16,
+    pub(crate) rest_port: u16,
+}
+
+/// Builds the images (the base made by deploy/base-image.sh where it is
+/// missing), once per test that needs them.
+pub(crate) fn build_images() {
+    let built = Instant::now();
+    run(Command::new(repo().join("deploy/images.sh")).current_dir(repo()));
+    eprintln!("images built in {:.0} s", built.elapsed().as_secs_f64());
 }
 
 impl Fleet {
-    fn compose(&self) -> Command {
+    pub(crate) fn new(name: &str) -> Fleet {
+        let (port, rest_port) = (super::fleet::free_port(), super::fleet::free_port());
+        Fleet { dir: tempfile::tempdir().expect("tempdir"), project: format!("grip{name}{}", std::process::id()), port, rest_port }
+    }
+
+    /// `deploy/fleet VERB` for this fleet, three robots.
+    pub(crate) fn script(&self, verb: &str) -> Command {
+        let mut c = Command::new(repo().join("deploy/fleet"));
+        c.arg(verb)
+            .current_dir(repo())
+            .env("GRIP_DEPLOY_DIR", self.dir.path())
+            .env("GRIP_PROJECT", &self.project)
+            .env("GRIP_PORT", self.port.to_string())
+            .env("GRIP_REST_PORT", self.rest_port.to_string())
+            .env("ROBOTS", "3");
+        c
+    }
+
+    pub(crate) fn compose(&self) -> Command {
         let mut c = Command::new("docker-compose");
         c.arg("-p").arg(&self.project).arg("-f").arg(self.dir.path().join("docker-compose.yml"));
         c
     }
 
-    fn container(&self, service: &str) -> String {
+    pub(crate) fn container(&self, service: &str) -> String {
         format!("{}_{service}_1", self.project)
     }
 
     /// (StartedAt, RestartCount) of every container of the fleet but `except`.
-    fn starts(&self, except: &str) -> BTreeMap<String, String> {
+    pub(crate) fn starts(&self, except: &str) -> BTreeMap<String, String> {
         let ps = run(self.compose().args(["ps", "-q"]));
         let ids: Vec<String> = String::from_utf8_lossy(&ps.stdout).split_whitespace().map(str::to_owned).collect();
         let mut out = BTreeMap::new();
@@ -83,7 +113,7 @@ impl Fleet {
         list.into_iter().filter(|h| h.instance == robot).map(|h| (h.service.clone(), h)).collect()
     }
 
-    fn logs(&self) -> String {
+    pub(crate) fn logs(&self) -> String {
         let out = self.compose().args(["logs", "--no-color", "--tail", "30"]).output();
         out.map(|o| String::from_utf8_lossy(&o.stdout).into_owned()).unwrap_or_default()
     }
@@ -97,19 +127,20 @@ impl Drop for Fleet {
 
 /// What the operator sees of the robots over the router.
 #[derive(Default)]
-struct Seen {
+pub(crate) struct Seen {
     tracer: Tracer,
     latencies_ms: Vec<f64>,
     /// Of each, the MPPI iteration alone.
     mppi_ms: Vec<f64>,
     first_plan: Option<Instant>,
-    planned_since: BTreeMap<String, Instant>,
+    /// When each robot's last plan from odometry was seen.
+    pub(crate) planned_since: BTreeMap<String, Instant>,
     max_x: BTreeMap<String, f64>,
 }
 
-type Subs = Vec<zenoh::pubsub::Subscriber<()>>;
+pub(crate) type Subs = Vec<zenoh::pubsub::Subscriber<()>>;
 
-async fn watch(session: &Session, seen: Arc<Mutex<Seen>>) -> Subs {
+pub(crate) async fn watch(session: &Session, seen: Arc<Mutex<Seen>>) -> Subs {
     let mut subs = Vec::new();
     let s = seen.clone();
     subs.push(
@@ -162,7 +193,7 @@ async fn watch(session: &Session, seen: Arc<Mutex<Seen>>) -> Subs {
     subs
 }
 
-async fn operator(dir: &Path) -> Session {
+pub(crate) async fn operator(dir: &Path) -> Session {
     let config = zenoh::Config::from_file(dir.join("zenoh/operator.json5")).expect("operator config");
     tokio::time::timeout(Duration::from_secs(60), zenoh::open(config))
         .await
@@ -184,7 +215,7 @@ fn counter(h: &Health, name: &str) -> u64 {
 }
 
 /// Polls `check` every 500 ms until it gives a value or `limit` passes.
-async fn within<T, F, Fut>(limit: Duration, what: &str, fleet: &Fleet, mut check: F) -> T
+pub(crate) async fn within<T, F, Fut>(limit: Duration, what: &str, fleet: &Fleet, mut check: F) -> T
 where
     F: FnMut() -> Fut,
     Fut: std::future::Future<Output = Option<T>>,
@@ -203,26 +234,11 @@ where
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
-    let repo = repo();
-    let built = Instant::now();
-    run(Command::new(repo.join("deploy/images.sh")).current_dir(&repo));
-    eprintln!("images built in {:.0} s", built.elapsed().as_secs_f64());
-
-    let fleet = Fleet { dir: tempfile::tempdir().expect("tempdir"), project: format!("griptest{}", std::process::id()) };
-    let (port, rest_port) = (super::fleet::free_port(), super::fleet::free_port());
-    let script = |verb: &str| {
-        let mut c = Command::new(repo.join("deploy/fleet"));
-        c.arg(verb)
-            .current_dir(&repo)
-            .env("GRIP_DEPLOY_DIR", fleet.dir.path())
-            .env("GRIP_PROJECT", &fleet.project)
-            .env("GRIP_PORT", port.to_string())
-            .env("GRIP_REST_PORT", rest_port.to_string())
-            .env("ROBOTS", "3");
-        c
-    };
+    build_images();
+    let fleet = Fleet::new("test");
+    let rest_port = fleet.rest_port;
     let up = Instant::now();
-    run(&mut script("up"));
+    run(&mut fleet.script("up"));
     let session = operator(fleet.dir.path()).await;
     let seen = Arc::new(Mutex::new(Seen::default()));
     let _subs = watch(&session, seen.clone()).await;
@@ -371,8 +387,8 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     let kept = entries(&session).await;
     drop(_subs2);
     let _ = session.close().await;
-    run(&mut script("down"));
-    run(&mut script("up"));
+    run(&mut fleet.script("down"));
+    run(&mut fleet.script("up"));
     let session = operator(fleet.dir.path()).await;
     let back = within(Duration::from_secs(60), "the registry's entries after down and up", &fleet, || async {
         let e = entries(&session).await;

@@ -2,6 +2,7 @@
 //! own would be another link of zenoh, candle and MuJoCo's driver code,
 //! the slowest step of a CI build.
 
+mod chaos;
 mod cli;
 mod compose;
 mod fleet;
