@@ -68,6 +68,13 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
         return Err(DecodeError::TooLarge(bytes.len()));
     }
     let msg: M = serde_json::from_slice(bytes).map_err(|e| DecodeError::Json { message: M::NAME, detail: e.to_string() })?;
+    check(msg)
+}
+
+/// What [`decode`] checks after parsing: the schema version and the
+/// message's own validation (for messages parsed some other way, such as
+/// a line of a registry snapshot).
+pub fn check<M: Message>(msg: M) -> Result<M, DecodeError> {
     if msg.schema_version() != SCHEMA_VERSION {
         return Err(DecodeError::SchemaVersion { message: M::NAME, got: msg.schema_version() });
     }

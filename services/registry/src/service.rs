@@ -380,10 +380,12 @@ async fn answer_contribute(shared: &Shared, query: &Query) {
         return;
     };
     shared.counters.incr("contributions.received");
-    let allowed = shared.limiter.lock().unwrap_or_else(|p| p.into_inner()).allow(&sender, shared.started.elapsed().as_secs_f64());
+    let (allowed, limit) = {
+        let mut limiter = shared.limiter.lock().unwrap_or_else(|p| p.into_inner());
+        (limiter.allow(&sender, shared.started.elapsed().as_secs_f64()), limiter.limit())
+    };
     if !allowed {
         // Refused before the payload is read: a flood costs no decoding and no fsync.
-        let limit = shared.limiter.lock().unwrap_or_else(|p| p.into_inner()).limit();
         let why = Rejection::RateLimited { robot: sender, per_second: limit.per_second, burst: limit.burst };
         let ack = ContributionAck { schema_version: SCHEMA_VERSION, outcome: ContributionOutcome::Rejected(why.to_string()), entry: None };
         return acknowledge(shared, query, &key, ack).await;

@@ -16,7 +16,7 @@
 
 use super::{db, entry_key, parse, Store, StoreError, ENTRIES, FORMING, HISTORY, VERSIONS};
 use grip_proto::msg::{ContributionRecord, RegistryEntry};
-use grip_proto::{encode, Message, SCHEMA_VERSION};
+use grip_proto::{encode, Message};
 use redb::ReadableTable;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -79,6 +79,15 @@ fn write_line(out: &mut impl Write, line: &SnapshotLine, counts: &mut SnapshotCo
     Ok(())
 }
 
+/// The outcome of [`Store::backup_to`].
+#[derive(Debug)]
+pub struct Backup {
+    pub exported: Exported,
+    /// Where this snapshot is: the backup path when every value was
+    /// readable, `<path>.partial` otherwise (the last complete backup kept).
+    pub written: PathBuf,
+}
+
 impl Store {
     /// Writes every readable stored value to `out` in one read transaction
     /// (a consistent view while the registry keeps serving).
@@ -129,18 +138,7 @@ impl Store {
         })();
         put_in_place(&tmp, path, result)
     }
-}
 
-/// The outcome of [`Store::backup_to`].
-#[derive(Debug)]
-pub struct Backup {
-    pub exported: Exported,
-    /// Where this snapshot is: the backup path when every value was
-    /// readable, `<path>.partial` otherwise (the last complete backup kept).
-    pub written: PathBuf,
-}
-
-impl Store {
     /// The start-up backup: a snapshot at `path`, replacing the previous
     /// one only when every value could be read, so a value damaged since
     /// never overwrites its last good copy.
@@ -168,12 +166,7 @@ fn sibling(path: &Path, suffix: &str) -> PathBuf {
 }
 
 fn checked<M: Message>(line: usize, m: M) -> Result<M, StoreError> {
-    let bad = |why: String| StoreError::BadSnapshot { line, why };
-    if m.schema_version() != SCHEMA_VERSION {
-        return Err(bad(format!("{} has schema_version {}, this build speaks {SCHEMA_VERSION}", M::NAME, m.schema_version())));
-    }
-    m.validate().map_err(|(field, why)| bad(format!("{}.{field}: {why}", M::NAME)))?;
-    Ok(m)
+    grip_proto::wire::check(m).map_err(|e| StoreError::BadSnapshot { line, why: e.to_string() })
 }
 
 /// Writes a new database at `path` from a snapshot. Refuses a `path` that
