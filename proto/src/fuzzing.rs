@@ -3,7 +3,6 @@
 //! network decoder grip has. None may panic, and what one accepts must
 //! survive a round trip (encode, decode again, equal).
 
-use crate::cdr;
 use crate::msg::*;
 use crate::order::SeqOrder;
 use crate::{decode, encode, Keys, Message};
@@ -38,25 +37,6 @@ pub fn json_messages(bytes: &[u8]) {
     round_trip::<PlanSummary>(bytes);
 }
 
-/// The ROS 2 CDR decoders; an accepted message must re-encode to the same
-/// message. CDR carries raw doubles, NaN included (ingest refuses the
-/// non-finite fields it uses), so "the same" is compared as printed: NaN
-/// is not equal to itself.
-pub fn cdr_messages(bytes: &[u8]) {
-    fn same<T: std::fmt::Debug>(again: Result<T, cdr::CdrError>, first: &T) {
-        assert_eq!(again.map(|a| format!("{a:?}")).ok(), Some(format!("{first:?}")), "CDR did not survive a round trip");
-    }
-    if let Ok(o) = cdr::decode_odometry(bytes) {
-        same(cdr::decode_odometry(&cdr::encode_odometry(&o)), &o);
-    }
-    if let Ok(t) = cdr::decode_twist(bytes) {
-        same(cdr::decode_twist(&cdr::encode_twist(&t)), &t);
-    }
-    if let Ok(t) = cdr::decode_twist_stamped(bytes) {
-        same(cdr::decode_twist_stamped(&cdr::encode_twist_stamped(&t)), &t);
-    }
-}
-
 /// The key parsers on a key that arrived from the network (a query's or a
 /// sample's key expression), and the stream order on numbers taken from it.
 pub fn keys_and_order(bytes: &[u8]) {
@@ -81,9 +61,8 @@ pub fn keys_and_order(bytes: &[u8]) {
     }
 }
 
-/// All of the above on one input.
+/// All of the above on one input (the ROS 2 decoders: `grip_ros2::fuzzing`).
 pub fn everything(bytes: &[u8]) {
     json_messages(bytes);
-    cdr_messages(bytes);
     keys_and_order(bytes);
 }

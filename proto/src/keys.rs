@@ -22,8 +22,8 @@
 //! [`catalog`] writes this table as JSON (`proto/keys.json`, checked by a
 //! test) for processes outside Rust: the Python plant builds its keys from it.
 //!
-//! ROS 2 robots bridged by zenoh-bridge-ros2dds publish `/odom` and take
-//! `/cmd_vel` under their own namespace: see [`Keys::ros2_odom`].
+//! ROS 2 topics (rmw_zenoh and bridge keys) are built by `grip-ros2`, from
+//! each robot's entry in the ROS 2 robots file.
 
 use crate::names::{check_name, NameError};
 use crate::ModelId;
@@ -240,18 +240,6 @@ impl Keys {
         let rest = key.strip_prefix(prefix.as_str())?;
         let (_kind, rest) = rest.split_once('/')?;
         rest.split_once('/')
-    }
-
-    /// ROS 2 odometry of a bridged robot (zenoh-bridge-ros2dds maps the
-    /// topic `/<ns>/odom` to the key `<ns>/odom`; rmw_zenoh keys differ and
-    /// are passed in configuration instead).
-    pub fn ros2_odom(namespace: &str) -> Result<String, NameError> {
-        check_name("ros2 namespace", namespace)?;
-        Ok(format!("{namespace}/odom"))
-    }
-    pub fn ros2_cmd_vel(namespace: &str) -> Result<String, NameError> {
-        check_name("ros2 namespace", namespace)?;
-        Ok(format!("{namespace}/cmd_vel"))
     }
 }
 

@@ -1,9 +1,8 @@
 //! Everything that crosses a process boundary in grip: the identity every
 //! coefficient vector carries (alpha means nothing under another basis),
-//! wire messages with validation, key expressions, JSON Schemas and the
-//! ROS 2 CDR codec. One definition of each; no I/O.
+//! wire messages with validation, key expressions and JSON Schemas. One
+//! definition of each; no I/O. ROS 2 (CDR, rmw_zenoh keys) is `grip-ros2`.
 
-pub mod cdr;
 #[doc(hidden)]
 pub mod fuzzing;
 pub mod keys;

@@ -1,11 +1,19 @@
 //! The test suite's short fuzz run: valid messages, mutated by a seeded
 //! generator (byte flips, cuts, splices, digits swapped, nesting), through
-//! every network decoder (`grip_proto::fuzzing`). The long, coverage-guided
+//! every network decoder (`grip_proto::fuzzing`, `grip_ros2::fuzzing`). The long, coverage-guided
 //! runs are `proto/fuzz` (cargo-fuzz; docs/reliability.md has the command
 //! and the figures); crashes they find become seeds here.
 
-use grip_proto::cdr::{self, Ros2Odometry, Ros2Twist, Ros2TwistStamped, Stamp};
 use grip_proto::fuzzing;
+use grip_ros2::attachment::Attachment;
+use grip_ros2::cdr::{self, Ros2Odometry, Ros2Path, Ros2PoseStamped, Ros2Twist, Ros2TwistStamped, Stamp};
+use grip_ros2::convention::{Convention, Distro};
+
+/// grip's decoders and the ROS 2 ones.
+fn everything(bytes: &[u8]) {
+    fuzzing::everything(bytes);
+    grip_ros2::fuzzing::cdr_messages(bytes);
+}
 
 /// xorshift64*: deterministic, so a failure names its iteration.
 struct Rng(u64);
@@ -55,6 +63,13 @@ fn seeds() -> Vec<Vec<u8>> {
     ]);
     out.push(b"grip/f/registry/contribute/robot-a".to_vec());
     out.push(b"grip/f/robot-a/odom".to_vec());
+    let pose = Ros2PoseStamped { stamp: odom.stamp, frame_id: "odom".into(), position: [1.0, 2.0, 0.0], orientation: [0.0, 0.0, 0.0, 1.0] };
+    out.push(cdr::encode_pose_stamped(&pose));
+    out.push(cdr::encode_path(&Ros2Path { stamp: odom.stamp, frame_id: "odom".into(), poses: vec![pose.clone(), pose] }));
+    out.push(cdr::encode_string("wet_turf"));
+    out.push(Attachment { sequence_number: 3, source_timestamp_ns: 1, gid: [7; 16] }.encode().to_vec());
+    let rmw = Convention::RmwZenoh { domain: 0, distro: Distro::Jazzy };
+    out.push(rmw.topic_key("/b/cmd_vel", &grip_ros2::types::TWIST_STAMPED).into_bytes());
     out
 }
 
@@ -110,12 +125,12 @@ fn mutated_messages_never_panic_a_decoder() {
         cdr::decode_odometry(&seeds[6]).is_ok() && cdr::decode_twist(&seeds[7]).is_ok() && cdr::decode_twist_stamped(&seeds[8]).is_ok()
     );
     for s in &seeds {
-        fuzzing::everything(s);
+        everything(s);
     }
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     for i in 0..300_000 {
         let input = mutate(&mut rng, &seeds);
-        let result = std::panic::catch_unwind(|| fuzzing::everything(&input));
+        let result = std::panic::catch_unwind(|| everything(&input));
         assert!(result.is_ok(), "iteration {i} panicked on {:?}", String::from_utf8_lossy(&input));
     }
 }

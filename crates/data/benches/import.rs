@@ -18,7 +18,7 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use grip_data::csv_log::{self, CsvOptions};
 use grip_data::mcap_io::DatasetMeta;
 use grip_data::{build_transitions, read_bag, read_dataset, write_dataset, BuilderConfig, Dataset, RobotLog, Ros2Options};
-use grip_proto::cdr::{self, Ros2Odometry, Ros2Twist, Stamp};
+use grip_ros2::cdr::{self, Ros2Odometry, Ros2Twist, Stamp};
 use std::collections::BTreeMap;
 use std::hint::black_box;
 use std::io::Write;

@@ -4,7 +4,7 @@
 //! bag, so bags with camera topics are fine): schemas and channels are
 //! collected, and the messages of the candidate channels, `cdr`-encoded
 //! `nav_msgs/msg/Odometry` and `geometry_msgs/msg/Twist` or `TwistStamped`,
-//! are decoded with [`grip_proto::cdr`]. Everything else is skipped. After
+//! are decoded with [`grip_ros2::cdr`]. Everything else is skipped. After
 //! the pass the odometry and command topics are chosen: the ones named in
 //! [`Ros2Options`], or the only one of each kind in the bag.
 //!
@@ -21,9 +21,9 @@
 
 use crate::error::DataError;
 use crate::log::RobotLog;
-use grip_proto::cdr;
 use grip_proto::msg::{BodyTwist, Odometry, Pose2, TerrainLabel, Twist};
 use grip_proto::SCHEMA_VERSION;
+use grip_ros2::cdr;
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::BTreeMap;
@@ -417,7 +417,7 @@ impl Bag<'_> {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use grip_proto::cdr::{Ros2Odometry, Ros2Twist, Ros2TwistStamped, Stamp};
+    use grip_ros2::cdr::{Ros2Odometry, Ros2Twist, Ros2TwistStamped, Stamp};
     use std::io::Cursor;
 
     /// A bag written with our own `mcap::Writer`: `(topic, schema, encoding, messages)`,

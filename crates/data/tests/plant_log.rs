@@ -12,8 +12,8 @@ use grip_data::{
     build_transitions, is_recording, read_bag, read_recording, write_dataset, BuilderConfig, Dataset, DatasetMeta, RecordingOptions,
     Ros2Options,
 };
-use grip_proto::cdr::{self, Ros2Odometry, Ros2Twist, Stamp};
 use grip_proto::SCHEMA_VERSION;
+use grip_ros2::cdr::{self, Ros2Odometry, Ros2Twist, Stamp};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

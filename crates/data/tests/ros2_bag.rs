@@ -10,7 +10,7 @@
 #![allow(clippy::unwrap_used)]
 
 use grip_data::{build_transitions, read_bag, BuilderConfig, DataError, RobotLog, Ros2Options};
-use grip_proto::cdr::Stamp;
+use grip_ros2::cdr::Stamp;
 use serde_json::Value;
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};

@@ -1,2 +1,2 @@
 #![no_main]
-libfuzzer_sys::fuzz_target!(|data: &[u8]| grip_proto::fuzzing::cdr_messages(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| grip_ros2::fuzzing::cdr_messages(data));

@@ -6,9 +6,12 @@ use grip_data::record::Recorder;
 use grip_data::transitions::{Accepted, BuilderConfig, TransitionBuilder};
 use grip_data::{BuildReport, DataError, DatasetMeta};
 use grip_node::{put_json, Counters, RejectLog, ServiceContext};
-use grip_proto::cdr;
-use grip_proto::msg::{BodyTwist, Odometry, Pose2, TerrainLabel, Transition, Twist};
+use grip_proto::msg::{Odometry, TerrainLabel, Transition, Twist};
 use grip_proto::{check_name, decode, Keys, SCHEMA_VERSION};
+use grip_ros2::config::RosRobot;
+use grip_ros2::graph::Qos;
+use grip_ros2::link::{attachment_of, RosNode};
+use grip_ros2::{convert, types, Refusal};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -19,10 +22,14 @@ pub struct IngestOptions {
     /// Robots to ingest (repeatable); none = every robot that publishes, up to --max-robots.
     #[arg(long = "robot", value_name = "NAME")]
     pub robots: Vec<String>,
-    /// A ROS 2 robot bridged into Zenoh, as NAME=NAMESPACE: reads
-    /// `<ns>/odom` (nav_msgs/Odometry, CDR) and `<ns>/cmd_vel` (geometry_msgs/Twist, CDR).
-    #[arg(long = "ros2", value_name = "NAME=NAMESPACE")]
-    pub ros2: Vec<String>,
+    /// ROS 2 robots to ingest too, from a robots file (JSON; `docs/ros2.md`):
+    /// each robot's odometry (nav_msgs/Odometry), the command it applied
+    /// (geometry_msgs/Twist or TwistStamped, on its cmd_vel topic) and
+    /// optionally its terrain (std_msgs/String), over rmw_zenoh or
+    /// zenoh-bridge-ros2dds keys. Ingest joins each robot's ROS graph as
+    /// node `grip_ingest`.
+    #[arg(long = "ros2-robots", value_name = "FILE")]
+    pub ros2_robots: Option<PathBuf>,
     /// The model's time step (s): one transition per dt of odometry.
     #[arg(long, default_value_t = 0.1)]
     pub dt: f64,
@@ -72,16 +79,11 @@ impl IngestOptions {
         Ok(Some(path.clone()))
     }
 
-    fn ros2_pairs(&self) -> Result<Vec<(String, String)>> {
-        self.ros2
-            .iter()
-            .map(|s| {
-                let (name, ns) = s.split_once('=').ok_or_else(|| anyhow!("--ros2 {s:?}: expected NAME=NAMESPACE"))?;
-                check_name("robot", name)?;
-                check_name("ros2 namespace", ns)?;
-                Ok((name.to_owned(), ns.to_owned()))
-            })
-            .collect()
+    fn ros2_robots(&self) -> Result<Vec<RosRobot>> {
+        Ok(match &self.ros2_robots {
+            Some(path) => grip_ros2::config::load(path)?,
+            None => Vec::new(),
+        })
     }
 }
 
@@ -117,7 +119,7 @@ struct Recording {
     base: PathBuf,
     config: BuilderConfig,
     keys: Keys,
-    ros2: HashMap<String, String>,
+    ros2: HashMap<String, Arc<RosRobot>>,
     counters: Counters,
     robots: HashMap<String, RobotRecording>,
 }
@@ -143,7 +145,7 @@ impl Recording {
                 }
             };
             let source = match ros2.get(robot) {
-                Some(ns) => format!("zenoh: ROS 2 {ns}/odom, {ns}/cmd_vel"),
+                Some(r) => format!("zenoh: ROS 2 {}, {} ({:?})", r.odom, r.cmd_vel, r.convention),
                 None => format!("zenoh: {}, {}", keys.odom(robot).unwrap_or_default(), keys.cmd_applied(robot).unwrap_or_default()),
             };
             RobotRecording { recorder, source, report: BuildReport::default(), label: None }
@@ -248,8 +250,15 @@ impl Drop for Recording {
 enum Input {
     Odom,
     Cmd,
-    Ros2Odom(String),
-    Ros2Cmd(String),
+    Ros2(Arc<RosRobot>, RosTopic),
+}
+
+/// Which of a ROS robot's topics a sample came on.
+#[derive(Clone, Copy, Debug)]
+enum RosTopic {
+    Odom,
+    Cmd,
+    Terrain,
 }
 
 struct Ingest {
@@ -260,6 +269,10 @@ struct Ingest {
     builders: HashMap<String, TransitionBuilder>,
     rejects: RejectLog,
     recording: Option<Recording>,
+    /// Each ROS robot's latest terrain label, given to its odometry.
+    ros2_terrain: HashMap<String, String>,
+    /// ROS odometry without an rmw_zenoh attachment is numbered here.
+    ros2_count: HashMap<String, u64>,
 }
 
 impl Ingest {
@@ -296,53 +309,63 @@ impl Ingest {
                     Err(e) => return self.rejects.reject(e.reason(), &key, &e),
                 }
             }
-            Input::Ros2Odom(robot) => {
-                c.incr("odom.received");
-                match cdr::decode_odometry(&bytes) {
-                    Ok(o) => {
-                        let odom = Odometry {
-                            schema_version: SCHEMA_VERSION,
-                            robot: robot.clone(),
-                            seq: 0,
-                            stamp: o.stamp.seconds(),
-                            pose: Pose2 { x: o.position[0], y: o.position[1], yaw: o.yaw() },
-                            twist: BodyTwist { vx: o.linear[0], vy: o.linear[1], wz: o.angular[2] },
-                            terrain: None,
-                        };
-                        if [odom.pose.x, odom.pose.y, odom.pose.yaw, odom.twist.vx, odom.twist.vy, odom.twist.wz, odom.stamp]
-                            .iter()
-                            .any(|v| !v.is_finite())
-                        {
-                            return self.rejects.reject("invalid_field", &key, &"non-finite field in nav_msgs/Odometry");
-                        }
-                        (Some(robot), Some(odom), None)
-                    }
-                    Err(e) => return self.rejects.reject("bad_cdr", &key, &e),
-                }
-            }
-            Input::Ros2Cmd(robot) => {
-                c.incr("cmd.received");
-                match cdr::decode_twist(&bytes) {
-                    // cmd_vel carries no stamp: the receive time on the odometry clock is unknown,
-                    // so it is held from the latest odometry stamp of this robot.
-                    Ok(t) if t.linear[0].is_finite() && t.angular[2].is_finite() => {
-                        let stamp = self.builders.get(&robot).and_then(|b| b.last_stamp()).unwrap_or(0.0);
-                        let twist = Twist {
-                            schema_version: SCHEMA_VERSION,
-                            robot: robot.clone(),
-                            stamp,
-                            linear: t.linear[0],
-                            angular: t.angular[2],
-                        };
-                        (Some(robot), None, Some(twist))
-                    }
-                    Ok(_) => return self.rejects.reject("invalid_field", &key, &"non-finite geometry_msgs/Twist"),
-                    Err(e) => return self.rejects.reject("bad_cdr", &key, &e),
-                }
-            }
+            Input::Ros2(robot, topic) => match self.ros2_sample(&robot, topic, &sample) {
+                Ok(Some((odom, cmd))) => (Some(robot.name.clone()), odom, cmd),
+                Ok(None) => return,
+                Err(r) => return self.rejects.reject(r.reason, &key, &r.detail),
+            },
         };
         let Some(robot) = robot else { return self.rejects.reject("bad_key", &key, &"no robot name in key") };
         self.step(robot, key, odom, cmd).await;
+    }
+
+    /// A ROS sample as grip's odometry or applied command; a terrain label
+    /// is kept for the robot's next odometry (Ok(None)).
+    #[allow(clippy::type_complexity)]
+    fn ros2_sample(
+        &mut self,
+        robot: &RosRobot,
+        topic: RosTopic,
+        sample: &Sample,
+    ) -> Result<Option<(Option<Odometry>, Option<Twist>)>, Refusal> {
+        let key = sample.key_expr().as_str();
+        let bytes = sample.payload().to_bytes();
+        let c = &self.ctx.counters;
+        match topic {
+            RosTopic::Odom => {
+                c.incr("odom.received");
+                robot.convention.check_key(key, &robot.odom, &[&types::ODOMETRY])?;
+                let count = self.ros2_count.entry(robot.name.clone()).or_default();
+                *count += 1;
+                let seq = match attachment_of(sample) {
+                    Some(Ok(a)) => u64::try_from(a.sequence_number).unwrap_or(*count),
+                    Some(Err(e)) => {
+                        c.incr("ros2.bad_attachment");
+                        tracing::debug!("{key}: {e}");
+                        *count
+                    }
+                    None => *count,
+                };
+                let mut odom = convert::odometry(&robot.name, &robot.odom, &bytes, seq)?;
+                odom.terrain = self.ros2_terrain.get(&robot.name).cloned();
+                Ok(Some((Some(odom), None)))
+            }
+            RosTopic::Cmd => {
+                c.incr("cmd.received");
+                let ty = robot.convention.check_key(key, &robot.cmd_vel, &convert::command_types(robot.cmd_type))?;
+                // A plain Twist carries no stamp: it holds from the latest odometry of this robot.
+                let held = self.builders.get(&robot.name).and_then(|b| b.last_stamp()).unwrap_or(0.0);
+                Ok(Some((None, Some(convert::applied_command(&robot.name, &robot.cmd_vel, ty, &bytes, held)?))))
+            }
+            RosTopic::Terrain => {
+                let topic = robot.terrain.as_deref().unwrap_or_default();
+                robot.convention.check_key(key, topic, &[&types::STRING])?;
+                let label = convert::terrain(topic, &bytes)?;
+                c.incr("terrain.received");
+                self.ros2_terrain.insert(robot.name.clone(), label);
+                Ok(None)
+            }
+        }
     }
 
     async fn step(&mut self, robot: String, key: String, odom: Option<Odometry>, cmd: Option<Twist>) {
@@ -418,12 +441,12 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
     for r in &opts.robots {
         check_name("robot", r)?;
     }
-    let ros2 = opts.ros2_pairs()?;
+    let ros2: Vec<Arc<RosRobot>> = opts.ros2_robots()?.into_iter().map(Arc::new).collect();
     let recording = opts.record_base()?.map(|base| Recording {
         base,
         config: config.clone(),
         keys: ctx.keys.clone(),
-        ros2: ros2.iter().cloned().collect(),
+        ros2: ros2.iter().map(|r| (r.name.clone(), r.clone())).collect(),
         counters: ctx.counters.clone(),
         robots: HashMap::new(),
     });
@@ -435,29 +458,47 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
     let odom = sub(ctx.keys.hosted(&opts.robots, "odom")?).await?;
     let cmd = sub(ctx.keys.hosted(&opts.robots, "cmd_applied")?).await?;
     let (tx, mut rx) = tokio::sync::mpsc::channel::<(Input, Sample)>(1024);
-    for (robot, ns) in ros2 {
-        for (key, cmd) in [(grip_proto::Keys::ros2_odom(&ns)?, false), (grip_proto::Keys::ros2_cmd_vel(&ns)?, true)] {
-            let s = sub(key).await?;
+    // Each ROS robot's node must outlive the loop: it holds the graph tokens.
+    let mut ros2_nodes = Vec::new();
+    for robot in &ros2 {
+        let node = RosNode::declare(&ctx.session, robot, "grip_ingest").await.map_err(|e| anyhow!("ROS 2 robot {}: {e}", robot.name))?;
+        let mut topics = vec![
+            (RosTopic::Odom, robot.odom.clone(), &types::ODOMETRY, Qos::SENSOR_DATA),
+            (RosTopic::Cmd, robot.cmd_vel.clone(), robot.cmd_type.ros_type(), Qos::DEFAULT),
+        ];
+        if let Some(t) = &robot.terrain {
+            topics.push((RosTopic::Terrain, t.clone(), &types::STRING, Qos::DEFAULT));
+        }
+        for (which, topic, ty, qos) in topics {
+            let s = node.subscriber(&topic, ty, qos).await.map_err(|e| anyhow!("subscribing to {topic}: {e}"))?;
             let (tx, robot) = (tx.clone(), robot.clone());
             tokio::spawn(async move {
-                while let Ok(sample) = s.recv_async().await {
-                    let input = if cmd { Input::Ros2Cmd(robot.clone()) } else { Input::Ros2Odom(robot.clone()) };
-                    if tx.send((input, sample)).await.is_err() {
+                while let Some(sample) = s.recv().await {
+                    if tx.send((Input::Ros2(robot.clone(), which), sample)).await.is_err() {
                         break;
                     }
                 }
             });
         }
+        tracing::info!(robot = robot.name, odom = robot.odom, cmd_vel = robot.cmd_vel, convention = ?robot.convention, "ROS 2 robot");
+        ros2_nodes.push(node);
     }
     ctx.spawn_health("ingest", Arc::new(ctx.counters.clone()));
     let mut ingest = Ingest {
         rejects: RejectLog::new(ctx.counters.clone()),
         ctx,
         config,
-        allowed: opts.robots.clone(),
+        // ROS robots are ingested whatever --robot says: the file names them.
+        allowed: if opts.robots.is_empty() {
+            Vec::new()
+        } else {
+            opts.robots.iter().cloned().chain(ros2.iter().map(|r| r.name.clone())).collect()
+        },
         max_robots: opts.max_robots,
         builders: HashMap::new(),
         recording,
+        ros2_terrain: HashMap::new(),
+        ros2_count: HashMap::new(),
     };
     tracing::info!(dt = opts.dt, robots = ?opts.robots, record = ?opts.record, "ingest running");
     loop {
@@ -476,5 +517,6 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
     if let Some(rec) = &mut ingest.recording {
         rec.finish();
     }
+    drop(ros2_nodes);
     Ok(())
 }

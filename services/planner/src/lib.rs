@@ -24,6 +24,7 @@
 pub mod cost;
 pub mod decide;
 pub mod options;
+mod ros2;
 mod service;
 
 pub use cost::{CostWeights, GoalCost};

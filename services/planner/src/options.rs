@@ -28,6 +28,14 @@ pub struct PlannerOptions {
     /// Scenario file (JSON) with obstacles and waypoints (default: the built-in demo).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
+    /// ROS 2 robots file (JSON; `docs/ros2.md`): a driven robot named
+    /// there is a ROS 2 robot. Its odometry comes from its odometry topic,
+    /// goals also from its goal topic (geometry_msgs/PoseStamped, RViz's
+    /// "2D Goal Pose"), commands go out on its cmd_vel (Twist or
+    /// TwistStamped, reliable) and the plan as nav_msgs/Path; the planner
+    /// joins its ROS graph as node `grip_planner`.
+    #[arg(long = "ros2-robots", value_name = "FILE")]
+    pub ros2_robots: Option<PathBuf>,
     /// Planning iterations per second, per robot, at most. A plan starts
     /// when fresh odometry arrives (so a command waits one MPPI iteration,
     /// not for a timer), unless the last one started less than 0.8 / rate
@@ -123,6 +131,7 @@ impl PlannerOptions {
             model: model.into(),
             robots: Vec::new(),
             scenario: None,
+            ros2_robots: None,
             rate: 10.0,
             on_timer: false,
             samples: 256,

@@ -15,6 +15,7 @@
 use crate::cost::{CostWeights, GoalCost};
 use crate::decide::{decide, Decision, PlantClock, Situation, StopReason};
 use crate::options::{PlannerOptions, StaleCoeffs};
+use crate::ros2::RosIo;
 use anyhow::{anyhow, bail, Context, Result};
 use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
 use grip_mppi::Mppi;
@@ -43,6 +44,8 @@ struct Shared {
     /// Largest iteration time over all robots, as f64 bits: for
     /// non-negative floats the bit patterns order like the values.
     max_ms_bits: AtomicU64,
+    /// The driven robots that are ROS 2 robots.
+    ros2: HashMap<String, Arc<RosIo>>,
 }
 
 struct PlannerHealth {
@@ -85,6 +88,15 @@ pub async fn run(ctx: ServiceContext, opts: PlannerOptions) -> Result<()> {
     if robots.is_empty() {
         bail!("no robots to drive: pass --robot or a scenario with robots");
     }
+    let mut ros2 = HashMap::new();
+    if let Some(path) = &opts.ros2_robots {
+        for robot in grip_ros2::config::load(path)?.into_iter().filter(|r| robots.contains(&r.name)) {
+            ros2.insert(robot.name.clone(), Arc::new(RosIo::new(&ctx.session, robot).await?));
+        }
+        if ros2.is_empty() {
+            tracing::warn!(file = %path.display(), ?robots, "the ROS 2 robots file names none of the robots this planner drives");
+        }
+    }
     let period_ms = opts.period().as_secs_f64() * 1e3;
     ctx.spawn_health("planner", Arc::new(PlannerHealth { counters: ctx.counters.clone(), period_ms }));
     tracing::info!(model = %model_id, ?robots, samples = opts.samples, horizon = opts.horizon, rate = opts.rate, "planner ready");
@@ -97,6 +109,7 @@ pub async fn run(ctx: ServiceContext, opts: PlannerOptions) -> Result<()> {
         scenario,
         opts,
         max_ms_bits: AtomicU64::new(0),
+        ros2,
     });
     let mut loops = JoinSet::new();
     let mut names = HashMap::new();
@@ -143,6 +156,12 @@ async fn supervise<F: std::future::Future<Output = ()>>(
 /// A zero command for a robot whose loop has ended, so that it stops now
 /// rather than when the plant's command watchdog fires.
 async fn stop_robot(shared: &Shared, robot: &str) {
+    if let Some(io) = shared.ros2.get(robot) {
+        if let Err(e) = io.command(0.0, 0.0, unix_now()).await {
+            tracing::warn!(robot, "stop command: {e:#}");
+        }
+        return;
+    }
     let Ok(key) = shared.ctx.keys.cmd(robot) else { return };
     let twist = Twist { schema_version: SCHEMA_VERSION, robot: robot.to_owned(), stamp: unix_now(), linear: 0.0, angular: 0.0 };
     if let Err(e) = put_json(&shared.ctx.session, &key, &twist).await {
@@ -235,6 +254,8 @@ struct Robot {
     shared: Arc<Shared>,
     name: String,
     keys: Keys,
+    /// Some for a ROS 2 robot: odometry, goals, commands and plans go through it.
+    ros: Option<Arc<RosIo>>,
     odom: Option<(Odometry, Instant)>,
     adapted: Adapted,
     /// Stamp of the estimate or adapted weights last taken.
@@ -279,10 +300,12 @@ impl Robot {
             dynamics.set_isa(isa);
         }
         tracing::info!(robot = %name, isa = %dynamics.isa(), threads = dynamics.threads(), "rollouts");
+        let ros = shared.ros2.get(&name).cloned();
         Ok(Robot {
             shared,
             name,
             keys,
+            ros,
             odom: None,
             adapted: Adapted { alpha: (adaptation != Adaptation::Coefficients).then(|| vec![1.0]), model: None },
             adapted_stamp: None,
@@ -309,7 +332,20 @@ impl Robot {
             let session = session.clone();
             async move { session.declare_subscriber(&key).await.map_err(|e| anyhow!("subscribing to {key}: {e}")) }
         };
-        let odom = subscribe(self.keys.odom.clone()).await?;
+        // A ROS robot's odometry comes from its topic only; goals from grip's key (operators) and its goal topic.
+        let (ros_odom, ros_goals) = match &self.ros {
+            Some(io) => (Some(io.subscribe_odometry().await?), Some(io.subscribe_goals().await?)),
+            None => (None, None),
+        };
+        let grip_odom = match &ros_odom {
+            Some(_) => None,
+            None => Some(subscribe(self.keys.odom.clone()).await?),
+        };
+        let odom = match (&ros_odom, &grip_odom) {
+            (Some(ros), _) => ros.subscriber(),
+            (None, Some(grip)) => grip,
+            (None, None) => bail!("robot {}: no odometry subscription", self.name),
+        };
         let adaptations = subscribe(self.keys.adaptation.clone()).await?;
         let goals = subscribe(self.keys.goal.clone()).await?;
 
@@ -349,6 +385,7 @@ impl Robot {
                 },
                 s = adaptations.recv_async() => match s { Ok(s) => self.on_adaptation(&s), Err(_) => break },
                 s = goals.recv_async() => match s { Ok(s) => self.on_goal(&s), Err(_) => break },
+                s = next_sample(ros_goals.as_ref()) => match s { Some(s) => self.on_ros_goal(&s), None => break },
                 _ = tick.tick(), if !lockstep => {
                     if on_timer || since(self.last_iteration, period.mul_f64(1.5)) {
                         self.iterate().await?;
@@ -440,7 +477,11 @@ impl Robot {
 
     /// True when the sample was accepted.
     fn on_odom(&mut self, sample: &Sample) -> bool {
-        let Some(odom) = self.decode::<Odometry>(sample).filter(|m| self.right_robot(sample, &m.robot)) else { return false };
+        let odom = match &self.ros {
+            Some(io) => io.odometry(sample).map_err(|r| self.shared.rejects.reject(r.reason, sample.key_expr().as_str(), &r.detail)).ok(),
+            None => self.decode::<Odometry>(sample).filter(|m| self.right_robot(sample, &m.robot)),
+        };
+        let Some(odom) = odom else { return false };
         self.shared.ctx.counters.incr("odom.received");
         self.plant_clock.observe(odom.seq, odom.stamp);
         self.odom = Some((odom, Instant::now()));
@@ -502,6 +543,19 @@ impl Robot {
         self.shared.ctx.counters.incr("goal.received");
         self.goal_from_bus = true;
         self.set_goal(goal);
+    }
+
+    /// A `geometry_msgs/PoseStamped` on the robot's goal topic.
+    fn on_ros_goal(&mut self, sample: &Sample) {
+        let Some(io) = &self.ros else { return };
+        match io.goal(sample, self.shared.opts.tolerance) {
+            Ok(goal) => {
+                self.shared.ctx.counters.incr("goal.received");
+                self.goal_from_bus = true;
+                self.set_goal(goal);
+            }
+            Err(r) => self.shared.rejects.reject(r.reason, sample.key_expr().as_str(), &r.detail),
+        }
     }
 
     fn set_goal(&mut self, goal: Goal) {
@@ -644,13 +698,25 @@ impl Robot {
             _ => unix_now(),
         };
         let command = plan.as_ref().map_or([0.0; 2], |p| p.command);
-        let twist = Twist { schema_version: SCHEMA_VERSION, robot: self.name.clone(), stamp, linear: command[0], angular: command[1] };
         let session = &self.shared.ctx.session;
-        if let Err(e) = put_json(session, &self.keys.cmd, &twist).await {
+        let sent = match &self.ros {
+            Some(io) => io.command(command[0], command[1], stamp).await,
+            None => {
+                let twist =
+                    Twist { schema_version: SCHEMA_VERSION, robot: self.name.clone(), stamp, linear: command[0], angular: command[1] };
+                put_json(session, &self.keys.cmd, &twist).await
+            }
+        };
+        if let Err(e) = sent {
             tracing::warn!(robot = self.name, "{e:#}");
         }
         self.seq += 1;
         let (cost, iteration_ms, nominal, fallback) = plan.map_or((0.0, 0.0, Vec::new(), None), |p| (p.cost, p.ms, p.nominal, p.fallback));
+        if let Some(io) = &self.ros {
+            if let Err(e) = io.path(&nominal, stamp).await {
+                tracing::warn!(robot = self.name, "{e:#}");
+            }
+        }
         let summary = PlanSummary {
             schema_version: SCHEMA_VERSION,
             robot: self.name.clone(),
@@ -671,6 +737,14 @@ impl Robot {
         if let Err(e) = put_json(session, &self.keys.plan, &summary).await {
             tracing::warn!(robot = self.name, "{e:#}");
         }
+    }
+}
+
+/// The next sample of an optional subscription (never, without one).
+async fn next_sample(sub: Option<&grip_ros2::link::RosSubscriber>) -> Option<Sample> {
+    match sub {
+        Some(s) => s.recv().await,
+        None => std::future::pending().await,
     }
 }
 

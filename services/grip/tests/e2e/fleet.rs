@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 const FLEET: &str = "e2e";
 
 /// Kills every child on drop, so a failed assertion leaves no process behind.
-struct Procs(Vec<(String, Child)>);
+pub(crate) struct Procs(pub(crate) Vec<(String, Child)>);
 
 impl Drop for Procs {
     fn drop(&mut self) {
@@ -34,7 +34,7 @@ impl Drop for Procs {
 
 impl Procs {
     /// Names of the children that have exited.
-    fn dead(&mut self) -> Vec<String> {
+    pub(crate) fn dead(&mut self) -> Vec<String> {
         self.0.iter_mut().filter_map(|(n, c)| c.try_wait().unwrap().map(|_| n.clone())).collect()
     }
 }

@@ -7,5 +7,6 @@ mod cli;
 mod compose;
 mod fleet;
 mod logs;
+mod ros2;
 mod security;
 mod sim;

@@ -1,6 +1,8 @@
-//! ROS 2 CDR (XCDR1, little or big endian) for `nav_msgs/msg/Odometry`,
-//! `geometry_msgs/msg/Twist` and `geometry_msgs/msg/TwistStamped`, so a robot
-//! bridged by zenoh-bridge-ros2dds or running rmw_zenoh plugs in unchanged.
+//! ROS 2 CDR (XCDR1, little or big endian) for the messages grip reads and
+//! writes: `nav_msgs/msg/Odometry`, `geometry_msgs/msg/Twist`,
+//! `TwistStamped` and `PoseStamped`, `nav_msgs/msg/Path` and
+//! `std_msgs/msg/String`. Keys and attachments are [`crate::convention`]'s
+//! and [`crate::attachment`]'s.
 //!
 //! Layout: a 4-byte encapsulation header (`00 01 00 00` = CDR little endian,
 //! `00 00 ..` = big endian), then the fields; each primitive is aligned to
@@ -8,6 +10,10 @@
 //! counting its NUL, the bytes, and the NUL.
 
 use thiserror::Error;
+
+/// Longest string field grip reads (frame ids, terrain labels): a frame id
+/// of a megabyte is an attack or a bug, not a frame.
+pub const MAX_STRING_LEN: usize = 1024;
 
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum CdrError {
@@ -19,7 +25,7 @@ pub enum CdrError {
     Invalid { message: &'static str, field: &'static str, why: String },
     #[error("{message}: {extra} bytes left after the last field")]
     Trailing { message: &'static str, extra: usize },
-    #[error("{message}: payload of {len} bytes exceeds the {}-byte limit", crate::wire::MAX_PAYLOAD)]
+    #[error("{message}: payload of {len} bytes exceeds the {}-byte limit", grip_proto::wire::MAX_PAYLOAD)]
     TooLarge { message: &'static str, len: usize },
 }
 
@@ -53,6 +59,40 @@ pub struct Ros2TwistStamped {
     pub twist: Ros2Twist,
 }
 
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ros2PoseStamped {
+    pub stamp: Stamp,
+    pub frame_id: String,
+    pub position: [f64; 3],
+    /// x, y, z, w.
+    pub orientation: [f64; 4],
+}
+
+impl Ros2PoseStamped {
+    /// Heading from the orientation quaternion.
+    pub fn yaw(&self) -> f64 {
+        yaw_of(self.orientation)
+    }
+}
+
+/// `nav_msgs/msg/Path`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ros2Path {
+    pub stamp: Stamp,
+    pub frame_id: String,
+    pub poses: Vec<Ros2PoseStamped>,
+}
+
+/// The quaternion (x, y, z, w) of a rotation by `yaw` about z.
+pub fn yaw_quaternion(yaw: f64) -> [f64; 4] {
+    [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()]
+}
+
+fn yaw_of([x, y, z, w]: [f64; 4]) -> f64 {
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ros2Odometry {
     pub stamp: Stamp,
@@ -71,8 +111,7 @@ pub struct Ros2Odometry {
 impl Ros2Odometry {
     /// Heading from the orientation quaternion.
     pub fn yaw(&self) -> f64 {
-        let [x, y, z, w] = self.orientation;
-        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+        yaw_of(self.orientation)
     }
 }
 
@@ -86,7 +125,7 @@ struct Reader<'a> {
 impl<'a> Reader<'a> {
     fn new(message: &'static str, bytes: &'a [u8]) -> Result<Self, CdrError> {
         // The JSON decoder's cap: no CDR message grip reads comes near it.
-        if bytes.len() > crate::wire::MAX_PAYLOAD {
+        if bytes.len() > grip_proto::wire::MAX_PAYLOAD {
             return Err(CdrError::TooLarge { message, len: bytes.len() });
         }
         if bytes.len() < 4 {
@@ -138,6 +177,9 @@ impl<'a> Reader<'a> {
         if n == 0 {
             return Err(CdrError::Invalid { message, field, why: "string length 0 (must count its NUL)".into() });
         }
+        if n > MAX_STRING_LEN + 1 {
+            return Err(CdrError::Invalid { message, field, why: format!("string of {} bytes (at most {MAX_STRING_LEN})", n - 1) });
+        }
         if self.pos + n > self.body.len() {
             return Err(CdrError::Truncated { message, field, len: self.body.len() + 4, need: self.pos + n - self.body.len() });
         }
@@ -160,6 +202,12 @@ impl<'a> Reader<'a> {
 
     fn twist(&mut self) -> Result<Ros2Twist, CdrError> {
         Ok(Ros2Twist { linear: self.f64s("twist.linear")?, angular: self.f64s("twist.angular")? })
+    }
+
+    fn pose_stamped(&mut self) -> Result<Ros2PoseStamped, CdrError> {
+        let stamp = self.stamp()?;
+        let frame_id = self.string("header.frame_id")?;
+        Ok(Ros2PoseStamped { stamp, frame_id, position: self.f64s("pose.position")?, orientation: self.f64s("pose.orientation")? })
     }
 
     /// Trailing bytes beyond alignment padding mean the sender's type differs from ours.
@@ -194,6 +242,12 @@ impl Writer {
     fn stamp(&mut self, s: Stamp) {
         self.put(s.sec.to_le_bytes());
         self.put(s.nanosec.to_le_bytes());
+    }
+    fn pose_stamped(&mut self, p: &Ros2PoseStamped) {
+        self.stamp(p.stamp);
+        self.string(&p.frame_id);
+        self.f64s(&p.position);
+        self.f64s(&p.orientation);
     }
     fn finish(self) -> Vec<u8> {
         let mut out = vec![0, 1, 0, 0];
@@ -263,6 +317,65 @@ pub fn encode_odometry(o: &Ros2Odometry) -> Vec<u8> {
     w.finish()
 }
 
+pub fn decode_pose_stamped(bytes: &[u8]) -> Result<Ros2PoseStamped, CdrError> {
+    let mut r = Reader::new("geometry_msgs/msg/PoseStamped", bytes)?;
+    let p = r.pose_stamped()?;
+    r.finish()?;
+    Ok(p)
+}
+
+pub fn encode_pose_stamped(p: &Ros2PoseStamped) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.pose_stamped(p);
+    w.finish()
+}
+
+/// The smallest PoseStamped in a sequence: stamp, an empty frame id, 7 doubles.
+const MIN_POSE_STAMPED: usize = 8 + 5 + 56;
+
+pub fn decode_path(bytes: &[u8]) -> Result<Ros2Path, CdrError> {
+    let mut r = Reader::new("nav_msgs/msg/Path", bytes)?;
+    let stamp = r.stamp()?;
+    let frame_id = r.string("header.frame_id")?;
+    let n = r.u32("poses")? as usize;
+    // Checked before allocating: a forged count cannot reserve more than the payload holds.
+    if n > (r.body.len() - r.pos) / MIN_POSE_STAMPED {
+        return Err(CdrError::Invalid {
+            message: r.message,
+            field: "poses",
+            why: format!("{n} poses cannot fit in {} bytes", bytes.len()),
+        });
+    }
+    let poses = (0..n).map(|_| r.pose_stamped()).collect::<Result<Vec<_>, _>>()?;
+    r.finish()?;
+    Ok(Ros2Path { stamp, frame_id, poses })
+}
+
+pub fn encode_path(p: &Ros2Path) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.stamp(p.stamp);
+    w.string(&p.frame_id);
+    w.put((p.poses.len() as u32).to_le_bytes());
+    for pose in &p.poses {
+        w.pose_stamped(pose);
+    }
+    w.finish()
+}
+
+/// `std_msgs/msg/String`.
+pub fn decode_string(bytes: &[u8]) -> Result<String, CdrError> {
+    let mut r = Reader::new("std_msgs/msg/String", bytes)?;
+    let s = r.string("data")?;
+    r.finish()?;
+    Ok(s)
+}
+
+pub fn encode_string(s: &str) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.string(s);
+    w.finish()
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -328,7 +441,7 @@ mod tests {
         assert!(matches!(decode_odometry(&[1, 2, 3, 4, 5]), Err(CdrError::Encapsulation { .. })));
         assert!(matches!(decode_twist(&[0, 1]), Err(CdrError::Truncated { .. })));
         let mut huge = bytes.clone();
-        huge.resize(crate::wire::MAX_PAYLOAD + 1, 0);
+        huge.resize(grip_proto::wire::MAX_PAYLOAD + 1, 0);
         assert!(matches!(decode_odometry(&huge), Err(CdrError::TooLarge { .. })), "checked before any field");
         // A TwistStamped sent where a Twist is expected is refused, not misread.
         let stamped = Ros2TwistStamped {
@@ -343,5 +456,34 @@ mod tests {
         bad[4 + 8..4 + 12].copy_from_slice(&1000u32.to_le_bytes());
         let err = decode_odometry(&bad).unwrap_err();
         assert!(err.to_string().contains("header.frame_id"), "{err}");
+        // A frame id of 100 kB is refused by name.
+        let mut long = odom();
+        long.frame_id = "x".repeat(100_000);
+        let err = decode_odometry(&encode_odometry(&long)).unwrap_err();
+        assert!(err.to_string().contains("header.frame_id") && err.to_string().contains("at most"), "{err}");
+    }
+
+    #[test]
+    fn poses_paths_and_strings_round_trip() {
+        let pose = Ros2PoseStamped {
+            stamp: Stamp { sec: 3, nanosec: 1 },
+            frame_id: "odom".into(),
+            position: [1.0, 2.0, 0.0],
+            orientation: yaw_quaternion(0.5),
+        };
+        let bytes = encode_pose_stamped(&pose);
+        // stamp 8, frame (4 + 5) = 17, pad to 24, 7 doubles.
+        assert_eq!(bytes.len(), 4 + 24 + 56);
+        assert_eq!(decode_pose_stamped(&bytes).unwrap(), pose);
+        assert!((pose.yaw() - 0.5).abs() < 1e-12);
+        let path = Ros2Path { stamp: pose.stamp, frame_id: "odom".into(), poses: vec![pose.clone(), pose.clone(), pose] };
+        assert_eq!(decode_path(&encode_path(&path)).unwrap(), path);
+        let empty = Ros2Path { poses: vec![], ..path.clone() };
+        assert_eq!(decode_path(&encode_path(&empty)).unwrap(), empty);
+        let mut forged = encode_path(&path);
+        forged[4 + 20..4 + 24].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode_path(&forged).unwrap_err().to_string().contains("cannot fit"));
+        assert_eq!(decode_string(&encode_string("wet_turf")).unwrap(), "wet_turf");
+        assert!(decode_string(&encode_string(&"y".repeat(5000))).is_err());
     }
 }

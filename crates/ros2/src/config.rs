@@ -1,0 +1,288 @@
+//! The ROS 2 robots file: which grip robot is which ROS 2 robot, and how
+//! to reach its topics. One JSON file, read by ingest and by the planner,
+//! so the two can never disagree about a robot.
+//!
+//! ```json
+//! { "robots": [
+//!     { "name": "jackal-1", "namespace": "/site_a/bot1" },
+//!     { "name": "husky-2", "namespace": "/husky", "distro": "humble", "domain": 3,
+//!       "topics": { "odom": "platform/odom/filtered", "cmd_vel": "platform/cmd_vel" } },
+//!     { "name": "old-bot", "namespace": "/old", "convention": "bridge", "cmd_type": "twist" }
+//! ] }
+//! ```
+//!
+//! Every field but `name` and `namespace` has a default: rmw_zenoh, Jazzy,
+//! domain 0, the standard topic names (`odom`, `cmd_vel`, `goal_pose`,
+//! `plan`), `TwistStamped` commands (`Twist` on Humble, whose
+//! diff_drive_controller takes it), frames `odom` and `base_link`. Topic
+//! names are remapped here: relative ones resolve in the namespace,
+//! absolute ones (`/odom`) are taken as they are.
+
+use crate::convention::{Convention, Distro};
+use crate::names;
+use crate::types::{RosType, TWIST, TWIST_STAMPED};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConventionName {
+    #[default]
+    RmwZenoh,
+    Bridge,
+}
+
+/// The command message a robot takes on its `cmd_vel` topic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CmdType {
+    Twist,
+    TwistStamped,
+}
+
+impl CmdType {
+    pub fn ros_type(self) -> &'static RosType {
+        match self {
+            CmdType::Twist => &TWIST,
+            CmdType::TwistStamped => &TWIST_STAMPED,
+        }
+    }
+}
+
+fn default_topic(name: &str) -> String {
+    name.to_owned()
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TopicNames {
+    #[serde(default = "odom_topic")]
+    pub odom: String,
+    #[serde(default = "cmd_topic")]
+    pub cmd_vel: String,
+    #[serde(default = "goal_topic")]
+    pub goal: String,
+    #[serde(default = "plan_topic")]
+    pub plan: String,
+    /// A `std_msgs/String` with the terrain under the robot, if it has one.
+    #[serde(default)]
+    pub terrain: Option<String>,
+}
+
+fn odom_topic() -> String {
+    default_topic("odom")
+}
+fn cmd_topic() -> String {
+    default_topic("cmd_vel")
+}
+fn goal_topic() -> String {
+    default_topic("goal_pose")
+}
+fn plan_topic() -> String {
+    default_topic("plan")
+}
+fn odom_frame() -> String {
+    "odom".into()
+}
+fn base_frame() -> String {
+    "base_link".into()
+}
+
+impl Default for TopicNames {
+    fn default() -> Self {
+        TopicNames { odom: odom_topic(), cmd_vel: cmd_topic(), goal: goal_topic(), plan: plan_topic(), terrain: None }
+    }
+}
+
+/// One robot as written in the file.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotEntry {
+    /// The grip robot name (`grip/<fleet>/<name>/...`).
+    pub name: String,
+    pub namespace: String,
+    #[serde(default)]
+    pub convention: ConventionName,
+    /// rmw_zenoh only.
+    #[serde(default)]
+    pub distro: Distro,
+    /// rmw_zenoh only: `ROS_DOMAIN_ID`.
+    #[serde(default)]
+    pub domain: u32,
+    /// bridge only: the bridge's `namespace` setting.
+    #[serde(default)]
+    pub bridge_namespace: Option<String>,
+    #[serde(default)]
+    pub topics: TopicNames,
+    #[serde(default)]
+    pub cmd_type: Option<CmdType>,
+    /// The frame of odometry, goals and plans.
+    #[serde(default = "odom_frame")]
+    pub odom_frame: String,
+    /// The frame of stamped commands.
+    #[serde(default = "base_frame")]
+    pub base_frame: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotsFile {
+    pub robots: Vec<RobotEntry>,
+}
+
+/// One robot, checked and resolved: every topic fully qualified.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RosRobot {
+    pub name: String,
+    pub namespace: String,
+    pub convention: Convention,
+    pub distro: Distro,
+    pub domain: u32,
+    pub odom: String,
+    pub cmd_vel: String,
+    pub goal: String,
+    pub plan: String,
+    pub terrain: Option<String>,
+    pub cmd_type: CmdType,
+    pub odom_frame: String,
+    pub base_frame: String,
+}
+
+/// The largest `ROS_DOMAIN_ID` ROS 2 allows.
+pub const MAX_DOMAIN: u32 = 232;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("ROS 2 robots file {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("ROS 2 robots file {path}: {source}")]
+    Parse { path: String, source: serde_json::Error },
+    #[error("ROS 2 robots file {path}: robot {robot:?}: {why}")]
+    Robot { path: String, robot: String, why: String },
+}
+
+impl RobotEntry {
+    fn resolve(&self) -> Result<RosRobot, String> {
+        grip_proto::check_name("robot", &self.name).map_err(|e| e.to_string())?;
+        let namespace = names::namespace(&self.namespace).map_err(|e| e.detail)?;
+        let convention = match self.convention {
+            ConventionName::RmwZenoh => {
+                if self.domain > MAX_DOMAIN {
+                    return Err(format!("domain {} is above ROS 2's largest, {MAX_DOMAIN}", self.domain));
+                }
+                if self.bridge_namespace.is_some() {
+                    return Err("bridge_namespace is for \"convention\": \"bridge\"".into());
+                }
+                Convention::RmwZenoh { domain: self.domain, distro: self.distro }
+            }
+            ConventionName::Bridge => {
+                let prefix = match &self.bridge_namespace {
+                    Some(p) => {
+                        Some(names::namespace(p).map_err(|e| e.detail)?.trim_start_matches('/').to_owned()).filter(|p| !p.is_empty())
+                    }
+                    None => None,
+                };
+                Convention::Bridge { prefix }
+            }
+        };
+        let topic = |t: &str| names::resolve(&namespace, t).map_err(|e| e.detail);
+        let (odom, cmd_vel, goal, plan) =
+            (topic(&self.topics.odom)?, topic(&self.topics.cmd_vel)?, topic(&self.topics.goal)?, topic(&self.topics.plan)?);
+        let terrain = self.topics.terrain.as_deref().map(topic).transpose()?;
+        let all = [Some(&odom), Some(&cmd_vel), Some(&goal), Some(&plan), terrain.as_ref()];
+        for (i, a) in all.iter().enumerate() {
+            if all[i + 1..].iter().any(|b| b.is_some() && b == a) {
+                return Err(format!("topic {} is given twice", a.map_or("", |s| s.as_str())));
+            }
+        }
+        for (what, frame) in [("odom_frame", &self.odom_frame), ("base_frame", &self.base_frame)] {
+            if frame.is_empty() || frame.len() > crate::cdr::MAX_STRING_LEN {
+                return Err(format!("{what} must be 1 to {} bytes", crate::cdr::MAX_STRING_LEN));
+            }
+        }
+        let cmd_type = self.cmd_type.unwrap_or(if self.distro == Distro::Humble { CmdType::Twist } else { CmdType::TwistStamped });
+        Ok(RosRobot {
+            name: self.name.clone(),
+            namespace,
+            convention,
+            distro: self.distro,
+            domain: self.domain,
+            odom,
+            cmd_vel,
+            goal,
+            plan,
+            terrain,
+            cmd_type,
+            odom_frame: self.odom_frame.clone(),
+            base_frame: self.base_frame.clone(),
+        })
+    }
+}
+
+impl RobotsFile {
+    /// Checks every robot; `path` only names the file in errors.
+    pub fn resolve(&self, path: &str) -> Result<Vec<RosRobot>, ConfigError> {
+        let mut out: Vec<RosRobot> = Vec::new();
+        for entry in &self.robots {
+            let fail = |why: String| ConfigError::Robot { path: path.to_owned(), robot: entry.name.clone(), why };
+            let robot = entry.resolve().map_err(fail)?;
+            if out.iter().any(|r| r.name == robot.name) {
+                return Err(fail("named twice".into()));
+            }
+            if let Some(other) = out.iter().find(|r| r.convention == robot.convention && r.odom == robot.odom) {
+                return Err(fail(format!("reads the same odometry topic {} as {}", robot.odom, other.name)));
+            }
+            out.push(robot);
+        }
+        Ok(out)
+    }
+}
+
+/// Reads and checks a robots file.
+pub fn load(path: &Path) -> Result<Vec<RosRobot>, ConfigError> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: shown.clone(), source })?;
+    let file: RobotsFile = serde_json::from_str(&text).map_err(|source| ConfigError::Parse { path: shown.clone(), source })?;
+    file.resolve(&shown)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn parse(json: &str) -> Result<Vec<RosRobot>, ConfigError> {
+        serde_json::from_str::<RobotsFile>(json).map_err(|source| ConfigError::Parse { path: "t".into(), source })?.resolve("t")
+    }
+
+    #[test]
+    fn defaults_are_the_standard_names() {
+        let r = parse(r#"{"robots":[{"name":"jackal-1","namespace":"/site_a/bot1"}]}"#).unwrap().remove(0);
+        assert_eq!(r.convention, Convention::RmwZenoh { domain: 0, distro: Distro::Jazzy });
+        assert_eq!((r.odom.as_str(), r.cmd_vel.as_str()), ("/site_a/bot1/odom", "/site_a/bot1/cmd_vel"));
+        assert_eq!((r.goal.as_str(), r.plan.as_str()), ("/site_a/bot1/goal_pose", "/site_a/bot1/plan"));
+        assert_eq!(r.cmd_type, CmdType::TwistStamped);
+        let h = parse(r#"{"robots":[{"name":"h","namespace":"h","distro":"humble","topics":{"odom":"/odom"}}]}"#).unwrap().remove(0);
+        assert_eq!((h.cmd_type, h.odom.as_str()), (CmdType::Twist, "/odom"));
+        let b = parse(r#"{"robots":[{"name":"b","namespace":"/b","convention":"bridge","bridge_namespace":"/site"}]}"#).unwrap().remove(0);
+        assert_eq!(b.convention, Convention::Bridge { prefix: Some("site".into()) });
+    }
+
+    #[test]
+    fn mistakes_name_the_robot_and_the_field() {
+        for (json, expect) in [
+            (r#"{"robots":[{"name":"Bad","namespace":"/a"}]}"#, "robot"),
+            (r#"{"robots":[{"name":"a","namespace":"/a//b"}]}"#, "empty token"),
+            (r#"{"robots":[{"name":"a","namespace":"/a","domain":300}]}"#, "domain 300"),
+            (r#"{"robots":[{"name":"a","namespace":"/a","topics":{"odom":"x","cmd_vel":"x"}}]}"#, "given twice"),
+            (r#"{"robots":[{"name":"a","namespace":"/a"},{"name":"a","namespace":"/b"}]}"#, "named twice"),
+            (r#"{"robots":[{"name":"a","namespace":"/a"},{"name":"b","namespace":"/a"}]}"#, "same odometry topic"),
+            (r#"{"robots":[{"name":"a","namespace":"/a","nickname":"x"}]}"#, "unknown field"),
+            (r#"{"robots":[{"name":"a","namespace":"/a","distro":"foxy"}]}"#, "unknown variant"),
+            (r#"{"robots":[{"name":"a","namespace":"/a","bridge_namespace":"x"}]}"#, "convention"),
+        ] {
+            let err = parse(json).unwrap_err().to_string();
+            assert!(err.contains(expect), "{json}: {err}");
+        }
+    }
+}

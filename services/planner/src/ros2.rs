@@ -1,0 +1,76 @@
+//! A robot the planner drives over ROS 2: odometry from its odometry topic,
+//! goals from its `goal_pose`, commands out as `Twist` or `TwistStamped`
+//! on its `cmd_vel`, the nominal plan as `nav_msgs/Path`. Everything ROS is
+//! `grip_ros2`'s; this only wires it to a robot's loop.
+
+use anyhow::{anyhow, Result};
+use grip_node::zenoh::sample::Sample;
+use grip_node::zenoh::Session;
+use grip_proto::msg::{Goal, Odometry};
+use grip_ros2::config::RosRobot;
+use grip_ros2::graph::Qos;
+use grip_ros2::link::{attachment_of, RosNode, RosPublisher, RosSubscriber};
+use grip_ros2::{convert, types, Refusal};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+#[derive(Debug)]
+pub(crate) struct RosIo {
+    pub robot: RosRobot,
+    node: RosNode,
+    cmd: RosPublisher,
+    plan: RosPublisher,
+    /// Odometry samples without an attachment are numbered here.
+    received: AtomicU64,
+}
+
+impl RosIo {
+    /// Joins the robot's ROS graph as node `grip_planner`, publishing its
+    /// commands (reliable, as ROS publishes commands) and plans.
+    pub async fn new(session: &Session, robot: RosRobot) -> Result<RosIo> {
+        let fail = |e: grip_node::zenoh::Error| anyhow!("ROS 2 robot {}: {e}", robot.name);
+        let node = RosNode::declare(session, &robot, "grip_planner").await.map_err(fail)?;
+        let cmd = node.publisher(&robot.cmd_vel, robot.cmd_type.ros_type(), Qos::DEFAULT).await.map_err(fail)?;
+        let plan = node.publisher(&robot.plan, &types::PATH, Qos::DEFAULT).await.map_err(fail)?;
+        tracing::info!(robot = robot.name, odom = robot.odom, cmd = cmd.key(), "driving a ROS 2 robot");
+        Ok(RosIo { robot, node, cmd, plan, received: AtomicU64::new(0) })
+    }
+
+    pub async fn subscribe_odometry(&self) -> Result<RosSubscriber> {
+        let topic = &self.robot.odom;
+        self.node.subscriber(topic, &types::ODOMETRY, Qos::SENSOR_DATA).await.map_err(|e| anyhow!("subscribing to {topic}: {e}"))
+    }
+
+    pub async fn subscribe_goals(&self) -> Result<RosSubscriber> {
+        let topic = &self.robot.goal;
+        self.node.subscriber(topic, &types::POSE_STAMPED, Qos::DEFAULT).await.map_err(|e| anyhow!("subscribing to {topic}: {e}"))
+    }
+
+    /// The sample as grip odometry, numbered by its attachment where it has one.
+    pub fn odometry(&self, sample: &Sample) -> Result<Odometry, Refusal> {
+        let r = &self.robot;
+        r.convention.check_key(sample.key_expr().as_str(), &r.odom, &[&types::ODOMETRY])?;
+        let count = self.received.fetch_add(1, Ordering::Relaxed) + 1;
+        let seq = match attachment_of(sample) {
+            Some(Ok(a)) => u64::try_from(a.sequence_number).unwrap_or(count),
+            _ => count,
+        };
+        convert::odometry(&r.name, &r.odom, &sample.payload().to_bytes(), seq)
+    }
+
+    pub fn goal(&self, sample: &Sample, tolerance: f64) -> Result<Goal, Refusal> {
+        let r = &self.robot;
+        r.convention.check_key(sample.key_expr().as_str(), &r.goal, &[&types::POSE_STAMPED])?;
+        convert::goal(&r.name, &r.goal, &sample.payload().to_bytes(), &r.odom_frame, tolerance)
+    }
+
+    pub async fn command(&self, linear: f64, angular: f64, stamp: f64) -> Result<()> {
+        let r = &self.robot;
+        let cdr = convert::command(r.cmd_type, linear, angular, stamp, &r.base_frame);
+        self.cmd.put(cdr).await.map_err(|e| anyhow!("publishing {}: {e}", self.cmd.topic()))
+    }
+
+    pub async fn path(&self, nominal: &[[f64; 2]], stamp: f64) -> Result<()> {
+        let cdr = convert::path(nominal, stamp, &self.robot.odom_frame);
+        self.plan.put(cdr).await.map_err(|e| anyhow!("publishing {}: {e}", self.plan.topic()))
+    }
+}
