@@ -9,6 +9,7 @@ use crate::convention::Convention;
 use crate::graph::{EndpointKind, NodeInfo, Qos};
 use crate::types::RosType;
 use crate::Refusal;
+use grip_proto::msg::Odometry;
 use sha2::{Digest, Sha256};
 use std::sync::atomic::{AtomicI64, AtomicU32, Ordering};
 use zenoh::handlers::FifoChannelHandler;
@@ -165,4 +166,21 @@ impl RosSubscriber {
 /// plain Zenoh client), an error when it has one that is not rmw_zenoh's.
 pub fn attachment_of(sample: &Sample) -> Option<Result<Attachment, Refusal>> {
     sample.attachment().map(|a| Attachment::decode(&a.to_bytes()))
+}
+
+/// A sample of `robot`'s odometry topic as grip odometry, what ingest and
+/// the planner both take: the key checked, then numbered by its rmw_zenoh
+/// attachment or, without a usable one, by `next()` (the receiver's own
+/// count, taken only for samples past the key check). An attachment that is
+/// not rmw_zenoh's comes back beside the odometry: the sample is still used.
+pub fn odometry(robot: &RosRobot, sample: &Sample, next: impl FnOnce() -> u64) -> Result<(Odometry, Option<Refusal>), Refusal> {
+    robot.convention.check_key(sample.key_expr().as_str(), &robot.odom, &[&crate::types::ODOMETRY])?;
+    let (attached, bad_attachment) = match attachment_of(sample) {
+        Some(Ok(a)) => (u64::try_from(a.sequence_number).ok(), None),
+        Some(Err(e)) => (None, Some(e)),
+        None => (None, None),
+    };
+    let seq = attached.unwrap_or_else(next);
+    let odom = crate::convert::odometry(&robot.name, &robot.odom, &sample.payload().to_bytes(), seq)?;
+    Ok((odom, bad_attachment))
 }

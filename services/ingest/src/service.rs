@@ -10,7 +10,7 @@ use grip_proto::msg::{Odometry, TerrainLabel, Transition, Twist};
 use grip_proto::{check_name, decode, Keys, SCHEMA_VERSION};
 use grip_ros2::config::RosRobot;
 use grip_ros2::graph::Qos;
-use grip_ros2::link::{attachment_of, RosNode};
+use grip_ros2::link::{self, RosNode};
 use grip_ros2::{convert, types, Refusal};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -334,19 +334,15 @@ impl Ingest {
         match topic {
             RosTopic::Odom => {
                 c.incr("odom.received");
-                robot.convention.check_key(key, &robot.odom, &[&types::ODOMETRY])?;
                 let count = self.ros2_count.entry(robot.name.clone()).or_default();
-                *count += 1;
-                let seq = match attachment_of(sample) {
-                    Some(Ok(a)) => u64::try_from(a.sequence_number).unwrap_or(*count),
-                    Some(Err(e)) => {
-                        c.incr("ros2.bad_attachment");
-                        tracing::debug!("{key}: {e}");
-                        *count
-                    }
-                    None => *count,
-                };
-                let mut odom = convert::odometry(&robot.name, &robot.odom, &bytes, seq)?;
+                let (mut odom, bad_attachment) = link::odometry(robot, sample, || {
+                    *count += 1;
+                    *count
+                })?;
+                if let Some(e) = bad_attachment {
+                    c.incr("ros2.bad_attachment");
+                    tracing::debug!("{key}: {e}");
+                }
                 odom.terrain = self.ros2_terrain.get(&robot.name).cloned();
                 Ok(Some((Some(odom), None)))
             }

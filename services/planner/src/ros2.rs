@@ -9,7 +9,7 @@ use grip_node::zenoh::Session;
 use grip_proto::msg::{Goal, Odometry};
 use grip_ros2::config::RosRobot;
 use grip_ros2::graph::Qos;
-use grip_ros2::link::{attachment_of, RosNode, RosPublisher, RosSubscriber};
+use grip_ros2::link::{self, RosNode, RosPublisher, RosSubscriber};
 use grip_ros2::{convert, types, Refusal};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -47,14 +47,8 @@ impl RosIo {
 
     /// The sample as grip odometry, numbered by its attachment where it has one.
     pub fn odometry(&self, sample: &Sample) -> Result<Odometry, Refusal> {
-        let r = &self.robot;
-        r.convention.check_key(sample.key_expr().as_str(), &r.odom, &[&types::ODOMETRY])?;
-        let count = self.received.fetch_add(1, Ordering::Relaxed) + 1;
-        let seq = match attachment_of(sample) {
-            Some(Ok(a)) => u64::try_from(a.sequence_number).unwrap_or(count),
-            _ => count,
-        };
-        convert::odometry(&r.name, &r.odom, &sample.payload().to_bytes(), seq)
+        let next = || self.received.fetch_add(1, Ordering::Relaxed) + 1;
+        link::odometry(&self.robot, sample, next).map(|(odom, _)| odom)
     }
 
     pub fn goal(&self, sample: &Sample, tolerance: f64) -> Result<Goal, Refusal> {
