@@ -437,4 +437,28 @@ pub struct PlanSummary {
     /// it used instead (the model's average function), and why.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fallback: Option<String>,
+    /// How the plan took the model's uncertainty into account, where the
+    /// planner does (`--uncertainty`); absent for a planner that plans
+    /// with the coefficient estimate alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<PlanUncertainty>,
+}
+
+/// The risk a plan took: what the planner knew of the coefficients and
+/// how much that changed what the chosen controls cost.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanUncertainty {
+    /// `expected`, `cvar` (over coefficient draws) or `speed_scaling`
+    /// (the speed limit lowered by trace P).
+    pub method: String,
+    /// trace(P) of the coefficients planned with (the estimate's, scaled by
+    /// the planner's `--covariance-scale`; the prior's before any estimate).
+    pub trace_covariance: f64,
+    /// Coefficient draws each control sequence was rolled out under (1 for `speed_scaling`).
+    pub draws: u32,
+    /// Standard deviation of the chosen plan's cost over those draws (0 with one draw).
+    pub cost_spread: f64,
+    /// The planar speed limit (m/s) the plan was held to.
+    pub speed_limit: f64,
 }

@@ -288,7 +288,11 @@ message!(Goal, "Goal", |m| {
 
 message!(PlanSummary, "PlanSummary", |m| {
     name("robot", &m.robot)?;
-    all_finite("command", &m.command)
+    all_finite("command", &m.command)?;
+    if let Some(u) = &m.uncertainty {
+        all_finite("uncertainty", &[u.trace_covariance, u.cost_spread, u.speed_limit])?;
+    }
+    Ok(())
 });
 
 #[cfg(test)]

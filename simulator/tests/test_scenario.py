@@ -90,7 +90,7 @@ class ValidationTest(unittest.TestCase):
 
     def test_shipped_scenarios_load(self):
         files = sorted(support.SCENARIOS.glob("*.json"))
-        self.assertEqual({f.name for f in files}, {"obstacle-course.json", "ice-rink.json", "fleet-ice.json"})
+        self.assertEqual({f.name for f in files}, {"obstacle-course.json", "ice-rink.json", "fleet-ice.json", "ice-gate.json"})
         for f in files:
             s = load_scenario(f, support.PROTO.name_error)
             self.assertTrue(s.robots)

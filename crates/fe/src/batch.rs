@@ -253,7 +253,10 @@ impl Model {
     }
 
     /// Predicted increments for `dt.len()` rows: `x` is rows x n, `u` rows x m,
-    /// `out` rows x n.
+    /// `out` rows x n. `alpha` is one coefficient vector (k values) for
+    /// every row, or several draws of one (d x k, row-major): row r then
+    /// uses draw `r % d` (MPPI over the coefficients' uncertainty rolls
+    /// each control sequence out under d draws, rows sample-major).
     pub fn predict_batch(
         &self,
         alpha: &[f32],
@@ -265,9 +268,10 @@ impl Model {
     ) -> Result<(), ModelError> {
         let rows = dt.len();
         self.check_batch(rows, x, u, dt, ws)?;
-        if alpha.len() != self.arch.num_basis || alpha.iter().any(|a| !a.is_finite()) {
-            return Err(ModelError::Shape { what: "alpha (finite, one per basis)", expected: self.arch.num_basis, got: alpha.len() });
-        }
+        let k = self.arch.num_basis;
+        let Some(draws) = crate::lanes::draw_count(k, alpha.len()).filter(|_| alpha.iter().all(|a| a.is_finite())) else {
+            return Err(ModelError::Shape { what: "alpha (finite, one or more draws of one per basis)", expected: k, got: alpha.len() });
+        };
         let n = self.arch.state_dim;
         if out.len() != rows * n {
             return Err(ModelError::Shape { what: "output", expected: rows * n, got: out.len() });
@@ -287,10 +291,11 @@ impl Model {
             increment_batch(self, avg, rows, x, u, dt, ws);
             out.copy_from_slice(&ws.inc[..rows * n]);
         }
-        for (mlp, &a) in self.bases.iter().zip(alpha) {
+        for (j, mlp) in self.bases.iter().enumerate() {
             increment_batch(self, mlp, rows, x, u, dt, ws);
-            for (o, v) in out.iter_mut().zip(&ws.inc) {
-                *o += a * v;
+            for (r, (o, v)) in out.chunks_exact_mut(n).zip(ws.inc.chunks_exact(n)).enumerate() {
+                let a = alpha[(r % draws) * k + j];
+                o.iter_mut().zip(v).for_each(|(o, v)| *o += a * v);
             }
         }
         Ok(())

@@ -64,9 +64,10 @@ pub enum TanhForm {
 
 /// Increments `out = RK4_0 + sum_j alpha_j RK4_j` for `dt.len()` rows, as
 /// [`Model::predict_batch`] defines them, with `tanh` for the activation,
-/// on the CPU's best path. Bases whose alpha is exactly 0 are skipped.
-/// `None` when a slice does not match the model (the caller checks shapes
-/// first; this is the guard).
+/// on the CPU's best path. `alpha` holds one or more draws of k values;
+/// row r uses draw `r % draws`. Bases whose alpha is exactly 0 in every
+/// draw are skipped. `None` when a slice does not match the model (the
+/// caller checks shapes first; this is the guard).
 pub fn predict(model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], tanh: TanhForm, out: &mut [f32]) -> Option<()> {
     predict_on(Isa::detect(), model, alpha, x, u, dt, tanh, out)
 }
@@ -75,12 +76,14 @@ pub fn predict(model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], t
 pub fn predict_on(isa: Isa, model: &Model, alpha: &[f32], x: &[f32], u: &[f32], dt: &[f32], tanh: TanhForm, out: &mut [f32]) -> Option<()> {
     let (n, m, rows) = (model.arch.state_dim, model.arch.control_dim, dt.len());
     let shape = Shape::of(model);
-    if alpha.len() != model.bases.len() || x.len() != rows * n || u.len() != rows * m || out.len() != rows * n || !shape.holds(model) {
+    let draws = draw_count(model.bases.len(), alpha.len())?;
+    if x.len() != rows * n || u.len() != rows * m || out.len() != rows * n || !shape.holds(model) {
         return None;
     }
     SCRATCH.with_borrow_mut(|(scratch, head)| {
-        let collapsed = collapse_heads(model, alpha, head).then_some(&*head);
-        let job = Job { model, shape: &shape, alpha, collapsed, x, u, dt, tanh };
+        // One head per draw would be no cheaper than the heads themselves.
+        let collapsed = (draws == 1 && collapse_heads(model, alpha, head)).then_some(&*head);
+        let job = Job { model, shape: &shape, alpha, draws, collapsed, x, u, dt, tanh };
         match isa.or_supported() {
             // SAFETY: `or_supported` returns a path only where the CPU has its features.
             #[cfg(target_arch = "x86_64")]
@@ -92,6 +95,15 @@ pub fn predict_on(isa: Isa, model: &Model, alpha: &[f32], x: &[f32], u: &[f32], 
         }
     });
     Some(())
+}
+
+/// Draws in `alpha` of `k` coefficients each (at least one; `None` when
+/// the length is not a whole number of them).
+pub(crate) fn draw_count(k: usize, alpha: usize) -> Option<usize> {
+    match k {
+        0 => (alpha == 0).then_some(1),
+        _ => (alpha >= k && alpha.is_multiple_of(k)).then_some(alpha / k),
+    }
 }
 
 std::thread_local! {
@@ -179,7 +191,7 @@ impl Shape {
 
     /// Vectors in the scratch, `max_r` row vectors per value.
     fn vectors(&self, max_r: usize) -> usize {
-        max_r * (5 * self.n + 2 * self.m + 1 + 2 * self.width)
+        max_r * (5 * self.n + 2 * self.m + 2 + 2 * self.width)
     }
 }
 
@@ -552,7 +564,9 @@ fn activate<S: Simd, const A: u8>(s: S, y: S::V) -> S::V {
 struct Job<'a> {
     model: &'a Model,
     shape: &'a Shape,
+    /// `draws` x k coefficients; row r takes draw `r % draws`.
     alpha: &'a [f32],
+    draws: usize,
     collapsed: Option<&'a Mlp>,
     x: &'a [f32],
     u: &'a [f32],
@@ -713,6 +727,8 @@ struct Tile<'a> {
     x: &'a mut [f32],
     u: &'a mut [f32],
     dt: &'a mut [f32],
+    /// The coefficient of the network being added, per row.
+    coef: &'a mut [f32],
     /// The RK4 stage's derivative, and the weighted sum of the stages'.
     k: &'a mut [f32],
     sum: &'a mut [f32],
@@ -732,6 +748,7 @@ fn tile<S: Simd, const R: usize>(s: S, job: &Job<'_>, r0: usize, rows: usize, sc
     let (xs, rest) = scratch.split_at_mut(vectors(n));
     let (us, rest) = rest.split_at_mut(vectors(m));
     let (dts, rest) = rest.split_at_mut(vectors(1));
+    let (coef, rest) = rest.split_at_mut(vectors(1));
     let (k, rest) = rest.split_at_mut(vectors(n));
     let (sum, rest) = rest.split_at_mut(vectors(n));
     let (total, rest) = rest.split_at_mut(vectors(n));
@@ -754,19 +771,34 @@ fn tile<S: Simd, const R: usize>(s: S, job: &Job<'_>, r0: usize, rows: usize, sc
         }
         dts[lane(0, row)] = job.dt[g];
     }
-    let mut t = Tile { x: xs, u: us, dt: dts, k, sum, total, z, h: [h0, h1] };
+    let mut t = Tile { x: xs, u: us, dt: dts, coef, k, sum, total, z, h: [h0, h1] };
     let act = Act::hidden(model.arch.activation, job.tanh);
     normalise_controls::<S, R>(s, model, &mut t);
-    // The collapsed head alone, or the average function and every basis whose alpha is not 0.
-    let networks = job.collapsed.map(|head| (head, 1.0)).into_iter().chain(
+    // The collapsed head alone, or the average function and every basis
+    // (index j) whose alpha is not 0 in every draw.
+    let networks = job.collapsed.map(|head| (head, None)).into_iter().chain(
         job.collapsed
             .is_none()
-            .then(|| model.average.iter().map(|avg| (avg, 1.0)).chain(model.bases.iter().zip(job.alpha.iter().copied())))
+            .then(|| model.average.iter().map(|avg| (avg, None)).chain(model.bases.iter().enumerate().map(|(j, b)| (b, Some(j)))))
             .into_iter()
             .flatten(),
     );
-    for (mlp, a) in networks.filter(|(_, a)| *a != 0.0) {
-        increment::<S, R>(s, model, model.network(mlp), a, act, &mut t);
+    let k = model.bases.len();
+    for (mlp, basis) in networks {
+        match basis {
+            None => t.coef.fill(1.0),
+            Some(j) if job.draws == 1 => t.coef.fill(job.alpha[j]),
+            Some(j) => {
+                t.coef.fill(0.0);
+                for row in 0..rows {
+                    t.coef[lane(0, row)] = job.alpha[((r0 + row) % job.draws) * k + j];
+                }
+            }
+        }
+        if basis.is_some() && t.coef.iter().all(|a| *a == 0.0) {
+            continue;
+        }
+        increment::<S, R>(s, model, model.network(mlp), act, &mut t);
     }
     for row in 0..rows {
         for c in 0..n {
@@ -788,7 +820,7 @@ fn normalise_controls<S: Simd, const R: usize>(s: S, model: &Model, t: &mut Tile
     }
 }
 
-/// `total += coef * increment(network)` over the tile, by the
+/// `total += coef * increment(network)` over the tile (`coef` per row), by the
 /// architecture's integrator (four stages for RK4, one for Euler), each
 /// stage the normalised stage state through every layer of the network
 /// (an MLP's, trunk included), scaled to dx/dt. The network is one that
@@ -798,7 +830,6 @@ fn increment<'a, S: Simd, const R: usize>(
     s: S,
     model: &Model,
     network: impl Iterator<Item = &'a crate::Layer> + Clone,
-    coef: f32,
     act: Act,
     t: &mut Tile<'_>,
 ) {
@@ -841,12 +872,13 @@ fn increment<'a, S: Simd, const R: usize>(
             }
         }
     }
-    let scale = s.splat(coef / divisor);
-    for c in 0..n {
-        for r in 0..R {
+    let divisor = s.splat(divisor);
+    for r in 0..R {
+        // coef / divisor * dt, once per row vector: a per-row coefficient costs no more than one for all.
+        let scale = s.mul(s.div(s.get(t.coef, r), divisor), s.get(t.dt, r));
+        for c in 0..n {
             let i = c * R + r;
-            let inc = s.mul(s.mul(scale, s.get(t.dt, r)), s.get(t.sum, i));
-            s.set(t.total, i, s.add(s.get(t.total, i), inc));
+            s.set(t.total, i, s.add(s.get(t.total, i), s.mul(scale, s.get(t.sum, i))));
         }
     }
 }

@@ -179,6 +179,71 @@ fn the_lanes_kernel_agrees_with_the_tiles_on_every_tile_edge() {
     }
 }
 
+/// Several coefficient draws in one batch (row r under draw r % d, as
+/// MPPI over the coefficients' uncertainty rolls out): each row predicts
+/// as the same row does with its draw alone, on every kernel and path,
+/// the collapsed shared-trunk head included, with a basis whose alpha is 0
+/// in one draw only and one that is 0 in all.
+#[test]
+fn each_row_takes_its_own_draw_of_alpha_on_every_kernel() {
+    let shapes = [
+        arch(3, vec![16, 16], Activation::Tanh, true),
+        arch(5, vec![13, 29, 7], Activation::Relu, false),
+        trunk(euler(arch(4, vec![32, 32], Activation::Tanh, true))),
+    ];
+    let kernels = Isa::available()
+        .map(|isa| (BatchKernel::Lanes, isa))
+        .chain([(BatchKernel::Tiles, Isa::detect()), (BatchKernel::Gemm, Isa::detect())])
+        .collect::<Vec<_>>();
+    for (s, shape) in shapes.into_iter().enumerate() {
+        let model = random_model(shape, 40 + s as u64);
+        let k = model.arch.num_basis;
+        for draws in [2usize, 3, 5] {
+            let alpha: Vec<f32> = (0..draws * k)
+                .map(|i| {
+                    let (d, j) = (i / k, i % k);
+                    if j == 1 || (j == 0 && d == 1) {
+                        0.0
+                    } else {
+                        0.4 * j as f32 - 0.3 * d as f32 - 0.2
+                    }
+                })
+                .collect();
+            for rows in [1, 7, 17, 33, 65, 130] {
+                let mut seed = (rows * 7 + draws) as u64;
+                let xs: Vec<f32> = (0..rows * 6).map(|_| 2.0 * lcg(&mut seed)).collect();
+                let us: Vec<f32> = (0..rows * 2).map(|_| 2.0 * lcg(&mut seed)).collect();
+                let dts = vec![0.1; rows];
+                for &(kernel, isa) in &kernels {
+                    let mut ws = BatchWorkspace::with_kernel(&model, rows, kernel).with_isa(isa);
+                    let mut got = vec![f32::NAN; rows * 6];
+                    model.predict_batch(&alpha, &xs, &us, &dts, &mut ws, &mut got).unwrap();
+                    let mut alone = vec![0.0; rows * 6];
+                    for d in 0..draws {
+                        model.predict_batch(&alpha[d * k..(d + 1) * k], &xs, &us, &dts, &mut ws, &mut alone).unwrap();
+                        let scale = alone.iter().fold(1e-3f32, |a, w| a.max(w.abs()));
+                        for r in (d..rows).step_by(draws) {
+                            for c in 0..6 {
+                                let (g, w) = (got[r * 6 + c], alone[r * 6 + c]);
+                                assert!(
+                                    (g - w).abs() <= 1e-6 * scale,
+                                    "{kernel:?} {isa}, shape {s}, {draws} draws, row {r} col {c}: {g} vs {w}"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut ws = BatchWorkspace::new(&model, 4);
+        let mut out = vec![0.0; 24];
+        for bad in [k + 1, 2 * k - 1, 0] {
+            let err = model.predict_batch(&vec![0.5; bad], &[0.0; 24], &[0.0; 8], &[0.1; 4], &mut ws, &mut out).unwrap_err();
+            assert!(err.to_string().contains("draws"), "{bad} coefficients: {err}");
+        }
+    }
+}
+
 #[test]
 fn bad_inputs_are_errors_not_panics() {
     let model = random_model(arch(2, vec![8], Activation::Relu, false), 3);

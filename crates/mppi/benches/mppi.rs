@@ -22,6 +22,8 @@ fn bench_unicycle(c: &mut Criterion) {
         control_max: vec![1.5, 2.0],
         smoothing: true,
         seed: 0,
+        draws: 1,
+        risk: grip_mppi::Risk::Expected,
     };
     let mut cost = ReachAvoid::new([8.0, 2.0]);
     cost.obstacles.push(Disc { center: [4.0, 1.0], radius: 1.0 });

@@ -29,6 +29,50 @@ pub struct MppiConfig {
     /// Savitzky-Golay smoothing of the update along the horizon.
     pub smoothing: bool,
     pub seed: u64,
+    /// Dynamics draws each control sequence is rolled out under (d >= 1):
+    /// K d rows a step, sample-major (row `k d + i` is sample k under
+    /// draw i), the nominal d rows; see [`crate::BatchDynamics`]. 1 (the
+    /// default) is plain MPPI.
+    #[serde(default = "one")]
+    pub draws: usize,
+    /// How a sequence's costs under the draws become the one MPPI weighs.
+    #[serde(default)]
+    pub risk: Risk,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// How a control sequence's costs under the dynamics draws combine.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Risk {
+    /// Their mean: the expected cost over what the dynamics might be.
+    #[default]
+    Expected,
+    /// Conditional value at risk: the mean of the worst `tail` fraction
+    /// of the draws (at least one draw; 1 is the mean, near 0 the worst).
+    Cvar { tail: f32 },
+}
+
+impl Risk {
+    /// Draws whose costs a sequence's cost is the mean of, out of `draws`.
+    pub fn worst(self, draws: usize) -> usize {
+        match self {
+            Risk::Expected => draws,
+            Risk::Cvar { tail } => ((tail * draws as f32).ceil() as usize).clamp(1, draws.max(1)),
+        }
+    }
+}
+
+impl std::fmt::Display for Risk {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Risk::Expected => write!(f, "expected cost"),
+            Risk::Cvar { tail } => write!(f, "CVaR {tail}"),
+        }
+    }
 }
 
 fn err(field: &'static str, why: impl Into<String>) -> Result<(), ConfigError> {
@@ -63,6 +107,14 @@ impl MppiConfig {
             }
             if v.iter().any(|x| !x.is_finite()) {
                 return err(field, "must be finite");
+            }
+        }
+        if self.draws == 0 {
+            return err("draws", "must be at least 1");
+        }
+        if let Risk::Cvar { tail } = self.risk {
+            if !(tail > 0.0 && tail <= 1.0) {
+                return err("risk", format!("CVaR tail {tail} must be in (0, 1]"));
             }
         }
         if let Some(j) = (0..m).find(|&j| self.control_min[j] > self.control_max[j]) {

@@ -115,5 +115,7 @@ pub fn benchmark_config(samples: usize, horizon: usize) -> MppiConfig {
         control_max: vec![2.0, 2.0],
         smoothing: true,
         seed: 0,
+        draws: 1,
+        risk: crate::Risk::Expected,
     }
 }

@@ -26,6 +26,11 @@
 //! step (the last control repeats): the planner expects to be called once
 //! per `dt`.
 //!
+//! Over uncertain dynamics ([`MppiConfig::draws`] = d) each sequence is
+//! rolled out under d draws of the model (same perturbation, same seed)
+//! and `S_k` is their mean or their CVaR ([`Risk`]): a sequence is judged
+//! by what it costs over what the dynamics might be, not under one guess.
+//!
 //! Rollouts are batched: one [`BatchDynamics::step`] per horizon step over
 //! all K samples. A rollout whose state or cost stops being finite gets
 //! weight zero. Randomness is a seeded ChaCha8 stream, so the same calls
@@ -39,11 +44,18 @@ mod smoothing;
 #[cfg(test)]
 mod tests;
 
-pub use config::{ConfigError, MppiConfig};
+pub use config::{ConfigError, MppiConfig, Risk};
 pub use planner::{Mppi, MppiError, Plan};
 pub use smoothing::savitzky_golay;
 
 /// A dynamics model that advances many states at once.
+///
+/// With [`MppiConfig::draws`] = d > 1 the planner rolls every control
+/// sequence out under d versions of the dynamics: a step's rows are
+/// sample-major (row `k d + i` is sample k under draw i) and the nominal's
+/// are its d draws, so a model that is unsure of itself gives row r its
+/// draw `r % d` (draw 0 its best guess, which the nominal's path shows).
+/// A model that ignores the rows' index rolls out d copies.
 pub trait BatchDynamics {
     type Error: std::error::Error + Send + Sync + 'static;
 

@@ -32,9 +32,14 @@ pub struct Plan<'a> {
     pub cost: f32,
     /// Nominal controls, H x m.
     pub controls: &'a [f32],
-    /// Nominal states x_0 .. x_H, (H + 1) x n. Always finite: if the
-    /// rollout diverges, the last finite state is held.
+    /// Nominal states x_0 .. x_H, (H + 1) x n, under draw 0 of the
+    /// dynamics. Always finite: if the rollout diverges, the last finite
+    /// state is held.
     pub states: &'a [f32],
+    /// The nominal's cost under each dynamics draw (`cost` first; one
+    /// value without draws): how much what the dynamics might be changes
+    /// what this plan costs.
+    pub draw_costs: &'a [f32],
     /// Rollouts with a finite cost this iteration.
     pub finite_samples: usize,
     /// Effective sample size `1 / sum w_k^2`: near 1 means one rollout took
@@ -55,15 +60,25 @@ pub struct Mppi {
     u: Vec<f32>,
     /// Clamped perturbations, H x K x m (t-major, so one step's rows are contiguous).
     eps: Vec<f32>,
-    /// One step's controls for all rollouts, K x m.
+    /// One step's controls for all rollouts, K d x m (each sample's control
+    /// once per dynamics draw).
     ctrl: Vec<f32>,
+    /// K d x n: sample k under draw i is row `k d + i`.
     states: Vec<f32>,
     next: Vec<f32>,
+    /// Per row (K d), then combined per sample by the risk measure into `costs`.
+    row_costs: Vec<f32>,
     costs: Vec<f32>,
+    /// One sample's costs over its draws, for the CVaR's sort.
+    tail: Vec<f32>,
     weights: Vec<f32>,
     du: Vec<f32>,
     du_smooth: Vec<f32>,
     nominal: Vec<f32>,
+    /// The nominal under every draw: this step's states, the next, the controls (d rows).
+    nominal_rows: [Vec<f32>; 2],
+    nominal_ctrl: Vec<f32>,
+    draw_costs: Vec<f32>,
     warm: bool,
 }
 
@@ -77,7 +92,7 @@ impl Mppi {
             }
             .into());
         }
-        let (k, h, m) = (config.samples, config.horizon, control_dim);
+        let (k, h, m, d) = (config.samples, config.horizon, control_dim, config.draws);
         let mut mppi = Mppi {
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             inv_var: config.noise_sigma.iter().map(|s| 1.0 / (s * s)).collect(),
@@ -85,14 +100,19 @@ impl Mppi {
             n: 0,
             u: vec![0.0; h * m],
             eps: vec![0.0; h * k * m],
-            ctrl: vec![0.0; k * m],
+            ctrl: vec![0.0; k * d * m],
             states: Vec::new(),
             next: Vec::new(),
+            row_costs: vec![0.0; k * d],
             costs: vec![0.0; k],
+            tail: vec![0.0; d],
             weights: vec![0.0; k],
             du: vec![0.0; h * m],
             du_smooth: vec![0.0; h * m],
             nominal: Vec::new(),
+            nominal_rows: [Vec::new(), Vec::new()],
+            nominal_ctrl: vec![0.0; d * m],
+            draw_costs: vec![0.0; d],
             warm: false,
             cfg: config,
         };
@@ -133,11 +153,12 @@ impl Mppi {
         }
         if n != self.n {
             // The only allocation after `new`, on the first call.
-            let (k, h) = (self.cfg.samples, self.cfg.horizon);
+            let (k, h, d) = (self.cfg.samples, self.cfg.horizon, self.cfg.draws);
             self.n = n;
-            self.states = vec![0.0; k * n];
-            self.next = vec![0.0; k * n];
+            self.states = vec![0.0; k * d * n];
+            self.next = vec![0.0; k * d * n];
             self.nominal = vec![0.0; (h + 1) * n];
+            self.nominal_rows = [vec![0.0; d * n], vec![0.0; d * n]];
         }
         if self.warm {
             self.shift();
@@ -146,13 +167,14 @@ impl Mppi {
         self.rollouts(x0, dynamics, cost)?;
         let (finite_samples, effective_samples) = self.weigh()?;
         self.update();
-        let nominal_cost = self.rollout_nominal(x0, dynamics, cost)?;
+        self.rollout_nominal(x0, dynamics, cost)?;
         self.warm = true;
         Ok(Plan {
             command: &self.u[..self.m],
-            cost: nominal_cost,
+            cost: self.draw_costs[0],
             controls: &self.u,
             states: &self.nominal,
+            draw_costs: &self.draw_costs,
             finite_samples,
             effective_samples,
         })
@@ -187,42 +209,49 @@ impl Mppi {
     }
 
     fn rollouts<D: BatchDynamics, C: Cost>(&mut self, x0: &[f32], dynamics: &mut D, cost: &C) -> Result<(), MppiError> {
-        let (k_n, h, m, n) = (self.cfg.samples, self.cfg.horizon, self.m, self.n);
+        let (k_n, h, m, n, d) = (self.cfg.samples, self.cfg.horizon, self.m, self.n, self.cfg.draws);
         let (dt, lambda) = (self.cfg.dt, self.cfg.lambda);
         for row in self.states.chunks_exact_mut(n) {
             row.copy_from_slice(x0);
         }
-        self.costs.fill(0.0);
+        self.row_costs.fill(0.0);
         for t in 0..h {
             let eps_t = &self.eps[t * k_n * m..(t + 1) * k_n * m];
             let u_t = &self.u[t * m..(t + 1) * m];
-            for (c, e) in self.ctrl.chunks_exact_mut(m).zip(eps_t.chunks_exact(m)) {
-                for j in 0..m {
-                    c[j] = u_t[j] + e[j];
+            // Row k d + i: sample k's control, under draw i.
+            for (c, e) in self.ctrl.chunks_exact_mut(d * m).zip(eps_t.chunks_exact(m)) {
+                for c in c.chunks_exact_mut(m) {
+                    for j in 0..m {
+                        c[j] = u_t[j] + e[j];
+                    }
                 }
             }
             dynamics.step(&self.states, &self.ctrl, dt, &mut self.next).map_err(|e| MppiError::Dynamics(Box::new(e)))?;
-            for k in 0..k_n {
-                let (prev, next) = (&self.states[k * n..(k + 1) * n], &mut self.next[k * n..(k + 1) * n]);
+            for row in 0..k_n * d {
+                let (prev, next) = (&self.states[row * n..(row + 1) * n], &mut self.next[row * n..(row + 1) * n]);
                 if next.iter().any(|v| !v.is_finite()) {
                     // Hold a finite state so the model never sees NaN; the rollout is out.
                     next.copy_from_slice(prev);
-                    self.costs[k] = f32::INFINITY;
+                    self.row_costs[row] = f32::INFINITY;
                     continue;
                 }
-                if !self.costs[k].is_finite() {
+                if !self.row_costs[row].is_finite() {
                     continue;
                 }
-                let e = &eps_t[k * m..(k + 1) * m];
+                let e = &eps_t[(row / d) * m..(row / d + 1) * m];
                 let is: f32 = (0..m).map(|j| u_t[j] * self.inv_var[j] * e[j]).sum();
-                let s = self.costs[k] + cost.stage(next, &self.ctrl[k * m..(k + 1) * m], t) + lambda * is;
-                self.costs[k] = if s.is_finite() { s } else { f32::INFINITY };
+                let s = self.row_costs[row] + cost.stage(next, &self.ctrl[row * m..(row + 1) * m], t) + lambda * is;
+                self.row_costs[row] = if s.is_finite() { s } else { f32::INFINITY };
             }
             std::mem::swap(&mut self.states, &mut self.next);
         }
-        for (c, x) in self.costs.iter_mut().zip(self.states.chunks_exact(n)) {
+        for (c, x) in self.row_costs.iter_mut().zip(self.states.chunks_exact(n)) {
             let s = *c + cost.terminal(x);
             *c = if s.is_finite() { s } else { f32::INFINITY };
+        }
+        let worst = self.cfg.risk.worst(d);
+        for (c, rows) in self.costs.iter_mut().zip(self.row_costs.chunks_exact(d)) {
+            *c = combine(rows, worst, &mut self.tail);
         }
         Ok(())
     }
@@ -280,23 +309,52 @@ impl Mppi {
         }
     }
 
-    fn rollout_nominal<D: BatchDynamics, C: Cost>(&mut self, x0: &[f32], dynamics: &mut D, cost: &C) -> Result<f32, MppiError> {
+    /// The updated nominal under every draw (d rows): its path under draw
+    /// 0 into `nominal`, its cost under each into `draw_costs`.
+    fn rollout_nominal<D: BatchDynamics, C: Cost>(&mut self, x0: &[f32], dynamics: &mut D, cost: &C) -> Result<(), MppiError> {
         let (h, m, n) = (self.cfg.horizon, self.m, self.n);
-        self.nominal[..n].copy_from_slice(x0);
-        let mut total = 0.0f32;
-        for t in 0..h {
-            let (done, rest) = self.nominal.split_at_mut((t + 1) * n);
-            let (prev, next) = (&done[t * n..], &mut rest[..n]);
-            let u_t = &self.u[t * m..(t + 1) * m];
-            dynamics.step(prev, u_t, self.cfg.dt, next).map_err(|e| MppiError::Dynamics(Box::new(e)))?;
-            if next.iter().any(|v| !v.is_finite()) {
-                next.copy_from_slice(prev);
-                total = f32::INFINITY;
-            } else if total.is_finite() {
-                total += cost.stage(next, u_t, t);
-            }
+        let [rows, next_rows] = &mut self.nominal_rows;
+        for row in rows.chunks_exact_mut(n) {
+            row.copy_from_slice(x0);
         }
-        let total = total + cost.terminal(&self.nominal[h * n..]);
-        Ok(if total.is_nan() { f32::INFINITY } else { total })
+        self.nominal[..n].copy_from_slice(x0);
+        self.draw_costs.fill(0.0);
+        for t in 0..h {
+            let u_t = &self.u[t * m..(t + 1) * m];
+            for c in self.nominal_ctrl.chunks_exact_mut(m) {
+                c.copy_from_slice(u_t);
+            }
+            dynamics.step(rows, &self.nominal_ctrl, self.cfg.dt, next_rows).map_err(|e| MppiError::Dynamics(Box::new(e)))?;
+            for ((prev, next), total) in rows.chunks_exact(n).zip(next_rows.chunks_exact_mut(n)).zip(self.draw_costs.iter_mut()) {
+                if next.iter().any(|v| !v.is_finite()) {
+                    next.copy_from_slice(prev);
+                    *total = f32::INFINITY;
+                } else if total.is_finite() {
+                    *total += cost.stage(next, u_t, t);
+                }
+            }
+            std::mem::swap(rows, next_rows);
+            self.nominal[(t + 1) * n..(t + 2) * n].copy_from_slice(&rows[..n]);
+        }
+        for (total, x) in self.draw_costs.iter_mut().zip(rows.chunks_exact(n)) {
+            let s = *total + cost.terminal(x);
+            *total = if s.is_nan() { f32::INFINITY } else { s };
+        }
+        Ok(())
     }
+}
+
+/// One sequence's cost from its costs under the draws: the mean of the
+/// `worst` largest (all of them: the expected cost); infinite if any is.
+fn combine(costs: &[f32], worst: usize, scratch: &mut [f32]) -> f32 {
+    if costs.iter().any(|c| !c.is_finite()) {
+        return f32::INFINITY;
+    }
+    if worst >= costs.len() {
+        return costs.iter().sum::<f32>() / costs.len() as f32;
+    }
+    let scratch = &mut scratch[..costs.len()];
+    scratch.copy_from_slice(costs);
+    scratch.sort_unstable_by(|a, b| b.total_cmp(a));
+    scratch[..worst].iter().sum::<f32>() / worst as f32
 }

@@ -14,6 +14,8 @@ fn config(seed: u64) -> MppiConfig {
         control_max: vec![1.5, 2.0],
         smoothing: true,
         seed,
+        draws: 1,
+        risk: crate::Risk::Expected,
     }
 }
 
@@ -223,4 +225,114 @@ fn savitzky_golay_keeps_quadratics_and_damps_alternation() {
     let alt: Vec<f32> = (0..10).map(|t| if t % 2 == 0 { 1.0 } else { -1.0 }).collect();
     savitzky_golay(&alt, 1, &mut out);
     assert!(out[2..8].iter().all(|v| v.abs() < 0.4), "{out:?}");
+}
+
+/// A unicycle on ground of unknown grip: row r's speed is scaled by
+/// `gains[r % d]`, as `BatchDynamics` lays out d dynamics draws.
+struct UncertainGrip {
+    gains: Vec<f32>,
+}
+
+impl BatchDynamics for UncertainGrip {
+    type Error = std::convert::Infallible;
+
+    fn state_dim(&self) -> usize {
+        3
+    }
+    fn control_dim(&self) -> usize {
+        2
+    }
+    fn step(&mut self, states: &[f32], controls: &[f32], dt: f32, next: &mut [f32]) -> Result<(), Self::Error> {
+        let d = self.gains.len();
+        for (r, ((x, u), out)) in states.chunks_exact(3).zip(controls.chunks_exact(2)).zip(next.chunks_exact_mut(3)).enumerate() {
+            let v = u[0] * self.gains[r % d];
+            let (sin, cos) = x[2].sin_cos();
+            out[0] = x[0] + v * cos * dt;
+            out[1] = x[1] + v * sin * dt;
+            out[2] = x[2] + u[1] * dt;
+        }
+        Ok(())
+    }
+}
+
+/// The goal with a disc just past it, which a robot that overshoots hits.
+fn goal_before_a_wall() -> ReachAvoid {
+    let mut cost = ReachAvoid::new([2.0, 0.0]);
+    cost.obstacles.push(Disc { center: [2.7, 0.0], radius: 0.4 });
+    cost
+}
+
+/// Where the nominal plan ends (x, under draw 0) and its costs under
+/// each draw, after a few iterations from rest 0.8 m before the goal
+/// under `gains`.
+fn plan_near_the_wall(cfg: MppiConfig, gains: Vec<f32>) -> (f32, Vec<f32>) {
+    let cost = goal_before_a_wall();
+    let mut mppi = Mppi::new(cfg, 2).unwrap();
+    let mut dynamics = UncertainGrip { gains };
+    let x0 = [1.2, 0.0, 0.0];
+    for _ in 0..10 {
+        mppi.plan(&x0, &mut dynamics, &cost).unwrap();
+    }
+    let plan = mppi.plan(&x0, &mut dynamics, &cost).unwrap();
+    assert_eq!(plan.cost, plan.draw_costs[0]);
+    (plan.states[plan.states.len() - 3], plan.draw_costs.to_vec())
+}
+
+#[test]
+fn identical_draws_plan_as_one() {
+    for seed in 0..3 {
+        let (one, costs) = plan_near_the_wall(config(seed), vec![1.0]);
+        assert_eq!(costs.len(), 1);
+        for risk in [crate::Risk::Expected, crate::Risk::Cvar { tail: 0.3 }] {
+            let cfg = MppiConfig { draws: 3, risk, ..config(seed) };
+            let (three, costs) = plan_near_the_wall(cfg, vec![1.0; 3]);
+            // The mean of three equal costs rounds, and ten iterations carry it on.
+            assert!((one - three).abs() < 1e-2, "seed {seed}, {risk}: {one} vs {three}");
+            assert_eq!(costs.len(), 3);
+            assert!(costs.iter().all(|c| (c - costs[0]).abs() <= 1e-3 * costs[0].abs()), "{costs:?}");
+        }
+    }
+}
+
+/// Sure of the grip, the plan ends at the goal, 0.3 m before the wall;
+/// unsure whether the ground carries the robot 60 % further, it stops
+/// short, so that the far draw stays out of the wall too.
+#[test]
+fn a_planner_unsure_of_the_grip_stops_short_of_a_wall() {
+    for seed in 0..5 {
+        let (sure, _) = plan_near_the_wall(config(seed), vec![1.0]);
+        assert!((sure - 2.0).abs() < 0.15, "seed {seed}: the sure plan ends at x = {sure}");
+        // Where the same controls end on the ground that carries the robot 60 % further.
+        let far = |x: f32| 1.2 + 1.6 * (x - 1.2);
+        let wall = 2.7 - 0.4;
+        // The mean guess, and grounds that carry the robot 60 % further or 40 % less far.
+        let gains = vec![1.0, 1.6, 0.6];
+        for risk in [crate::Risk::Expected, crate::Risk::Cvar { tail: 0.34 }] {
+            let cfg = MppiConfig { draws: 3, risk, ..config(seed) };
+            let (unsure, costs) = plan_near_the_wall(cfg, gains.clone());
+            assert!(unsure < sure - 0.05, "seed {seed}, {risk}: the plan ends at x = {unsure} unsure vs {sure} sure");
+            assert!(far(unsure) < wall, "seed {seed}, {risk}: on the far ground the unsure plan ends in the wall ({})", far(unsure));
+            // The draws disagree on what the plan costs.
+            assert!(costs[1] != costs[0] && costs.iter().all(|c| c.is_finite()), "{costs:?}");
+        }
+    }
+}
+
+#[test]
+fn bad_draws_and_tails_are_refused() {
+    for (cfg, field) in [
+        (MppiConfig { draws: 0, ..config(0) }, "draws"),
+        (MppiConfig { draws: 3, risk: crate::Risk::Cvar { tail: 0.0 }, ..config(0) }, "risk"),
+        (MppiConfig { draws: 3, risk: crate::Risk::Cvar { tail: 1.5 }, ..config(0) }, "risk"),
+        (MppiConfig { draws: 3, risk: crate::Risk::Cvar { tail: f32::NAN }, ..config(0) }, "risk"),
+    ] {
+        match Mppi::new(cfg, 2) {
+            Err(MppiError::Config(e)) => assert_eq!(e.field, field),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+    assert_eq!(crate::Risk::Cvar { tail: 0.2 }.worst(5), 1);
+    assert_eq!(crate::Risk::Cvar { tail: 0.25 }.worst(5), 2);
+    assert_eq!(crate::Risk::Cvar { tail: 0.01 }.worst(5), 1);
+    assert_eq!(crate::Risk::Expected.worst(5), 5);
 }

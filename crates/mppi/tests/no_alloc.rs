@@ -49,6 +49,8 @@ fn plan_does_not_allocate_after_the_first_call() {
         control_max: vec![1.5, 2.0],
         smoothing: true,
         seed: 0,
+        draws: 1,
+        risk: grip_mppi::Risk::Expected,
     };
     let mut cost = ReachAvoid::new([4.0, 1.0]);
     cost.obstacles.push(Disc { center: [2.0, 0.5], radius: 0.5 });

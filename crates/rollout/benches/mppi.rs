@@ -12,7 +12,12 @@
 //! - `..._euler`: the discrete-step basis (one evaluation a step, not four);
 //! - `..._euler_trunk`: the discrete-step basis with a shared trunk (one
 //!   trunk evaluation a step for all bases, then one collapsed head);
-//! - `..._fast_tanh`: the inference-only fast tanh (`grip_fe::TanhForm::Fast`).
+//! - `..._fast_tanh`: the inference-only fast tanh (`grip_fe::TanhForm::Fast`);
+//! - `draws/...`: MPPI over the coefficients' uncertainty, every sequence
+//!   under 5 coefficient draws (`MppiConfig::draws`, each row its own
+//!   alpha), against plain MPPI over the same number of rows with one
+//!   alpha (`..._rows`: 5 x the samples): the cost of a per-row alpha
+//!   alone, and of the draws at the same sample count (the plain row above).
 //!
 //! Every name starts with the instruction-set path it ran on,
 //! `mppi/<path>/...`: all rows on the CPU's best path, and the two
@@ -75,6 +80,31 @@ fn bench(c: &mut Criterion) {
         // Rollout steps, the nominal's included.
         g.throughput(Throughput::Elements(((samples + 1) * horizon) as u64));
         g.bench_function(format!("{isa}/{name}"), |b| b.iter(|| mppi.plan(black_box(&x0), &mut dynamics, &cost).unwrap().cost));
+    }
+    for (name, k, width, samples, threads) in [("robot_k3_w16_100x25", 3, 16, 100, 1), ("paper_k8_w128_256x25_2threads", 8, 128, 256, 2)] {
+        let isa = Isa::detect();
+        let model = Arc::new(benchmark_model(k, width, rk4, false).unwrap());
+        let cost = QuadraticGoal { goal: [5.0, 0.0] };
+        let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
+        // 5 distinct draws around 0.2 (as SigmaDraws gives: the mean, then pairs).
+        let draws: Vec<f64> = (0..5 * k).map(|i| 0.2 + [0.0, 0.1, -0.1, 0.05, -0.05][i / k] * (1.0 + (i % k) as f64)).collect();
+        for (variant, rows, config) in [
+            ("draws5", samples * 5, grip_mppi::MppiConfig { draws: 5, ..benchmark_config(samples, 25) }),
+            ("rows", samples * 5, benchmark_config(samples * 5, 25)),
+        ] {
+            let mut mppi = Mppi::new(config, 2).unwrap();
+            let mut dynamics = FeDynamics::with_threads(model.clone(), rows, threads).unwrap();
+            if variant == "draws5" {
+                dynamics.set_alpha_draws(&draws).unwrap();
+            } else {
+                dynamics.set_alpha(&vec![0.2; k]).unwrap();
+            }
+            g.sample_size(if k == 8 { 10 } else { 100 });
+            g.throughput(Throughput::Elements((rows * 25) as u64));
+            g.bench_function(format!("{isa}/draws/{name}_{variant}"), |b| {
+                b.iter(|| mppi.plan(black_box(&x0), &mut dynamics, &cost).unwrap().cost)
+            });
+        }
     }
     g.finish();
 }

@@ -11,6 +11,12 @@
 //! yaw' = wrap(yaw + dyaw),              v' = v + dv
 //! ```
 //!
+//! Every rollout may carry its own coefficients: with d draws of alpha
+//! ([`FeDynamics::set_alpha_draws`], MPPI over the coefficients'
+//! uncertainty) row r of a step uses draw `r % d`, the rows being
+//! sample-major as `grip_mppi` lays them out; one row (the nominal) uses
+//! draw 0, the mean.
+//!
 //! With two threads ([`FeDynamics::with_threads`]) a step splits its rows:
 //! the second half goes to a helper thread that lives as long as the
 //! dynamics and has its own buffers, so a step allocates nothing and
@@ -34,9 +40,6 @@ use std::time::{Duration, Instant};
 /// MPPI x 25 steps 0.41 -> 0.31 ms on AVX2) and lost at 16 (132 k, 0.29 ->
 /// 0.32 ms); at 100 rows 1.35 -> 0.93 ms (`mppi_peers time`, docs/benchmarks.md).
 const PARALLEL_MIN_MACS: usize = 150_000;
-
-/// Coefficients a job carries inline (the wire's limit too).
-const MAX_ALPHA: usize = 64;
 
 /// One thread's buffers for `capacity` rows.
 #[derive(Debug)]
@@ -100,8 +103,9 @@ impl Lane {
 #[derive(Debug)]
 struct Job {
     model: Arc<Model>,
-    alpha: [f32; MAX_ALPHA],
-    k: usize,
+    /// The draws of alpha, rotated so that the helper's first row takes its draw.
+    alpha: *const f32,
+    alpha_len: usize,
     tanh: TanhForm,
     isa: Isa,
     states: *const f32,
@@ -210,14 +214,15 @@ impl Helper {
                     let n = STATE_DIM;
                     // SAFETY: see `Job`: the caller built these from live
                     // slices of `rows` rows and waits for this answer.
-                    let (states, controls, next) = unsafe {
+                    let (alpha, states, controls, next) = unsafe {
                         (
+                            std::slice::from_raw_parts(job.alpha, job.alpha_len),
                             std::slice::from_raw_parts(job.states, job.rows * n),
                             std::slice::from_raw_parts(job.controls, job.rows * CONTROL_DIM),
                             std::slice::from_raw_parts_mut(job.next, job.rows * n),
                         )
                     };
-                    let step = || lane.step(&job.model, &job.alpha[..job.k], job.tanh, job.isa, states, controls, job.dt, next);
+                    let step = || lane.step(&job.model, alpha, job.tanh, job.isa, states, controls, job.dt, next);
                     match catch_unwind(AssertUnwindSafe(step)) {
                         Ok(result) => theirs.replies.put(Some(result)),
                         Err(_) => {
@@ -245,7 +250,10 @@ impl Drop for Helper {
 #[derive(Debug)]
 pub struct FeDynamics {
     model: Arc<Model>,
+    /// One or more draws of k coefficients, row-major; row r of a step takes draw `r % draws`.
     alpha: Vec<f32>,
+    /// The draws as the helper's half sees them (rotated to its first row).
+    rotated: Vec<f32>,
     tanh: TanhForm,
     isa: Isa,
     /// The model's parameter count, kept: `Architecture::num_params` allocates.
@@ -271,9 +279,10 @@ impl FeDynamics {
         if a.control_dim != CONTROL_DIM {
             return Err(ModelError::Shape { what: "model control_dim (planner control)", expected: CONTROL_DIM, got: a.control_dim });
         }
-        let helper = (threads >= 2 && a.num_basis <= MAX_ALPHA).then(|| Helper::spawn(&model, capacity.div_ceil(2))).flatten();
+        let helper = (threads >= 2).then(|| Helper::spawn(&model, capacity.div_ceil(2))).flatten();
         Ok(FeDynamics {
             alpha: vec![0.0; a.num_basis],
+            rotated: vec![0.0; a.num_basis],
             tanh: TanhForm::Training,
             isa: Isa::detect(),
             params: a.num_params(),
@@ -292,21 +301,40 @@ impl FeDynamics {
         &self.model
     }
 
+    /// The coefficients rolled out: every draw, k values each (one draw after [`FeDynamics::set_alpha`]).
     pub fn alpha(&self) -> &[f32] {
         &self.alpha
     }
 
-    /// Takes the estimator's coefficients (f64 on the wire).
+    /// Draws of alpha the rows cycle through.
+    pub fn draws(&self) -> usize {
+        self.alpha.len() / self.model.arch.num_basis.max(1)
+    }
+
+    /// Takes the estimator's coefficients (f64 on the wire), one alpha for every row.
     pub fn set_alpha(&mut self, alpha: &[f64]) -> Result<(), ModelError> {
-        if alpha.len() != self.alpha.len() {
-            return Err(ModelError::Shape { what: "alpha", expected: self.alpha.len(), got: alpha.len() });
+        let k = self.model.arch.num_basis;
+        if alpha.len() != k {
+            return Err(ModelError::Shape { what: "alpha", expected: k, got: alpha.len() });
         }
-        if alpha.iter().any(|a| !a.is_finite()) {
+        self.set_alpha_draws(alpha)
+    }
+
+    /// Several draws of alpha (d x k, row-major, d >= 1): row r of a step
+    /// takes draw `r % d`. Refused (and the coefficients kept) when the
+    /// length is not a whole number of draws or a value is not finite.
+    /// A new number of draws allocates; the same number again does not.
+    pub fn set_alpha_draws(&mut self, draws: &[f64]) -> Result<(), ModelError> {
+        let k = self.model.arch.num_basis;
+        if k == 0 || draws.is_empty() || !draws.len().is_multiple_of(k) {
+            return Err(ModelError::Shape { what: "alpha draws (a whole number of k coefficients)", expected: k, got: draws.len() });
+        }
+        if draws.iter().any(|a| !a.is_finite()) {
             return Err(ModelError::NonFinite("alpha"));
         }
-        for (dst, &a) in self.alpha.iter_mut().zip(alpha) {
-            *dst = a as f32;
-        }
+        self.alpha.clear();
+        self.alpha.extend(draws.iter().map(|&a| a as f32));
+        self.rotated.resize(draws.len(), 0.0);
         Ok(())
     }
 
@@ -348,12 +376,16 @@ impl FeDynamics {
         let (s0, s1) = states.split_at(split * n);
         let (c0, c1) = controls.split_at(split * CONTROL_DIM);
         let (n0, n1) = next.split_at_mut(split * n);
-        let mut alpha = [0.0; MAX_ALPHA];
-        alpha[..self.alpha.len()].copy_from_slice(&self.alpha);
+        // The helper's row 0 is row `split` of the step: start its draws there.
+        let (k, draws) = (self.model.arch.num_basis.max(1), self.draws());
+        for (d, dst) in self.rotated.chunks_exact_mut(k).enumerate() {
+            let from = (split + d) % draws;
+            dst.copy_from_slice(&self.alpha[from * k..(from + 1) * k]);
+        }
         let job = Job {
             model: self.model.clone(),
-            alpha,
-            k: self.alpha.len(),
+            alpha: self.rotated.as_ptr(),
+            alpha_len: self.rotated.len(),
             tanh: self.tanh,
             isa: self.isa,
             states: s1.as_ptr(),
@@ -572,6 +604,31 @@ mod tests {
         // Bad input is refused before any thread sees it.
         assert!(two.step(states, &controls[1..], 0.1, &mut b).is_err());
         assert_eq!(two.threads(), 2);
+        // Three draws of alpha: the helper's half starts at a row that is
+        // not draw 0, and each row still takes draw r % 3.
+        let draws: Vec<f64> = (0..24).map(|i| 0.1 * (i % 7) as f64 - 0.3).collect();
+        for d in [&mut one, &mut two] {
+            d.set_tanh(TanhForm::Training);
+            d.set_alpha_draws(&draws).unwrap();
+            assert_eq!(d.draws(), 3);
+        }
+        one.step(states, controls, 0.1, &mut a).unwrap();
+        two.step(states, controls, 0.1, &mut b).unwrap();
+        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= 1e-6 * (1.0 + x.abs())), "{isa}: draws split over two threads");
+        for draw in 0..3 {
+            one.set_alpha(&draws[draw * 8..(draw + 1) * 8]).unwrap();
+            one.step(states, controls, 0.1, &mut b).unwrap();
+            for r in (draw..rows).step_by(3) {
+                for c in 0..6 {
+                    let (x, y) = (a[r * 6 + c], b[r * 6 + c]);
+                    assert!((x - y).abs() <= 1e-6 * (1.0 + x.abs()), "{isa}: row {r} is draw {draw}: {x} vs {y}");
+                }
+            }
+        }
+        // Not a whole number of draws, or not finite: refused, the draws kept.
+        assert!(two.set_alpha_draws(&draws[..23]).is_err());
+        assert!(two.set_alpha_draws(&[f64::NAN; 8]).is_err());
+        assert_eq!(two.draws(), 3);
     }
 
     #[test]

@@ -3,10 +3,14 @@
 //! [`FeDynamics`] steps every rollout of an MPPI iteration at once through
 //! `grip_fe::Model::predict_batch` (the lanes kernel where the CPU has
 //! AVX-512) and turns the model's body-frame increments into world-frame
-//! states. No I/O; the planner service and the benchmarks share it.
+//! states, each rollout with its own coefficients if need be;
+//! [`SigmaDraws`] gives those coefficients from the estimator's belief
+//! (alpha, P). No I/O; the planner service and the benchmarks share it.
 
+pub mod draws;
 pub mod dynamics;
 
+pub use draws::{DrawError, SigmaDraws};
 pub use dynamics::FeDynamics;
 
 use grip_fe::{Activation, Architecture, Integrator, Model, ModelError, ModelKind};

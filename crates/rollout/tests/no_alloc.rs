@@ -32,10 +32,17 @@ fn an_mppi_iteration_over_the_model_does_not_allocate() {
 fn an_mppi_iteration_does_not_allocate_on(isa: Isa) {
     // The last: the shared-trunk Euler basis, whose heads the lanes kernel
     // folds into one per call (in per-thread scratch).
+    // Draws: MPPI over the coefficients' uncertainty, every sequence under
+    // 5 (each row its own alpha; split over two threads, the helper's draws rotated).
     let (rk4, euler) = (Integrator::Rk4, Integrator::Euler);
-    for (width, samples, threads, integrator, shared_trunk) in
-        [(16, 100, 1, rk4, false), (16, 100, 2, rk4, false), (64, 256, 2, rk4, false), (64, 256, 2, euler, true)]
-    {
+    for (width, samples, threads, integrator, shared_trunk, draws) in [
+        (16, 100, 1, rk4, false, 1),
+        (16, 100, 2, rk4, false, 1),
+        (64, 256, 2, rk4, false, 1),
+        (64, 256, 2, euler, true, 1),
+        (16, 100, 1, rk4, false, 5),
+        (64, 100, 2, rk4, false, 5),
+    ] {
         let arch = Architecture {
             kind: ModelKind::FunctionEncoder,
             state_dim: 6,
@@ -48,12 +55,13 @@ fn an_mppi_iteration_does_not_allocate_on(isa: Isa) {
             shared_trunk,
         };
         let model = Arc::new(Model::seeded_uniform(arch, 1).unwrap());
-        let mut dynamics = FeDynamics::with_threads(model, samples, threads).unwrap();
+        let mut dynamics = FeDynamics::with_threads(model, samples * draws, threads).unwrap();
         assert_eq!(dynamics.threads(), threads);
         dynamics.set_isa(isa);
         assert_eq!(dynamics.isa(), isa);
-        dynamics.set_alpha(&[0.2, -0.1, 0.3]).unwrap();
-        let mut mppi = Mppi::new(MppiConfig { seed: 3, ..benchmark_config(samples, 20) }, 2).unwrap();
+        let alpha: Vec<f64> = (0..3 * draws).map(|i| [0.2, -0.1, 0.3][i % 3] + 0.05 * (i / 3) as f64).collect();
+        dynamics.set_alpha_draws(&alpha).unwrap();
+        let mut mppi = Mppi::new(MppiConfig { seed: 3, draws, ..benchmark_config(samples, 20) }, 2).unwrap();
         let cost = QuadraticGoal { goal: [3.0, 1.0] };
         let x0 = [0.0f32, 0.0, 0.0, 0.5, 0.0, 0.0];
         assert!(mppi.plan(&x0, &mut dynamics, &cost).unwrap().cost.is_finite());
@@ -67,7 +75,10 @@ fn an_mppi_iteration_does_not_allocate_on(isa: Isa) {
                 }
             }
         });
-        assert_eq!(allocations, 0, "{isa}, width {width}, {threads} thread(s), {integrator:?}: {allocations} heap calls in 20 iterations");
+        assert_eq!(
+            allocations, 0,
+            "{isa}, width {width}, {threads} thread(s), {integrator:?}, {draws} draws: {allocations} heap calls in 20 iterations"
+        );
         assert_eq!(failures, 0);
         assert!(costs.iter().all(|c| c.is_finite()), "{costs:?}");
     }

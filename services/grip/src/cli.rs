@@ -242,11 +242,21 @@ struct SimArgs {
 struct ClosedLoopArgs {
     #[arg(long, default_value = "simulator/scenarios/obstacle-course.json")]
     scenario: PathBuf,
-    /// Models behind the planner, comma-separated: fe-rls, node, maml.
+    /// Models behind the planner, comma-separated: fe-rls, node, maml;
+    /// `fe-rls+cvar`, `fe-rls+expected` and `fe-rls+speed-scaling` plan
+    /// over the coefficients' uncertainty (the planner's --uncertainty).
     #[arg(long, value_delimiter = ',', default_value = "fe-rls,node,maml")]
     models: Vec<String>,
     #[arg(long, default_value_t = 10)]
     runs: usize,
+    /// A planner option for every run (repeatable), e.g.
+    /// `--planner-arg=--covariance-scale=4`.
+    #[arg(long = "planner-arg", value_name = "ARG", allow_hyphen_values = true)]
+    planner_args: Vec<String>,
+    /// A run left the course when the robot got farther than this (m) from
+    /// the waypoint polyline.
+    #[arg(long, value_name = "METRES", default_value_t = 1.5)]
+    departure: f64,
     /// Static neural ODE checkpoint.
     #[arg(long, default_value = "models/sim-node")]
     node: PathBuf,
@@ -408,11 +418,16 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval(Eval::Stream(a)) => eval_stream_cli(a),
         Command::Eval(Eval::Kstep(a)) => eval_kstep_cli(a),
         Command::Eval(Eval::ClosedLoop(a)) => {
-            let drivers = a.models.iter().map(|m| crate::closed_loop::Driver::parse(m)).collect::<Result<Vec<_>>>()?;
+            let planners = a.models.iter().map(|m| crate::eval_closed_loop::PlannerVariant::parse(m)).collect::<Result<Vec<_>>>()?;
+            if !(a.departure.is_finite() && a.departure > 0.0) {
+                anyhow::bail!("--departure: {} must be finite and > 0", a.departure);
+            }
             let s = a.sim;
             crate::eval_closed_loop::closed_loop(&crate::eval_closed_loop::ClosedLoopOptions {
                 scenario: a.scenario,
-                drivers,
+                planners,
+                planner_args: a.planner_args,
+                departure: a.departure,
                 runs: a.runs,
                 fe: s.fe.clone(),
                 node: a.node,

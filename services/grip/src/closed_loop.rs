@@ -112,6 +112,8 @@ pub struct RunSpec {
     pub sim: SimSettings,
     /// More estimator options (`--report-block 30`, ...).
     pub estimator_args: Vec<String>,
+    /// More planner options (`--uncertainty cvar`, ...).
+    pub planner_args: Vec<String>,
     pub dir: PathBuf,
 }
 
@@ -260,6 +262,7 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
             s(spec.sim.rollout_threads),
         ],
         if spec.sim.fast_tanh { vec![s("--fast-tanh")] } else { vec![] },
+        spec.planner_args.clone(),
     ]
     .concat();
     let planner: grip_planner::PlannerOptions = crate::fleet::options(&planner_argv)?;

@@ -1,16 +1,23 @@
 //! `grip eval closed-loop`: the scenario driven in lockstep with each model
 //! behind the planner, `runs` times each (the MPPI seed changes per run);
-//! per model: completion, collisions, time to finish, tracking error and the
-//! one-step prediction error before and after each terrain change.
+//! per model: completion, collisions, departures from the course, time to
+//! finish, tracking error and the one-step prediction error before and
+//! after each terrain change. FE-RLS may plan over its uncertainty
+//! (`fe-rls+cvar`, `fe-rls+expected`, `fe-rls+speed-scaling`: the
+//! planner's `--uncertainty`); speed and trace P around each terrain
+//! change are plotted per planner.
 //! `grip eval seeding`: the same loop with FE-RLS, registry on against off,
 //! measuring what a robot gains from what another learned (the first 2 s on
 //! a terrain, and the time until it is within 1.5x of the oracle).
 
 use crate::closed_loop::{self, Driver, LoopRecording, RunSpec, SimSettings};
 use crate::online::oracle_alpha;
+use crate::plot::{line_chart_png, LineChart, Series};
 use crate::plot_map::{map_png, Track};
 use anyhow::{bail, Context, Result};
+use clap::ValueEnum;
 use grip_fe::{Checkpoint, PhiWorkspace};
+use grip_planner::Uncertainty;
 use grip_proto::msg::Transition;
 use grip_world::Scenario;
 use serde::Serialize;
@@ -22,10 +29,53 @@ use std::path::{Path, PathBuf};
 /// window's length in seconds, not its count).
 pub(crate) const WINDOW: usize = 20;
 
+/// A planner behind the loop: the model and, for FE-RLS, what the plan
+/// does with the coefficients' covariance.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlannerVariant {
+    pub driver: Driver,
+    pub uncertainty: Uncertainty,
+}
+
+impl PlannerVariant {
+    /// `fe-rls`, `node`, `maml`, or `fe-rls+<uncertainty>` (`cvar`, `expected`, `speed-scaling`).
+    pub fn parse(s: &str) -> Result<Self> {
+        let (model, uncertainty) = s.split_once('+').map_or((s, None), |(m, u)| (m, Some(u)));
+        let driver = Driver::parse(model)?;
+        let uncertainty = match uncertainty {
+            None => Uncertainty::Ignore,
+            Some(_) if driver != Driver::FeRls => bail!("--models: {s:?}: only fe-rls plans over its coefficients' uncertainty"),
+            Some(u) => Uncertainty::from_str(u, false)
+                .map_err(|_| anyhow::anyhow!("--models: {s:?}: unknown uncertainty {u:?} (expected, cvar, speed-scaling)"))?,
+        };
+        Ok(PlannerVariant { driver, uncertainty })
+    }
+
+    pub fn label(&self) -> String {
+        match self.uncertainty.to_possible_value().filter(|_| self.uncertainty != Uncertainty::Ignore) {
+            Some(u) => format!("{}+{}", self.driver.label(), u.get_name()),
+            None => self.driver.label().to_owned(),
+        }
+    }
+
+    /// The planner flags of this variant.
+    fn planner_args(&self) -> Vec<String> {
+        match self.uncertainty.to_possible_value().filter(|_| self.uncertainty != Uncertainty::Ignore) {
+            Some(u) => vec!["--uncertainty".into(), u.get_name().to_owned()],
+            None => Vec::new(),
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct ClosedLoopOptions {
     pub scenario: PathBuf,
-    pub drivers: Vec<Driver>,
+    pub planners: Vec<PlannerVariant>,
+    /// More planner options for every run (`--covariance-scale 4`, ...).
+    pub planner_args: Vec<String>,
+    /// A run left the course when the robot was ever farther than this
+    /// (m) from the waypoint polyline.
+    pub departure: f64,
     pub runs: usize,
     pub fe: PathBuf,
     pub node: PathBuf,
@@ -54,6 +104,10 @@ pub struct RunResult {
     pub run: usize,
     pub completed: bool,
     pub collisions: usize,
+    /// Farthest distance (m) from the waypoint polyline while driving, and
+    /// whether it passed the evaluation's departure distance.
+    pub max_deviation: f64,
+    pub departed: bool,
     /// Sim seconds from the robot's start to its last waypoint (the slowest robot).
     pub time_to_finish: Option<f64>,
     /// Mean distance from the waypoint polyline (m).
@@ -139,7 +193,15 @@ fn changes(robot: &str, errors: &[(Transition, f64)], alpha: &BTreeMap<u64, Vec<
     out
 }
 
-fn evaluate(scenario: &Scenario, driver: Driver, model: &Checkpoint, run: usize, rec: &LoopRecording) -> Result<RunResult> {
+fn evaluate(
+    scenario: &Scenario,
+    planner: PlannerVariant,
+    departure: f64,
+    model: &Checkpoint,
+    run: usize,
+    rec: &LoopRecording,
+) -> Result<RunResult> {
+    let driver = planner.driver;
     let mut tracking = Vec::new();
     let mut errors = Vec::new();
     let mut all_changes = Vec::new();
@@ -159,11 +221,14 @@ fn evaluate(scenario: &Scenario, driver: Driver, model: &Checkpoint, run: usize,
         finish.push(rec.finished.get(&spec.name).map(|t| t - spec.start_delay));
     }
     let completed = finish.iter().all(Option::is_some);
+    let max_deviation = tracking.iter().copied().fold(0.0, f64::max);
     Ok(RunResult {
-        model: driver.label().to_owned(),
+        model: planner.label(),
         run,
         completed,
         collisions: rec.collisions.len(),
+        max_deviation,
+        departed: max_deviation > departure,
         time_to_finish: if completed { finish.into_iter().flatten().reduce(f64::max) } else { None },
         tracking_error: mean(&tracking),
         prediction_error: mean(&errors),
@@ -206,6 +271,9 @@ struct ModelSummary {
     completed: usize,
     runs_with_collisions: usize,
     collisions: usize,
+    runs_departed: usize,
+    /// Runs with no collision and no departure, finished.
+    clean_runs: usize,
     time_to_finish_median: f64,
     tracking_error_median: f64,
     prediction_error_median: f64,
@@ -222,6 +290,8 @@ fn summarize(model: &str, results: &[&RunResult]) -> ModelSummary {
         completed: results.iter().filter(|r| r.completed).count(),
         runs_with_collisions: results.iter().filter(|r| r.collisions > 0).count(),
         collisions: results.iter().map(|r| r.collisions).sum(),
+        runs_departed: results.iter().filter(|r| r.departed).count(),
+        clean_runs: results.iter().filter(|r| r.completed && r.collisions == 0 && !r.departed).count(),
         time_to_finish_median: median(results.iter().filter_map(|r| r.time_to_finish)),
         tracking_error_median: median(results.iter().map(|r| r.tracking_error)),
         prediction_error_median: median(results.iter().map(|r| r.prediction_error)),
@@ -233,16 +303,19 @@ fn summarize(model: &str, results: &[&RunResult]) -> ModelSummary {
 fn markdown(scenario: &str, rows: &[ModelSummary]) -> String {
     let mut md = format!(
         "Closed loop on `{scenario}` (lockstep, medians over runs)\n\n\
-         | model | completed | runs with collisions | time to finish (s) | tracking error (m) | prediction error | 2 s before change | 2 s after change |\n\
-         |---|---|---|---|---|---|---|---|\n"
+         | model | completed | runs with collisions | runs off course | clean runs | time to finish (s) | tracking error (m) | prediction error | 2 s before change | 2 s after change |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n"
     );
     for r in rows {
         md.push_str(&format!(
-            "| {} | {}/{} | {} | {:.1} | {:.3} | {:.2e} | {:.2e} | {:.2e} |\n",
+            "| {} | {}/{} | {} | {} | {}/{} | {:.1} | {:.3} | {:.2e} | {:.2e} | {:.2e} |\n",
             r.model,
             r.completed,
             r.runs,
             r.runs_with_collisions,
+            r.runs_departed,
+            r.clean_runs,
+            r.runs,
             r.time_to_finish_median,
             r.tracking_error_median,
             r.prediction_error_median,
@@ -268,16 +341,18 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
     let scenario = Scenario::load(&opts.scenario)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let robots: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
-    let total = (opts.drivers.len() * opts.runs) as u64;
+    let total = (opts.planners.len() * opts.runs) as u64;
     let bar = crate::cli::progress(total, "runs");
     let mut results = Vec::new();
     let mut tracks = Vec::new();
     let mut collisions = Vec::new();
-    for &driver in &opts.drivers {
+    let mut around = Vec::new();
+    for planner in &opts.planners {
+        let (driver, label) = (planner.driver, planner.label());
         let model_dir = checkpoint_for(opts, driver);
         let model = Checkpoint::load(model_dir).with_context(|| format!("loading {}", model_dir.display()))?;
         for run in 0..opts.runs {
-            bar.set_message(format!("{} run {}", driver.label(), run + 1));
+            bar.set_message(format!("{label} run {}", run + 1));
             let spec = RunSpec {
                 scenario: opts.scenario.clone(),
                 driver,
@@ -286,19 +361,22 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
                 registry: true,
                 sim: opts.sim.clone(),
                 estimator_args: Vec::new(),
-                dir: opts.out.join(format!("{}-{run:02}", driver.label())),
+                planner_args: [planner.planner_args(), opts.planner_args.clone()].concat(),
+                dir: opts.out.join(format!("{label}-{run:02}")),
             };
-            let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{} run {run}", driver.label()))?;
-            let r = evaluate(&scenario, driver, &model, run, &rec)?;
+            let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{label} run {run}"))?;
+            let r = evaluate(&scenario, *planner, opts.departure, &model, run, &rec)?;
+            around.extend(around_changes(&label, &r.changes, &rec));
             say(
                 &bar,
                 format!(
-                    "{} run {run}: {} in {:.1} s sim ({:.1} s wall), {} collisions, tracking {:.3} m{}",
+                    "{} run {run}: {} in {:.1} s sim ({:.1} s wall), {} collisions, {:.2} m off the course at most, tracking {:.3} m{}",
                     r.model,
                     if r.completed { "finished" } else { "did not finish" },
                     r.time_to_finish.unwrap_or(f64::NAN),
                     r.wall_seconds,
                     r.collisions,
+                    r.max_deviation,
                     r.tracking_error,
                     r.odometry_to_command_ms.map_or(String::new(), |[p50, p99]| format!(
                         ", odometry -> command p50 {p50:.2} ms p99 {p99:.2} ms (planning {:.2} ms)",
@@ -308,7 +386,7 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
             );
             for (robot, odom) in &rec.odometry {
                 tracks.push(Track {
-                    label: driver.label().to_owned(),
+                    label: label.clone(),
                     robot: robot.clone(),
                     points: odom.iter().map(|o| (o.pose.x, o.pose.y)).collect(),
                 });
@@ -320,7 +398,7 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
     }
     bar.finish_and_clear();
     let rows: Vec<ModelSummary> =
-        opts.drivers.iter().map(|d| summarize(d.label(), &results.iter().filter(|r| r.model == d.label()).collect::<Vec<_>>())).collect();
+        opts.planners.iter().map(|p| summarize(&p.label(), &results.iter().filter(|r| r.model == p.label()).collect::<Vec<_>>())).collect();
     let md = markdown(&scenario.name, &rows);
     print!("{md}");
     std::fs::write(opts.out.join("summary.md"), &md).context("writing summary.md")?;
@@ -333,8 +411,89 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
         &tracks,
         &collisions,
     )?;
-    println!("wrote {}/summary.json, summary.md, trajectories.png", opts.out.display());
+    let plotted = plot_around_changes(&opts.out, &scenario.name, &around)?;
+    println!("wrote {}/summary.json, summary.md, trajectories.png{plotted}", opts.out.display());
     Ok(())
+}
+
+/// Seconds before and after a terrain change that its plots show.
+const AROUND: (f64, f64) = (-3.0, 10.0);
+
+/// One run's speed and trace P around one terrain change, in seconds from it.
+#[derive(Debug)]
+struct AroundChange {
+    planner: String,
+    change: String,
+    speed: Vec<(f64, f64)>,
+    trace: Vec<(f64, f64)>,
+}
+
+fn around_changes(planner: &str, changes: &[TerrainChange], rec: &LoopRecording) -> Vec<AroundChange> {
+    let window = |t: f64| (AROUND.0..=AROUND.1).contains(&t);
+    changes
+        .iter()
+        .map(|c| {
+            let odometry = rec.odometry.get(&c.robot).into_iter().flatten();
+            let estimates = rec.estimates.get(&c.robot).into_iter().flatten();
+            AroundChange {
+                planner: planner.to_owned(),
+                change: format!("{} -> {}", c.from.as_deref().unwrap_or("?"), c.to.as_deref().unwrap_or("?")),
+                speed: odometry.map(|o| (o.stamp - c.stamp, o.twist.vx.hypot(o.twist.vy))).filter(|p| window(p.0)).collect(),
+                trace: estimates
+                    .map(|e| (e.stamp - c.stamp, grip_rollout::draws::trace(&e.covariance, e.alpha.len())))
+                    .filter(|p| window(p.0))
+                    .collect(),
+            }
+        })
+        .collect()
+}
+
+/// Median over runs in 0.1 s bins.
+fn median_curve<'a>(runs: impl Iterator<Item = &'a [(f64, f64)]>) -> Vec<(f64, f64)> {
+    let mut bins: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
+    for points in runs {
+        for &(t, v) in points {
+            bins.entry((t * 10.0).round() as i64).or_default().push(v);
+        }
+    }
+    bins.into_iter().map(|(b, v)| (b as f64 / 10.0, median(v))).collect()
+}
+
+/// `speed_around_changes.png` and `trace_p_around_changes.png`: per
+/// planner and terrain change the median over runs; returns what was
+/// written, for the closing line.
+fn plot_around_changes(out: &Path, scenario: &str, around: &[AroundChange]) -> Result<String> {
+    let mut keys: Vec<(&str, &str)> = around.iter().map(|a| (a.planner.as_str(), a.change.as_str())).collect();
+    keys.dedup();
+    keys.sort();
+    keys.dedup();
+    if keys.is_empty() {
+        return Ok(String::new());
+    }
+    let curves = |pick: &dyn Fn(&AroundChange) -> &[(f64, f64)]| -> Vec<Series> {
+        keys.iter()
+            .map(|(planner, change)| Series {
+                label: format!("{planner}, {change}"),
+                points: median_curve(around.iter().filter(|a| a.planner == *planner && a.change == *change).map(pick)),
+            })
+            .filter(|s| !s.points.is_empty())
+            .collect()
+    };
+    let markers = [(0.0, "terrain change".to_owned())];
+    let speed = curves(&|a| &a.speed);
+    let title = format!("{scenario}: speed around each terrain change (median over runs)");
+    let chart =
+        LineChart { title: &title, x_label: "s from the change", y_label: "speed (m/s)", log_y: false, series: &speed, markers: &markers };
+    line_chart_png(&out.join("speed_around_changes.png"), &chart)?;
+    let trace = curves(&|a| &a.trace);
+    if trace.is_empty() {
+        return Ok(", speed_around_changes.png".into());
+    }
+    let title = format!("{scenario}: trace P of the coefficients around each terrain change (median over runs)");
+    let chart =
+        LineChart { title: &title, x_label: "s from the change", y_label: "trace P", log_y: true, series: &trace, markers: &markers };
+    line_chart_png(&out.join("trace_p_around_changes.png"), &chart)?;
+    Ok(", speed_around_changes.png, trace_p_around_changes.png".into())
 }
 
 // ---------------------------------------------------------------- seeding
@@ -468,6 +627,7 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
                 registry,
                 sim: opts.sim.clone(),
                 estimator_args: Vec::new(),
+                planner_args: Vec::new(),
                 dir: opts.out.join(format!("{tag}-{run:02}")),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{tag} run {run}"))?;

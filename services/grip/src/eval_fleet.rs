@@ -566,6 +566,7 @@ pub fn fleet(opts: &FleetOptions) -> Result<()> {
                     seed: run as u64,
                     registry,
                     sim: opts.sim.clone(),
+                    planner_args: Vec::new(),
                     estimator_args: opts.estimator_args.clone(),
                     dir: dir.join(format!("{tag}-{run:02}")),
                 };

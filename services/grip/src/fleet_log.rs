@@ -314,6 +314,7 @@ mod tests {
     fn plan(robot: &str, stamp: f64, odometry_stamp: Option<f64>) -> PlanSummary {
         PlanSummary {
             fallback: None,
+            uncertainty: None,
             schema_version: SCHEMA_VERSION,
             robot: robot.into(),
             seq: 1,

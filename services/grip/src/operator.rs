@@ -7,7 +7,9 @@ use clap::{Args, Subcommand};
 use grip_node::net::{open_session, Role};
 use grip_node::zenoh::Session;
 use grip_node::{get_all, get_one, put_json, CommonArgs};
-use grip_proto::msg::{CoeffEstimate, ContributionOutcome, ContributionRecord, EstimatorState, Goal, RegistryEntry};
+use grip_proto::msg::{
+    CoeffEstimate, ContributionOutcome, ContributionRecord, EstimatorState, Goal, PlanStatus, PlanSummary, RegistryEntry,
+};
 use grip_proto::{decode, Keys, Message, ModelId, SCHEMA_VERSION};
 use std::collections::VecDeque;
 use std::io::Write;
@@ -176,13 +178,20 @@ fn sparkline(values: &VecDeque<f64>) -> String {
 pub fn watch(a: WatchArgs) -> Result<()> {
     with_session(&a.common, async |s, keys| {
         let sub = s.declare_subscriber(keys.coeffs(&a.robot)?).await.map_err(|e| anyhow!("subscribe: {e}"))?;
+        let plans = s.declare_subscriber(keys.plan(&a.robot)?).await.map_err(|e| anyhow!("subscribe: {e}"))?;
         let mut errors = VecDeque::new();
         let mut seen = 0usize;
+        let mut plan: Option<PlanSummary> = None;
         let mut out = std::io::stdout();
         println!("watching {} (Ctrl-C to stop)", a.robot);
         loop {
             let sample = tokio::select! {
                 s = sub.recv_async() => s.map_err(|e| anyhow!("subscription closed: {e}"))?,
+                p = plans.recv_async() => {
+                    let p = p.map_err(|e| anyhow!("subscription closed: {e}"))?;
+                    plan = decode::<PlanSummary>(&p.payload().to_bytes()).ok().or(plan);
+                    continue;
+                }
                 _ = grip_node::shutdown_signal() => return Ok(()),
             };
             let Ok(c) = decode::<CoeffEstimate>(&sample.payload().to_bytes()) else { continue };
@@ -192,9 +201,9 @@ pub fn watch(a: WatchArgs) -> Result<()> {
             errors.push_back(c.prediction_error);
             let k = c.alpha.len();
             let trace: f64 = (0..k).map(|i| c.covariance[i * k + i]).sum();
-            // Redraw the same five lines in place.
+            // Redraw the same six lines in place.
             if seen > 0 {
-                write!(out, "\x1b[5A")?;
+                write!(out, "\x1b[6A")?;
             }
             writeln!(
                 out,
@@ -208,6 +217,7 @@ pub fn watch(a: WatchArgs) -> Result<()> {
             writeln!(out, "\x1b[2Ktrace P {trace:>10.4e}   NIS {:>8.2}   outcome {:?}", c.nis, c.outcome)?;
             writeln!(out, "\x1b[2Kone-step error {:>10.3e}", c.prediction_error)?;
             writeln!(out, "\x1b[2Klast 60 (log) {}", sparkline(&errors))?;
+            writeln!(out, "\x1b[2K{}", plan.as_ref().map_or_else(|| "plan: none heard yet".to_owned(), plan_line))?;
             out.flush()?;
             seen += 1;
             if a.count.is_some_and(|n| seen >= n) {
@@ -215,6 +225,25 @@ pub fn watch(a: WatchArgs) -> Result<()> {
             }
         }
     })
+}
+
+/// The planner's last word: what it did, and the risk it took where it plans over P.
+fn plan_line(p: &PlanSummary) -> String {
+    let status = match &p.status {
+        PlanStatus::Driving => "driving".to_owned(),
+        PlanStatus::Reached => "reached".to_owned(),
+        PlanStatus::Stopped(why) => format!("stopped ({why})"),
+    };
+    let risk = p.uncertainty.as_ref().map_or_else(
+        || "   uncertainty ignored".to_owned(),
+        |u| {
+            format!(
+                "   {} over {} draws: cost spread {:.3}, trace P {:.3e}, speed limit {:.2} m/s",
+                u.method, u.draws, u.cost_spread, u.trace_covariance, u.speed_limit
+            )
+        },
+    );
+    format!("plan {status}, cost {:.2}, command [{:.2}, {:.2}]{risk}", p.cost, p.command[0], p.command[1])
 }
 
 fn model_id(s: &str) -> Result<ModelId> {
@@ -358,4 +387,39 @@ pub fn goal(a: GoalArgs) -> Result<()> {
     })?;
     println!("sent goal ({}, {}) to {}", a.x, a.y, a.robot);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use grip_proto::msg::PlanUncertainty;
+
+    #[test]
+    fn the_plan_line_shows_the_risk_the_plan_took() {
+        let mut p = PlanSummary {
+            schema_version: SCHEMA_VERSION,
+            robot: "a".into(),
+            seq: 1,
+            stamp: 0.0,
+            status: PlanStatus::Driving,
+            command: [0.8, -0.1],
+            cost: 12.5,
+            iteration_ms: 10.0,
+            samples: 256,
+            horizon: 20,
+            nominal: vec![],
+            waypoint: 0,
+            model_id: None,
+            odometry_stamp: None,
+            fallback: None,
+            uncertainty: None,
+        };
+        assert!(plan_line(&p).ends_with("uncertainty ignored"), "{}", plan_line(&p));
+        p.uncertainty =
+            Some(PlanUncertainty { method: "cvar".into(), trace_covariance: 0.25, draws: 5, cost_spread: 3.5, speed_limit: 1.5 });
+        let line = plan_line(&p);
+        assert!(line.contains("cvar over 5 draws: cost spread 3.500, trace P 2.500e-1"), "{line}");
+        p.status = PlanStatus::Stopped("no goal".into());
+        assert!(plan_line(&p).starts_with("plan stopped (no goal)"));
+    }
 }

@@ -11,6 +11,10 @@
 //! on `cmd` and a `PlanSummary` on `plan` every tick, a zero command
 //! whenever it does not plan.
 //!
+//! With `--uncertainty` it plans with the estimate's covariance P as well:
+//! MPPI over sigma points of N(alpha, P) (expected cost or CVaR), or the
+//! speed limit lowered by trace P, and says so in `PlanSummary::uncertainty`.
+//!
 //! Until the first estimate arrives alpha = 0, which is the model's average
 //! function alone: a usable mean model. Without an average function alpha
 //! = 0 predicts no motion, so the robot waits ("no coefficients yet").
@@ -34,5 +38,5 @@ mod service;
 pub use cost::{CostWeights, GoalCost};
 pub use decide::{decide, Decision, Situation, StopReason};
 pub use grip_rollout::FeDynamics;
-pub use options::{PlannerOptions, StaleCoeffs};
+pub use options::{PlannerOptions, StaleCoeffs, Uncertainty};
 pub use service::run;

@@ -17,6 +17,40 @@ pub enum StaleCoeffs {
     Stop,
 }
 
+/// How the planner takes into account what the robot does not know about
+/// the terrain: the estimator's covariance P of the coefficients
+/// (`--uncertainty`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Uncertainty {
+    /// Plan with the coefficient estimate alone (the seed paper's MPPI).
+    Ignore,
+    /// Roll every control sequence out under --draws sigma points of
+    /// N(alpha, P) and weigh it by its mean cost over them.
+    Expected,
+    /// As `expected`, weighing each sequence by the mean of its worst
+    /// --cvar-tail of the draws (conditional value at risk).
+    Cvar,
+    /// The baseline: plan with the estimate alone, the speed limit divided
+    /// by 1 + --speed-gain x trace(P).
+    SpeedScaling,
+}
+
+impl Uncertainty {
+    pub fn label(self) -> &'static str {
+        match self {
+            Uncertainty::Ignore => "ignore",
+            Uncertainty::Expected => "expected",
+            Uncertainty::Cvar => "cvar",
+            Uncertainty::SpeedScaling => "speed_scaling",
+        }
+    }
+
+    /// Whether rollouts run under coefficient draws.
+    pub fn draws(self) -> bool {
+        matches!(self, Uncertainty::Expected | Uncertainty::Cvar)
+    }
+}
+
 #[derive(Args, Clone, Debug)]
 pub struct PlannerOptions {
     /// Checkpoint directory of the dynamics model (weights.safetensors + manifest.json).
@@ -122,6 +156,32 @@ pub struct PlannerOptions {
     /// below it, and the log says which ran).
     #[arg(long, value_name = "PATH")]
     pub isa: Option<grip_fe::Isa>,
+    /// What the plan does with the estimator's covariance P of the
+    /// coefficients (function-encoder models only): ignore it, roll out
+    /// over draws of N(alpha, P) (expected cost or CVaR), or lower the
+    /// speed limit by trace P (the baseline). docs/sim.md measures them.
+    #[arg(long, value_enum, default_value_t = Uncertainty::Ignore)]
+    pub uncertainty: Uncertainty,
+    /// Coefficient draws per control sequence for `expected` and `cvar`:
+    /// odd, the estimate and pairs +-1 sigma along P's principal axes
+    /// (at most 2k + 1); the rollouts cost this many times as much.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    pub draws: usize,
+    /// Fraction of the draws, the worst, whose mean cost `cvar` weighs.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.4)]
+    pub cvar_tail: f32,
+    /// P is multiplied by this before planning with it (a calibration
+    /// factor: RLS's P is as large as its measurement noise says).
+    #[arg(long, value_name = "FACTOR", default_value_t = 1.0)]
+    pub covariance_scale: f64,
+    /// Before any estimate (and when one is too old) the planner plans
+    /// with the model's average function (alpha = 0) and P = this x I: the
+    /// estimator's own prior (its initial covariance, 1 by default).
+    #[arg(long, value_name = "VARIANCE", default_value_t = 1.0)]
+    pub prior_variance: f64,
+    /// `speed_scaling`: the speed limit is --speed-limit / (1 + this x trace P).
+    #[arg(long, value_name = "GAIN", default_value_t = 1.0)]
+    pub speed_gain: f64,
 }
 
 impl PlannerOptions {
@@ -154,6 +214,12 @@ impl PlannerOptions {
             rollout_threads: 1,
             fast_tanh: false,
             isa: None,
+            uncertainty: Uncertainty::Ignore,
+            draws: 5,
+            cvar_tail: 0.4,
+            covariance_scale: 1.0,
+            prior_variance: 1.0,
+            speed_gain: 1.0,
         }
     }
 
@@ -191,6 +257,15 @@ impl PlannerOptions {
         if !(self.lockstep_wait >= 0.0 && self.lockstep_wait <= 60.0) {
             bail!("--lockstep-wait: {} must be in [0, 60] s", self.lockstep_wait);
         }
+        if self.draws == 0 || self.draws.is_multiple_of(2) {
+            bail!("--draws: {} must be odd (the estimate and pairs of draws around it)", self.draws);
+        }
+        for (flag, v) in [("--covariance-scale", self.covariance_scale), ("--speed-gain", self.speed_gain)] {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("{flag}: {v} must be finite and >= 0");
+            }
+        }
+        positive("--prior-variance", self.prior_variance)?;
         self.mppi_config(0).map(|_| ())
     }
 
@@ -224,6 +299,11 @@ impl PlannerOptions {
             control_max: vec![self.max_speed, self.max_yaw_rate],
             smoothing: !self.no_smoothing,
             seed: self.seed.wrapping_add(index),
+            draws: if self.uncertainty.draws() { self.draws } else { 1 },
+            risk: match self.uncertainty {
+                Uncertainty::Cvar => grip_mppi::Risk::Cvar { tail: self.cvar_tail },
+                _ => grip_mppi::Risk::Expected,
+            },
         };
         if self.noise.len() != 2 {
             bail!("--noise: needs 2 values (linear, angular), got {}", self.noise.len());
@@ -235,6 +315,8 @@ impl PlannerOptions {
                 "dt" => "--dt (or --rate)",
                 "lambda" => "--lambda",
                 "noise_sigma" => "--noise",
+                "draws" => "--draws",
+                "risk" => "--cvar-tail",
                 _ => "--max-speed/--max-yaw-rate",
             };
             anyhow::anyhow!("{flag}: {}", e.why)
@@ -275,6 +357,14 @@ mod tests {
         assert_eq!(two.rollout_threads, 2);
         assert!(!two.fast_tanh);
         assert!(Cli::try_parse_from(["planner", "--model", "m", "--fast-tanh"]).unwrap().planner.fast_tanh);
+        let cvar = Cli::try_parse_from(["planner", "--model", "m", "--uncertainty", "cvar", "--draws", "7", "--cvar-tail", "0.3"])
+            .unwrap()
+            .planner;
+        let c = cvar.mppi_config(0).unwrap();
+        assert_eq!((c.draws, c.risk), (7, grip_mppi::Risk::Cvar { tail: 0.3 }));
+        // Draws only where the rollouts use them.
+        let scaling = Cli::try_parse_from(["planner", "--model", "m", "--uncertainty", "speed-scaling", "--draws", "7"]).unwrap().planner;
+        assert_eq!(scaling.mppi_config(0).unwrap().draws, 1);
         for bad in ["0", "3"] {
             let err = Cli::try_parse_from(["planner", "--model", "m", "--rollout-threads", bad]).err().unwrap().to_string();
             assert!(err.contains("--rollout-threads"), "{err}");
@@ -284,7 +374,7 @@ mod tests {
     #[test]
     fn bad_values_name_the_flag() {
         type Breaker = fn(&mut PlannerOptions);
-        let cases: [(&str, Breaker); 9] = [
+        let cases: [(&str, Breaker); 15] = [
             ("--rate", |o| o.rate = 0.0),
             ("--stale-after", |o| o.stale_after = -1.0),
             ("--coeffs-max-age", |o| o.coeffs_max_age = 0.0),
@@ -294,6 +384,15 @@ mod tests {
             ("--samples", |o| o.samples = 0),
             ("--lambda", |o| o.lambda = -1.0),
             ("--dt", |o| o.dt = Some(f64::NAN)),
+            ("--draws", |o| o.draws = 4),
+            ("--draws", |o| o.draws = 0),
+            ("--covariance-scale", |o| o.covariance_scale = -1.0),
+            ("--speed-gain", |o| o.speed_gain = f64::INFINITY),
+            ("--prior-variance", |o| o.prior_variance = 0.0),
+            ("--cvar-tail", |o| {
+                o.uncertainty = Uncertainty::Cvar;
+                o.cvar_tail = 0.0;
+            }),
         ];
         for (flag, break_it) in cases {
             let mut o = PlannerOptions::new("m");

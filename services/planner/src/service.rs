@@ -14,16 +14,18 @@
 
 use crate::cost::{CostWeights, GoalCost};
 use crate::decide::{decide, Decision, PlantClock, Situation, StopReason};
-use crate::options::{PlannerOptions, StaleCoeffs};
+use crate::options::{PlannerOptions, StaleCoeffs, Uncertainty};
 use crate::ros2::RosIo;
 use anyhow::{anyhow, bail, Context, Result};
 use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
 use grip_mppi::Mppi;
 use grip_node::zenoh::sample::Sample;
 use grip_node::{put_json, unix_now, Counters, HealthSource, RejectLog, ServiceContext};
-use grip_proto::msg::{AdaptedWeights, CoeffEstimate, Goal, HealthStatus, Odometry, PlanStatus, PlanSummary, Twist, CONTROL_DIM};
+use grip_proto::msg::{
+    AdaptedWeights, CoeffEstimate, Goal, HealthStatus, Odometry, PlanStatus, PlanSummary, PlanUncertainty, Twist, CONTROL_DIM,
+};
 use grip_proto::{decode, Message, SCHEMA_VERSION};
-use grip_rollout::FeDynamics;
+use grip_rollout::{FeDynamics, SigmaDraws};
 use grip_world::Scenario;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -79,6 +81,16 @@ pub async fn run(ctx: ServiceContext, opts: PlannerOptions) -> Result<()> {
     let model_id = checkpoint.id().clone();
     let model = Arc::new(checkpoint.model);
     FeDynamics::new(model.clone(), 1).with_context(|| format!("model {dir} cannot drive a planar robot"))?;
+    if opts.uncertainty != Uncertainty::Ignore {
+        if model.arch.kind != ModelKind::FunctionEncoder {
+            bail!(
+                "--uncertainty {}: needs a function encoder's coefficient covariance; {dir} is a {:?} model",
+                opts.uncertainty.label(),
+                model.arch.kind
+            );
+        }
+        SigmaDraws::new(model.num_basis(), opts.draws).map_err(|e| anyhow!("--draws: {e} (the model has k = {})", model.num_basis()))?;
+    }
     let scenario = match &opts.scenario {
         Some(path) => Scenario::load(path)?,
         None => Scenario::demo(),
@@ -173,6 +185,12 @@ async fn stop_robot(shared: &Shared, robot: &str) {
 struct Worker {
     mppi: Mppi,
     dynamics: FeDynamics,
+    uncertainty: Uncertainty,
+    /// The sigma points of N(alpha, P), for `expected` and `cvar`.
+    draws: Option<SigmaDraws>,
+    /// P multiplied by this (`--covariance-scale`), and `--speed-gain`.
+    covariance_scale: f64,
+    speed_gain: f64,
 }
 
 struct PlanOutput {
@@ -182,33 +200,66 @@ struct PlanOutput {
     ms: f64,
     /// What the plan used instead of a stale adaptation (`PlanSummary::fallback`).
     fallback: Option<String>,
+    uncertainty: Option<PlanUncertainty>,
 }
 
 impl Worker {
-    fn plan(&mut self, x0: &[f32; 6], adapted: &Adapted, cost: &GoalCost, reset: bool) -> Result<PlanOutput> {
+    fn plan(&mut self, x0: &[f32; 6], adapted: &Adapted, mut cost: GoalCost, reset: bool) -> Result<PlanOutput> {
         if reset {
             self.mppi.reset();
         }
-        if let Some(alpha) = &adapted.alpha {
-            self.dynamics.set_alpha(alpha)?;
+        let k = self.dynamics.model().num_basis();
+        // The estimate's P, scaled; none yet (or a stale one): the prior's.
+        let trace_covariance = adapted.covariance.as_deref().map_or(0.0, |p| grip_rollout::draws::trace(p, k)) * self.covariance_scale;
+        match (&adapted.alpha, &mut self.draws, &adapted.covariance) {
+            (Some(alpha), Some(draws), Some(p)) => {
+                let d = draws.draw(alpha, p, self.covariance_scale).context("drawing coefficients from the estimate")?;
+                self.dynamics.set_alpha_draws(d)?;
+            }
+            (Some(alpha), _, _) => self.dynamics.set_alpha(alpha)?,
+            _ => {}
+        }
+        if self.uncertainty == Uncertainty::SpeedScaling {
+            cost.weights.speed_limit /= (1.0 + self.speed_gain * trace_covariance) as f32;
         }
         if let Some(model) = &adapted.model {
             self.dynamics.set_model(model.clone())?;
         }
         let started = Instant::now();
-        let plan = self.mppi.plan(x0, &mut self.dynamics, cost)?;
+        let plan = self.mppi.plan(x0, &mut self.dynamics, &cost)?;
         let ms = started.elapsed().as_secs_f64() * 1e3;
         if !plan.cost.is_finite() {
             bail!("the nominal rollout diverged");
         }
         let nominal = plan.states.chunks_exact(6).map(|s| [f64::from(s[0]), f64::from(s[1])]).collect();
+        let uncertainty = (self.uncertainty != Uncertainty::Ignore).then(|| PlanUncertainty {
+            method: self.uncertainty.label().to_owned(),
+            trace_covariance,
+            draws: plan.draw_costs.len() as u32,
+            cost_spread: spread(plan.draw_costs),
+            speed_limit: cost.weights.speed_limit.into(),
+        });
         Ok(PlanOutput {
             command: [f64::from(plan.command[0]), f64::from(plan.command[1])],
             cost: plan.cost.into(),
             nominal,
             ms,
             fallback: None,
+            uncertainty,
         })
+    }
+}
+
+/// Standard deviation of the plan's cost over the draws (0 for one;
+/// infinite draws count as not finite: reported as the largest f64).
+fn spread(costs: &[f32]) -> f64 {
+    let n = costs.len() as f64;
+    let mean = costs.iter().map(|&c| f64::from(c)).sum::<f64>() / n;
+    let var = costs.iter().map(|&c| (f64::from(c) - mean).powi(2)).sum::<f64>() / n;
+    if var.is_finite() {
+        var.sqrt()
+    } else {
+        f64::MAX
     }
 }
 
@@ -238,6 +289,8 @@ impl Adaptation {
 #[derive(Clone, Debug, Default)]
 struct Adapted {
     alpha: Option<Vec<f64>>,
+    /// The estimate's P (k x k), where the planner uses it (`--uncertainty`).
+    covariance: Option<Vec<f64>>,
     model: Option<Arc<Model>>,
 }
 
@@ -299,7 +352,17 @@ impl Robot {
         if let Some(isa) = shared.opts.isa {
             dynamics.set_isa(isa);
         }
-        tracing::info!(robot = %name, isa = %dynamics.isa(), threads = dynamics.threads(), "rollouts");
+        let opts = &shared.opts;
+        let draws = if opts.uncertainty.draws() { Some(SigmaDraws::new(shared.model.num_basis(), opts.draws)?) } else { None };
+        tracing::info!(robot = %name, isa = %dynamics.isa(), threads = dynamics.threads(), uncertainty = opts.uncertainty.label(), "rollouts");
+        let worker = Worker {
+            mppi,
+            dynamics,
+            uncertainty: opts.uncertainty,
+            draws,
+            covariance_scale: opts.covariance_scale,
+            speed_gain: opts.speed_gain,
+        };
         let ros = shared.ros2.get(&name).cloned();
         Ok(Robot {
             shared,
@@ -307,7 +370,7 @@ impl Robot {
             keys,
             ros,
             odom: None,
-            adapted: Adapted { alpha: (adaptation != Adaptation::Coefficients).then(|| vec![1.0]), model: None },
+            adapted: Adapted { alpha: (adaptation != Adaptation::Coefficients).then(|| vec![1.0]), covariance: None, model: None },
             adapted_stamp: None,
             adapted_at: None,
             adaptation_stale: false,
@@ -322,7 +385,7 @@ impl Robot {
             reset: true,
             failing: false,
             seq: 0,
-            worker: Some(Worker { mppi, dynamics }),
+            worker: Some(worker),
         })
     }
 
@@ -534,6 +597,9 @@ impl Robot {
         }
         self.shared.ctx.counters.incr("coeffs.received");
         self.adapted.alpha = Some(est.alpha);
+        if self.shared.opts.uncertainty != Uncertainty::Ignore {
+            self.adapted.covariance = Some(est.covariance);
+        }
         self.adapted_stamp = Some(est.stamp);
         self.adapted_at = Some(Instant::now());
     }
@@ -657,16 +723,20 @@ impl Robot {
         let (p, v, odometry_stamp) = (odom.pose, odom.twist, odom.stamp);
         let x0 = [p.x, p.y, p.yaw, v.vx, v.vy, v.wz].map(|s| s as f32);
         let cost = GoalCost::new(goal.waypoints[self.waypoint], &self.shared.scenario.obstacles, self.shared.weights.clone());
-        // The weights move to the worker once; alpha is small and sent each time.
-        let alpha = match &fallback {
-            Some(_) => Some(vec![0.0; self.shared.model.num_basis()]),
-            None => self.adapted.alpha.clone(),
+        // The weights move to the worker once; alpha and P are small and sent each time.
+        let k = self.shared.model.num_basis();
+        let (alpha, covariance) = match (&fallback, &self.adapted.alpha) {
+            (None, Some(alpha)) => (Some(alpha.clone()), self.adapted.covariance.clone()),
+            // The average function before any estimate, or instead of a stale one.
+            _ if self.adaptation == Adaptation::Coefficients => (Some(vec![0.0; k]), None),
+            _ => (self.adapted.alpha.clone(), None),
         };
-        let adapted = Adapted { alpha, model: self.adapted.model.take() };
+        let covariance = covariance.or_else(|| (self.shared.opts.uncertainty != Uncertainty::Ignore).then(|| self.prior(k)));
+        let adapted = Adapted { alpha, covariance, model: self.adapted.model.take() };
         let reset = std::mem::take(&mut self.reset);
         let mut worker = self.worker.take().ok_or_else(|| anyhow!("robot {}: planner state lost", self.name))?;
         let (worker, result) = tokio::task::spawn_blocking(move || {
-            let result = worker.plan(&x0, &adapted, &cost, reset);
+            let result = worker.plan(&x0, &adapted, cost, reset);
             (worker, result)
         })
         .await
@@ -694,6 +764,15 @@ impl Robot {
         Ok(())
     }
 
+    /// P before any estimate: the estimator's prior, `--prior-variance` x I.
+    fn prior(&self, k: usize) -> Vec<f64> {
+        let mut p = vec![0.0; k * k];
+        for i in 0..k {
+            p[i * k + i] = self.shared.opts.prior_variance;
+        }
+        p
+    }
+
     /// The command (zero without a plan) and its summary, which names the
     /// odometry sample the plan started from (so the command can be traced
     /// to it). A failed put is logged, not fatal: the next tick sends a
@@ -718,7 +797,8 @@ impl Robot {
             tracing::warn!(robot = self.name, "{e:#}");
         }
         self.seq += 1;
-        let (cost, iteration_ms, nominal, fallback) = plan.map_or((0.0, 0.0, Vec::new(), None), |p| (p.cost, p.ms, p.nominal, p.fallback));
+        let (cost, iteration_ms, nominal, fallback, uncertainty) =
+            plan.map_or((0.0, 0.0, Vec::new(), None, None), |p| (p.cost, p.ms, p.nominal, p.fallback, p.uncertainty));
         if let Some(io) = &self.ros {
             if let Err(e) = io.path(&nominal, stamp).await {
                 tracing::warn!(robot = self.name, "{e:#}");
@@ -740,6 +820,7 @@ impl Robot {
             model_id: Some(self.shared.model_id.clone()),
             odometry_stamp,
             fallback,
+            uncertainty,
         };
         if let Err(e) = put_json(session, &self.keys.plan, &summary).await {
             tracing::warn!(robot = self.name, "{e:#}");

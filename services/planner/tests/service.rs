@@ -9,7 +9,7 @@ mod common;
 
 use grip_node::zenoh::{self, Session};
 use grip_node::{get_one, put_json, ServiceContext};
-use grip_planner::{PlannerOptions, StaleCoeffs};
+use grip_planner::{PlannerOptions, StaleCoeffs, Uncertainty};
 use grip_proto::msg::{
     AdaptedWeights, BodyTwist, CoeffEstimate, Goal, Health, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome,
 };
@@ -296,6 +296,56 @@ async fn a_stale_estimate_gives_way_to_the_average_function_or_stops_the_robot()
         assert_eq!(counters.get("coeffs.expired"), 1, "average {average}, {mode:?}");
         put_json(&session, &coeffs_key, &estimate(checkpoint.id().clone(), vec![1.0])).await.unwrap();
         fresh("a plan with the fresh estimate").await;
+        feeding.store(false, Ordering::Relaxed);
+        service.abort();
+        session.close().await.unwrap();
+    }
+}
+
+/// With --uncertainty the plan summary says what the plan knew and what it
+/// risked: the prior P before any estimate, the estimate's P (scaled)
+/// after it; for `cvar` its draws and the chosen plan's cost spread over
+/// them (a basis that moves the robot makes the draws disagree), for the
+/// speed-scaling baseline the speed limit lowered by trace P.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_plan_summary_says_how_unsure_the_plan_was() {
+    for mode in [Uncertainty::Cvar, Uncertainty::SpeedScaling] {
+        let (dir, session, keys, ctx, mut opts) = scenario_planner(0.0, "test-uncertainty").await;
+        let mut model = common::linear_vehicle(true);
+        model.bases[0].layers[0].bias[0] = 0.5;
+        let model_id = common::save(model, dir.path()).id().clone();
+        (opts.uncertainty, opts.draws, opts.prior_variance, opts.covariance_scale) = (mode, 3, 0.5, 2.0);
+        let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+        let feeding = Arc::new(AtomicBool::new(true));
+        odometry_feed(session.clone(), keys.odom(ROBOT).unwrap(), 0.0, feeding.clone());
+        let service = tokio::spawn(grip_planner::run(ctx, opts));
+        let driving = |trace: f64| {
+            move |b: &[u8]| {
+                decode::<PlanSummary>(b)
+                    .ok()
+                    .filter(|s| s.status == PlanStatus::Driving)
+                    .and_then(|s| s.uncertainty.filter(|u| (u.trace_covariance - trace).abs() < 1e-9))
+            }
+        };
+        // The prior, 0.5 x I, scaled by 2.
+        let prior = wait_for(&plans, "a plan on the prior", driving(1.0)).await;
+        assert_eq!(prior.method, mode.label());
+        let mut est = estimate(model_id, vec![0.2]);
+        est.covariance = vec![0.05];
+        put_json(&session, &keys.coeffs(ROBOT).unwrap(), &est).await.unwrap();
+        let sure = wait_for(&plans, "a plan on the estimate", driving(0.1)).await;
+        match mode {
+            Uncertainty::Cvar => {
+                assert_eq!((prior.draws, sure.draws), (3, 3));
+                assert_eq!((prior.speed_limit, sure.speed_limit), (1.5, 1.5));
+                assert!(prior.cost_spread > 0.0 && sure.cost_spread > 0.0, "{prior:?} {sure:?}");
+            }
+            _ => {
+                assert_eq!((prior.draws, prior.cost_spread), (1, 0.0));
+                assert!((prior.speed_limit - 1.5 / 2.0).abs() < 1e-6, "{prior:?}");
+                assert!((sure.speed_limit - 1.5 / 1.1).abs() < 1e-6, "{sure:?}");
+            }
+        }
         feeding.store(false, Ordering::Relaxed);
         service.abort();
         session.close().await.unwrap();
