@@ -378,14 +378,17 @@ impl FeDynamics {
         let (n0, n1) = next.split_at_mut(split * n);
         // The helper's row 0 is row `split` of the step: start its draws there.
         let (k, draws) = (self.model.arch.num_basis.max(1), self.draws());
-        for (d, dst) in self.rotated.chunks_exact_mut(k).enumerate() {
-            let from = (split + d) % draws;
-            dst.copy_from_slice(&self.alpha[from * k..(from + 1) * k]);
+        if draws > 1 {
+            for (d, dst) in self.rotated.chunks_exact_mut(k).enumerate() {
+                let from = (split + d) % draws;
+                dst.copy_from_slice(&self.alpha[from * k..(from + 1) * k]);
+            }
         }
+        let theirs_alpha = if draws > 1 { &self.rotated } else { &self.alpha };
         let job = Job {
             model: self.model.clone(),
-            alpha: self.rotated.as_ptr(),
-            alpha_len: self.rotated.len(),
+            alpha: theirs_alpha.as_ptr(),
+            alpha_len: theirs_alpha.len(),
             tanh: self.tanh,
             isa: self.isa,
             states: s1.as_ptr(),
@@ -404,7 +407,7 @@ impl FeDynamics {
                 // The helper is gone (it panicked): do its half here, and go on with one thread.
                 self.helper = None;
                 mine?;
-                self.lane.step(&self.model, &self.alpha, self.tanh, self.isa, s1, c1, dt, n1)
+                self.lane.step(&self.model, theirs_alpha, self.tanh, self.isa, s1, c1, dt, n1)
             }
         }
     }
