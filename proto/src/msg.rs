@@ -157,6 +157,19 @@ pub struct CoeffEstimate {
     pub seeded: Option<SeedInfo>,
 }
 
+impl CoeffEstimate {
+    /// trace(P) of the estimate's covariance.
+    pub fn covariance_trace(&self) -> f64 {
+        trace(&self.covariance, self.alpha.len())
+    }
+}
+
+/// trace of a `k x k` row-major matrix (the wire layout of a covariance);
+/// missing elements count as 0.
+pub fn trace(matrix: &[f64], k: usize) -> f64 {
+    (0..k).map(|i| matrix.get(i * k + i).copied().unwrap_or(0.0)).sum()
+}
+
 /// A model adapted online by gradient steps (the MAML baseline): what the
 /// adapter publishes after each transition, for the planner to drive with.
 /// `params` are the weights of the model `model_id` names, in the order of

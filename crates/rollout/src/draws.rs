@@ -108,11 +108,6 @@ impl SigmaDraws {
     }
 }
 
-/// trace(P) of a k x k row-major matrix.
-pub fn trace(covariance: &[f64], k: usize) -> f64 {
-    (0..k).map(|i| covariance.get(i * k + i).copied().unwrap_or(0.0)).sum()
-}
-
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -181,6 +176,5 @@ mod tests {
         let flat = draws.draw(&[1.0, 2.0], &[0.0, 0.0, 0.0, -1e-9], 1.0).unwrap();
         assert!(flat.iter().all(|a| a.is_finite()));
         assert_eq!(draws.draw(&[1.0, 2.0], &[0.1, 0.0, 0.0, 0.2], 1.0).unwrap(), &good[..]);
-        assert!((trace(&[0.1, 0.0, 0.0, 0.2], 2) - 0.3).abs() < 1e-15);
     }
 }

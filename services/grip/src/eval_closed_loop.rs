@@ -51,19 +51,22 @@ impl PlannerVariant {
         Ok(PlannerVariant { driver, uncertainty })
     }
 
+    /// The planner's `--uncertainty` value, where it is not `ignore`.
+    fn uncertainty_flag(&self) -> Option<String> {
+        let value = self.uncertainty.to_possible_value().filter(|_| self.uncertainty != Uncertainty::Ignore)?;
+        Some(value.get_name().to_owned())
+    }
+
     pub fn label(&self) -> String {
-        match self.uncertainty.to_possible_value().filter(|_| self.uncertainty != Uncertainty::Ignore) {
-            Some(u) => format!("{}+{}", self.driver.label(), u.get_name()),
+        match self.uncertainty_flag() {
+            Some(u) => format!("{}+{u}", self.driver.label()),
             None => self.driver.label().to_owned(),
         }
     }
 
     /// The planner flags of this variant.
     fn planner_args(&self) -> Vec<String> {
-        match self.uncertainty.to_possible_value().filter(|_| self.uncertainty != Uncertainty::Ignore) {
-            Some(u) => vec!["--uncertainty".into(), u.get_name().to_owned()],
-            None => Vec::new(),
-        }
+        self.uncertainty_flag().map(|u| vec!["--uncertainty".into(), u]).unwrap_or_default()
     }
 }
 
@@ -439,10 +442,7 @@ fn around_changes(planner: &str, changes: &[TerrainChange], rec: &LoopRecording)
                 planner: planner.to_owned(),
                 change: format!("{} -> {}", c.from.as_deref().unwrap_or("?"), c.to.as_deref().unwrap_or("?")),
                 speed: odometry.map(|o| (o.stamp - c.stamp, o.twist.vx.hypot(o.twist.vy))).filter(|p| window(p.0)).collect(),
-                trace: estimates
-                    .map(|e| (e.stamp - c.stamp, grip_rollout::draws::trace(&e.covariance, e.alpha.len())))
-                    .filter(|p| window(p.0))
-                    .collect(),
+                trace: estimates.map(|e| (e.stamp - c.stamp, e.covariance_trace())).filter(|p| window(p.0)).collect(),
             }
         })
         .collect()
@@ -464,7 +464,6 @@ fn median_curve<'a>(runs: impl Iterator<Item = &'a [(f64, f64)]>) -> Vec<(f64, f
 /// written, for the closing line.
 fn plot_around_changes(out: &Path, scenario: &str, around: &[AroundChange]) -> Result<String> {
     let mut keys: Vec<(&str, &str)> = around.iter().map(|a| (a.planner.as_str(), a.change.as_str())).collect();
-    keys.dedup();
     keys.sort();
     keys.dedup();
     if keys.is_empty() {

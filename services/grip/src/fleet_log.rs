@@ -265,10 +265,9 @@ impl Recorder {
                         if let Some(ms) = tracer.on_estimate(&c.robot, c.stamp, at) {
                             lock(&latencies).push(ms);
                         }
-                        let k = c.alpha.len();
                         let record = Record {
                             t: at.saturating_duration_since(started).as_secs_f64(),
-                            covariance_trace: (0..k).map(|i| c.covariance[i * k + i]).sum(),
+                            covariance_trace: c.covariance_trace(),
                             robot: c.robot,
                             seq: c.seq,
                             terrain: c.terrain,

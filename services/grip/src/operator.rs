@@ -199,8 +199,7 @@ pub fn watch(a: WatchArgs) -> Result<()> {
                 errors.pop_front();
             }
             errors.push_back(c.prediction_error);
-            let k = c.alpha.len();
-            let trace: f64 = (0..k).map(|i| c.covariance[i * k + i]).sum();
+            let trace = c.covariance_trace();
             // Redraw the same six lines in place.
             if seen > 0 {
                 write!(out, "\x1b[6A")?;
@@ -251,8 +250,7 @@ fn model_id(s: &str) -> Result<ModelId> {
 }
 
 fn trace(e: &RegistryEntry) -> f64 {
-    let k = e.alpha.len();
-    (0..k).map(|i| e.covariance[i * k + i]).sum()
+    grip_proto::msg::trace(&e.covariance, e.alpha.len())
 }
 
 pub fn registry(c: RegistryCommand) -> Result<()> {

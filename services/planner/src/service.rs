@@ -210,7 +210,7 @@ impl Worker {
         }
         let k = self.dynamics.model().num_basis();
         // The estimate's P, scaled; none yet (or a stale one): the prior's.
-        let trace_covariance = adapted.covariance.as_deref().map_or(0.0, |p| grip_rollout::draws::trace(p, k)) * self.covariance_scale;
+        let trace_covariance = adapted.covariance.as_deref().map_or(0.0, |p| grip_proto::msg::trace(p, k)) * self.covariance_scale;
         match (&adapted.alpha, &mut self.draws, &adapted.covariance) {
             (Some(alpha), Some(draws), Some(p)) => {
                 let d = draws.draw(alpha, p, self.covariance_scale).context("drawing coefficients from the estimate")?;
