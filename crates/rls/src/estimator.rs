@@ -58,6 +58,8 @@ pub struct RlsStats {
     pub forgetting_skipped: u64,
     /// Calls to [`Rls::reset`].
     pub resets: u64,
+    /// Calls to [`Rls::reset_covariance`].
+    pub covariance_resets: u64,
     /// Gate openings after a run of rejections (each one reset P to P_0
     /// when `reset_covariance_on_regime_change` is set).
     pub regime_changes: u64,
@@ -341,6 +343,19 @@ impl Rls {
         self.consecutive_gated = 0;
         self.grace_left = 0;
         Ok(())
+    }
+
+    /// P back to P_0, alpha kept: what the estimate was learned on says
+    /// little of what comes next (a new terrain), so the next samples move
+    /// alpha as the first ones did and P says how little is known. Counters
+    /// are kept and `covariance_resets` is incremented.
+    pub fn reset_covariance(&mut self) {
+        let k = self.k;
+        self.p.fill(0.0);
+        for i in 0..k {
+            self.p[i * k + i] = self.config.initial_covariance;
+        }
+        self.stats.covariance_resets += 1;
     }
 
     /// Back to alpha = 0, P = P_0 (zero knowledge); counters are kept and

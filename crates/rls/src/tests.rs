@@ -433,6 +433,40 @@ fn reset_restores_the_prior_and_keeps_counters() {
     assert_eq!((stats.accepted, stats.rejected_invalid, stats.resets), (10, 1, 1));
 }
 
+/// A covariance reset keeps alpha and restores P_0, so the samples after it
+/// move alpha as the first ones did: after a switch, 5 samples bring the
+/// reset estimator closer to the new coefficients than the one that kept
+/// its confident P (no gate here: the reset is the caller's, e.g. on a
+/// labelled terrain change).
+#[test]
+fn a_covariance_reset_keeps_alpha_and_relearns_at_the_first_rate() {
+    let (k, n, noise) = (4, 2, 1e-3);
+    let mut rng = rng(12);
+    let truth: Vec<f64> = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let shifted: Vec<f64> = truth.iter().map(|a| a - 1.5).collect();
+    let mut kept = Rls::new(k, n, config(n, 0.95, 2.0, noise * noise)).unwrap();
+    for _ in 0..200 {
+        let phi = random_phi(&mut rng, k, n);
+        kept.update(&phi, &measure(&mut rng, &phi, &truth, noise)).unwrap();
+    }
+    let mut reset = kept.clone();
+    let learned = reset.coefficients().to_vec();
+    reset.reset_covariance();
+    assert_eq!(reset.coefficients(), learned.as_slice());
+    let p0: Vec<f64> = (0..k * k).map(|i| if i % (k + 1) == 0 { 2.0 } else { 0.0 }).collect();
+    assert_eq!(reset.covariance(), p0.as_slice());
+    assert_eq!((reset.stats().covariance_resets, reset.stats().resets, reset.stats().accepted), (1, 0, 200));
+    for _ in 0..5 {
+        let phi = random_phi(&mut rng, k, n);
+        let y = measure(&mut rng, &phi, &shifted, noise);
+        reset.update(&phi, &y).unwrap();
+        kept.update(&phi, &y).unwrap();
+    }
+    let (a, b) = (max_abs_diff(reset.coefficients(), &shifted), max_abs_diff(kept.coefficients(), &shifted));
+    assert!(a < 0.05 && a < 0.5 * b, "5 samples after the switch: reset {a}, kept {b}");
+    assert_spd(&reset);
+}
+
 #[test]
 fn constructor_checks_config_and_dimensions() {
     let err = Rls::new(8, 6, RlsConfig::new(5)).unwrap_err();

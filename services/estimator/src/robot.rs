@@ -26,6 +26,11 @@ pub struct EstimatorConfig {
     /// Transitions per block of the contribution's calibration
     /// ([`grip_rls::SegmentFit`]); a report needs two blocks.
     pub calibration_block: u32,
+    /// On a labelled terrain change, P goes back to P_0 (alpha kept) until
+    /// a registry seed replaces both: the old terrain's data say little of
+    /// the new one, and a P that only counts noise would tell the planner
+    /// the robot is sure of a grip it has not felt yet.
+    pub reset_covariance_on_terrain_change: bool,
 }
 
 impl EstimatorConfig {
@@ -35,7 +40,14 @@ impl EstimatorConfig {
         let mut rls = RlsConfig::new(checkpoint.model.state_dim());
         rls.measurement_noise = checkpoint.manifest.residual_variance.iter().map(|v| v.max(1e-10)).collect();
         rls.gate_probability = Some(0.9999);
-        EstimatorConfig { rls, contribute_every: 30, min_segment_samples: 20, match_window: 30, calibration_block: 10 }
+        EstimatorConfig {
+            rls,
+            contribute_every: 30,
+            min_segment_samples: 20,
+            match_window: 30,
+            calibration_block: 10,
+            reset_covariance_on_terrain_change: false,
+        }
     }
 }
 
@@ -231,6 +243,9 @@ impl RobotEstimator {
             contributions.extend(self.contribution());
             self.start_segment(t.terrain.clone());
             entered = t.terrain.clone();
+            if self.config.reset_covariance_on_terrain_change {
+                self.rls.reset_covariance();
+            }
         }
         let regime_change = self.rls.stats().regime_changes > regime_changes;
         let unlabelled_change = t.terrain.is_none() && regime_change;
@@ -483,6 +498,38 @@ mod tests {
         assert_eq!((c.terrain.as_str(), c.samples, &c.model_id), ("grass", 25, e.model_id()));
         assert_eq!(obs.estimate.terrain.as_deref(), Some("ice"));
         assert_eq!(obs.estimate.segment_samples, 1);
+    }
+
+    /// With the option on, entering a labelled terrain puts P back to P_0
+    /// (alpha kept), so the estimate says how little it knows of the new
+    /// grip; off (the default), P stays what the old terrain made it.
+    #[test]
+    fn a_new_terrain_label_can_reset_the_covariance_keeping_alpha() {
+        let ck = checkpoint();
+        let run = |reset: bool| {
+            let mut c = config();
+            c.reset_covariance_on_terrain_change = reset;
+            let mut e = RobotEstimator::new("r", ck.clone(), c).unwrap();
+            for s in 1..=40 {
+                e.observe(&generated(&ck, s, &[0.7, -0.3])).unwrap();
+            }
+            let before = e.alpha().to_vec();
+            let mut t = generated(&ck, 41, &[0.7, -0.3]);
+            t.terrain = Some("ice".into());
+            let obs = e.observe(&t).unwrap();
+            (before, obs.estimate)
+        };
+        let p0 = EstimatorConfig::for_model(&ck).rls.initial_covariance;
+        let (before, reset) = run(true);
+        assert_eq!(reset.terrain.as_deref(), Some("ice"));
+        assert_eq!(reset.covariance, vec![p0, 0.0, 0.0, p0]);
+        // The transition was generated with the learned coefficients: the
+        // update before the reset hardly moved them, and the reset kept them.
+        for (a, b) in reset.alpha.iter().zip(&before) {
+            assert!((a - b).abs() < 1e-3, "alpha {:?} -> {:?}", before, reset.alpha);
+        }
+        let (_, kept) = run(false);
+        assert!(kept.covariance_trace() < 1e-2 * reset.covariance_trace(), "trace P kept {}", kept.covariance_trace());
     }
 
     /// The terrain under one label changes in place: the old regime is

@@ -41,6 +41,11 @@ pub struct EstimatorOptions {
     /// Do not seed from or report to the registry (each robot alone, as in the paper).
     #[arg(long)]
     pub no_registry: bool,
+    /// On a labelled terrain change, put RLS's covariance back to P_0
+    /// (alpha kept) until a registry seed arrives, so a planner over the
+    /// covariance is unsure where the robot has not felt the grip yet.
+    #[arg(long)]
+    pub reset_covariance_on_terrain_change: bool,
     /// How long to wait for the registry (ms).
     #[arg(long, default_value_t = 1000)]
     pub registry_timeout_ms: u64,
@@ -295,6 +300,7 @@ fn configure(opts: &EstimatorOptions) -> Result<(Arc<Checkpoint>, EstimatorConfi
     }
     config.contribute_every = opts.contribute_every;
     config.calibration_block = opts.report_block;
+    config.reset_covariance_on_terrain_change = opts.reset_covariance_on_terrain_change;
     config.rls.validate(checkpoint.model.num_basis(), checkpoint.model.state_dim()).map_err(|e| anyhow!("{e}"))?;
     // Fail now, not at the first transition, if the model does not fit the fleet's messages.
     RobotEstimator::new("check", Arc::new(checkpoint.clone()), config.clone())

@@ -253,6 +253,10 @@ struct ClosedLoopArgs {
     /// `--planner-arg=--covariance-scale=4`.
     #[arg(long = "planner-arg", value_name = "ARG", allow_hyphen_values = true)]
     planner_args: Vec<String>,
+    /// An estimator option for every run (repeatable), e.g.
+    /// `--estimator-arg=--reset-covariance-on-terrain-change`.
+    #[arg(long = "estimator-arg", value_name = "ARG", allow_hyphen_values = true)]
+    estimator_args: Vec<String>,
     /// A run left the course when the robot got farther than this (m) from
     /// the waypoint polyline.
     #[arg(long, value_name = "METRES", default_value_t = 1.5)]
@@ -427,6 +431,7 @@ fn run(cli: Cli) -> Result<()> {
                 scenario: a.scenario,
                 planners,
                 planner_args: a.planner_args,
+                estimator_args: a.estimator_args,
                 departure: a.departure,
                 runs: a.runs,
                 fe: s.fe.clone(),

@@ -76,6 +76,8 @@ pub struct ClosedLoopOptions {
     pub planners: Vec<PlannerVariant>,
     /// More planner options for every run (`--covariance-scale 4`, ...).
     pub planner_args: Vec<String>,
+    /// More estimator options for every run (`--reset-covariance-on-terrain-change`).
+    pub estimator_args: Vec<String>,
     /// A run left the course when the robot was ever farther than this
     /// (m) from the waypoint polyline.
     pub departure: f64,
@@ -363,7 +365,7 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
                 seed: run as u64,
                 registry: true,
                 sim: opts.sim.clone(),
-                estimator_args: Vec::new(),
+                estimator_args: opts.estimator_args.clone(),
                 planner_args: [planner.planner_args(), opts.planner_args.clone()].concat(),
                 dir: opts.out.join(format!("{label}-{run:02}")),
             };
