@@ -31,6 +31,12 @@ pub struct EstimatorConfig {
     /// the new one, and a P that only counts noise would tell the planner
     /// the robot is sure of a grip it has not felt yet.
     pub reset_covariance_on_terrain_change: bool,
+    /// Publish P multiplied by max(1, mean NIS / dof), the innovations'
+    /// exponential mean (weight 0.05) against what a consistent
+    /// estimate gives: where the model explains the data worse than P and
+    /// R say (after a terrain change, on a terrain the basis fits badly),
+    /// the published covariance says so. RLS itself keeps its own P.
+    pub inflate_covariance_by_nis: bool,
 }
 
 impl EstimatorConfig {
@@ -47,6 +53,7 @@ impl EstimatorConfig {
             match_window: 30,
             calibration_block: 10,
             reset_covariance_on_terrain_change: false,
+            inflate_covariance_by_nis: false,
         }
     }
 }
@@ -287,7 +294,7 @@ impl RobotEstimator {
             stamp: t.stamp + t.dt,
             terrain: self.terrain.clone(),
             alpha: self.rls.coefficients().to_vec(),
-            covariance: self.rls.covariance().to_vec(),
+            covariance: self.published_covariance(),
             prediction_error,
             nis,
             outcome,
@@ -318,6 +325,22 @@ impl RobotEstimator {
         Ok(())
     }
 
+    /// What the published P is RLS's multiplied by (1 unless
+    /// `inflate_covariance_by_nis`).
+    pub fn covariance_inflation(&self) -> f64 {
+        if !self.config.inflate_covariance_by_nis {
+            return 1.0;
+        }
+        let i = &self.innovation;
+        (i.mean_nis / f64::from(i.dof.max(1))).max(1.0)
+    }
+
+    /// The covariance the estimate and the state query report.
+    fn published_covariance(&self) -> Vec<f64> {
+        let scale = self.covariance_inflation();
+        self.rls.covariance().iter().map(|p| p * scale).collect()
+    }
+
     /// The recent transitions as a registry match request.
     pub fn match_request(&self) -> Option<MatchRequest> {
         if self.recent.is_empty() {
@@ -340,6 +363,7 @@ impl RobotEstimator {
         counters.insert("rls.gated".into(), s.gated);
         counters.insert("rls.gate_overrides".into(), s.gate_overrides);
         counters.insert("rls.regime_changes".into(), s.regime_changes);
+        counters.insert("rls.covariance_resets".into(), s.covariance_resets);
         counters.insert("rls.numeric_failures".into(), s.numeric_failures);
         let status = if s.numeric_failures > 0 {
             HealthStatus::Degraded(format!("{} numeric failures", s.numeric_failures))
@@ -352,8 +376,8 @@ impl RobotEstimator {
             model_id: self.model_id().clone(),
             terrain: self.terrain.clone(),
             alpha: self.rls.coefficients().to_vec(),
-            covariance: self.rls.covariance().to_vec(),
-            covariance_trace: self.rls.covariance_trace(),
+            covariance_trace: self.rls.covariance_trace() * self.covariance_inflation(),
+            covariance: self.published_covariance(),
             innovation: self.innovation.clone(),
             last_seq: self.order.last(),
             segment: self.segment,
@@ -530,6 +554,41 @@ mod tests {
         }
         let (_, kept) = run(false);
         assert!(kept.covariance_trace() < 1e-2 * reset.covariance_trace(), "trace P kept {}", kept.covariance_trace());
+    }
+
+    /// With NIS inflation on, the published P is RLS's while the model
+    /// explains the data (NIS about 0 here: generated without noise), and
+    /// many times larger after the coefficients change under it, until the
+    /// innovations' mean comes back down; RLS's own P is never touched.
+    #[test]
+    fn a_model_that_stops_explaining_the_data_publishes_a_larger_covariance() {
+        let ck = checkpoint();
+        let mut c = config();
+        c.inflate_covariance_by_nis = true;
+        let mut e = RobotEstimator::new("r", ck.clone(), c).unwrap();
+        let (dry, wet) = ([0.7f32, -0.3], [-2.0f32, 1.5]);
+        let mut last = None;
+        for s in 1..=60 {
+            last = Some(e.observe(&generated(&ck, s, &dry)).unwrap().estimate);
+        }
+        let est = last.unwrap();
+        assert_eq!(e.covariance_inflation(), 1.0);
+        assert_eq!(est.covariance, e.rls.covariance().to_vec());
+        let mut peak: f64 = 1.0;
+        for s in 61..=70 {
+            let est = e.observe(&generated(&ck, s, &wet)).unwrap().estimate;
+            let scale = e.covariance_inflation();
+            assert!((est.covariance_trace() - scale * e.rls.covariance_trace()).abs() <= 1e-9 * est.covariance_trace());
+            peak = peak.max(scale);
+        }
+        assert!(peak > 10.0, "inflation after the change peaked at {peak}");
+        let state = e.state(Default::default());
+        assert_eq!(state.covariance, e.published_covariance());
+        assert!((state.covariance_trace - grip_proto::msg::trace(&state.covariance, 2)).abs() <= 1e-12 * state.covariance_trace);
+        for s in 71..=400 {
+            e.observe(&generated(&ck, s, &wet)).unwrap();
+        }
+        assert!(e.covariance_inflation() < 1.5, "still inflated x{} long after the change", e.covariance_inflation());
     }
 
     /// The terrain under one label changes in place: the old regime is

@@ -46,6 +46,11 @@ pub struct EstimatorOptions {
     /// covariance is unsure where the robot has not felt the grip yet.
     #[arg(long)]
     pub reset_covariance_on_terrain_change: bool,
+    /// Publish P multiplied by max(1, mean NIS / dof) (innovations'
+    /// exponential mean, weight 0.05): where the model explains the data
+    /// worse than P says, as after a terrain change, the estimate says so.
+    #[arg(long)]
+    pub inflate_covariance_by_nis: bool,
     /// How long to wait for the registry (ms).
     #[arg(long, default_value_t = 1000)]
     pub registry_timeout_ms: u64,
@@ -301,6 +306,7 @@ fn configure(opts: &EstimatorOptions) -> Result<(Arc<Checkpoint>, EstimatorConfi
     config.contribute_every = opts.contribute_every;
     config.calibration_block = opts.report_block;
     config.reset_covariance_on_terrain_change = opts.reset_covariance_on_terrain_change;
+    config.inflate_covariance_by_nis = opts.inflate_covariance_by_nis;
     config.rls.validate(checkpoint.model.num_basis(), checkpoint.model.state_dim()).map_err(|e| anyhow!("{e}"))?;
     // Fail now, not at the first transition, if the model does not fit the fleet's messages.
     RobotEstimator::new("check", Arc::new(checkpoint.clone()), config.clone())
