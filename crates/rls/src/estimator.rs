@@ -273,10 +273,7 @@ impl Rls {
         let k = self.k;
         self.ws.alpha_backup.copy_from_slice(&self.alpha);
         self.ws.p_backup.copy_from_slice(&self.p);
-        self.p.fill(0.0);
-        for i in 0..k {
-            self.p[i * k + i] = self.config.initial_covariance;
-        }
+        self.set_prior_covariance();
         let nk = self.n * k;
         let stride = nk + self.n;
         let run = self.consecutive_gated as usize;
@@ -350,12 +347,17 @@ impl Rls {
     /// alpha as the first ones did and P says how little is known. Counters
     /// are kept and `covariance_resets` is incremented.
     pub fn reset_covariance(&mut self) {
+        self.set_prior_covariance();
+        self.stats.covariance_resets += 1;
+    }
+
+    /// P = P_0 = `initial_covariance` x I.
+    fn set_prior_covariance(&mut self) {
         let k = self.k;
         self.p.fill(0.0);
         for i in 0..k {
             self.p[i * k + i] = self.config.initial_covariance;
         }
-        self.stats.covariance_resets += 1;
     }
 
     /// Back to alpha = 0, P = P_0 (zero knowledge); counters are kept and
@@ -366,12 +368,8 @@ impl Rls {
     }
 
     fn set_initial_state(&mut self) {
-        let k = self.k;
         self.alpha.fill(0.0);
-        self.p.fill(0.0);
-        for i in 0..k {
-            self.p[i * k + i] = self.config.initial_covariance;
-        }
+        self.set_prior_covariance();
         self.consecutive_gated = 0;
         self.grace_left = 0;
     }

@@ -370,14 +370,15 @@ impl RobotEstimator {
         } else {
             HealthStatus::Ok
         };
+        let covariance = self.published_covariance();
         EstimatorState {
             schema_version: SCHEMA_VERSION,
             robot: self.robot.clone(),
             model_id: self.model_id().clone(),
             terrain: self.terrain.clone(),
             alpha: self.rls.coefficients().to_vec(),
-            covariance_trace: self.rls.covariance_trace() * self.covariance_inflation(),
-            covariance: self.published_covariance(),
+            covariance_trace: trace(&covariance, self.rls.num_coefficients()),
+            covariance,
             innovation: self.innovation.clone(),
             last_seq: self.order.last(),
             segment: self.segment,
