@@ -13,6 +13,6 @@ export GRIP_CHAOS_SECONDS=${1:-600}
 [ -n "${2:-}" ] && export GRIP_CHAOS_SEED=$2
 mkdir -p runs
 log=runs/chaos-$(date +%Y%m%d-%H%M%S).log
-cargo nextest run -p grip --test e2e --profile chaos --no-capture \
-  -E 'test(the_compose_fleet_survives_random_kills_partitions_and_floods)' 2>&1 | tee "$log"
+cargo nextest run --workspace --profile chaos --no-capture \
+  -E 'package(grip) & binary(e2e) & test(the_compose_fleet_survives_random_kills_partitions_and_floods)' 2>&1 | tee "$log"
 echo "log: $log ($(lscpu | sed -n 's/^Model name: *//p'))"

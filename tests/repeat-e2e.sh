@@ -15,7 +15,7 @@ filter=${2:-all()}
 out=runs/repeat-e2e
 mkdir -p "$out"
 
-cargo nextest run -p grip --test e2e --no-run >/dev/null
+cargo nextest run --workspace --no-run >/dev/null
 
 hogs=()
 stop_hogs() { for p in "${hogs[@]}"; do kill "$p" 2>/dev/null || true; done; }
@@ -29,7 +29,7 @@ passed=0
 started=$(date +%s)
 for i in $(seq "$n"); do
   t0=$(date +%s)
-  if cargo nextest run -p grip --test e2e -E "$filter" --no-fail-fast >"$out/$i.log" 2>&1; then
+  if cargo nextest run --workspace -E "package(grip) & binary(e2e) & ($filter)" --no-fail-fast >"$out/$i.log" 2>&1; then
     passed=$((passed + 1))
     verdict=pass
   else

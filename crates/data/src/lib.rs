@@ -19,6 +19,7 @@ pub mod mcap_io;
 pub mod plant_log;
 pub mod record;
 pub mod ros2;
+pub mod se2;
 pub mod transitions;
 
 pub use error::DataError;

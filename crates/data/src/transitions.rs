@@ -24,10 +24,10 @@
 //!   transition whose pose increment implies more than `max_speed` or
 //!   `max_yaw_rate` is dropped (counted) and the next one starts there.
 
+use crate::se2;
 use grip_proto::msg::{Odometry, Transition, Twist, CONTROL_DIM, STATE_DIM};
 use grip_proto::SCHEMA_VERSION;
 use serde::{Deserialize, Serialize};
-use std::f64::consts::PI;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BuilderConfig {
@@ -135,10 +135,6 @@ pub struct TransitionBuilder {
     refused_stamp: Option<f64>,
 }
 
-fn wrap(angle: f64) -> f64 {
-    (angle + PI).rem_euclid(2.0 * PI) - PI
-}
-
 impl TransitionBuilder {
     pub fn new(robot: &str, config: BuilderConfig) -> Self {
         TransitionBuilder { robot: robot.to_owned(), config, last: None, start: None, command: None, seq: 0, refused_stamp: None }
@@ -242,7 +238,7 @@ impl TransitionBuilder {
         let Some(command) = start.command else { return Ok(Accepted::NoCommand) };
         let a = &start.odom;
         let speed = (odom.pose.x - a.pose.x).hypot(odom.pose.y - a.pose.y) / elapsed;
-        let yaw_rate = wrap(odom.pose.yaw - a.pose.yaw).abs() / elapsed;
+        let yaw_rate = se2::wrap_angle(odom.pose.yaw - a.pose.yaw).abs() / elapsed;
         if speed > self.config.max_speed || yaw_rate > self.config.max_yaw_rate {
             return Ok(Accepted::PoseJump { speed: speed.max(yaw_rate) });
         }
@@ -251,11 +247,9 @@ impl TransitionBuilder {
     }
 
     fn transition(&self, a: &Odometry, b: &Odometry, command: [f64; CONTROL_DIM], dt: f64) -> Transition {
-        let (sin, cos) = a.pose.yaw.sin_cos();
-        let (dx, dy) = (b.pose.x - a.pose.x, b.pose.y - a.pose.y);
+        let [dx, dy, dyaw] = se2::relative([a.pose.x, a.pose.y, a.pose.yaw], [b.pose.x, b.pose.y, b.pose.yaw]);
         let state: [f64; STATE_DIM] = [0.0, 0.0, 0.0, a.twist.vx, a.twist.vy, a.twist.wz];
-        let next: [f64; STATE_DIM] =
-            [cos * dx + sin * dy, -sin * dx + cos * dy, wrap(b.pose.yaw - a.pose.yaw), b.twist.vx, b.twist.vy, b.twist.wz];
+        let next: [f64; STATE_DIM] = [dx, dy, dyaw, b.twist.vx, b.twist.vy, b.twist.wz];
         Transition {
             schema_version: SCHEMA_VERSION,
             robot: self.robot.clone(),
@@ -302,7 +296,7 @@ mod tests {
     fn builds_body_frame_transitions_at_dt() {
         let mut b = builder();
         // Heading +90 degrees: moving +y in the world is +x in the body.
-        let yaw = PI / 2.0;
+        let yaw = std::f64::consts::PI / 2.0;
         assert_eq!(b.on_odometry(&odom(0.00, 1.0, 1.0, yaw, 1.0)).unwrap(), Accepted::Pending);
         assert_eq!(b.on_odometry(&odom(0.05, 1.0, 1.05, yaw, 1.0)).unwrap(), Accepted::Pending);
         let Accepted::Transition(t) = b.on_odometry(&odom(0.10, 1.0, 1.1, yaw, 1.0)).unwrap() else { panic!() };

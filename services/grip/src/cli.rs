@@ -41,6 +41,13 @@ enum Command {
     /// The docker-compose fleet's files (see deploy/README.md).
     #[command(subcommand)]
     Deploy(Deploy),
+    /// Print a shell completion script: `grip completions bash >
+    /// ~/.local/share/bash-completion/completions/grip` (zsh: a file
+    /// `_grip` on $fpath; fish: ~/.config/fish/completions/grip.fish).
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -473,6 +480,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Registry(c) => crate::operator::registry(c),
         Command::Goal(a) => crate::operator::goal(a),
         Command::Deploy(Deploy::Render(a)) => crate::deploy::run(a),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut <Cli as clap::CommandFactory>::command(), "grip", &mut std::io::stdout());
+            Ok(())
+        }
         Command::Deploy(Deploy::Certs { robots }) => {
             println!("{}", crate::deploy::certificate_names(robots)?.join(" "));
             Ok(())

@@ -14,6 +14,7 @@ use crate::closed_loop::{self, Driver, LoopRecording, RunSpec, SimSettings};
 use crate::online::oracle_alpha;
 use crate::plot::{line_chart_png, LineChart, Series};
 use crate::plot_map::{map_png, Track};
+use crate::stats::{mean, median_of_finite};
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
 use grip_fe::{Checkpoint, PhiWorkspace};
@@ -131,14 +132,6 @@ pub struct RunResult {
     pub planning_ms: f64,
 }
 
-pub(crate) fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
-}
-
 /// Distance from `p` to the polyline through `pts`.
 fn polyline_distance(p: [f64; 2], pts: &[[f64; 2]]) -> f64 {
     let seg = |a: [f64; 2], b: [f64; 2]| {
@@ -241,7 +234,7 @@ fn evaluate(
         changes: all_changes,
         wall_seconds: rec.wall_seconds,
         odometry_to_command_ms: rec.odometry_to_command_ms,
-        planning_ms: median(rec.iteration_ms.iter().copied()),
+        planning_ms: median_of_finite(rec.iteration_ms.iter().copied()),
     })
 }
 
@@ -251,21 +244,6 @@ pub(crate) fn say(bar: &indicatif::ProgressBar, line: String) {
         println!("{line}");
     } else {
         bar.println(line);
-    }
-}
-
-/// Median of the finite values (NaN when there are none).
-pub fn median(v: impl IntoIterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = v.into_iter().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
     }
 }
 
@@ -288,7 +266,8 @@ struct ModelSummary {
 }
 
 fn summarize(model: &str, results: &[&RunResult]) -> ModelSummary {
-    let per_run = |f: &dyn Fn(&TerrainChange) -> f64| median(results.iter().map(|r| mean(&r.changes.iter().map(f).collect::<Vec<_>>())));
+    let per_run =
+        |f: &dyn Fn(&TerrainChange) -> f64| median_of_finite(results.iter().map(|r| mean(&r.changes.iter().map(f).collect::<Vec<_>>())));
     ModelSummary {
         model: model.to_owned(),
         runs: results.len(),
@@ -297,9 +276,9 @@ fn summarize(model: &str, results: &[&RunResult]) -> ModelSummary {
         collisions: results.iter().map(|r| r.collisions).sum(),
         runs_departed: results.iter().filter(|r| r.departed).count(),
         clean_runs: results.iter().filter(|r| r.completed && r.collisions == 0 && !r.departed).count(),
-        time_to_finish_median: median(results.iter().filter_map(|r| r.time_to_finish)),
-        tracking_error_median: median(results.iter().map(|r| r.tracking_error)),
-        prediction_error_median: median(results.iter().map(|r| r.prediction_error)),
+        time_to_finish_median: median_of_finite(results.iter().filter_map(|r| r.time_to_finish)),
+        tracking_error_median: median_of_finite(results.iter().map(|r| r.tracking_error)),
+        prediction_error_median: median_of_finite(results.iter().map(|r| r.prediction_error)),
         before_change_median: per_run(&|c| c.before),
         after_change_median: per_run(&|c| c.after),
     }
@@ -404,10 +383,26 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
     bar.finish_and_clear();
     let rows: Vec<ModelSummary> =
         opts.planners.iter().map(|p| summarize(&p.label(), &results.iter().filter(|r| r.model == p.label()).collect::<Vec<_>>())).collect();
-    let md = markdown(&scenario.name, &rows);
+    let mut md = markdown(&scenario.name, &rows);
+    md.push_str(&format!(
+        "\n{} runs a model; planner options {:?}, estimator options {:?}; {} samples, {} rollout thread(s)\n",
+        opts.runs, opts.planner_args, opts.estimator_args, opts.sim.samples, opts.sim.rollout_threads
+    ));
     print!("{md}");
     std::fs::write(opts.out.join("summary.md"), &md).context("writing summary.md")?;
-    let json = serde_json::json!({ "scenario": scenario.name, "models": rows, "runs": results });
+    let settings = serde_json::json!({
+        "runs": opts.runs,
+        "planner_args": opts.planner_args,
+        "estimator_args": opts.estimator_args,
+        "samples": opts.sim.samples,
+        "rollout_threads": opts.sim.rollout_threads,
+        "fast_tanh": opts.sim.fast_tanh,
+        "max_time": opts.sim.max_time,
+        "departure": opts.departure,
+        "ros2": opts.sim.ros2.map(|k| format!("{k:?}").to_lowercase()),
+        "models": { "fe": opts.fe, "node": opts.node, "maml": opts.maml },
+    });
+    let json = serde_json::json!({ "scenario": scenario.name, "settings": settings, "models": rows, "runs": results });
     std::fs::write(opts.out.join("summary.json"), serde_json::to_string_pretty(&json)?).context("writing summary.json")?;
     map_png(
         &opts.out.join("trajectories.png"),
@@ -458,7 +453,7 @@ fn median_curve<'a>(runs: impl Iterator<Item = &'a [(f64, f64)]>) -> Vec<(f64, f
             bins.entry((t * 10.0).round() as i64).or_default().push(v);
         }
     }
-    bins.into_iter().map(|(b, v)| (b as f64 / 10.0, median(v))).collect()
+    bins.into_iter().map(|(b, v)| (b as f64 / 10.0, median_of_finite(v))).collect()
 }
 
 /// `speed_around_changes.png` and `trace_p_around_changes.png`: per
@@ -597,7 +592,7 @@ fn spread(v: &[f64]) -> serde_json::Value {
     let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt();
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
-    serde_json::json!({ "mean": m, "std": sd, "median": median(v.iter().copied()), "min": s.first(), "max": s.last(), "n": v.len() })
+    serde_json::json!({ "mean": m, "std": sd, "median": median_of_finite(v.iter().copied()), "min": s.first(), "max": s.last(), "n": v.len() })
 }
 
 pub fn seeding(opts: &SeedingOptions) -> Result<()> {
@@ -694,11 +689,5 @@ mod tests {
         assert!((polyline_distance([5.0, 2.0], &pts) - 2.0).abs() < 1e-12);
         assert!((polyline_distance([12.0, 5.0], &pts) - 2.0).abs() < 1e-12);
         assert!((polyline_distance([-3.0, 4.0], &pts) - 5.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn median_skips_non_finite() {
-        assert_eq!(median([3.0, f64::NAN, 1.0, 2.0]), 2.0);
-        assert!(median([f64::NAN]).is_nan());
     }
 }

@@ -23,9 +23,10 @@
 //!   its seeded arrivals against its lone ones.
 
 use crate::closed_loop::{self, Driver, LoopRecording, RunSpec, SimSettings};
-use crate::eval_closed_loop::{mean, say, static_error, visit_errors};
+use crate::eval_closed_loop::{say, static_error, visit_errors};
 use crate::plot::{line_chart_png, LineChart, Series};
 use crate::plot_intervals::{interval_chart_png, IntervalChart};
+use crate::stats::mean;
 use anyhow::{bail, Context, Result};
 use grip_fe::Checkpoint;
 use grip_proto::msg::{ContributionOutcome, ContributionRecord, Transition};

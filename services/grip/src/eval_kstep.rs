@@ -11,13 +11,13 @@ use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORA
 use crate::report::write_atomic;
 use crate::train_data::{by_terrain, row, test_start, Split};
 use anyhow::{ensure, Context, Result};
+use grip_data::se2::{compose, wrap_angle};
 use grip_fe::{BatchKernel, BatchWorkspace, Model, PhiWorkspace, TanhForm};
 use grip_proto::msg::Transition;
 use rand::seq::index::sample;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use std::f64::consts::PI;
 use std::path::PathBuf;
 
 #[derive(Clone, Debug, Serialize)]
@@ -49,16 +49,6 @@ pub struct Start {
     pub final_position: [f64; 4],
 }
 
-fn wrap(a: f64) -> f64 {
-    (a + PI).rem_euclid(2.0 * PI) - PI
-}
-
-/// `pose` followed by a body-frame increment `d`.
-fn compose(pose: [f64; 3], d: &[f64]) -> [f64; 3] {
-    let (s, c) = pose[2].sin_cos();
-    [pose[0] + c * d[0] - s * d[1], pose[1] + s * d[0] + c * d[1], wrap(pose[2] + d[2])]
-}
-
 /// Rolls `model` (coefficients `alpha`) over `window` from its first state;
 /// with `fast_tanh`, each step is a one-row prediction of the lanes kernel
 /// with the fast tanh instead of the training's.
@@ -79,12 +69,13 @@ fn rollout(model: &Model, alpha: &[f32], window: &[&Transition], fast_tanh: bool
             model.predict_increment(alpha, &x, &u, t.dt as f32, &mut ws, &mut phi, &mut inc)?;
         }
         let d: Vec<f64> = inc.iter().map(|v| f64::from(*v)).collect();
-        pose = compose(pose, &d[..3]);
+        pose = compose(pose, [d[0], d[1], d[2]]);
         for i in 0..3 {
             v[i] += d[3 + i];
         }
-        truth = compose(truth, &t.next[..3]);
-        let err = [pose[0] - truth[0], pose[1] - truth[1], wrap(pose[2] - truth[2]), v[0] - t.next[3], v[1] - t.next[4], v[2] - t.next[5]];
+        truth = compose(truth, [t.next[0], t.next[1], t.next[2]]);
+        let err =
+            [pose[0] - truth[0], pose[1] - truth[1], wrap_angle(pose[2] - truth[2]), v[0] - t.next[3], v[1] - t.next[4], v[2] - t.next[5]];
         accumulated += err.iter().map(|e| e * e).sum::<f64>() / 6.0;
         last = err[0].hypot(err[1]);
     }

@@ -6,6 +6,7 @@
 
 use crate::models::ModelSet;
 use crate::online::{self, Online, OnlineConfig};
+use crate::stats::mean;
 use crate::vdp;
 use anyhow::{ensure, Context, Result};
 use grip_fe::{Architecture, Integrator, ModelKind};
@@ -225,14 +226,6 @@ fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(E
         })
         .collect();
     Ok(SeedResult { seed, fe_model_id: set.fe.id().to_string(), methods: results, rls_stats: *methods.rls().stats(), errors, stream: traj })
-}
-
-pub fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
 }
 
 /// First t with mean(errors[t..t+w]) <= factor * mean(reference[t..t+w])

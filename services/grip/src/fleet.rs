@@ -318,28 +318,18 @@ fn status(a: StatusArgs) -> Result<()> {
         let keys = Keys::new(&a.common.fleet)?;
         let session = open_session(&a.common.net, Role::Connect).await?;
         tokio::time::sleep(Duration::from_millis(300)).await;
-        let replies = session
-            .liveliness()
-            .get(keys.alive_all())
-            .timeout(Duration::from_secs(2))
-            .await
-            .map_err(|e| anyhow!("liveliness query: {e}"))?;
-        let mut alive = Vec::new();
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                alive.push(sample.key_expr().as_str().to_owned());
-            }
-        }
-        alive.sort();
+        let alive = crate::operator::alive(&session, &keys).await?;
         let health = get_all::<Health>(&session, &keys.health_all(), None, Duration::from_secs(2)).await?;
         let health: Vec<Health> = health.into_iter().filter_map(|h| h.ok().map(|(_, h)| h)).collect();
         let _ = session.close().await;
         if a.json {
             println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "alive": alive, "health": health }))?);
-            return Ok(());
         }
         if alive.is_empty() {
-            println!("nothing alive in fleet {:?} (is `grip fleet up` running, and are you connected to it?)", keys.fleet());
+            bail!("nothing alive in fleet {:?} (is `grip fleet up` running, and are you connected to it?)", keys.fleet());
+        }
+        if a.json {
+            return Ok(());
         }
         for key in &alive {
             let parts: Vec<&str> = key.rsplitn(3, '/').collect();

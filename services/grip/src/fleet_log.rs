@@ -30,7 +30,7 @@ pub const FIRST_WINDOW: usize = 20;
 pub fn visit_windows(errors: &[f64]) -> (f64, f64) {
     let after_label = errors.get(1..).unwrap_or_default();
     let split = after_label.len().min(FIRST_WINDOW);
-    (mean(after_label[..split].iter().copied()), mean(after_label[split..].iter().copied()))
+    (crate::stats::mean(&after_label[..split]), crate::stats::mean(&after_label[split..]))
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -60,15 +60,6 @@ pub struct Segment {
     /// Mean over the rest of the segment (NaN when there is no rest).
     pub later_error: f64,
     pub seeded_from: Option<String>,
-}
-
-fn mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 {
-        f64::NAN
-    } else {
-        s / n as f64
-    }
 }
 
 /// Cuts each robot's records into runs of equal terrain label.

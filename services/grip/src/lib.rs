@@ -19,6 +19,7 @@ pub mod plot;
 pub mod plot_intervals;
 pub mod plot_map;
 pub mod report;
+pub mod stats;
 pub mod train_data;
 pub mod train_skid;
 pub mod vdp;

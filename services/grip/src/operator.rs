@@ -12,7 +12,7 @@ use grip_proto::msg::{
 };
 use grip_proto::{decode, Keys, Message, ModelId, SCHEMA_VERSION};
 use std::collections::VecDeque;
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -35,6 +35,11 @@ pub struct WatchArgs {
     /// Stop after this many updates (default: until Ctrl-C).
     #[arg(long)]
     pub count: Option<usize>,
+    /// One JSON object per line instead of the view, for scripts:
+    /// `{"coeffs": CoeffEstimate}` for every estimate and `{"plan":
+    /// PlanSummary}` for every plan, as they arrive.
+    #[arg(long)]
+    pub json: bool,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -183,40 +188,41 @@ pub fn watch(a: WatchArgs) -> Result<()> {
         let mut seen = 0usize;
         let mut plan: Option<PlanSummary> = None;
         let mut out = std::io::stdout();
-        println!("watching {} (Ctrl-C to stop)", a.robot);
+        // Cursor moves only on a terminal: piped, each update is a plain block.
+        let redraw = !a.json && out.is_terminal();
+        eprintln!("watching {} (Ctrl-C to stop)", a.robot);
         loop {
             let sample = tokio::select! {
                 s = sub.recv_async() => s.map_err(|e| anyhow!("subscription closed: {e}"))?,
                 p = plans.recv_async() => {
                     let p = p.map_err(|e| anyhow!("subscription closed: {e}"))?;
-                    plan = decode::<PlanSummary>(&p.payload().to_bytes()).ok().or(plan);
+                    let Ok(p) = decode::<PlanSummary>(&p.payload().to_bytes()) else { continue };
+                    if a.json {
+                        writeln!(out, "{}", serde_json::json!({ "plan": p }))?;
+                        out.flush()?;
+                    }
+                    plan = Some(p);
                     continue;
                 }
                 _ = grip_node::shutdown_signal() => return Ok(()),
             };
             let Ok(c) = decode::<CoeffEstimate>(&sample.payload().to_bytes()) else { continue };
-            if errors.len() == 60 {
-                errors.pop_front();
+            if a.json {
+                writeln!(out, "{}", serde_json::json!({ "coeffs": c }))?;
+            } else {
+                if errors.len() == 60 {
+                    errors.pop_front();
+                }
+                errors.push_back(c.prediction_error);
+                // On a terminal, redraw the same six lines in place.
+                let (up, clear) = if redraw { ("\x1b[6A", "\x1b[2K") } else { ("", "") };
+                if seen > 0 {
+                    write!(out, "{up}")?;
+                }
+                for line in view_lines(&c, &errors, plan.as_ref()) {
+                    writeln!(out, "{clear}{line}")?;
+                }
             }
-            errors.push_back(c.prediction_error);
-            let trace = c.covariance_trace();
-            // Redraw the same six lines in place.
-            if seen > 0 {
-                write!(out, "\x1b[6A")?;
-            }
-            writeln!(
-                out,
-                "\x1b[2Kseq {:>6}  terrain {:<10} segment samples {:>5}  seeded {:?}",
-                c.seq,
-                c.terrain.as_deref().unwrap_or("?"),
-                c.segment_samples,
-                c.seeded.as_ref().map(|s| &s.terrain)
-            )?;
-            writeln!(out, "\x1b[2Kalpha {}", vector(&c.alpha))?;
-            writeln!(out, "\x1b[2Ktrace P {trace:>10.4e}   NIS {:>8.2}   outcome {:?}", c.nis, c.outcome)?;
-            writeln!(out, "\x1b[2Kone-step error {:>10.3e}", c.prediction_error)?;
-            writeln!(out, "\x1b[2Klast 60 (log) {}", sparkline(&errors))?;
-            writeln!(out, "\x1b[2K{}", plan.as_ref().map_or_else(|| "plan: none heard yet".to_owned(), plan_line))?;
             out.flush()?;
             seen += 1;
             if a.count.is_some_and(|n| seen >= n) {
@@ -224,6 +230,47 @@ pub fn watch(a: WatchArgs) -> Result<()> {
             }
         }
     })
+}
+
+/// The six lines of `grip watch` for one estimate.
+fn view_lines(c: &CoeffEstimate, errors: &VecDeque<f64>, plan: Option<&PlanSummary>) -> [String; 6] {
+    [
+        format!(
+            "seq {:>6}  terrain {:<10} segment samples {:>5}  seeded {:?}",
+            c.seq,
+            c.terrain.as_deref().unwrap_or("?"),
+            c.segment_samples,
+            c.seeded.as_ref().map(|s| &s.terrain)
+        ),
+        format!("alpha {}", vector(&c.alpha)),
+        format!("trace P {:>10.4e}   NIS {:>8.2}   outcome {:?}", c.covariance_trace(), c.nis, c.outcome),
+        format!("one-step error {:>10.3e}", c.prediction_error),
+        format!("last 60 (log) {}", sparkline(errors)),
+        plan.map_or_else(|| "plan: none heard yet".to_owned(), plan_line),
+    ]
+}
+
+/// The liveliness tokens of the fleet (`grip/<fleet>/alive/<service>/<instance>`), sorted.
+pub(crate) async fn alive(session: &Session, keys: &Keys) -> Result<Vec<String>> {
+    let replies = session.liveliness().get(keys.alive_all()).timeout(TIMEOUT).await.map_err(|e| anyhow!("liveliness query: {e}"))?;
+    let mut alive = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            alive.push(sample.key_expr().as_str().to_owned());
+        }
+    }
+    alive.sort();
+    Ok(alive)
+}
+
+/// An empty answer from the registry is "no entries" only when a registry
+/// is alive to give it; otherwise nothing answered, which is an error.
+async fn registry_answered(session: &Session, keys: &Keys) -> Result<()> {
+    let registries = alive(session, keys).await?.into_iter().filter(|k| k.contains("/alive/registry/")).count();
+    if registries == 0 {
+        bail!("no registry answered in fleet {:?} (is it running, and are you connected to it?)", keys.fleet());
+    }
+    Ok(())
 }
 
 /// The planner's last word: what it did, and the risk it took where it plans over P.
@@ -285,8 +332,13 @@ pub fn registry(c: RegistryCommand) -> Result<()> {
             Ok(())
         }
         RegistryCommand::List { json: as_json, common } => {
-            let entries =
-                with_session(&common, async |s, keys| get_all::<RegistryEntry>(s, &keys.registry_entries(None), None, TIMEOUT).await)?;
+            let entries = with_session(&common, async |s, keys| {
+                let entries = get_all::<RegistryEntry>(s, &keys.registry_entries(None), None, TIMEOUT).await?;
+                if entries.is_empty() {
+                    registry_answered(s, keys).await?;
+                }
+                Ok(entries)
+            })?;
             let mut good: Vec<RegistryEntry> = Vec::new();
             for e in entries {
                 match e {
@@ -317,7 +369,7 @@ pub fn registry(c: RegistryCommand) -> Result<()> {
                 );
             }
             if good.is_empty() {
-                println!("(no entries; is the registry running?)");
+                println!("(no entries yet)");
             }
             Ok(())
         }
@@ -346,7 +398,13 @@ pub fn registry(c: RegistryCommand) -> Result<()> {
         }
         RegistryCommand::History { model, terrain, json: as_json, common } => {
             let model = model_id(&model)?;
-            let records = with_session(&common, async |s, keys| history(s, &keys.registry_history(&model, &terrain)?).await)?;
+            let records = with_session(&common, async |s, keys| {
+                let records = history(s, &keys.registry_history(&model, &terrain)?).await?;
+                if records.is_empty() {
+                    registry_answered(s, keys).await?;
+                }
+                Ok(records)
+            })?;
             if as_json {
                 println!("{}", serde_json::to_string_pretty(&records)?);
                 return Ok(());

@@ -4,6 +4,7 @@
 
 use crate::eval_vdp::{SeedResult, VdpOptions, METHODS, ORACLE_FACTOR, WINDOW};
 use crate::plot::{line_chart_png, LineChart, Series};
+use crate::stats::median;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::io::Write;
@@ -47,15 +48,6 @@ pub struct Summary<'a> {
     pub checks: Checks,
     pub aggregate: Vec<Aggregate>,
     pub seeds: &'a [SeedResult],
-}
-
-pub(crate) fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
 }
 
 pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'a> {
@@ -138,7 +130,7 @@ pub fn write_all(opts: &VdpOptions, seeds: &[SeedResult]) -> Result<()> {
             points: (0..steps)
                 .map(|t| {
                     let lo = t.saturating_sub(WINDOW - 1);
-                    let v = median(seeds.iter().map(|r| crate::eval_vdp::mean(&r.errors[mi][lo..=t])).collect());
+                    let v = median(seeds.iter().map(|r| crate::stats::mean(&r.errors[mi][lo..=t])).collect());
                     (t as f64 * opts.dt, v)
                 })
                 .collect(),

@@ -268,7 +268,8 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
         .filter(|(name, start)| !killed.iter().any(|k| name.contains(k.as_str())) && starts_after.get(*name) != Some(start))
         .map(|(n, _)| n)
         .collect();
-    assert!(unexpected.is_empty(), "restarted without being killed: {unexpected:?}\n{}", fleet.logs());
+    let post_mortems: Vec<String> = unexpected.iter().map(|name| fleet.post_mortem(name)).collect();
+    assert!(unexpected.is_empty(), "restarted without being killed: {unexpected:?}\n{}\n{}", post_mortems.join("\n"), fleet.logs());
 
     let slow: Vec<&(String, f64)> = replans.iter().filter(|(_, s)| *s > REPLAN_LIMIT.as_secs_f64()).collect();
     let worst = replans.iter().map(|(_, s)| *s).fold(0.0, f64::max);

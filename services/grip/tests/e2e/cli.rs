@@ -45,3 +45,39 @@ fn missing_models_name_the_path() {
     // Nothing half-written: no summary without results.
     assert!(!dir.path().join("summary.json").exists());
 }
+
+/// An operator command that hears nobody says so and exits non-zero
+/// (a script must not read an empty fleet as an empty answer).
+#[test]
+fn operator_commands_fail_when_nothing_answers() {
+    // A port nobody listens on, a fleet name nobody uses.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let fleet = format!("nobody-{}", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    for (args, needle) in [
+        (vec!["fleet", "status"], "nothing alive"),
+        (vec!["fleet", "status", "--json"], "nothing alive"),
+        (vec!["registry", "list"], "no registry answered"),
+        (vec!["registry", "history", "0fe8347bb78a597c86382b4694b4a3fb", "ice"], "no registry answered"),
+    ] {
+        let mut all = args.clone();
+        all.extend(["--fleet", &fleet, "--connect", &endpoint]);
+        let (ok, text) = grip(&all);
+        assert!(!ok, "{args:?} succeeded with nobody there:\n{text}");
+        assert!(text.contains(needle), "{args:?}: the error does not say {needle:?}:\n{text}");
+    }
+}
+
+/// `grip completions SHELL` prints a script that knows the subcommands.
+#[test]
+fn shell_completions_know_the_subcommands() {
+    for shell in ["bash", "zsh", "fish"] {
+        let (ok, text) = grip(&["completions", shell]);
+        assert!(ok, "{shell}: {text}");
+        for sub in ["registry", "watch", "eval", "closed-loop"] {
+            assert!(text.contains(sub), "{shell} completions lack {sub}");
+        }
+    }
+    let (ok, text) = grip(&["completions", "tcsh"]);
+    assert!(!ok && text.contains("tcsh"), "{text}");
+}

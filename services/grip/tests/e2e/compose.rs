@@ -113,6 +113,26 @@ impl Fleet {
         list.into_iter().filter(|h| h.instance == robot).map(|h| (h.service.clone(), h)).collect()
     }
 
+    /// Why a container last stopped (exit code, OOM kill) and its own last
+    /// lines, `docker logs` of every start: what a test that saw an
+    /// unexpected restart prints first, before the fleet's logs.
+    pub(crate) fn post_mortem(&self, container: &str) -> String {
+        let name = container.trim_start_matches('/');
+        let state = Command::new("docker")
+            .args([
+                "inspect",
+                "-f",
+                "exit code {{.State.ExitCode}}, OOM-killed {{.State.OOMKilled}}, restarts {{.RestartCount}}, error {{.State.Error}}",
+                name,
+            ])
+            .output();
+        let logs = Command::new("docker").args(["logs", "--tail", "80", name]).output();
+        let text = |o: std::io::Result<std::process::Output>| {
+            o.map(|o| format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))).unwrap_or_default()
+        };
+        format!("--- {name}: {}--- its last lines:\n{}", text(state), text(logs))
+    }
+
     pub(crate) fn logs(&self) -> String {
         let out = self.compose().args(["logs", "--no-color", "--tail", "30"]).output();
         out.map(|o| String::from_utf8_lossy(&o.stdout).into_owned()).unwrap_or_default()

@@ -236,6 +236,18 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
         assert_eq!((st.alpha.len(), st.covariance.len()), (k, k * k), "{out}");
         assert!(st.alpha.iter().any(|v| *v != 0.0));
     }
+    // `grip watch` for scripts: one JSON object a line; piped, the view
+    // has no terminal escapes.
+    let lines = fleet.grip(&["watch", "robot-a", "--json", "--count", "3"]);
+    let estimates: Vec<CoeffEstimate> = lines
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap_or_else(|e| panic!("not one JSON object a line ({e}): {l}")))
+        .filter_map(|v| v.get("coeffs").map(|c| serde_json::from_value(c.clone()).unwrap()))
+        .collect();
+    assert_eq!(estimates.len(), 3, "{lines}");
+    assert!(estimates.iter().all(|e| e.robot == "robot-a" && e.alpha.len() == k), "{lines}");
+    let view = fleet.grip(&["watch", "robot-a", "--count", "2"]);
+    assert!(view.contains("alpha") && !view.contains('\x1b'), "{view:?}");
 
     // Freeze the fleet (no more odometry), then throw bad input at every key.
     fleet.kill9("plant");

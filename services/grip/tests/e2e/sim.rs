@@ -98,6 +98,7 @@ fn the_plant_as_a_humble_or_bridged_ros2_robot_is_driven() {
         let out = tempfile::tempdir().unwrap();
         eval(&["closed-loop", "--models", "fe-rls", "--runs", "1", "--max-time", "20", "--ros2", keys], out.path());
         let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["settings"]["ros2"], keys, "the run's settings are not in summary.json: {}", summary["settings"]);
         let r = &summary["runs"][0];
         // 20 sim s at dt 0.1: up to ~200 transitions, each with the estimator's prediction.
         assert!(r["predicted"].as_u64().unwrap() >= 150, "{keys}: too few transitions learned from: {r}");
