@@ -117,14 +117,22 @@ impl Fleet {
     }
 
     fn grip(&self, args: &[&str]) -> String {
+        self.try_grip(args).unwrap_or_else(|e| panic!("grip {args:?} failed: {e}{}", self.logs()))
+    }
+
+    /// `grip ARGS` against this fleet: its stdout, or its stderr when it failed.
+    fn try_grip(&self, args: &[&str]) -> Result<String, String> {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_grip"));
         cmd.args(args).args(["--fleet", FLEET]);
         for p in &self.ports {
             cmd.args(["--connect", &endpoint(*p)]);
         }
         let out = cmd.output().unwrap();
-        assert!(out.status.success(), "grip {args:?} failed: {}{}", String::from_utf8_lossy(&out.stderr), self.logs());
-        String::from_utf8(out.stdout).unwrap()
+        if out.status.success() {
+            Ok(String::from_utf8(out.stdout).unwrap())
+        } else {
+            Err(String::from_utf8_lossy(&out.stderr).into_owned())
+        }
     }
 }
 
@@ -343,9 +351,9 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     fleet.spawn("registry", 0, &registry_args);
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
-        let out = fleet.grip(&["registry", "list", "--json"]);
-        let entries: Vec<RegistryEntry> = serde_json::from_str(&out).unwrap();
-        if entries == before {
+        // Until the new registry is up, nothing answers: an error, retried.
+        let out = fleet.try_grip(&["registry", "list", "--json"]).unwrap_or_else(|e| e);
+        if serde_json::from_str::<Vec<RegistryEntry>>(&out).is_ok_and(|entries| entries == before) {
             break;
         }
         assert!(Instant::now() < deadline, "registry after kill -9 lists {out}, expected {entries_before}");
