@@ -4,6 +4,10 @@
 //! (`access::operator_reads`); anything else is 403 and never reaches the
 //! fleet, so the port gives no more than an operator certificate does.
 //!
+//! `GET /metrics` collects every service's health (`health/**`) and
+//! answers it in the OpenMetrics text format, for Prometheus
+//! ([`crate::metrics`]).
+//!
 //! With a token ([`Gateway::with_token`]) every request must carry
 //! `Authorization: Bearer <token>`, or it is 401 before anything else is
 //! looked at; the router requires one on any address but loopback.
@@ -16,6 +20,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
 use grip_node::{get_raw, Counters};
+use grip_proto::msg::Health;
 use grip_proto::Keys;
 use serde_json::{json, Value};
 use std::sync::Arc;
@@ -26,6 +31,7 @@ use zenoh::Session;
 #[derive(Clone, Debug)]
 pub struct Gateway {
     session: Session,
+    keys: Keys,
     readable: Arc<Vec<OwnedKeyExpr>>,
     counters: Counters,
     timeout: Duration,
@@ -58,7 +64,7 @@ impl Gateway {
     pub fn new(session: Session, keys: &Keys, counters: Counters, timeout: Duration) -> Self {
         // The patterns are built by Keys from checked names: always valid.
         let readable = operator_reads(keys).into_iter().filter_map(|k| OwnedKeyExpr::autocanonize(k).ok()).collect();
-        Gateway { session, readable: Arc::new(readable), counters, timeout, token: None }
+        Gateway { session, keys: keys.clone(), readable: Arc::new(readable), counters, timeout, token: None }
     }
 
     /// Requires `Authorization: Bearer <token>` on every request.
@@ -75,7 +81,7 @@ impl Gateway {
     }
 
     pub async fn serve(self, listener: tokio::net::TcpListener) -> Result<()> {
-        let app = Router::new().route("/{*key}", get(answer)).with_state(self);
+        let app = Router::new().route("/metrics", get(metrics)).route("/{*key}", get(answer)).with_state(self);
         axum::serve(listener, app).await.map_err(|e| anyhow!("HTTP gateway: {e}"))
     }
 
@@ -93,16 +99,46 @@ impl Gateway {
     }
 }
 
-async fn answer(State(gw): State<Gateway>, headers: HeaderMap, Path(key): Path<String>) -> Response {
+/// 401 unless the request carries the token (counted either way).
+fn refuse_unauthorized(gw: &Gateway, headers: &HeaderMap) -> Option<Response> {
     gw.counters.incr("rest.requests");
-    if !gw.authorized(&headers) {
-        gw.counters.incr("rest.rejected.unauthorized");
-        return (
-            StatusCode::UNAUTHORIZED,
-            [(header::WWW_AUTHENTICATE, "Bearer")],
-            "a bearer token is required (Authorization: Bearer <token>)",
-        )
-            .into_response();
+    if gw.authorized(headers) {
+        return None;
+    }
+    gw.counters.incr("rest.rejected.unauthorized");
+    Some(
+        (StatusCode::UNAUTHORIZED, [(header::WWW_AUTHENTICATE, "Bearer")], "a bearer token is required (Authorization: Bearer <token>)")
+            .into_response(),
+    )
+}
+
+/// Every service's counters and gauges for Prometheus. Unreadable replies
+/// are left out and counted (`rest.metrics.unreadable`).
+async fn metrics(State(gw): State<Gateway>, headers: HeaderMap) -> Response {
+    if let Some(refused) = refuse_unauthorized(&gw, &headers) {
+        return refused;
+    }
+    let replies = match grip_node::get_all::<Health>(&gw.session, &gw.keys.health_all(), None, gw.timeout).await {
+        Ok(replies) => replies,
+        Err(e) => {
+            gw.counters.incr("rest.failed");
+            return (StatusCode::BAD_GATEWAY, format!("{e:#}")).into_response();
+        }
+    };
+    let mut health = Vec::with_capacity(replies.len());
+    for reply in replies {
+        match reply {
+            Ok((_, h)) => health.push(h),
+            Err(_) => gw.counters.incr("rest.metrics.unreadable"),
+        }
+    }
+    health.sort_by(|a, b| (&a.service, &a.instance).cmp(&(&b.service, &b.instance)));
+    ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], crate::metrics::openmetrics(gw.keys.fleet(), &health)).into_response()
+}
+
+async fn answer(State(gw): State<Gateway>, headers: HeaderMap, Path(key): Path<String>) -> Response {
+    if let Some(refused) = refuse_unauthorized(&gw, &headers) {
+        return refused;
     }
     let ke = match gw.may_read(&key) {
         Ok(ke) => ke,
@@ -141,15 +177,58 @@ mod tests {
     use super::*;
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
-    /// The status code of one plain HTTP/1.1 GET.
-    async fn status(addr: std::net::SocketAddr, path: &str, authorization: Option<&str>) -> u16 {
+    /// The status code and whole response of one plain HTTP/1.1 GET.
+    async fn get(addr: std::net::SocketAddr, path: &str, authorization: Option<&str>) -> (u16, String) {
         let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
         let auth = authorization.map(|a| format!("Authorization: {a}\r\n")).unwrap_or_default();
         let request = format!("GET {path} HTTP/1.1\r\nHost: gateway\r\n{auth}Connection: close\r\n\r\n");
         stream.write_all(request.as_bytes()).await.unwrap();
         let mut response = String::new();
         stream.read_to_string(&mut response).await.unwrap();
-        response.split_whitespace().nth(1).and_then(|code| code.parse().ok()).unwrap_or(0)
+        (response.split_whitespace().nth(1).and_then(|code| code.parse().ok()).unwrap_or(0), response)
+    }
+
+    async fn status(addr: std::net::SocketAddr, path: &str, authorization: Option<&str>) -> u16 {
+        get(addr, path, authorization).await.0
+    }
+
+    /// `/metrics` answers what the services' health says, in OpenMetrics
+    /// text, behind the same token as everything else.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn metrics_are_the_services_counters_behind_the_token() {
+        let config =
+            r#"{ mode: "peer", listen: { endpoints: [] }, connect: { endpoints: [] }, scouting: { multicast: { enabled: false } } }"#;
+        let session = zenoh::open(zenoh::Config::from_json5(config).unwrap()).await.unwrap();
+        let keys = Keys::new("gw").unwrap();
+        // A planner of robot-1 on the same session, with a counter and a gauge.
+        let planner = grip_node::ServiceContext::new(session.clone(), keys.clone(), "robot-1");
+        planner.counters.add("rejected.bad_json", 3);
+        planner.counters.set_gauge("iteration_ms.last", 6.5);
+        planner.spawn_health("planner", Arc::new(planner.counters.clone()));
+        let token = "0123456789abcdef0123456789abcdef";
+        let gateway = Gateway::new(session.clone(), &keys, Counters::default(), Duration::from_millis(500)).with_token(token.to_owned());
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let server = tokio::spawn(gateway.serve(listener));
+        assert_eq!(status(addr, "/metrics", None).await, 401);
+        let labels = r#"{fleet="gw",service="planner",instance="robot-1"}"#;
+        // The health queryable is declared in the background: ask until it answers.
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        let body = loop {
+            let (code, response) = get(addr, "/metrics", Some(&format!("Bearer {token}"))).await;
+            assert_eq!(code, 200, "{response}");
+            if response.contains(&format!("grip_rejected_bad_json_total{labels} 3")) {
+                break response;
+            }
+            assert!(std::time::Instant::now() < deadline, "the planner's counters never showed:\n{response}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        assert!(body.contains(crate::metrics::CONTENT_TYPE), "{body}");
+        assert!(body.contains(&format!("grip_iteration_ms_last{labels} 6.5")), "{body}");
+        assert!(body.contains(&format!("grip_up{labels} 1")), "{body}");
+        assert!(body.trim_end().ends_with("# EOF"), "{body}");
+        server.abort();
+        session.close().await.unwrap();
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
