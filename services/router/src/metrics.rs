@@ -85,6 +85,7 @@ pub fn openmetrics(fleet: &str, health: &[Health]) -> String {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
     use grip_proto::SCHEMA_VERSION;
 
