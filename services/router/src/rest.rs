@@ -188,6 +188,14 @@ mod tests {
         (response.split_whitespace().nth(1).and_then(|code| code.parse().ok()).unwrap_or(0), response)
     }
 
+    /// A Zenoh session that links to nothing: the gateway and what it asks
+    /// live on it.
+    async fn lone_session() -> Session {
+        let config =
+            r#"{ mode: "peer", listen: { endpoints: [] }, connect: { endpoints: [] }, scouting: { multicast: { enabled: false } } }"#;
+        zenoh::open(zenoh::Config::from_json5(config).unwrap()).await.unwrap()
+    }
+
     async fn status(addr: std::net::SocketAddr, path: &str, authorization: Option<&str>) -> u16 {
         get(addr, path, authorization).await.0
     }
@@ -196,9 +204,7 @@ mod tests {
     /// text, behind the same token as everything else.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn metrics_are_the_services_counters_behind_the_token() {
-        let config =
-            r#"{ mode: "peer", listen: { endpoints: [] }, connect: { endpoints: [] }, scouting: { multicast: { enabled: false } } }"#;
-        let session = zenoh::open(zenoh::Config::from_json5(config).unwrap()).await.unwrap();
+        let session = lone_session().await;
         let keys = Keys::new("gw").unwrap();
         // A planner of robot-1 on the same session, with a counter and a gauge.
         let planner = grip_node::ServiceContext::new(session.clone(), keys.clone(), "robot-1");
@@ -233,9 +239,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn without_the_token_nothing_is_asked_and_with_it_only_operator_reads() {
-        let config =
-            r#"{ mode: "peer", listen: { endpoints: [] }, connect: { endpoints: [] }, scouting: { multicast: { enabled: false } } }"#;
-        let session = zenoh::open(zenoh::Config::from_json5(config).unwrap()).await.unwrap();
+        let session = lone_session().await;
         let keys = Keys::new("gw").unwrap();
         let counters = Counters::default();
         let token = "0123456789abcdef0123456789abcdef";
