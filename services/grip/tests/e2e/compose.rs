@@ -113,11 +113,28 @@ impl Fleet {
         list.into_iter().filter(|h| h.instance == robot).map(|h| (h.service.clone(), h)).collect()
     }
 
-    /// Why a container last stopped (exit code, OOM kill) and its own last
-    /// lines, `docker logs` of every start: what a test that saw an
-    /// unexpected restart prints first, before the fleet's logs.
-    pub(crate) fn post_mortem(&self, container: &str) -> String {
+    /// The exit code of every death of `container` since unix time `since`
+    /// (docker's `die` events): 137 for a SIGKILL, 128 + N for signal N.
+    pub(crate) fn exit_codes(&self, container: &str, since: u64) -> Vec<i32> {
         let name = container.trim_start_matches('/');
+        // Events of the current second may not be listed yet.
+        std::thread::sleep(Duration::from_millis(1100));
+        let until = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        let out = Command::new("docker")
+            .args(["events", "--since", &since.to_string(), "--until", &until.to_string(), "--filter"])
+            .arg(format!("container={name}"))
+            .args(["--filter", "event=die", "--format", "{{.Actor.Attributes.exitCode}}"])
+            .output();
+        out.map(|o| String::from_utf8_lossy(&o.stdout).lines().filter_map(|l| l.trim().parse().ok()).collect()).unwrap_or_default()
+    }
+
+    /// Why a container stopped (the exit codes of its deaths since `since`,
+    /// OOM kill) and its own last lines, `docker logs` of every start: what
+    /// a test that saw an unexpected restart prints first, before the
+    /// fleet's logs.
+    pub(crate) fn post_mortem(&self, container: &str, since: u64) -> String {
+        let name = container.trim_start_matches('/');
+        let codes = self.exit_codes(name, since);
         let state = Command::new("docker")
             .args([
                 "inspect",
@@ -130,7 +147,7 @@ impl Fleet {
         let text = |o: std::io::Result<std::process::Output>| {
             o.map(|o| format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))).unwrap_or_default()
         };
-        format!("--- {name}: {}--- its last lines:\n{}", text(state), text(logs))
+        format!("--- {name}: exit codes {codes:?}; {}--- its last lines:\n{}", text(state), text(logs))
     }
 
     pub(crate) fn logs(&self) -> String {
