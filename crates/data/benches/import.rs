@@ -62,7 +62,7 @@ fn synthetic(dir: &Path) -> std::io::Result<()> {
         writeln!(odom, "{t},{t},{x},{y},{yaw},{v},{},{w}", 0.01 * w)?;
         x += v * yaw.cos() * dt;
         y += v * yaw.sin() * dt;
-        yaw = (yaw + w * dt + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+        yaw = grip_data::se2::wrap_angle(yaw + w * dt);
     }
     odom.flush()?;
     let mut cmd = std::io::BufWriter::new(std::fs::File::create(dir.join(csv_log::COMMAND_FILE))?);

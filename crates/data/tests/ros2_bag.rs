@@ -75,7 +75,7 @@ fn header_stamp(v: &Value) -> f64 {
 }
 
 fn angle_between(a: f64, b: f64) -> f64 {
-    (a - b + PI).rem_euclid(2.0 * PI) - PI
+    grip_data::se2::wrap_angle(a - b)
 }
 
 /// Odometry as written: header stamps, poses, yaw from the quaternion, body twists.

@@ -13,7 +13,7 @@ use crate::models::ModelSet;
 use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
 use crate::plot::{line_chart_png, LineChart, Series};
 use crate::report::write_atomic;
-use crate::stats::median;
+use crate::stats::{mean, median};
 use crate::train_data::{by_terrain, row, test_start, Split};
 use anyhow::{ensure, Context, Result};
 use grip_proto::msg::Transition;
@@ -125,8 +125,8 @@ fn stream(
             starts_at: ts[a].stamp - t0,
             samples: b - a,
             seconds,
-            mse: [0, 1, 2, 3].map(|m| crate::stats::mean(&trace.errors[m][a..b])),
-            mse_alpha_zero: crate::stats::mean(&trace.alpha_zero[a..b]),
+            mse: [0, 1, 2, 3].map(|m| mean(&trace.errors[m][a..b])),
+            mse_alpha_zero: mean(&trace.alpha_zero[a..b]),
             seconds_to_oracle: [reach(FE_RLS), Some(0.0), reach(NODE), reach(MAML)],
             after_switch: r > 0,
         });
@@ -291,7 +291,7 @@ fn write_outputs(opts: &LogEvalOptions, traces: &[Trace]) -> Result<()> {
                 points: (0..len)
                     .map(|i| {
                         let lo = i.saturating_sub(w - 1);
-                        (first.time[i], median(group.iter().map(|t| crate::stats::mean(&t.errors[m][lo..=i])).collect()))
+                        (first.time[i], median(group.iter().map(|t| mean(&t.errors[m][lo..=i])).collect()))
                     })
                     .collect(),
             })

@@ -3,6 +3,7 @@
 //! start of each segment (the first 2 s) against the rest of it; and the
 //! latency from odometry to the estimate and to the command it led to.
 
+use crate::stats::mean;
 use anyhow::{anyhow, Result};
 use grip_node::zenoh::sample::Sample;
 use grip_node::zenoh::Session;
@@ -30,7 +31,7 @@ pub const FIRST_WINDOW: usize = 20;
 pub fn visit_windows(errors: &[f64]) -> (f64, f64) {
     let after_label = errors.get(1..).unwrap_or_default();
     let split = after_label.len().min(FIRST_WINDOW);
-    (crate::stats::mean(&after_label[..split]), crate::stats::mean(&after_label[split..]))
+    (mean(&after_label[..split]), mean(&after_label[split..]))
 }
 
 #[derive(Clone, Debug, Serialize)]

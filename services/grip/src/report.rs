@@ -4,7 +4,7 @@
 
 use crate::eval_vdp::{SeedResult, VdpOptions, METHODS, ORACLE_FACTOR, WINDOW};
 use crate::plot::{line_chart_png, LineChart, Series};
-use crate::stats::median;
+use crate::stats::{mean, median};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::io::Write;
@@ -130,7 +130,7 @@ pub fn write_all(opts: &VdpOptions, seeds: &[SeedResult]) -> Result<()> {
             points: (0..steps)
                 .map(|t| {
                     let lo = t.saturating_sub(WINDOW - 1);
-                    let v = median(seeds.iter().map(|r| crate::stats::mean(&r.errors[mi][lo..=t])).collect());
+                    let v = median(seeds.iter().map(|r| mean(&r.errors[mi][lo..=t])).collect());
                     (t as f64 * opts.dt, v)
                 })
                 .collect(),

@@ -47,7 +47,7 @@ struct Family {
 
 /// The OpenMetrics exposition of `health` (one reply per service
 /// instance), ending in `# EOF`. Families are sorted by name; a gauge
-/// whose name a counter already holds is named `<family>_gauge`.
+/// whose name any service's counter holds is named `<family>_gauge`.
 pub fn openmetrics(fleet: &str, health: &[Health]) -> String {
     let mut families: BTreeMap<String, Family> = BTreeMap::new();
     let mut add = |name: String, kind: &'static str, help: &'static str, suffix: &str, labels: &str, value: String| {
@@ -58,17 +58,25 @@ pub fn openmetrics(fleet: &str, health: &[Health]) -> String {
         let family = families.entry(name.clone()).or_insert_with(|| Family { kind, help, samples: Vec::new() });
         family.samples.push(format!("{name}{suffix}{{{labels}}} {value}"));
     };
-    for h in health {
-        let labels =
-            format!("fleet=\"{}\",service=\"{}\",instance=\"{}\"", label_value(fleet), label_value(&h.service), label_value(&h.instance));
-        let up = if h.status == HealthStatus::Ok { "1" } else { "0" };
-        add("grip_up".into(), "gauge", "1 when the service reports ok", "", &labels, up.into());
-        add("grip_uptime_seconds".into(), "gauge", "seconds since the service started", "", &labels, number(h.uptime_s));
+    let labels: Vec<String> = health
+        .iter()
+        .map(|h| {
+            format!("fleet=\"{}\",service=\"{}\",instance=\"{}\"", label_value(fleet), label_value(&h.service), label_value(&h.instance))
+        })
+        .collect();
+    // Every counter before any gauge: a name both use is the counter's in
+    // every service, whichever service answered first.
+    for (h, labels) in health.iter().zip(&labels) {
         for (name, value) in &h.counters {
-            add(family_name(name), "counter", "a grip service counter", "_total", &labels, value.to_string());
+            add(family_name(name), "counter", "a grip service counter", "_total", labels, value.to_string());
         }
+    }
+    for (h, labels) in health.iter().zip(&labels) {
+        let up = if h.status == HealthStatus::Ok { "1" } else { "0" };
+        add("grip_up".into(), "gauge", "1 when the service reports ok", "", labels, up.into());
+        add("grip_uptime_seconds".into(), "gauge", "seconds since the service started", "", labels, number(h.uptime_s));
         for (name, value) in &h.gauges {
-            add(family_name(name), "gauge", "a grip service gauge", "", &labels, number(*value));
+            add(family_name(name), "gauge", "a grip service gauge", "", labels, number(*value));
         }
     }
     let mut out = String::new();
