@@ -326,7 +326,8 @@ impl OnlineArgs {
 
 #[derive(Debug, Args)]
 struct StreamArgs {
-    /// Datasets to stream (the ones the models were trained on: their held-out blocks).
+    /// Datasets to stream: the ones the models were trained on (their
+    /// held-out blocks), or with --whole any recording.
     #[arg(long, required = true, num_args = 1..)]
     data: Vec<PathBuf>,
     /// Folder written by `grip train --data` (split.json, seed-<s>/).
@@ -334,7 +335,8 @@ struct StreamArgs {
     models: PathBuf,
     #[arg(long, default_value = "runs/logs/stream")]
     out: PathBuf,
-    /// Stream whole files in time order (terrain switches marked) instead of the held-out blocks.
+    /// Stream whole files in time order (terrain switches marked) instead
+    /// of the held-out blocks: any recording, seen in training or not.
     #[arg(long)]
     whole: bool,
     /// Window (s) over which "within FACTOR of the oracle" is judged.
@@ -349,8 +351,15 @@ struct StreamArgs {
 
 #[derive(Debug, Args)]
 struct KstepArgs {
+    /// Datasets: the ones the models were trained on (their held-out
+    /// blocks), or with --whole any recording.
     #[arg(long, required = true, num_args = 1..)]
     data: Vec<PathBuf>,
+    /// Whole files, streamed in time order, with each terrain's starts
+    /// drawn over the file (each window inside one run of its terrain):
+    /// any recording, seen in training or not.
+    #[arg(long)]
+    whole: bool,
     #[arg(long, default_value = "runs/logs/models")]
     models: PathBuf,
     #[arg(long, default_value = "runs/logs/kstep")]
@@ -590,29 +599,55 @@ fn eval_stream_cli(a: StreamArgs) -> Result<()> {
     let bar = spinner("stream");
     let summary = crate::eval_stream::run(&opts, &mut |m| bar.set_message(m.to_owned()))?;
     bar.finish_and_clear();
+    print!("{}", stream_table(&summary.table, opts.whole));
     println!(
-        "{:<34} {:>9} {:>7} {:>10} {:>10} {:>10} {:>10} {:>11} {:>9} {:>11}",
-        "stream", "terrain", "seconds", "FE-RLS", "oracle", "NODE", "MAML", "FE to 1.5x", "FE/NODE", "MAML 1.5x"
+        "(MSE: mean one-step squared error; alpha = 0: the average function alone; medians over {} seed(s))",
+        summary.table.first().map_or(0, |r| r.seeds)
     );
-    for r in &summary.table {
-        println!(
-            "{:<34} {:>11} {:>7.1} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e} {:>11} {:>9.3} {:>11}",
-            r.file,
-            r.terrain.as_deref().unwrap_or("-"),
-            r.seconds,
-            r.mse[0],
-            r.mse[1],
-            r.mse[2],
-            r.mse[3],
-            r.mse_alpha_zero,
-            seconds(r.fe_rls_seconds_to_oracle),
-            r.fe_rls_over_node,
-            seconds(r.maml_seconds_to_oracle)
-        );
-    }
-    println!("(MSE: mean one-step squared error; medians over {} seed(s))", summary.table.first().map_or(0, |r| r.seeds));
     println!("wrote {}/summary.json, errors.csv and one PNG per stream", opts.out.display());
     Ok(())
+}
+
+/// `eval stream`'s table: in whole-file mode one row per terrain run, with
+/// the second it starts at.
+fn stream_table(rows: &[crate::eval_stream::TableRow], whole: bool) -> String {
+    let mut header = vec!["stream", "terrain"];
+    if whole {
+        header.push("from (s)");
+    }
+    header.extend(["seconds", "FE-RLS", "oracle", "NODE", "MAML", "alpha = 0", "FE to 1.5x", "FE/NODE", "MAML to 1.5x"]);
+    let cells = rows
+        .iter()
+        .map(|r| {
+            let mut c = vec![r.file.clone(), r.terrain.clone().unwrap_or_else(|| "-".into())];
+            if whole {
+                c.push(format!("{:.1}", r.starts_at));
+            }
+            c.push(format!("{:.1}", r.seconds));
+            c.extend(r.mse.iter().chain([&r.mse_alpha_zero]).map(|m| format!("{m:.3e}")));
+            c.extend([seconds(r.fe_rls_seconds_to_oracle), format!("{:.3}", r.fe_rls_over_node), seconds(r.maml_seconds_to_oracle)]);
+            c
+        })
+        .collect();
+    text_table(&header, cells)
+}
+
+/// Columns padded to their widest cell, the first left-aligned and the
+/// rest right-aligned; a row with a different number of cells than the
+/// header is a bug in the caller.
+fn text_table(header: &[&str], rows: Vec<Vec<String>>) -> String {
+    let lines: Vec<Vec<String>> = std::iter::once(header.iter().map(|h| h.to_string()).collect()).chain(rows).collect();
+    debug_assert!(lines.iter().all(|l| l.len() == header.len()), "a row of the table has more or fewer cells than its header");
+    let widths: Vec<usize> =
+        (0..header.len()).map(|c| lines.iter().filter_map(|l| l.get(c)).map(|s| s.chars().count()).max().unwrap_or(0)).collect();
+    let mut out = String::new();
+    for line in &lines {
+        let cells: Vec<String> =
+            line.iter().zip(&widths).enumerate().map(|(c, (v, w))| if c == 0 { format!("{v:<w$}") } else { format!("{v:>w$}") }).collect();
+        out.push_str(cells.join("  ").trim_end());
+        out.push('\n');
+    }
+    out
 }
 
 fn eval_kstep_cli(a: KstepArgs) -> Result<()> {
@@ -626,23 +661,15 @@ fn eval_kstep_cli(a: KstepArgs) -> Result<()> {
         seed: a.seed,
         online: a.online.config(),
         fast_tanh: a.fast_tanh,
+        whole: a.whole,
     };
     let bar = spinner("kstep");
     let summary = crate::eval_kstep::run(&opts, &mut |m| bar.set_message(m.to_owned()))?;
     bar.finish_and_clear();
     println!("{}-step accumulated MSE, median [10th, 90th percentile] over starts and seeds", opts.horizon);
-    println!("{:<30} {:>30} {:>30} {:>30} {:>30}", "terrain", "FE-RLS", "oracle", "NODE", "MAML");
-    for r in &summary.table {
-        let cell = |v: [f64; 3]| format!("{:.2e} [{:.1e}, {:.1e}]", v[1], v[0], v[2]);
-        println!(
-            "{:<30} {:>30} {:>30} {:>30} {:>30}",
-            r.function,
-            cell(r.accumulated[0]),
-            cell(r.accumulated[1]),
-            cell(r.accumulated[2]),
-            cell(r.accumulated[3])
-        );
-    }
+    let cell = |v: [f64; 3]| format!("{:.2e} [{:.1e}, {:.1e}]", v[1], v[0], v[2]);
+    let rows = summary.table.iter().map(|r| std::iter::once(r.function.clone()).chain(r.accumulated.map(cell)).collect()).collect();
+    print!("{}", text_table(&["terrain", "FE-RLS", "oracle", "NODE", "MAML"], rows));
     println!("wrote {}/summary.json, kstep.csv, kstep.png", opts.out.display());
     Ok(())
 }
@@ -747,4 +774,49 @@ fn eval_vdp_cli(opts: &VdpOptions) -> Result<()> {
     );
     println!("wrote {}/summary.json, error_over_time.csv, error_over_time.png", opts.out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(terrain: Option<&str>, reach: Option<f64>) -> crate::eval_stream::TableRow {
+        crate::eval_stream::TableRow {
+            file: "ice-log".into(),
+            terrain: terrain.map(str::to_owned),
+            starts_at: 12.5,
+            seconds: 30.0,
+            mse: [1e-3, 5e-4, 2e-3, 3e-3],
+            mse_alpha_zero: 4e-3,
+            fe_rls_seconds_to_oracle: reach,
+            maml_seconds_to_oracle: None,
+            fe_rls_over_node: 0.5,
+            seeds: 3,
+        }
+    }
+
+    #[test]
+    fn the_stream_table_labels_every_column() {
+        for whole in [false, true] {
+            let text = stream_table(&[row(Some("ice"), Some(0.0)), row(None, Some(1.25))], whole);
+            let lines: Vec<&str> = text.lines().collect();
+            assert_eq!(lines.len(), 3, "{text}");
+            // Columns are separated by two spaces; cells hold at most one.
+            let columns = |line: &str| line.split("  ").filter(|c| !c.trim().is_empty()).count();
+            assert_eq!(columns(lines[0]), if whole { 12 } else { 11 }, "{text}");
+            for line in &lines[1..] {
+                assert_eq!(columns(line), columns(lines[0]), "{text}");
+            }
+            assert!(lines[0].contains("alpha = 0") && lines[1].contains("4.000e-3"), "{text}");
+            assert_eq!(lines[1].contains("12.5"), whole, "{text}");
+            assert!(lines[1].contains("0.0 s") && !text.contains("-0.0"), "{text}");
+            assert!(lines[2].contains(" - ") && lines[2].contains("never"), "{text}");
+        }
+    }
+
+    #[test]
+    fn a_text_table_pads_each_column_to_its_widest_cell() {
+        let text = text_table(&["name", "value"], vec![vec!["a".into(), "1".into()], vec!["longer".into(), "12345678".into()]]);
+        assert_eq!(text, "name       value\na              1\nlonger  12345678\n");
+    }
 }

@@ -4,8 +4,14 @@
 //! recorded start state; the error accumulates over the horizon. FE-RLS and
 //! MAML use what they have adapted from the block up to the start (they
 //! stream it sample by sample, starting from zero at the block's start).
+//!
+//! With `--whole` the files are any recordings, seen in training or not:
+//! each is streamed whole in time order (the adaptive methods carry what
+//! they learnt across terrain switches, as on a robot), the starts of each
+//! terrain are drawn over the whole file, every window lies inside one run
+//! of its terrain, and the oracle is fitted per run.
 
-use crate::eval_stream::{seed_dirs, spread};
+use crate::eval_stream::{runs_of, seed_dirs, spread};
 use crate::models::ModelSet;
 use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
 use crate::report::write_atomic;
@@ -35,6 +41,9 @@ pub struct KstepOptions {
     /// Roll every method out through the lanes kernel with the fast tanh
     /// (`TanhForm::Fast`), the planner's `--fast-tanh`: its accuracy effect.
     pub fast_tanh: bool,
+    /// Whole files, any recording (no split.json needed), instead of the
+    /// training run's held-out blocks.
+    pub whole: bool,
 }
 
 /// One start of one seed on one terrain.
@@ -87,47 +96,78 @@ fn contiguous(ts: &[&Transition], i: usize, len: usize) -> bool {
     (i..i + len - 1).all(|j| (ts[j].stamp + ts[j].dt - ts[j + 1].stamp).abs() < 1e-6)
 }
 
-fn starts_for(set: &ModelSet, opts: &KstepOptions, seed: u64, name: &str, block: &[&Transition]) -> Result<Vec<Start>> {
+/// `opts.starts` random starts for each terrain of `ts` (named
+/// `label:terrain`), each at least the warm-up into `ts`, its window one
+/// unbroken stretch inside one of `runs` (which cover `ts` in order; each
+/// run has one terrain and its own oracle fit), scored while every method
+/// streams `ts` from zero.
+fn starts_for(
+    set: &ModelSet,
+    opts: &KstepOptions,
+    seed: u64,
+    label: &str,
+    ts: &[&Transition],
+    runs: &[(usize, usize)],
+) -> Result<Vec<Start>> {
     let h = opts.horizon;
-    let mean_dt = block.iter().map(|t| t.dt).sum::<f64>() / block.len().max(1) as f64;
+    let mean_dt = ts.iter().map(|t| t.dt).sum::<f64>() / ts.len().max(1) as f64;
     let warmup = (opts.warmup_seconds / mean_dt).ceil() as usize;
-    let valid: Vec<usize> = (warmup..block.len().saturating_sub(h)).filter(|&i| contiguous(block, i, h)).collect();
-    ensure!(
-        valid.len() >= opts.starts,
-        "{name}: only {} unbroken {h}-step windows after {} s of warm-up, need {}",
-        valid.len(),
-        opts.warmup_seconds,
-        opts.starts
-    );
-    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let mut chosen: Vec<usize> = sample(&mut rng, valid.len(), opts.starts).into_iter().map(|i| valid[i]).collect();
+    let name_of = |run: usize| format!("{label}:{}", ts[runs[run].0].terrain.as_deref().unwrap_or("unlabelled"));
+    let mut names: Vec<String> = (0..runs.len()).map(name_of).collect();
+    names.dedup();
+    names.sort();
+    names.dedup();
+    // (transition index, run) of every start, in time order.
+    let mut chosen: Vec<(usize, usize)> = Vec::new();
+    for name in &names {
+        let valid: Vec<(usize, usize)> = (0..runs.len())
+            .filter(|&r| &name_of(r) == name)
+            .flat_map(|r| (runs[r].0.max(warmup)..runs[r].1.saturating_sub(h)).map(move |i| (i, r)))
+            .filter(|&(i, _)| contiguous(ts, i, h))
+            .collect();
+        ensure!(
+            valid.len() >= opts.starts,
+            "{name}: only {} unbroken {h}-step windows after {} s of warm-up, need {}",
+            valid.len(),
+            opts.warmup_seconds,
+            opts.starts
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        chosen.extend(sample(&mut rng, valid.len(), opts.starts).into_iter().map(|i| valid[i]));
+    }
     chosen.sort();
 
-    let rows: Vec<_> = block.iter().map(|t| row(t)).collect();
-    let oracle = online::oracle_alpha(&set.fe, rows.iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..])))?;
+    let rows: Vec<_> = ts.iter().map(|t| row(t)).collect();
+    let oracles = runs
+        .iter()
+        .map(|&(a, b)| online::oracle_alpha(&set.fe, rows[a..b].iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..]))))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut methods = Online::new(set, &opts.online)?;
     let mut out = Vec::new();
     let mut next = chosen.iter().peekable();
-    for (i, (x, u, dt, _, nx)) in rows.iter().enumerate() {
-        if next.peek() == Some(&&i) {
-            next.next();
-            let window = &block[i..i + h];
-            let maml = methods.maml_model()?;
-            let r = [
-                rollout(&set.fe.model, &methods.alpha(), window, opts.fast_tanh)?,
-                rollout(&set.fe.model, &oracle, window, opts.fast_tanh)?,
-                rollout(&set.node.model, &[1.0], window, opts.fast_tanh)?,
-                rollout(&maml, &[1.0], window, opts.fast_tanh)?,
-            ];
-            out.push(Start {
-                seed,
-                function: name.to_owned(),
-                at: block[i].stamp - block[0].stamp,
-                accumulated: r.map(|p| p.0),
-                final_position: r.map(|p| p.1),
-            });
+    for (r, &(a, b)) in runs.iter().enumerate() {
+        let oracle = &oracles[r];
+        for (i, (x, u, dt, _, nx)) in rows.iter().enumerate().take(b).skip(a) {
+            if next.peek().is_some_and(|&&(start, _)| start == i) {
+                next.next();
+                let window = &ts[i..i + h];
+                let maml = methods.maml_model()?;
+                let p = [
+                    rollout(&set.fe.model, &methods.alpha(), window, opts.fast_tanh)?,
+                    rollout(&set.fe.model, oracle, window, opts.fast_tanh)?,
+                    rollout(&set.node.model, &[1.0], window, opts.fast_tanh)?,
+                    rollout(&maml, &[1.0], window, opts.fast_tanh)?,
+                ];
+                out.push(Start {
+                    seed,
+                    function: name_of(r),
+                    at: ts[i].stamp - ts[0].stamp,
+                    accumulated: p.map(|p| p.0),
+                    final_position: p.map(|p| p.1),
+                });
+            }
+            methods.step(x, u, *dt, nx, oracle)?;
         }
-        methods.step(x, u, *dt, nx, &oracle)?;
     }
     Ok(out)
 }
@@ -153,26 +193,41 @@ const LABELS: [&str; 4] = ["FE + RLS", "batch FE oracle", "static neural ODE", "
 
 pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepSummary> {
     ensure!(opts.starts >= 1 && opts.horizon >= 1, "--starts and --horizon must be at least 1");
-    let split = Split::load(&opts.models)?;
+    // Held-out blocks are named by the training run; whole files need no split.
+    let split = if opts.whole { None } else { Some(Split::load(&opts.models)?) };
     let seeds = seed_dirs(&opts.models)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let data: Vec<_> = opts.data.iter().map(|p| grip_data::read_dataset(p).map(|d| (p, d))).collect::<Result<_, _>>()?;
     let mut starts = Vec::new();
-    let mut functions = Vec::new();
     for (seed, dir) in &seeds {
         let set = ModelSet::load(dir)?;
         for (path, ds) in &data {
             let label = crate::dataset::label_from(path);
+            let Some(split) = &split else {
+                progress(&format!("seed {seed}: {label} (whole)"));
+                let ts: Vec<&Transition> = ds.transitions.iter().collect();
+                ensure!(!ts.is_empty(), "{}: no transitions", path.display());
+                starts.extend(starts_for(&set, opts, *seed, &label, &ts, &runs_of(&ts))?);
+                continue;
+            };
             for (terrain, ts) in by_terrain(&ds.transitions) {
                 let name = format!("{label}:{}", terrain.as_deref().unwrap_or("unlabelled"));
-                ensure!(split.functions.iter().any(|f| f.name == name), "{}: {name} is not in split.json", path.display());
+                ensure!(
+                    split.functions.iter().any(|f| f.name == name),
+                    "{}: {name} is not in {}/split.json (for a recording the models were not trained on, use --whole)",
+                    path.display(),
+                    opts.models.display()
+                );
                 progress(&format!("seed {seed}: {name}"));
                 let block = &ts[test_start(ts.len(), split.holdout)..];
-                starts.extend(starts_for(&set, opts, *seed, &name, block)?);
-                if !functions.contains(&name) {
-                    functions.push(name);
-                }
+                starts.extend(starts_for(&set, opts, *seed, &label, block, &[(0, block.len())])?);
             }
+        }
+    }
+    let mut functions: Vec<String> = Vec::new();
+    for s in &starts {
+        if !functions.contains(&s.function) {
+            functions.push(s.function.clone());
         }
     }
     let table = functions

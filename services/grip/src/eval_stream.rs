@@ -116,8 +116,10 @@ fn stream(
         let seconds: f64 = dts.iter().sum();
         let window = ((opts.window_seconds / (seconds / dts.len() as f64)).round() as usize).max(1);
         let reference = &trace.errors[ORACLE][a..b];
-        let reach =
-            |m: usize| samples_to_reach(&trace.errors[m][a..b], reference, opts.factor, window).map(|i| dts[..i].iter().sum::<f64>());
+        // A fold from +0: `sum` of no values is -0.0, which printed as "-0.0 s".
+        let reach = |m: usize| {
+            samples_to_reach(&trace.errors[m][a..b], reference, opts.factor, window).map(|i| dts[..i].iter().fold(0.0, |s, d| s + d))
+        };
         segments.push(Segment {
             seed,
             file: name.to_owned(),
@@ -135,7 +137,7 @@ fn stream(
 }
 
 /// Maximal runs of equal terrain labels.
-fn runs_of(ts: &[&Transition]) -> Vec<(usize, usize)> {
+pub(crate) fn runs_of(ts: &[&Transition]) -> Vec<(usize, usize)> {
     let mut runs = Vec::new();
     let mut start = 0;
     for i in 1..=ts.len() {
@@ -208,7 +210,8 @@ fn table(segments: &[Segment]) -> Vec<TableRow> {
 pub fn run(opts: &LogEvalOptions, progress: &mut dyn FnMut(&str)) -> Result<StreamSummary> {
     ensure!(opts.factor >= 1.0 && opts.factor.is_finite(), "--factor must be at least 1, got {}", opts.factor);
     ensure!(opts.window_seconds > 0.0, "--window must be positive, got {}", opts.window_seconds);
-    let split = Split::load(&opts.models)?;
+    // Held-out blocks are named by the training run; whole files need no split.
+    let split = if opts.whole { None } else { Some(Split::load(&opts.models)?) };
     let seeds = seed_dirs(&opts.models)?;
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let mut segments = Vec::new();
@@ -218,19 +221,19 @@ pub fn run(opts: &LogEvalOptions, progress: &mut dyn FnMut(&str)) -> Result<Stre
         let set = ModelSet::load(dir)?;
         for (path, ds) in &data {
             let label = crate::dataset::label_from(path);
-            if opts.whole {
+            let Some(split) = &split else {
                 progress(&format!("seed {seed}: {label} (whole)"));
                 let ts: Vec<&Transition> = ds.transitions.iter().collect();
                 let (trace, segs) = stream(&set, opts, *seed, &label, &ts, &runs_of(&ts))?;
                 traces.push(trace);
                 segments.extend(segs);
                 continue;
-            }
+            };
             for (terrain, ts) in by_terrain(&ds.transitions) {
                 let name = format!("{label}:{}", terrain.as_deref().unwrap_or("unlabelled"));
                 let f = split.functions.iter().find(|f| f.name == name).with_context(|| {
                     format!(
-                        "{}: terrain {terrain:?} is not in {}/split.json (was the model trained on this file?)",
+                        "{}: terrain {terrain:?} is not in {}/split.json (for a recording the models were not trained on, use --whole)",
                         path.display(),
                         opts.models.display()
                     )

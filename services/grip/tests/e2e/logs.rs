@@ -124,7 +124,9 @@ fn logs_are_imported_inspected_trained_on_and_evaluated() {
 
     // Whole-file streaming marks the two switches.
     let whole = root.join("whole");
-    ok(&["eval", "stream", "--whole", "--models", p(&models), "--out", p(&whole), "--data", p(&ds("switch"))]);
+    // The switch log was not trained on: --whole evaluates any recording.
+    let text = ok(&["eval", "stream", "--whole", "--models", p(&models), "--out", p(&whole), "--data", p(&ds("switch"))]);
+    assert!(text.contains("from (s)") && text.contains("alpha = 0") && !text.contains("-0.0"), "{text}");
     let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(whole.join("summary.json")).unwrap()).unwrap();
     let segs = summary["segments"].as_array().unwrap();
     let terrains: Vec<&str> = segs.iter().map(|s| s["terrain"].as_str().unwrap()).collect();
@@ -144,6 +146,25 @@ fn logs_are_imported_inspected_trained_on_and_evaluated() {
         assert!(p10 <= p50 && p50 <= p90 && p10 > 0.0, "{row}");
     }
     assert!(kstep.join("kstep.png").exists() && kstep.join("kstep.csv").exists());
+
+    // A recording the models never saw: refused as held-out blocks, with
+    // the way out named; evaluated whole with --whole, every window inside
+    // one run of its terrain (ice from 20 to 40 s).
+    let switch = ds("switch");
+    let unseen = ["eval", "kstep", "--models", p(&models), "--out", p(&kstep), "--starts", "8", "--horizon", "10", "--data", p(&switch)];
+    let (success, text) = grip(&unseen);
+    assert!(!success && text.contains("not in") && text.contains("--whole"), "{text}");
+    let mut args = unseen.to_vec();
+    args.push("--whole");
+    let text = ok(&args);
+    assert!(text.contains("switch:ice") && text.contains("switch:grass"), "{text}");
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(kstep.join("summary.json")).unwrap()).unwrap();
+    let starts = summary["starts"].as_array().unwrap();
+    assert_eq!(starts.len(), 16, "8 per terrain: {summary}");
+    let on_ice: Vec<f64> = starts.iter().filter(|s| s["function"] == "switch:ice").map(|s| s["at"].as_f64().unwrap()).collect();
+    assert_eq!(on_ice.len(), 8, "{summary}");
+    assert!(on_ice.iter().all(|at| (19.9..=39.0).contains(at)), "ice windows outside its run: {on_ice:?}");
+    assert!(starts.iter().all(|s| s["accumulated"].as_array().unwrap().iter().all(|v| v.as_f64().unwrap() > 0.0)), "{summary}");
 }
 
 #[test]
