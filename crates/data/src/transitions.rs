@@ -17,12 +17,19 @@
 //! - Duplicates, time going backwards and implausible reported velocities
 //!   are dropped and counted; a gap longer than `max_gap` ends the current
 //!   transition without one (never interpolated across).
-//! - A pose jump (a localisation correction) is judged over a whole
-//!   transition, not between neighbouring samples: at 100 Hz a millimetre
-//!   of pose noise already reads as metres per second, and a sample-level
-//!   check would then refuse every sample after a genuine correction. A
-//!   transition whose pose increment implies more than `max_speed` or
-//!   `max_yaw_rate` is dropped (counted) and the next one starts there.
+//! - A pose jump (a localisation correction, an estimator glitch) is
+//!   judged over a whole transition, not between neighbouring samples: at
+//!   100 Hz a millimetre of pose noise already reads as metres per second,
+//!   and a sample-level check would then refuse every sample after a
+//!   genuine correction. A transition is dropped (counted) and the next one
+//!   starts there when its pose increment implies more than `max_speed` or
+//!   `max_yaw_rate`, or when it disagrees with the velocities the odometry
+//!   reports at its two ends: a body-frame velocity component (vx, vy, wz)
+//!   from the pose increment outside `[min, max]` of the two reported ones,
+//!   widened by `pose_speed_margin` (`pose_yaw_margin`). Fast motion the odometry reports consistently
+//!   (a spin on ice, driving faster than the recorded commands) is kept:
+//!   the limits are physical ones, not tied to the commands (docs/data.md
+//!   has the measurements on the seed authors' logs that set them).
 
 use crate::se2;
 use grip_proto::msg::{Odometry, Transition, Twist, CONTROL_DIM, STATE_DIM};
@@ -45,6 +52,26 @@ pub struct BuilderConfig {
     pub max_command_age: f64,
     /// Restart a transition when the command changes inside it.
     pub restart_on_command_change: bool,
+    /// A transition whose pose-derived body-frame velocity (m/s, vx or vy)
+    /// lies further than this outside the ones reported at its ends is a
+    /// pose jump.
+    #[serde(default = "default_pose_speed_margin")]
+    pub pose_speed_margin: f64,
+    /// The same for the yaw rate (rad/s).
+    #[serde(default = "default_pose_yaw_margin")]
+    pub pose_yaw_margin: f64,
+}
+
+/// Above every disagreement but three on eight of the nine seed logs (the
+/// 99.9th percentile at most 2.4 m/s and 2.8 rad/s at dt 0.1 s: 100 Hz pose
+/// noise), below the 20 of bluebonnet/ice5's glitches (up to 13 m/s;
+/// docs/data.md, "What is a glitch").
+fn default_pose_speed_margin() -> f64 {
+    3.0
+}
+
+fn default_pose_yaw_margin() -> f64 {
+    3.0
 }
 
 impl Default for BuilderConfig {
@@ -57,6 +84,8 @@ impl Default for BuilderConfig {
             max_yaw_rate: 10.0,
             max_command_age: 1.0,
             restart_on_command_change: true,
+            pose_speed_margin: default_pose_speed_margin(),
+            pose_yaw_margin: default_pose_yaw_margin(),
         }
     }
 }
@@ -105,8 +134,10 @@ pub enum Accepted {
     NoCommand,
     /// The applied command changed before dt elapsed: restarted here (counted).
     CommandChanged,
-    /// The transition ending here moved implausibly fast (m/s or rad/s):
-    /// dropped, the next one starts here (counted).
+    /// The transition ending here moved implausibly fast, or its pose
+    /// disagrees with its reported velocities: dropped, the next one starts
+    /// here (counted). `speed`: the pose-derived speed (m/s) or yaw rate
+    /// (rad/s) that failed.
     PoseJump { speed: f64 },
     /// The publisher's clock restarted (a restarted plant stamping from 0),
     /// or the last stamp was an outlier far ahead: this sample continues the
@@ -119,6 +150,11 @@ pub enum Accepted {
 struct Start {
     odom: Odometry,
     command: Option<[f64; CONTROL_DIM]>,
+}
+
+/// Whether `value` lies more than `margin` outside the range of `ends`.
+fn outside(value: f64, ends: [f64; 2], margin: f64) -> bool {
+    value > ends[0].max(ends[1]) + margin || value < ends[0].min(ends[1]) - margin
 }
 
 /// Per-robot state of the transition builder.
@@ -236,11 +272,19 @@ impl TransitionBuilder {
         }
         self.start = Some(Start { odom: odom.clone(), command: self.command_at(odom.stamp) });
         let Some(command) = start.command else { return Ok(Accepted::NoCommand) };
-        let a = &start.odom;
-        let speed = (odom.pose.x - a.pose.x).hypot(odom.pose.y - a.pose.y) / elapsed;
-        let yaw_rate = se2::wrap_angle(odom.pose.yaw - a.pose.yaw).abs() / elapsed;
-        if speed > self.config.max_speed || yaw_rate > self.config.max_yaw_rate {
-            return Ok(Accepted::PoseJump { speed: speed.max(yaw_rate) });
+        let (a, b, c) = (&start.odom, odom, &self.config);
+        // The pose increment in the start's body frame, as velocities, against
+        // the body-frame velocities reported at the two ends (between which
+        // a steady acceleration keeps it; turning bends it by ~v w dt / 2).
+        let [dx, dy, dyaw] = se2::relative([a.pose.x, a.pose.y, a.pose.yaw], [b.pose.x, b.pose.y, b.pose.yaw]).map(|d| d / elapsed);
+        let speed = dx.hypot(dy);
+        let moved_otherwise =
+            outside(dx, [a.twist.vx, b.twist.vx], c.pose_speed_margin) || outside(dy, [a.twist.vy, b.twist.vy], c.pose_speed_margin);
+        if speed > c.max_speed || moved_otherwise {
+            return Ok(Accepted::PoseJump { speed });
+        }
+        if dyaw.abs() > c.max_yaw_rate || outside(dyaw, [a.twist.wz, b.twist.wz], c.pose_yaw_margin) {
+            return Ok(Accepted::PoseJump { speed: dyaw.abs() });
         }
         self.seq += 1;
         Ok(Accepted::Transition(self.transition(&start.odom, odom, command, elapsed)))
@@ -418,6 +462,37 @@ mod tests {
         // The stream goes on from the corrected pose.
         let Accepted::Transition(t) = b.on_odometry(&odom(0.2, 2.1, 0.0, 0.0, 1.0)).unwrap() else { panic!() };
         assert!((t.next[0] - 0.1).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_pose_that_disagrees_with_the_reported_velocity_is_a_jump() {
+        // 0.6 m in 0.1 s is under the 10 m/s limit, but the odometry says 1 m/s.
+        let mut b = builder();
+        b.on_odometry(&odom(0.0, 0.0, 0.0, 0.0, 1.0)).unwrap();
+        let Accepted::PoseJump { speed } = b.on_odometry(&odom(0.1, 0.6, 0.0, 0.0, 1.0)).unwrap() else { panic!() };
+        assert!((speed - 6.0).abs() < 1e-9);
+        // A pose that stands still while both ends report 5 m/s.
+        b.on_odometry(&odom(0.2, 0.6, 0.0, 0.0, 5.0)).unwrap();
+        let Accepted::PoseJump { speed } = b.on_odometry(&odom(0.3, 0.6, 0.0, 0.0, 5.0)).unwrap() else { panic!() };
+        assert_eq!(speed, 0.0);
+        // Slowing from 5 to 3 m/s while the pose moves 0.2 m: within the margin.
+        let Accepted::Transition(t) = b.on_odometry(&odom(0.4, 0.8, 0.0, 0.0, 3.0)).unwrap() else { panic!() };
+        assert!((t.next[0] - 0.2).abs() < 1e-9 && t.next[3] == 3.0);
+    }
+
+    #[test]
+    fn a_fast_spin_the_odometry_reports_consistently_is_kept() {
+        // 4 rad/s while the command asks for none: slip on ice, not a glitch.
+        let mut b = builder();
+        let spin = |t: f64| Odometry { twist: BodyTwist { vx: 0.0, vy: 0.0, wz: 4.0 }, ..odom(t, 0.0, 0.0, 4.0 * t, 0.0) };
+        b.on_odometry(&spin(0.0)).unwrap();
+        let Accepted::Transition(t) = b.on_odometry(&spin(0.1)).unwrap() else { panic!() };
+        assert!((t.next[2] - 0.4).abs() < 1e-9 && t.control == [1.0, 0.0]);
+        // The same yaw with the odometry reporting no turn at either end is a jump.
+        let still = |t: f64| odom(t, 0.0, 0.0, 4.0 * t, 0.0);
+        assert!(matches!(b.on_odometry(&still(0.2)).unwrap(), Accepted::Transition(_)), "4 rad/s at one end");
+        let Accepted::PoseJump { speed } = b.on_odometry(&still(0.3)).unwrap() else { panic!() };
+        assert!((speed - 4.0).abs() < 1e-9);
     }
 
     #[test]

@@ -63,13 +63,22 @@ pub struct ImportArgs {
     /// Odometry silences longer than this (s) cut the stream; never interpolated across.
     #[arg(long, default_value_t = 0.5)]
     pub max_gap: f64,
-    /// Reported or pose-implied speed (m/s) above this is a jump and dropped
-    /// [default: 1.5 x the largest commanded speed + 0.5].
-    #[arg(long)]
-    pub max_speed: Option<f64>,
-    /// Yaw rate (rad/s) above this is a jump and dropped [default: 1.5 x the largest commanded yaw rate + 0.5].
-    #[arg(long)]
-    pub max_yaw_rate: Option<f64>,
+    /// Reported or pose-implied speed (m/s) above this is a jump and dropped:
+    /// a physical limit, not tied to the recorded commands (a robot on ice
+    /// spins and slides faster than it is told to).
+    #[arg(long, default_value_t = BuilderConfig::default().max_speed)]
+    pub max_speed: f64,
+    /// Reported or pose-implied yaw rate (rad/s) above this is a jump and dropped.
+    #[arg(long, default_value_t = BuilderConfig::default().max_yaw_rate)]
+    pub max_yaw_rate: f64,
+    /// A transition whose speed from the pose lies more than this (m/s)
+    /// outside the speeds the odometry reports at its ends is a pose jump
+    /// (a localisation correction or an estimator glitch) and dropped.
+    #[arg(long, default_value_t = BuilderConfig::default().pose_speed_margin)]
+    pub pose_speed_margin: f64,
+    /// The same for the yaw rate (rad/s).
+    #[arg(long, default_value_t = BuilderConfig::default().pose_yaw_margin)]
+    pub pose_yaw_margin: f64,
     /// A command older than this (s) is not held (the robot was not being driven).
     #[arg(long, default_value_t = 1.0)]
     pub max_command_age: f64,
@@ -114,15 +123,6 @@ pub fn label_from(path: &Path) -> String {
     }
 }
 
-fn default_limit(values: impl Iterator<Item = f64>) -> f64 {
-    let largest = values.fold(0.0f64, |m, v| m.max(v.abs()));
-    if largest > 0.0 {
-        1.5 * largest + 0.5
-    } else {
-        BuilderConfig::default().max_speed
-    }
-}
-
 fn is_mcap(path: &Path) -> bool {
     path.extension().is_some_and(|e| e == "mcap")
 }
@@ -134,6 +134,14 @@ pub fn import(a: &ImportArgs) -> Result<Dataset> {
     }
     anyhow::ensure!(a.dt.is_finite() && a.dt > 0.0, "--dt must be positive, got {}", a.dt);
     anyhow::ensure!((0.0..1.0).contains(&a.tolerance), "--tolerance must be in [0, 1), got {}", a.tolerance);
+    for (flag, v) in [
+        ("--max-speed", a.max_speed),
+        ("--max-yaw-rate", a.max_yaw_rate),
+        ("--pose-speed-margin", a.pose_speed_margin),
+        ("--pose-yaw-margin", a.pose_yaw_margin),
+    ] {
+        anyhow::ensure!(v.is_finite() && v > 0.0, "{flag} must be positive, got {v}");
+    }
     let format = match a.format {
         Format::Auto if [csv_log::ODOMETRY_FILE, csv_log::COMMAND_FILE].iter().any(|f| a.source.join(f).is_file()) => Format::Csv,
         // A file that cannot be read as MCAP is left to the bag reader, which names what is wrong.
@@ -166,8 +174,10 @@ pub fn import(a: &ImportArgs) -> Result<Dataset> {
         dt: a.dt,
         tolerance: a.tolerance,
         max_gap: a.max_gap,
-        max_speed: a.max_speed.unwrap_or_else(|| default_limit(log.commands.iter().map(|c| c.linear))),
-        max_yaw_rate: a.max_yaw_rate.unwrap_or_else(|| default_limit(log.commands.iter().map(|c| c.angular))),
+        max_speed: a.max_speed,
+        max_yaw_rate: a.max_yaw_rate,
+        pose_speed_margin: a.pose_speed_margin,
+        pose_yaw_margin: a.pose_yaw_margin,
         max_command_age: a.max_command_age,
         // Hold the command in effect at a transition's start. Recorded
         // joysticks command faster than dt; a plant recording holds each
