@@ -6,8 +6,9 @@
 //! covariance 0.05, 100 samples per contribution, default policy. Three
 //! cases: `create` (a new terrain each time), `fuse` (the same terrain,
 //! consistent: CI + gate + history append), `reject` (inconsistent: the
-//! gate refuses, only the history record is written). Numbers depend on
-//! the disk's fsync latency far more than on the arithmetic.
+//! gate refuses, only the history record is written), and `fuse_batch_N`
+//! (N fusions in one transaction: the service's group commit). Numbers
+//! depend on the disk's fsync latency far more than on the arithmetic.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use grip_proto::msg::Contribution;
@@ -55,6 +56,12 @@ fn bench_apply(c: &mut Criterion) {
     let _ = store.apply(&same, &policy);
     group.bench_function("fuse", |b| b.iter(|| black_box(store.apply(&same, &policy).is_ok())));
     group.bench_function("reject", |b| b.iter(|| black_box(store.apply(&far, &policy).is_ok())));
+    // Group commit: the same fusion, many contributions per transaction and fsync.
+    for n in [16, 256] {
+        let batch = vec![same.clone(); n];
+        group.throughput(Throughput::Elements(n as u64));
+        group.bench_function(format!("fuse_batch_{n}"), |b| b.iter(|| black_box(store.apply_batch(&batch, &policy).is_ok())));
+    }
     group.finish();
 }
 

@@ -1,9 +1,17 @@
 //! The registry on the bus: four queryables over one [`Store`].
 //!
-//! Each queryable serves its queries one at a time; the four run
+//! The read queryables serve their queries one at a time; the four run
 //! concurrently. Store work runs on tokio's blocking pool, and every write
 //! is one redb transaction, so the store is never half-updated whatever
 //! the interleaving (redb serialises writers; readers see committed state).
+//!
+//! Contributions are group-committed: the contribute queryable checks and
+//! decodes each query as it arrives and queues it, in arrival order, for
+//! one committer, which takes everything queued (up to [`MAX_BATCH`]) into
+//! one transaction and one fsync ([`Store::apply_batch`]) and answers each
+//! query only after that commit. An idle registry commits each
+//! contribution alone, as soon as it arrives; under load the batches grow
+//! by themselves while the last commit is on disk, with no timer.
 
 use crate::fusion::rank;
 use crate::limit::{Limiter, RateLimit};
@@ -140,6 +148,21 @@ impl HealthSource for Shared {
 
 type Handler = Queryable<FifoChannelHandler<Query>>;
 
+/// Most contributions in one commit (and queued for it): a bound on one
+/// transaction's size and on the memory of a flood.
+pub const MAX_BATCH: usize = 256;
+
+/// Contributions being acknowledged at once: beyond this the queryable
+/// stops taking queries until some are answered.
+const MAX_IN_FLIGHT: usize = 4 * MAX_BATCH;
+
+/// A decoded contribution waiting for the committer, and where its
+/// acknowledgement (or the store's error) goes.
+struct Pending {
+    contribution: Contribution,
+    done: tokio::sync::oneshot::Sender<Result<ContributionAck, String>>,
+}
+
 /// Opens the store and answers registry queries until the session closes.
 pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
     let policy = opts.policy();
@@ -200,13 +223,70 @@ pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
     let contribute = declare(ctx.keys.registry_contribute_all()).await?;
     let matching = declare(ctx.keys.registry_match()).await?;
     ctx.spawn_health("registry", shared.clone());
+    let (queue, queued) = tokio::sync::mpsc::channel(MAX_BATCH);
     tokio::join!(
         serve(entries, &shared, answer_entries),
         serve(history, &shared, answer_history),
-        serve(contribute, &shared, answer_contribute),
+        serve_contributions(contribute, &shared, queue),
+        commit(&shared, queued),
         serve(matching, &shared, answer_match),
     );
     Ok(())
+}
+
+/// Takes contribution queries in arrival order: refused ones are answered
+/// at once, accepted ones queued for [`commit`], and each is acknowledged
+/// on its own task so that the next query is read meanwhile.
+async fn serve_contributions(queryable: Handler, shared: &Arc<Shared>, queue: tokio::sync::mpsc::Sender<Pending>) {
+    let in_flight = Arc::new(tokio::sync::Semaphore::new(MAX_IN_FLIGHT));
+    while let Ok(query) = queryable.recv_async().await {
+        let Ok(permit) = in_flight.clone().acquire_owned().await else { return };
+        let Some((key, checked)) = check_contribution(shared, &query).await else { continue };
+        let shared = shared.clone();
+        match checked {
+            Ok(contribution) => {
+                let (done, answer) = tokio::sync::oneshot::channel();
+                if queue.send(Pending { contribution, done }).await.is_err() {
+                    return;
+                }
+                tokio::spawn(async move {
+                    let _permit = permit;
+                    match answer.await {
+                        Ok(Ok(ack)) => acknowledge(&shared, &query, &key, ack).await,
+                        Ok(Err(e)) => reply_err(&shared, &query, &format!("store_error: {e}")).await,
+                        Err(_) => reply_err(&shared, &query, "store_error: the registry is shutting down").await,
+                    }
+                });
+            }
+            Err(refused) => {
+                tokio::spawn(async move {
+                    let _permit = permit;
+                    acknowledge(&shared, &query, &key, refused).await;
+                });
+            }
+        }
+    }
+}
+
+/// The committer: everything queued, up to [`MAX_BATCH`], in one
+/// transaction; each waiting query gets its own outcome after the commit.
+async fn commit(shared: &Shared, mut queued: tokio::sync::mpsc::Receiver<Pending>) {
+    let mut batch = Vec::with_capacity(MAX_BATCH);
+    while queued.recv_many(&mut batch, MAX_BATCH).await > 0 {
+        let contributions: Vec<Contribution> = batch.iter().map(|p| p.contribution.clone()).collect();
+        let policy = shared.policy.clone();
+        shared.counters.incr("store.commits");
+        shared.counters.set_gauge("store.last_batch", batch.len() as f64);
+        let acks = shared.blocking(move |s| s.apply_batch(&contributions, &policy)).await;
+        let results: Vec<Result<ContributionAck, String>> = match acks {
+            Ok(acks) => acks.into_iter().map(|a| a.map_err(|e| shared.store_failed(e.to_string()))).collect(),
+            Err(e) => vec![Err(e); batch.len()],
+        };
+        for (pending, result) in batch.drain(..).zip(results) {
+            // The query may have gone (its client timed out): nothing to answer.
+            let _ = pending.done.send(result);
+        }
+    }
 }
 
 async fn serve<F>(queryable: Handler, shared: &Shared, answer: F)
@@ -252,6 +332,16 @@ impl Shared {
             }
         }
         result
+    }
+
+    /// A store failure met inside a call that otherwise succeeded (one
+    /// contribution of a committed batch): counted, logged and shown in the
+    /// health status as [`Shared::blocking`] does for a failed call.
+    fn store_failed(&self, e: String) -> String {
+        tracing::error!("registry store: {e}");
+        self.counters.incr("errors.store");
+        *self.store_fault.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.clone());
+        e
     }
 
     /// Refuses a query: counted, logged at a limited rate, answered with `<reason>: <detail>`.
@@ -371,39 +461,39 @@ fn addressed(shared: &Shared, query: &Query, key: &str) -> bool {
     exact
 }
 
-/// Decodes, applies and commits a contribution, then acknowledges it.
-async fn answer_contribute(shared: &Shared, query: &Query) {
+/// A contribution query's key and what to do with it: commit the
+/// contribution, or answer with a refusal (rate-limited, or a payload that
+/// names another robot than its key). `None`: already answered (a bad
+/// payload) or not a write (a wildcard query).
+async fn check_contribution(shared: &Shared, query: &Query) -> Option<(String, Result<Contribution, ContributionAck>)> {
     // Only a key that names one robot: a wildcard query is not a write.
     let key = query.key_expr().as_str().to_owned();
     let Some(sender) = shared.keys.contributor_of(&key).map(str::to_owned) else {
         shared.counters.incr("queries.ignored_wildcard");
-        return;
+        return None;
     };
     shared.counters.incr("contributions.received");
     let (allowed, limit) = {
         let mut limiter = shared.limiter.lock().unwrap_or_else(|p| p.into_inner());
         (limiter.allow(&sender, shared.started.elapsed().as_secs_f64()), limiter.limit())
     };
+    let refused = |why: Rejection| ContributionAck {
+        schema_version: SCHEMA_VERSION,
+        outcome: ContributionOutcome::Rejected(why.to_string()),
+        entry: None,
+    };
     if !allowed {
         // Refused before the payload is read: a flood costs no decoding and no fsync.
-        let why = Rejection::RateLimited { robot: sender, per_second: limit.per_second, burst: limit.burst };
-        let ack = ContributionAck { schema_version: SCHEMA_VERSION, outcome: ContributionOutcome::Rejected(why.to_string()), entry: None };
-        return acknowledge(shared, query, &key, ack).await;
+        return Some((key, Err(refused(Rejection::RateLimited { robot: sender, per_second: limit.per_second, burst: limit.burst }))));
     }
-    let Some(contribution) = shared.payload::<Contribution>(query, "contributions.rejected").await else { return };
-    let ack = if contribution.robot == sender {
-        let policy = shared.policy.clone();
-        match shared.blocking(move |s| s.apply(&contribution, &policy)).await {
-            Ok(ack) => ack,
-            Err(e) => return reply_err(shared, query, &format!("store_error: {e}")).await,
-        }
-    } else {
+    let contribution = shared.payload::<Contribution>(query, "contributions.rejected").await?;
+    if contribution.robot != sender {
         // Nothing is stored: who sent it is what the key (and so the
         // access control) says, not what the payload claims.
         let why = Rejection::WrongRobot { key: key.clone(), payload: contribution.robot.clone() };
-        ContributionAck { schema_version: SCHEMA_VERSION, outcome: ContributionOutcome::Rejected(why.to_string()), entry: None }
-    };
-    acknowledge(shared, query, &key, ack).await;
+        return Some((key, Err(refused(why))));
+    }
+    Some((key, Ok(contribution)))
 }
 
 /// Counts the outcome and replies with the acknowledgement.

@@ -14,7 +14,10 @@
 //! and the history record and commits in one write transaction; redb's default durability fsyncs
 //! on commit, so an acknowledgement is only returned for a contribution
 //! that survives a crash (kill -9, power loss), and a crash before the
-//! commit leaves the previous state whole.
+//! commit leaves the previous state whole. [`Store::apply_batch`] does the
+//! same for many contributions in one transaction and one fsync (group
+//! commit): the service batches whatever has queued while the last commit
+//! was on disk.
 
 use crate::fusion::FusionError;
 use crate::policy::{decide, Decision, Policy, TerrainState};
@@ -156,77 +159,53 @@ impl Store {
     /// and returns only after the commit is on disk. A rejection leaves the
     /// entry's stored bytes and revision as they were.
     pub fn apply_at(&self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
-        let key = entry_key(&c.model_id, &c.terrain);
+        self.write(|tables| tables.apply(c, policy, now))
+    }
+
+    /// [`Store::apply_batch_at`] at the current time.
+    pub fn apply_batch(&self, batch: &[Contribution], policy: &Policy) -> Result<Vec<Result<ContributionAck>>> {
+        self.apply_batch_at(batch, policy, grip_node::unix_now())
+    }
+
+    /// Group commit: applies the contributions in order, each as
+    /// [`Store::apply_at`] would (each sees the ones before it), in one
+    /// write transaction with one fsync, and returns their acknowledgements
+    /// only after that commit is on disk. A contribution the store cannot
+    /// decide about (an unreadable or unusable stored entry) gets its error
+    /// and writes nothing; the rest are kept. A failed table operation
+    /// commits nothing of the batch (the error is returned for all).
+    pub fn apply_batch_at(&self, batch: &[Contribution], policy: &Policy, now: f64) -> Result<Vec<Result<ContributionAck>>> {
+        self.write(|tables| {
+            let mut acks = Vec::with_capacity(batch.len());
+            for c in batch {
+                match tables.apply(c, policy, now) {
+                    // It may have written part of this contribution: drop the transaction.
+                    Err(e @ StoreError::Db(_)) => return Err(e),
+                    other => acks.push(other),
+                }
+            }
+            Ok(acks)
+        })
+    }
+
+    /// Runs `f` in one write transaction over the four tables and commits
+    /// (fsync) if it succeeds; an error drops the transaction, so nothing of
+    /// it is stored.
+    fn write<T>(&self, f: impl FnOnce(&mut Tables<'_>) -> Result<T>) -> Result<T> {
         let mut txn = self.db.begin_write().map_err(db)?;
         // redb's default, set anyway: the acknowledgement promises this.
         txn.set_durability(Durability::Immediate);
-        let ack = {
-            let mut entries = txn.open_table(ENTRIES).map_err(db)?;
-            let mut history = txn.open_table(HISTORY).map_err(db)?;
-            let mut versions = txn.open_table(VERSIONS).map_err(db)?;
-            let mut forming_table = txn.open_table(FORMING).map_err(db)?;
-            let current: Option<RegistryEntry> = match entries.get(key.as_str()).map_err(db)? {
-                Some(v) => Some(parse(&key, v.value())?),
-                None => None,
+        let out = {
+            let mut tables = Tables {
+                entries: txn.open_table(ENTRIES).map_err(db)?,
+                history: txn.open_table(HISTORY).map_err(db)?,
+                versions: txn.open_table(VERSIONS).map_err(db)?,
+                forming: txn.open_table(FORMING).map_err(db)?,
             };
-            let forming: Option<RegistryEntry> = match forming_table.get(key.as_str()).map_err(db)? {
-                Some(v) => Some(parse(&format!("{key} (forming)"), v.value())?),
-                None => None,
-            };
-            let model_k = match &current {
-                Some(_) => None,
-                None => model_width(&entries, &c.model_id)?,
-            };
-            let state = TerrainState { current, forming };
-            let decision = decide(&state, model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
-            let (outcome, entry) = match decision {
-                Decision::Create(e) => (ContributionOutcome::Created, Some(e)),
-                Decision::Fuse(e) => (ContributionOutcome::Fused, Some(e)),
-                Decision::NewVersion { entry, retired } => {
-                    versions.insert((key.as_str(), u64::from(retired.version)), encode(&retired).as_slice()).map_err(db)?;
-                    forming_table.remove(key.as_str()).map_err(db)?;
-                    (ContributionOutcome::NewVersion, Some(entry))
-                }
-                Decision::Reject { rejection, forming } => {
-                    if let Some(f) = forming {
-                        forming_table.insert(key.as_str(), encode(&f).as_slice()).map_err(db)?;
-                    }
-                    (ContributionOutcome::Rejected(rejection.to_string()), None)
-                }
-            };
-            if let Some(e) = &entry {
-                entries.insert(key.as_str(), encode(e).as_slice()).map_err(db)?;
-            }
-            let after = entry.as_ref().or(state.current.as_ref());
-            let record = ContributionRecord {
-                schema_version: SCHEMA_VERSION,
-                contribution: c.clone(),
-                received: now,
-                outcome: outcome.clone(),
-                revision_after: after.map_or(0, |e| e.revision),
-                version_after: after.map_or(0, |e| e.version),
-            };
-            let all = (key.as_str(), 0)..=(key.as_str(), u64::MAX);
-            let seq = match history.range(all.clone()).map_err(db)?.next_back() {
-                Some(last) => last.map_err(db)?.0.value().1 + 1,
-                None => 0,
-            };
-            history.insert((key.as_str(), seq), encode(&record).as_slice()).map_err(db)?;
-            // Retention: the oldest records go once there are more than
-            // `history_keep` (records are numbered without gaps, so the
-            // count is last - first + 1).
-            let first = match history.range(all).map_err(db)?.next() {
-                Some(first) => first.map_err(db)?.0.value().1,
-                None => seq,
-            };
-            let keep = policy.history_keep.max(1);
-            for old in first..(seq + 1).saturating_sub(keep) {
-                history.remove((key.as_str(), old)).map_err(db)?;
-            }
-            ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(state.current) }
+            f(&mut tables)?
         };
         txn.commit().map_err(db)?;
-        Ok(ack)
+        Ok(out)
     }
 
     /// Every version of one (model, terrain), oldest first: the retired
@@ -327,19 +306,95 @@ impl Store {
 }
 
 /// Width of any stored entry of `model` (one model has one k).
+/// The four tables, open in one write transaction.
+struct Tables<'txn> {
+    entries: redb::Table<'txn, &'static str, &'static [u8]>,
+    history: redb::Table<'txn, (&'static str, u64), &'static [u8]>,
+    versions: redb::Table<'txn, (&'static str, u64), &'static [u8]>,
+    forming: redb::Table<'txn, &'static str, &'static [u8]>,
+}
+
+impl Tables<'_> {
+    /// One contribution: every read and the decision come before any write,
+    /// so an error other than [`StoreError::Db`] leaves the tables as they were.
+    fn apply(&mut self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
+        let key = entry_key(&c.model_id, &c.terrain);
+        let current: Option<RegistryEntry> = match self.entries.get(key.as_str()).map_err(db)? {
+            Some(v) => Some(parse(&key, v.value())?),
+            None => None,
+        };
+        let forming: Option<RegistryEntry> = match self.forming.get(key.as_str()).map_err(db)? {
+            Some(v) => Some(parse(&format!("{key} (forming)"), v.value())?),
+            None => None,
+        };
+        let model_k = match &current {
+            Some(_) => None,
+            None => model_width(&self.entries, &c.model_id)?,
+        };
+        let state = TerrainState { current, forming };
+        let decision = decide(&state, model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
+        let (outcome, entry) = match decision {
+            Decision::Create(e) => (ContributionOutcome::Created, Some(e)),
+            Decision::Fuse(e) => (ContributionOutcome::Fused, Some(e)),
+            Decision::NewVersion { entry, retired } => {
+                self.versions.insert((key.as_str(), u64::from(retired.version)), encode(&retired).as_slice()).map_err(db)?;
+                self.forming.remove(key.as_str()).map_err(db)?;
+                (ContributionOutcome::NewVersion, Some(entry))
+            }
+            Decision::Reject { rejection, forming } => {
+                if let Some(f) = forming {
+                    self.forming.insert(key.as_str(), encode(&f).as_slice()).map_err(db)?;
+                }
+                (ContributionOutcome::Rejected(rejection.to_string()), None)
+            }
+        };
+        if let Some(e) = &entry {
+            self.entries.insert(key.as_str(), encode(e).as_slice()).map_err(db)?;
+        }
+        let after = entry.as_ref().or(state.current.as_ref());
+        let record = ContributionRecord {
+            schema_version: SCHEMA_VERSION,
+            contribution: c.clone(),
+            received: now,
+            outcome: outcome.clone(),
+            revision_after: after.map_or(0, |e| e.revision),
+            version_after: after.map_or(0, |e| e.version),
+        };
+        let all = (key.as_str(), 0)..=(key.as_str(), u64::MAX);
+        let seq = match self.history.range(all.clone()).map_err(db)?.next_back() {
+            Some(last) => last.map_err(db)?.0.value().1 + 1,
+            None => 0,
+        };
+        self.history.insert((key.as_str(), seq), encode(&record).as_slice()).map_err(db)?;
+        // Retention: the oldest records go once there are more than
+        // `history_keep` (records are numbered without gaps, so the
+        // count is last - first + 1).
+        let first = match self.history.range(all).map_err(db)?.next() {
+            Some(first) => first.map_err(db)?.0.value().1,
+            None => seq,
+        };
+        let keep = policy.history_keep.max(1);
+        for old in first..(seq + 1).saturating_sub(keep) {
+            self.history.remove((key.as_str(), old)).map_err(db)?;
+        }
+        Ok(ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(state.current) })
+    }
+}
+
+/// The width of the model's stored entries (the first readable one's: an
+/// unreadable entry keeps no other terrain from being created).
 fn model_width(entries: &impl ReadableTable<&'static str, &'static [u8]>, model: &ModelId) -> Result<Option<usize>> {
     let prefix = format!("{model}/");
-    match entries.range(prefix.as_str()..).map_err(db)?.next() {
-        Some(item) => {
-            let (k, v) = item.map_err(db)?;
-            if !k.value().starts_with(&prefix) {
-                return Ok(None);
-            }
-            let entry: RegistryEntry = parse(k.value(), v.value())?;
-            Ok(Some(entry.alpha.len()))
+    for item in entries.range(prefix.as_str()..).map_err(db)? {
+        let (k, v) = item.map_err(db)?;
+        if !k.value().starts_with(&prefix) {
+            break;
         }
-        None => Ok(None),
+        if let Ok(entry) = parse::<RegistryEntry>(k.value(), v.value()) {
+            return Ok(Some(entry.alpha.len()));
+        }
     }
+    Ok(None)
 }
 
 #[cfg(test)]
@@ -545,6 +600,57 @@ mod tests {
         let err = store.apply_at(&contribution("a", "ice", vec![1.0]), &Policy::default(), 1.0).unwrap_err();
         assert!(err.to_string().contains(&key), "{err}");
         assert!(store.history(&model(), "ice").unwrap().items.is_empty(), "the failed apply wrote nothing");
+    }
+
+    #[test]
+    fn a_batch_decides_as_one_contribution_after_another() {
+        let dir = tempfile::tempdir().unwrap();
+        let (alone, together) = (Store::open(dir.path().join("a.redb")).unwrap(), Store::open(dir.path().join("b.redb")).unwrap());
+        let p = Policy::default();
+        let batch = [
+            contribution("a", "ice", vec![1.0, 2.0]),
+            contribution("b", "ice", vec![1.1, 2.0]),
+            contribution("c", "ice", vec![9.0, -5.0]),
+            contribution("a", "grass", vec![0.5, 0.5]),
+            contribution("c", "ice", vec![1.05, 2.05]),
+        ];
+        let one_by_one: Vec<ContributionAck> = batch.iter().map(|c| alone.apply_at(c, &p, 50.0).unwrap()).collect();
+        let acks: Vec<ContributionAck> = together.apply_batch_at(&batch, &p, 50.0).unwrap().into_iter().map(Result::unwrap).collect();
+        assert_eq!(acks, one_by_one);
+        let outcomes: Vec<&str> = acks
+            .iter()
+            .map(|a| match a.outcome {
+                ContributionOutcome::Created => "created",
+                ContributionOutcome::Fused => "fused",
+                ContributionOutcome::Rejected(_) => "rejected",
+                ContributionOutcome::NewVersion => "new version",
+            })
+            .collect();
+        assert_eq!(outcomes, ["created", "fused", "rejected", "created", "fused"], "each sees the ones before it");
+        for terrain in ["ice", "grass"] {
+            let key = entry_key(&model(), terrain);
+            assert_eq!(raw_entry(&alone, &key), raw_entry(&together, &key), "{terrain}");
+            assert_eq!(alone.history(&model(), terrain).unwrap().items, together.history(&model(), terrain).unwrap().items);
+        }
+    }
+
+    #[test]
+    fn a_contribution_the_store_cannot_decide_about_leaves_the_rest_of_its_batch() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path().join("r.redb")).unwrap();
+        let key = entry_key(&model(), "ice");
+        {
+            let txn = store.db.begin_write().unwrap();
+            txn.open_table(ENTRIES).unwrap().insert(key.as_str(), b"{not json".as_slice()).unwrap();
+            txn.commit().unwrap();
+        }
+        let batch = [contribution("a", "grass", vec![1.0]), contribution("a", "ice", vec![1.0]), contribution("b", "grass", vec![1.02])];
+        let acks = store.apply_batch_at(&batch, &Policy::default(), 1.0).unwrap();
+        assert!(matches!(&acks[1], Err(StoreError::Corrupt { key: k, .. }) if *k == key), "{:?}", acks[1]);
+        assert_eq!(acks[0].as_ref().unwrap().outcome, ContributionOutcome::Created);
+        assert_eq!(acks[2].as_ref().unwrap().outcome, ContributionOutcome::Fused);
+        assert_eq!(store.get(&model(), "grass").unwrap().unwrap().contributions, 2, "committed");
+        assert!(store.history(&model(), "ice").unwrap().items.is_empty(), "the undecidable one wrote nothing");
     }
 
     #[test]

@@ -300,3 +300,35 @@ async fn a_robot_over_its_rate_limit_is_refused_before_the_store_and_others_go_o
     assert_eq!(fleet.entry("ice").await.revision, 4);
     fleet.service.abort();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn contributions_sent_at_once_are_each_acknowledged_after_a_group_commit() {
+    let fleet = Fleet::start().await;
+    let n = 96;
+    let mut sending = tokio::task::JoinSet::new();
+    for i in 0..n {
+        let (session, keys) = (fleet.b.clone(), fleet.keys.clone());
+        let c = contribution(&format!("robot-{}", i % 8), "ice", vec![1.0 + 0.001 * (i % 5) as f64, 2.0, 3.0]);
+        sending.spawn(async move {
+            let key = keys.registry_contribute(&c.robot).unwrap();
+            get_one::<ContributionAck>(&session, &key, Some(encode(&c)), TIMEOUT).await
+        });
+    }
+    let acks: Vec<ContributionAck> = sending.join_all().await.into_iter().map(|a| a.unwrap()).collect();
+    let created = acks.iter().filter(|a| a.outcome == ContributionOutcome::Created).count();
+    let fused = acks.iter().filter(|a| a.outcome == ContributionOutcome::Fused).count();
+    assert_eq!((created, fused), (1, n - 1), "{:?}", acks.iter().map(|a| &a.outcome).collect::<Vec<_>>());
+    // Each acknowledged entry is the state right after its own contribution.
+    let mut revisions: Vec<u64> = acks.iter().map(|a| a.entry.as_ref().unwrap().revision).collect();
+    revisions.sort();
+    assert_eq!(revisions, (1..=n as u64).collect::<Vec<_>>());
+    let entry = fleet.entry("ice").await;
+    assert_eq!((entry.contributions, entry.revision), (n as u64, n as u64));
+    let history = fleet.history(&fleet.keys.registry_history(&model(), "ice").unwrap()).await;
+    let records = history.values().next().unwrap();
+    assert_eq!(records.len(), n);
+    assert!(records.windows(2).all(|w| w[1].revision_after == w[0].revision_after + 1), "history in commit order");
+    let commits = fleet.counters.get("store.commits");
+    assert!((1..=n as u64).contains(&commits), "{commits} commits for {n} contributions");
+    eprintln!("{n} contributions sent at once: {commits} commits");
+}
