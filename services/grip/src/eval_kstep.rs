@@ -11,9 +11,9 @@
 //! terrain are drawn over the whole file, every window lies inside one run
 //! of its terrain, and the oracle is fitted per run.
 
-use crate::eval_stream::{runs_of, seed_dirs, spread};
+use crate::eval_stream::{oracle_per_run, runs_of, seed_dirs, spread};
 use crate::models::ModelSet;
-use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
+use crate::online::{Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
 use crate::report::write_atomic;
 use crate::train_data::{by_terrain, row, test_start, Split};
 use anyhow::{ensure, Context, Result};
@@ -138,10 +138,7 @@ fn starts_for(
     chosen.sort();
 
     let rows: Vec<_> = ts.iter().map(|t| row(t)).collect();
-    let oracles = runs
-        .iter()
-        .map(|&(a, b)| online::oracle_alpha(&set.fe, rows[a..b].iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..]))))
-        .collect::<Result<Vec<_>, _>>()?;
+    let oracles = oracle_per_run(set, ts, runs)?;
     let mut methods = Online::new(set, &opts.online)?;
     let mut out = Vec::new();
     let mut next = chosen.iter().peekable();

@@ -90,11 +90,7 @@ fn stream(
     ts: &[&Transition],
     runs: &[(usize, usize)],
 ) -> Result<(Trace, Vec<Segment>)> {
-    let mut oracle = Vec::new();
-    for &(a, b) in runs {
-        let rows: Vec<_> = ts[a..b].iter().map(|t| row(t)).collect();
-        oracle.push(online::oracle_alpha(&set.fe, rows.iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..])))?);
-    }
+    let oracle = oracle_per_run(set, ts, runs)?;
     let mut methods = Online::new(set, &opts.online)?;
     let mut trace = Trace { seed, name: name.to_owned(), time: vec![], terrain: vec![], errors: Default::default(), alpha_zero: vec![] };
     let t0 = ts.first().map_or(0.0, |t| t.stamp);
@@ -134,6 +130,16 @@ fn stream(
         });
     }
     Ok((trace, segments))
+}
+
+/// The oracle's coefficients for each run `a..b` of `ts`: its own batch fit.
+pub(crate) fn oracle_per_run(set: &ModelSet, ts: &[&Transition], runs: &[(usize, usize)]) -> Result<Vec<Vec<f32>>> {
+    runs.iter()
+        .map(|&(a, b)| {
+            let rows: Vec<_> = ts[a..b].iter().map(|t| row(t)).collect();
+            online::oracle_alpha(&set.fe, rows.iter().map(|(x, u, dt, y, _)| (&x[..], &u[..], *dt, &y[..])))
+        })
+        .collect()
 }
 
 /// Maximal runs of equal terrain labels.

@@ -430,6 +430,16 @@ mod tests {
         t.get(key).unwrap().map(|v| v.value().to_vec())
     }
 
+    /// A store whose ice entry is not JSON, and that entry's key.
+    fn with_unreadable_ice(dir: &Path) -> (Store, String) {
+        let store = Store::open(dir.join("r.redb")).unwrap();
+        let key = entry_key(&model(), "ice");
+        let txn = store.db.begin_write().unwrap();
+        txn.open_table(ENTRIES).unwrap().insert(key.as_str(), b"{not json".as_slice()).unwrap();
+        txn.commit().unwrap();
+        (store, key)
+    }
+
     fn rejected(ack: &ContributionAck) -> &str {
         match &ack.outcome {
             ContributionOutcome::Rejected(r) => r,
@@ -586,13 +596,7 @@ mod tests {
     #[test]
     fn corrupt_values_are_errors_naming_the_key() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(dir.path().join("r.redb")).unwrap();
-        let key = entry_key(&model(), "ice");
-        {
-            let txn = store.db.begin_write().unwrap();
-            txn.open_table(ENTRIES).unwrap().insert(key.as_str(), b"{not json".as_slice()).unwrap();
-            txn.commit().unwrap();
-        }
+        let (store, key) = with_unreadable_ice(dir.path());
         let err = store.get(&model(), "ice").unwrap_err();
         assert!(matches!(err, StoreError::Corrupt { .. }));
         assert!(err.to_string().contains(&key), "{err}");
@@ -637,13 +641,7 @@ mod tests {
     #[test]
     fn a_contribution_the_store_cannot_decide_about_leaves_the_rest_of_its_batch() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(dir.path().join("r.redb")).unwrap();
-        let key = entry_key(&model(), "ice");
-        {
-            let txn = store.db.begin_write().unwrap();
-            txn.open_table(ENTRIES).unwrap().insert(key.as_str(), b"{not json".as_slice()).unwrap();
-            txn.commit().unwrap();
-        }
+        let (store, key) = with_unreadable_ice(dir.path());
         let batch = [contribution("a", "grass", vec![1.0]), contribution("a", "ice", vec![1.0]), contribution("b", "grass", vec![1.02])];
         let acks = store.apply_batch_at(&batch, &Policy::default(), 1.0).unwrap();
         assert!(matches!(&acks[1], Err(StoreError::Corrupt { key: k, .. }) if *k == key), "{:?}", acks[1]);
