@@ -26,8 +26,9 @@
 //!   `max_yaw_rate`, or when it disagrees with the velocities the odometry
 //!   reports at its two ends: a body-frame velocity component (vx, vy, wz)
 //!   from the pose increment outside `[min, max]` of the two reported ones,
-//!   widened by `pose_speed_margin` (`pose_yaw_margin`). Fast motion the odometry reports consistently
-//!   (a spin on ice, driving faster than the recorded commands) is kept:
+//!   widened by `pose_speed_margin` (`pose_yaw_margin`). Fast motion the
+//!   odometry reports consistently (a spin on ice, driving faster than the
+//!   recorded commands) is kept:
 //!   the limits are physical ones, not tied to the commands (docs/data.md
 //!   has the measurements on the seed authors' logs that set them).
 

@@ -112,18 +112,20 @@ fn starts_for(
     let h = opts.horizon;
     let mean_dt = ts.iter().map(|t| t.dt).sum::<f64>() / ts.len().max(1) as f64;
     let warmup = (opts.warmup_seconds / mean_dt).ceil() as usize;
-    let name_of = |run: usize| format!("{label}:{}", ts[runs[run].0].terrain.as_deref().unwrap_or("unlabelled"));
-    let mut names: Vec<String> = (0..runs.len()).map(name_of).collect();
-    names.dedup();
-    names.sort();
-    names.dedup();
-    // (transition index, run) of every start, in time order.
-    let mut chosen: Vec<(usize, usize)> = Vec::new();
-    for name in &names {
-        let valid: Vec<(usize, usize)> = (0..runs.len())
-            .filter(|&r| &name_of(r) == name)
-            .flat_map(|r| (runs[r].0.max(warmup)..runs[r].1.saturating_sub(h)).map(move |i| (i, r)))
-            .filter(|&(i, _)| contiguous(ts, i, h))
+    // Each run's function name; starts are drawn per name, over all its runs.
+    let names: Vec<String> = runs.iter().map(|&(a, _)| format!("{label}:{}", ts[a].terrain.as_deref().unwrap_or("unlabelled"))).collect();
+    let mut distinct = names.clone();
+    distinct.sort();
+    distinct.dedup();
+    // Transition indices of every start, in time order.
+    let mut chosen: Vec<usize> = Vec::new();
+    for name in &distinct {
+        let valid: Vec<usize> = runs
+            .iter()
+            .zip(&names)
+            .filter(|(_, n)| *n == name)
+            .flat_map(|(&(a, b), _)| a.max(warmup)..b.saturating_sub(h))
+            .filter(|&i| contiguous(ts, i, h))
             .collect();
         ensure!(
             valid.len() >= opts.starts,
@@ -145,7 +147,7 @@ fn starts_for(
     for (r, &(a, b)) in runs.iter().enumerate() {
         let oracle = &oracles[r];
         for (i, (x, u, dt, _, nx)) in rows.iter().enumerate().take(b).skip(a) {
-            if next.peek().is_some_and(|&&(start, _)| start == i) {
+            if next.peek() == Some(&&i) {
                 next.next();
                 let window = &ts[i..i + h];
                 let maml = methods.maml_model()?;
@@ -157,7 +159,7 @@ fn starts_for(
                 ];
                 out.push(Start {
                     seed,
-                    function: name_of(r),
+                    function: names[r].clone(),
                     at: ts[i].stamp - ts[0].stamp,
                     accumulated: p.map(|p| p.0),
                     final_position: p.map(|p| p.1),

@@ -273,18 +273,18 @@ async fn serve_contributions(queryable: Handler, shared: &Arc<Shared>, queue: to
 async fn commit(shared: &Shared, mut queued: tokio::sync::mpsc::Receiver<Pending>) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     while queued.recv_many(&mut batch, MAX_BATCH).await > 0 {
-        let contributions: Vec<Contribution> = batch.iter().map(|p| p.contribution.clone()).collect();
+        let (contributions, answers): (Vec<Contribution>, Vec<_>) = batch.drain(..).map(|p| (p.contribution, p.done)).unzip();
         let policy = shared.policy.clone();
         shared.counters.incr("store.commits");
-        shared.counters.set_gauge("store.last_batch", batch.len() as f64);
+        shared.counters.set_gauge("store.last_batch", answers.len() as f64);
         let acks = shared.blocking(move |s| s.apply_batch(&contributions, &policy)).await;
         let results: Vec<Result<ContributionAck, String>> = match acks {
             Ok(acks) => acks.into_iter().map(|a| a.map_err(|e| shared.store_failed(e.to_string()))).collect(),
-            Err(e) => vec![Err(e); batch.len()],
+            Err(e) => vec![Err(e); answers.len()],
         };
-        for (pending, result) in batch.drain(..).zip(results) {
+        for (done, result) in answers.into_iter().zip(results) {
             // The query may have gone (its client timed out): nothing to answer.
-            let _ = pending.done.send(result);
+            let _ = done.send(result);
         }
     }
 }
