@@ -29,6 +29,7 @@ pub fn json_messages(bytes: &[u8]) {
     round_trip::<Health>(bytes);
     round_trip::<Contribution>(bytes);
     round_trip::<RegistryEntry>(bytes);
+    round_trip::<EntryReports>(bytes);
     round_trip::<ContributionAck>(bytes);
     round_trip::<ContributionRecord>(bytes);
     round_trip::<MatchRequest>(bytes);

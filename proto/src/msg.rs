@@ -263,6 +263,13 @@ pub struct Contribution {
     /// Transitions behind this estimate.
     pub samples: u64,
     pub stamp: f64,
+    /// Which of the robot's segment fits this reports, numbered by the
+    /// robot: a later report with the same number (and at least as many
+    /// samples) continues that fit and replaces it in the registry's mean;
+    /// another number is new data. Without it the registry takes a report
+    /// on fewer samples than the robot's latest as a new fit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit: Option<u64>,
 }
 
 /// The registry's fused knowledge of one (model, terrain).
@@ -290,8 +297,10 @@ pub struct RegistryEntry {
     /// Estimated spread of honest contributions beyond their own
     /// covariances (variance per coefficient): the function encoder is an
     /// approximation, so the coefficients that fit best depend on how a
-    /// robot drove. The registry adds it to each contribution's covariance
-    /// before the gate and the fusion, so `covariance` already includes it.
+    /// robot drove. The registry adds it to each report's covariance in the
+    /// gate and the mean; `covariance` is the uncertainty of the mean, and
+    /// one robot's coefficients are believed with `covariance + spread I`
+    /// ([`RegistryEntry::seed_covariance_at`]).
     #[serde(default)]
     pub spread: f64,
     /// Contributions fused into this version.
@@ -324,6 +333,57 @@ impl RegistryEntry {
         }
         cov
     }
+
+    /// What a robot starting on this terrain at `now` believes its own
+    /// coefficients with: the mean's covariance at `now` plus the spread
+    /// between robots' reports (the robot's own deviation from the mean).
+    pub fn seed_covariance_at(&self, now: f64) -> Vec<f64> {
+        let k = self.alpha.len();
+        let mut cov = self.covariance_at(now);
+        if self.spread.is_finite() && self.spread > 0.0 && cov.len() == k * k {
+            for i in 0..k {
+                cov[i * k + i] += self.spread;
+            }
+        }
+        cov
+    }
+}
+
+/// One fused contribution as the registry keeps it behind an entry: the
+/// entry's coefficients are the random-effects mean of these reports
+/// (each weighed by `(covariance + (spread + drift * age) I)^-1`), so a
+/// further report of the same robot's segment replaces its earlier one
+/// instead of counting twice.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FusedReport {
+    pub robot: String,
+    pub alpha: Vec<f64>,
+    /// The robot's own covariance, as it sent it (row-major k x k).
+    pub covariance: Vec<f64>,
+    /// Transitions behind it: a report of the same robot and fit with at
+    /// least as many continues it and replaces this one.
+    pub samples: u64,
+    /// The robot's fit number ([`Contribution::fit`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit: Option<u64>,
+    /// Unix seconds at the registry.
+    pub received: f64,
+}
+
+/// The reports behind one version of one (model, terrain): the current
+/// version's, or the forming version's (`forming`). Stored by the registry
+/// beside the entry and written to its backups.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EntryReports {
+    pub schema_version: u32,
+    pub model_id: ModelId,
+    pub terrain: String,
+    pub version: u32,
+    pub forming: bool,
+    /// At most [`crate::MAX_CONTRIBUTORS`], oldest received first.
+    pub reports: Vec<FusedReport>,
 }
 
 /// What the registry did with a contribution.

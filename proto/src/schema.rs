@@ -29,6 +29,7 @@ pub fn all() -> Vec<(&'static str, String)> {
         schema_of::<ContributionAck>(),
         schema_of::<ContributionRecord>(),
         schema_of::<RegistryEntry>(),
+        schema_of::<EntryReports>(),
         schema_of::<MatchRequest>(),
         schema_of::<MatchReply>(),
         schema_of::<Goal>(),

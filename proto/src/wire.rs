@@ -250,6 +250,26 @@ message!(RegistryEntry, "RegistryEntry", |m| {
     coefficients(&m.alpha, &m.covariance)
 });
 
+message!(EntryReports, "EntryReports", |m| {
+    name("terrain", &m.terrain)?;
+    if m.version == 0 {
+        return Err(("version", "versions count from 1".into()));
+    }
+    if m.reports.len() > MAX_CONTRIBUTORS {
+        return Err(("reports", format!("{} reports, at most {MAX_CONTRIBUTORS}", m.reports.len())));
+    }
+    let k = m.reports.first().map_or(0, |r| r.alpha.len());
+    for r in &m.reports {
+        name("reports.robot", &r.robot)?;
+        finite("reports.received", r.received)?;
+        if r.alpha.len() != k {
+            return Err(("reports.alpha", format!("{} coefficients, the first report has {k}", r.alpha.len())));
+        }
+        coefficients(&r.alpha, &r.covariance)?;
+    }
+    Ok(())
+});
+
 message!(ContributionAck, "ContributionAck", |m| { m.entry.as_ref().map_or(Ok(()), |e| e.validate()) });
 
 message!(ContributionRecord, "ContributionRecord", |m| { m.contribution.validate() });

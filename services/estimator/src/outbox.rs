@@ -98,6 +98,7 @@ mod tests {
             covariance: vec![1.0],
             samples,
             stamp: 0.0,
+            fit: None,
         }
     }
 

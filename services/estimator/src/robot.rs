@@ -116,6 +116,9 @@ pub struct RobotEstimator {
     terrain: Option<String>,
     segment: u64,
     segment_samples: u64,
+    /// Fits started since this estimator started: what its contributions
+    /// number their fit with (a segment, or a regime inside one).
+    fits: u64,
     seeded: Option<SeedInfo>,
     innovation: InnovationStats,
     order: SeqOrder,
@@ -157,6 +160,7 @@ impl RobotEstimator {
             terrain: None,
             segment: 0,
             segment_samples: 0,
+            fits: 0,
             seeded: None,
             innovation: InnovationStats { dof: n as u32, ..Default::default() },
             order: SeqOrder::default(),
@@ -221,12 +225,14 @@ impl RobotEstimator {
             covariance: fit.covariance,
             samples: fit.samples,
             stamp: 0.0,
+            fit: Some(self.fits),
         })
     }
 
     fn start_segment(&mut self, terrain: Option<String>) {
         self.terrain = terrain;
         self.segment += 1;
+        self.fits += 1;
         self.segment_samples = 0;
         self.seeded = None;
         self.fit.reset();
@@ -263,6 +269,7 @@ impl RobotEstimator {
             // rink): report the old regime, then learn the new one apart.
             contributions.extend(self.contribution());
             self.fit.reset();
+            self.fits += 1;
         }
         if !matches!(update, Update::Gated { .. }) {
             // Sizes and finiteness were checked by the RLS update.
@@ -307,8 +314,8 @@ impl RobotEstimator {
 
     /// Starts the current segment from a registry entry, believed as the
     /// registry would at unix time `now` (its covariance grown by the drift
-    /// since it was last confirmed; the spread between robots is already
-    /// in it). Refused (nothing changes) when it is for another model, another
+    /// since it was last confirmed, plus the spread between robots: this
+    /// robot's coefficients are one draw around the fleet's mean). Refused (nothing changes) when it is for another model, another
     /// terrain than the one the robot is on now, or not a valid covariance.
     pub fn seed(&mut self, entry: &RegistryEntry, how: &str, now: f64) -> Result<(), String> {
         if &entry.model_id != self.model_id() {
@@ -317,7 +324,7 @@ impl RobotEstimator {
         if how == "label" && self.terrain.as_deref() != Some(entry.terrain.as_str()) {
             return Err(format!("entry is for terrain {}, robot is now on {:?}", entry.terrain, self.terrain));
         }
-        self.rls.seed(&entry.alpha, &entry.covariance_at(now)).map_err(|e| e.to_string())?;
+        self.rls.seed(&entry.alpha, &entry.seed_covariance_at(now)).map_err(|e| e.to_string())?;
         if how == "match" {
             self.terrain = Some(entry.terrain.clone());
         }

@@ -452,31 +452,21 @@ fn knowledge(
         for r in history {
             let k = r.contribution.alpha.len();
             let decision = decide(&state, Some(k), &r.contribution, &policy, r.received).context("replaying the registry's history")?;
-            match decision {
-                Decision::Create(e) | Decision::Fuse(e) => {
+            if let Decision::Create(b) | Decision::Fuse(b) = &decision {
+                let e = &b.entry;
+                if e.version == 1 {
                     let alpha: Vec<f32> = e.alpha.iter().map(|a| *a as f32).collect();
-                    if e.version == 1 {
-                        let errors: Vec<f64> = data.iter().map(|t| static_error(fe, &alpha, t)).collect::<Result<_>>()?;
-                        rows.push(KnowledgeRow {
-                            robots,
-                            run,
-                            terrain: terrain.clone(),
-                            contributions: e.contributions,
-                            held_out_error: mean(&errors),
-                        });
-                    }
-                    state.current = Some(e);
-                }
-                Decision::NewVersion { entry, .. } => {
-                    state.current = Some(entry);
-                    state.forming = None;
-                }
-                Decision::Reject { forming, .. } => {
-                    if forming.is_some() {
-                        state.forming = forming;
-                    }
+                    let errors: Vec<f64> = data.iter().map(|t| static_error(fe, &alpha, t)).collect::<Result<_>>()?;
+                    rows.push(KnowledgeRow {
+                        robots,
+                        run,
+                        terrain: terrain.clone(),
+                        contributions: e.contributions,
+                        held_out_error: mean(&errors),
+                    });
                 }
             }
+            state.apply(decision);
         }
     }
     Ok(rows)

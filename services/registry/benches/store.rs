@@ -32,6 +32,7 @@ fn contribution(terrain: String, shift: f64) -> Contribution {
         covariance,
         samples: 100,
         stamp: 0.0,
+        fit: None,
     }
 }
 

@@ -1,32 +1,24 @@
-//! The registry's arithmetic: fusing two estimates by covariance
-//! intersection, the consistency gate that decides whether they may be
-//! fused at all, and scoring entries against recent data. Pure functions
-//! over `nalgebra`; every failure is an error, never a panic.
+//! The registry's arithmetic: the random-effects mean of robots' reports,
+//! the consistency gate that decides whether a report may join it at all,
+//! and scoring entries against recent data. Pure functions over `nalgebra`;
+//! every failure is an error, never a panic.
 //!
-//! # Why covariance intersection
+//! # Why a random-effects mean
 //!
-//! An entry is the registry's belief `(a1, P1)` about one (model, terrain);
-//! a contribution `(a2, P2)` is one robot's belief about the same thing. The
-//! two are *correlated by an unknown amount*: several robots learn from the
-//! same terrain, one robot may send the same segment twice (a retry, a
-//! reconnect), and an entry that seeded a robot comes back inside that
-//! robot's later contribution. The information-filter sum
-//! `P^-1 = P1^-1 + P2^-1` assumes independence, so every repeat of the same
-//! data would shrink `P` further and the registry would grow confident
-//! without learning anything. Covariance intersection (Julier & Uhlmann,
-//! "A non-divergent estimation algorithm in the presence of unknown
-//! correlations", ACC 1997) takes a convex combination of the informations,
-//!
-//! ```text
-//! P^-1 = w P1^-1 + (1 - w) P2^-1
-//! a    = P (w P1^-1 a1 + (1 - w) P2^-1 a2),      w in [0, 1],
-//! ```
-//!
-//! which is consistent (never over-confident) for *any* cross-correlation.
-//! Fusing an estimate with itself returns it unchanged, and the fused trace
-//! is never above the smaller of the two. `w` is chosen to minimise
-//! `trace(P)`; `tr(X^-1)` is convex on positive definite `X` and `X(w)` is
-//! affine, so a golden-section search finds the global minimum.
+//! Each report is one robot's least-squares fit over one terrain segment of
+//! its own driving, so reports of different segments rest on different
+//! data; what they share is the terrain, and what scatters them beyond
+//! their own covariances is how each robot drove (the function encoder is
+//! an approximation). That is the random-effects model of a meta-analysis:
+//! report `c` estimates the terrain's coefficients with covariance
+//! `P_c + s I`, and the best estimate is the information-weighted mean
+//! ([`random_effects_mean`]). Repeats of the same data (a segment reported
+//! again as it grows, a resend) would count twice in it; the registry's
+//! policy keeps one report per robot segment instead ([`crate::policy`]).
+//! Covariance intersection (Julier & Uhlmann, ACC 1997), used before, is
+//! safe under any correlation but picks whichever convex weight minimises
+//! trace P, which often means taking the newest single report whole: the
+//! entry then did not improve as robots contributed.
 
 use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 use thiserror::Error;
@@ -105,14 +97,6 @@ impl Estimate {
     }
 }
 
-/// Result of [`covariance_intersection`].
-#[derive(Clone, Debug, PartialEq)]
-pub struct Fused {
-    pub estimate: Estimate,
-    /// Weight of the first estimate (the entry).
-    pub weight: f64,
-}
-
 /// Consistency of two estimates of the same quantity.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Gate {
@@ -144,69 +128,34 @@ fn same_k(a: &Estimate, b: &Estimate) -> Result<usize, FusionError> {
     }
 }
 
-/// Covariance intersection of `entry` with `contribution`, `w` minimising
-/// the fused trace (see the module docs).
-pub fn covariance_intersection(entry: &Estimate, contribution: &Estimate) -> Result<Fused, FusionError> {
-    same_k(entry, contribution)?;
-    let info1 = symmetric(cholesky(entry.cov.clone(), "entry covariance")?.inverse());
-    let info2 = symmetric(cholesky(contribution.cov.clone(), "contribution covariance")?.inverse());
-    let combine = |w: f64| -> Result<(Cholesky<f64, Dyn>, f64), FusionError> {
-        let info = symmetric(&info1 * w + &info2 * (1.0 - w));
-        let chol = cholesky(info, "fused information")?;
-        let trace = chol.inverse().trace();
-        if trace.is_finite() {
-            Ok((chol, trace))
-        } else {
-            Err(FusionError::NotFinite("fused covariance"))
+/// The weighted mean of independent estimates of one quantity, each
+/// widened by its own extra variance `v_i` on every coefficient:
+/// `W_i = (P_i + v_i I)^-1`, `P = (sum W_i)^-1`, `a = P sum W_i a_i`
+/// (the random-effects mean of a meta-analysis, `v_i` the variance between
+/// studies).
+pub fn random_effects_mean(parts: &[(Estimate, f64)]) -> Result<Estimate, FusionError> {
+    let Some((first, _)) = parts.first() else { return Err(FusionError::Empty("reports")) };
+    let k = first.k();
+    let mut info = DMatrix::<f64>::zeros(k, k);
+    let mut weighted = DVector::<f64>::zeros(k);
+    for (e, extra) in parts {
+        same_k(first, e)?;
+        if !(extra.is_finite() && *extra >= 0.0) {
+            return Err(FusionError::NotFinite("extra variance"));
         }
-    };
-    let w = golden_section_min(|w| combine(w).map(|(_, t)| t), 0.0, 1.0, 48)?;
-    // The ends are the inputs themselves: never return worse than either.
-    let mut best = (w, combine(w)?.1);
-    for end in [0.0, 1.0] {
-        let t = combine(end)?.1;
-        if t < best.1 {
-            best = (end, t);
-        }
+        let widened = &e.cov + DMatrix::<f64>::identity(k, k) * *extra;
+        let w = symmetric(cholesky(widened, "report covariance")?.inverse());
+        weighted += &w * &e.alpha;
+        info += w;
     }
-    let w = best.0;
-    let (chol, _) = combine(w)?;
-    let rhs = &info1 * &entry.alpha * w + &info2 * &contribution.alpha * (1.0 - w);
-    let alpha = chol.solve(&rhs);
+    let chol = cholesky(symmetric(info), "summed information")?;
+    let alpha = chol.solve(&weighted);
     let cov = symmetric(chol.inverse());
     if !alpha.iter().chain(cov.iter()).all(|x| x.is_finite()) {
-        return Err(FusionError::NotFinite("fused estimate"));
+        return Err(FusionError::NotFinite("mean estimate"));
     }
-    cholesky(cov.clone(), "fused covariance")?;
-    Ok(Fused { estimate: Estimate { alpha, cov }, weight: w })
-}
-
-/// Minimiser of a unimodal `f` on `[lo, hi]` after `iterations` shrinks.
-fn golden_section_min<F>(f: F, lo: f64, hi: f64, iterations: usize) -> Result<f64, FusionError>
-where
-    F: Fn(f64) -> Result<f64, FusionError>,
-{
-    let inv_phi = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut a, mut b) = (lo, hi);
-    let mut c = b - inv_phi * (b - a);
-    let mut d = a + inv_phi * (b - a);
-    let (mut fc, mut fd) = (f(c)?, f(d)?);
-    for _ in 0..iterations {
-        if fc < fd {
-            b = d;
-            d = c;
-            fd = fc;
-            c = b - inv_phi * (b - a);
-            fc = f(c)?;
-        } else {
-            a = c;
-            c = d;
-            fc = fd;
-            d = a + inv_phi * (b - a);
-            fd = f(d)?;
-        }
-    }
-    Ok((a + b) / 2.0)
+    cholesky(cov.clone(), "mean covariance")?;
+    Ok(Estimate { alpha, cov })
 }
 
 /// Squared Mahalanobis distance between two estimates under the sum of
@@ -312,56 +261,27 @@ mod tests {
     }
 
     #[test]
-    fn fusing_an_estimate_with_itself_returns_it() {
-        for (k, seed) in [(1, 1), (3, 2), (8, 3), (16, 4)] {
-            let alpha: Vec<f64> = (0..k).map(|i| i as f64 * 0.3 - 1.0).collect();
-            let e = est(&alpha, &spd(k, seed, 0.1));
-            let f = covariance_intersection(&e, &e).unwrap().estimate;
-            for (x, y) in f.alpha().iter().zip(e.alpha()) {
-                assert!((x - y).abs() < 1e-9 * (1.0 + y.abs()), "alpha {x} vs {y}");
-            }
-            for (x, y) in f.covariance().iter().zip(e.covariance()) {
-                assert!((x - y).abs() < 1e-9 * (1.0 + y.abs()), "cov {x} vs {y}");
-            }
-            assert!(f.trace() >= e.trace() * (1.0 - 1e-9), "P shrank: {} < {}", f.trace(), e.trace());
-        }
-    }
-
-    #[test]
-    fn repeated_fusion_of_the_same_contribution_does_not_shrink_p() {
-        let a = est(&[1.0, 2.0], &[1.0, 0.2, 0.2, 0.5]);
-        let b = est(&[1.1, 1.9], &[0.5, 0.0, 0.0, 2.0]);
-        let once = covariance_intersection(&a, &b).unwrap().estimate;
-        let mut e = once.clone();
-        for _ in 0..20 {
-            e = covariance_intersection(&e, &b).unwrap().estimate;
-        }
-        assert!(e.trace() >= once.trace() * (1.0 - 1e-6) - 1e-12, "{} < {}", e.trace(), once.trace());
-    }
-
-    #[test]
-    fn fused_trace_is_at_most_the_smaller_and_result_is_spd() {
-        for seed in 0..50u64 {
-            let k = 1 + (seed as usize % 7);
-            let a1: Vec<f64> = (0..k).map(|i| (i as f64 + seed as f64).sin()).collect();
-            let a2: Vec<f64> = (0..k).map(|i| (i as f64 * 2.0 + seed as f64).cos()).collect();
-            let e1 = est(&a1, &spd(k, seed, 0.01 + seed as f64 * 0.01));
-            let e2 = est(&a2, &spd(k, seed + 1000, 0.5));
-            let f = covariance_intersection(&e1, &e2).unwrap();
-            assert!((0.0..=1.0).contains(&f.weight));
-            let min = e1.trace().min(e2.trace());
-            assert!(f.estimate.trace() <= min * (1.0 + 1e-12), "seed {seed}: {} > {min}", f.estimate.trace());
-            assert_spd(&f.estimate);
-        }
-    }
-
-    #[test]
-    fn a_much_better_contribution_dominates() {
-        let entry = est(&[0.0], &[100.0]);
-        let good = est(&[1.0], &[0.01]);
-        let f = covariance_intersection(&entry, &good).unwrap();
-        assert!(f.weight < 1e-6);
-        assert!((f.estimate.alpha()[0] - 1.0).abs() < 1e-6);
+    fn the_random_effects_mean_weighs_each_report_by_its_widened_information() {
+        // One report is itself.
+        let a = est(&[1.0, -2.0], &spd(2, 5, 0.1));
+        let one = random_effects_mean(&[(a.clone(), 0.0)]).unwrap();
+        assert!(one.alpha().iter().zip(a.alpha()).all(|(x, y)| (x - y).abs() < 1e-12), "{:?}", one.alpha());
+        // Two reports of equal covariance: the average, with half the
+        // widened variance (independent evidence adds up, unlike covariance intersection).
+        let b = est(&[3.0, 0.0], &[0.2, 0.0, 0.0, 0.2]);
+        let c = est(&[1.0, 2.0], &[0.2, 0.0, 0.0, 0.2]);
+        let m = random_effects_mean(&[(b.clone(), 0.3), (c.clone(), 0.3)]).unwrap();
+        assert!((m.alpha()[0] - 2.0).abs() < 1e-12 && (m.alpha()[1] - 1.0).abs() < 1e-12, "{:?}", m.alpha());
+        assert!((m.covariance()[0] - 0.25).abs() < 1e-12 && m.covariance()[1].abs() < 1e-15, "{:?}", m.covariance());
+        assert_spd(&m);
+        // A report widened by a large extra variance (an old one, under
+        // drift) barely moves the mean.
+        let m = random_effects_mean(&[(b, 0.0), (c, 1e6)]).unwrap();
+        assert!((m.alpha()[0] - 3.0).abs() < 1e-5, "{:?}", m.alpha());
+        assert_eq!(random_effects_mean(&[]).unwrap_err(), FusionError::Empty("reports"));
+        let wide = est(&[1.0, 2.0, 3.0], &spd(3, 1, 0.1));
+        assert!(matches!(random_effects_mean(&[(a.clone(), 0.0), (wide, 0.0)]), Err(FusionError::DimensionMismatch { .. })));
+        assert_eq!(random_effects_mean(&[(a, f64::NAN)]).unwrap_err(), FusionError::NotFinite("extra variance"));
     }
 
     #[test]
@@ -374,7 +294,6 @@ mod tests {
         assert_eq!(Estimate::new(&[1.0, 2.0], &[1.0, 2.0, 2.0, 1.0]), Err(FusionError::NotPositiveDefinite("covariance")));
         let a = est(&[1.0], &[1.0]);
         let b = est(&[1.0, 2.0], &[1.0, 0.0, 0.0, 1.0]);
-        assert!(matches!(covariance_intersection(&a, &b), Err(FusionError::DimensionMismatch { .. })));
         assert!(matches!(consistency_gate(&a, &b, 0.999), Err(FusionError::DimensionMismatch { .. })));
         assert_eq!(consistency_gate(&a, &a, 1.0), Err(FusionError::BadProbability(1.0)));
     }

@@ -1,10 +1,11 @@
 //! The fleet registry: what robots have learned about each terrain, kept
-//! per (model id, terrain) as one fused estimate `(alpha, P)` so that a
-//! robot arriving on a terrain can start from what others learned there.
+//! per (model id, terrain) as the mean `(alpha, P)` of the robots' reports,
+//! so that a robot arriving on a terrain can start from what others
+//! learned there.
 //!
-//! A robot ends a terrain segment by sending a [`Contribution`] (its RLS
-//! coefficients `alpha` of length `k` and covariance `P`, `k x k`). The
-//! registry then, in one durable transaction ([`Store::apply`]):
+//! A robot reports a terrain segment by sending a [`Contribution`] (the
+//! segment's fit `alpha` of length `k` and its covariance `P`, `k x k`).
+//! The registry then, in one durable transaction ([`Store::apply`]):
 //!
 //! 1. refuses it if its robot sends faster than its rate limit ([`limit`];
 //!    checked first, nothing is read or stored), it names another robot
@@ -12,12 +13,14 @@
 //!    few samples, its `k` differs from the model's entries, or `P` is not
 //!    positive definite or implausible;
 //! 2. creates the entry if there is none;
-//! 3. otherwise gates it: with `d = a1 - a2`, the contribution is
-//!    *inconsistent* and refused when
-//!    `d^T (P1 + P2)^-1 d > chi2_quantile(p, k)` (default `p = 0.999`);
-//! 4. otherwise fuses it by covariance intersection ([`fusion`]), which
-//!    stays consistent whatever the unknown correlation between robots and
-//!    between repeats of the same data.
+//! 3. otherwise gates it against the mean of the entry's *other* reports
+//!    `(a_o, P_o)`: with `d = a - a_o`, it is *inconsistent* and refused
+//!    (kept as evidence of a new version) when
+//!    `d^T (P_o + P + s I)^-1 d > chi2_quantile(p, k)` (default
+//!    `p = 0.999`, `s` the spread between reports);
+//! 4. otherwise adds it to the entry's reports (replacing the same robot's
+//!    report of the same segment) and makes the entry their random-effects
+//!    mean ([`policy`], [`fusion::random_effects_mean`]).
 //!
 //! Every contribution, refused or not, is kept in the entry's history, and
 //! the acknowledgement ([`ContributionAck`]) is sent only after the commit
@@ -54,7 +57,7 @@ pub mod policy;
 pub mod service;
 pub mod store;
 
-pub use fusion::{consistency_gate, covariance_intersection, Estimate, FusionError};
+pub use fusion::{consistency_gate, random_effects_mean, Estimate, FusionError};
 pub use policy::{Policy, Rejection};
 pub use service::{run, RegistryOptions};
 pub use store::{Store, StoreError};

@@ -5,46 +5,69 @@
 //!
 //! # The entry's model
 //!
-//! An entry is the fleet's belief `(alpha, P)` about one (model, terrain),
-//! and terrain changes: rain on turf, a groomed rink, wear. Two mechanisms
-//! say so, for the two speeds it changes at:
+//! An entry is the fleet's belief `(alpha, P)` about one (model, terrain).
+//! It is the **random-effects mean of the reports behind it**: each robot
+//! report `(a_c, P_c)` is one segment's least-squares fit over the robot's
+//! own transitions (`grip_rls::SegmentFit`), so reports of different
+//! segments are independent data, and
+//!
+//! ```text
+//! W_c = (P_c + (s + q age_c) I)^-1,   P = (sum W_c)^-1,   alpha = P sum W_c a_c
+//! ```
+//!
+//! The entry keeps its reports ([`Belief`]). A report of the same robot on
+//! at least as many transitions as its latest continues that segment (or
+//! is a resend) and replaces it; one on fewer is a new segment. One robot
+//! keeps at most [`MAX_REPORTS_PER_ROBOT`], an entry at most
+//! [`MAX_CONTRIBUTORS`]. Repeats therefore never count twice, and one
+//! robot's weight is bounded, which is what covariance intersection gave
+//! before: but CI chooses a weight that minimises trace P, which often
+//! jumps to the newest single report instead of averaging, so the entry's
+//! error did not fall as robots contributed (`grip eval fleet`). The
+//! consistency gate compares a report with the mean of the *other* reports,
+//! so a robot's own earlier report of the segment does not vouch for it.
+//!
+//! Terrain changes: rain on turf, a groomed rink, wear; and robots differ.
+//! Three mechanisms say so:
 //!
 //! - **Slow drift.** Between confirmations the coefficients are a random
-//!   walk, `alpha(t + dt) = alpha(t) + w`, `w ~ N(0, q dt I)`: an entry not
-//!   confirmed for `dt` seconds is believed with `P + q dt I`, in the
-//!   consistency gate and in the fusion. `q` (the entry's `drift`) starts
-//!   from a prior (the entry's own mean variance per
+//!   walk, `alpha(t + dt) = alpha(t) + w`, `w ~ N(0, q dt I)`: a report
+//!   `age` seconds old is believed with `q age` more variance, in the gate
+//!   and in the mean, and an entry with `P + q dt I` when it seeds a robot
+//!   `dt` after its last change. `q` (the entry's `drift`) starts from a
+//!   prior (the first report's mean variance per
 //!   [`Policy::drift_prior_seconds`]) and is then estimated from the
-//!   contributions it fuses: under the model,
-//!   `E |a_c - a_e|^2 = tr(P_e + P_c) + k q dt`, so each fused contribution
-//!   gives the moment estimate `max(0, |a_c - a_e|^2 - tr(P_e + P_c)) / (k dt)`
-//!   and `q` follows them (exponential average, weight [`DRIFT_GAIN`]).
-//!   Repeats of correlated evidence make that estimate smaller, never
-//!   larger: the bias is towards trusting the entry, as before drift.
+//!   contributions it fuses: under the model
+//!   `E |a_c - a_o|^2 = tr(P_o + P_c) + k s + k q dt` (`a_o`, `P_o` the other
+//!   reports' mean, `dt` since the newest of them), so each fused
+//!   contribution gives the moment estimate
+//!   `max(0, |a_c - a_o|^2 - tr(P_o + P_c) - k s) / (k dt)` and `q` follows
+//!   them (exponential average, weight [`DRIFT_GAIN`]).
 //! - **Robots that drive differently.** The function encoder is an
 //!   approximation, so the coefficients that fit a robot's data best
 //!   depend on how it drove (turning, speed); honest reports of one terrain
 //!   scatter by more than their own covariances. As in a random-effects
-//!   meta-analysis, a contribution estimates the terrain's coefficients
-//!   with `P_c + s I`, `s` (the entry's `spread`) the variance between
-//!   reports; `s` starts at the first report's own mean variance and
-//!   follows the moment estimate `max(0, |a_c - a_e|^2 - tr(P_e(t) + P_c)) / k`
-//!   of each fused contribution (weight [`DRIFT_GAIN`]); drift's moment
-//!   is what is left beyond `k s`. Only fused contributions move either:
-//!   a refused one leaves the entry as it was, so no sender can widen the
-//!   gate by sending nonsense.
+//!   meta-analysis, a report estimates the terrain's coefficients with
+//!   `P_c + s I`, `s` (the entry's `spread`) the variance between reports;
+//!   `s` starts at the first report's own mean variance and follows the
+//!   moment estimate `max(0, |a_c - a_o|^2 - tr(P_o + P_c) - k q dt) / k`
+//!   of each fused contribution. Only fused contributions move either (and
+//!   not the one report of a robot alone on a terrain, which has nothing to
+//!   be compared with): a refused one leaves the entry as it was, so no
+//!   sender can widen the gate by sending nonsense.
 //! - **A regime change.** A contribution the gate refuses is kept as
 //!   evidence: contributions that disagree with the entry but agree with
-//!   each other are fused (covariance intersection) into a *forming
-//!   version*; when it holds [`Policy::version_after`] of them within
+//!   each other (the same gate against their own mean) form a *forming
+//!   version*, itself the mean of its reports; when
+//!   [`Policy::version_after`] contributions joined it within
 //!   [`Policy::version_window`] seconds, it becomes the terrain's new
 //!   version and the old one is retired to the history. One outlier, or
 //!   outliers that disagree with each other, start the forming version
-//!   over instead. Fusing never averages two regimes: a contribution is
-//!   fused only into the version it is consistent with.
+//!   over instead. Two regimes are never averaged: a report joins only the
+//!   version it is consistent with.
 
-use crate::fusion::{consistency_gate, covariance_intersection, Estimate, FusionError};
-use grip_proto::msg::{Contribution, RegistryEntry};
+use crate::fusion::{consistency_gate, random_effects_mean, Estimate, FusionError};
+use grip_proto::msg::{Contribution, FusedReport, RegistryEntry};
 use grip_proto::{Message, ModelId, MAX_CONTRIBUTORS, SCHEMA_VERSION};
 use std::fmt;
 
@@ -57,6 +80,16 @@ pub const DRIFT_GAIN: f64 = 0.2;
 /// (the gate, the fusion) would lose all precision or overflow.
 pub const VARIANCE_RANGE: (f64, f64) = (1e-12, 1e6);
 pub const MAX_CONDITION: f64 = 1e12;
+
+/// Reports one robot keeps in an entry: its latest segments. A robot's
+/// reports are new data only when they are new segments, and this bounds
+/// how much one robot (or one that numbers its segments wrongly) can
+/// weigh against the rest of the fleet.
+pub const MAX_REPORTS_PER_ROBOT: usize = 8;
+
+/// The robot name of the one report an entry stored before reports were
+/// kept stands for (see [`Belief::reports`]).
+pub const EARLIER_ENTRY: &str = "_entry";
 
 /// A contribution less than this many seconds after the entry's last change
 /// says nothing about drift (its `dt` is too short to divide by).
@@ -225,30 +258,58 @@ impl fmt::Display for Rejection {
     }
 }
 
+/// One version of a (model, terrain): the entry and the reports it is the
+/// random-effects mean of.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Belief {
+    pub entry: RegistryEntry,
+    /// Oldest received first. Empty for an entry stored before reports were
+    /// kept: it then stands for one report of its own ([`EARLIER_ENTRY`]).
+    pub reports: Vec<FusedReport>,
+}
+
 /// What the registry knows about one (model, terrain) before a contribution.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TerrainState {
     /// The current version.
-    pub current: Option<RegistryEntry>,
-    /// Contributions that disagree with it, fused (see the module docs).
-    pub forming: Option<RegistryEntry>,
+    pub current: Option<Belief>,
+    /// Contributions that disagree with it (see the module docs).
+    pub forming: Option<Belief>,
+}
+
+impl TerrainState {
+    /// The state the store holds after `decision` (for replays of a history).
+    pub fn apply(&mut self, decision: Decision) {
+        match decision {
+            Decision::Create(b) | Decision::Fuse(b) => self.current = Some(b),
+            Decision::Reject { forming, .. } => {
+                if forming.is_some() {
+                    self.forming = forming;
+                }
+            }
+            Decision::NewVersion { entry, .. } => {
+                self.current = Some(entry);
+                self.forming = None;
+            }
+        }
+    }
 }
 
 /// What to do with a contribution.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Decision {
-    Create(RegistryEntry),
-    Fuse(RegistryEntry),
+    Create(Belief),
+    Fuse(Belief),
     /// Not fused. `forming`: the forming version to store now (`None`:
     /// leave it as it is).
     Reject {
         rejection: Rejection,
-        forming: Option<RegistryEntry>,
+        forming: Option<Belief>,
     },
     /// `entry` replaces `retired` as the current version; the forming
     /// version is used up.
     NewVersion {
-        entry: RegistryEntry,
+        entry: Belief,
         retired: RegistryEntry,
     },
 }
@@ -270,6 +331,66 @@ fn with_robot(list: &[String], robot: &str) -> Vec<String> {
     out
 }
 
+/// The reports `belief` is the mean of: an entry stored before reports were
+/// kept stands for one report, its own coefficients and covariance (which
+/// already hold the spread: counted twice there, on the safe side), never
+/// replaced by a robot's report.
+fn reports_of(belief: &Belief) -> Vec<FusedReport> {
+    if !belief.reports.is_empty() {
+        return belief.reports.clone();
+    }
+    let e = &belief.entry;
+    vec![FusedReport {
+        robot: EARLIER_ENTRY.into(),
+        alpha: e.alpha.clone(),
+        covariance: e.covariance.clone(),
+        samples: u64::MAX,
+        fit: None,
+        received: e.updated,
+    }]
+}
+
+/// Where in `reports` the report `c` replaces: the robot's latest of the
+/// same fit, when `c` rests on at least as many transitions (the fit,
+/// grown, or sent again). Another fit, or one on fewer transitions (the
+/// robot started it again), is new data.
+fn replaced_by(reports: &[FusedReport], c: &Contribution) -> Option<usize> {
+    let same_fit = |r: &FusedReport| r.robot == c.robot && r.fit == c.fit;
+    let latest = reports.iter().enumerate().filter(|(_, r)| same_fit(r)).max_by(|a, b| a.1.received.total_cmp(&b.1.received));
+    latest.filter(|(_, r)| r.samples <= c.samples).map(|(i, _)| i)
+}
+
+/// `others` (oldest first) with `report` added at the end: the robot keeps
+/// at most [`MAX_REPORTS_PER_ROBOT`], the entry at most [`MAX_CONTRIBUTORS`],
+/// the oldest going first.
+fn with_report(mut others: Vec<FusedReport>, report: FusedReport) -> Vec<FusedReport> {
+    let robot = report.robot.clone();
+    others.push(report);
+    while others.iter().filter(|r| r.robot == robot).count() > MAX_REPORTS_PER_ROBOT {
+        let oldest = others.iter().position(|r| r.robot == robot);
+        others.remove(oldest.unwrap_or(0));
+    }
+    let excess = others.len().saturating_sub(MAX_CONTRIBUTORS);
+    others.drain(..excess);
+    others
+}
+
+/// The random-effects mean of `reports` at `now`: each believed with its
+/// own covariance plus `spread + drift * age` on every coefficient.
+pub fn mean_of(reports: &[FusedReport], spread: f64, drift: f64, now: f64) -> Result<Estimate, FusionError> {
+    let parts = reports
+        .iter()
+        .map(|r| Ok((Estimate::new(&r.alpha, &r.covariance)?, spread + drift * (now - r.received).max(0.0))))
+        .collect::<Result<Vec<_>, FusionError>>()?;
+    random_effects_mean(&parts)
+}
+
+/// `entry` made the mean of `reports` at `now` (its spread and drift as given).
+fn remeaned(entry: RegistryEntry, reports: Vec<FusedReport>, now: f64) -> Result<Belief, FusionError> {
+    let mean = mean_of(&reports, entry.spread, entry.drift, now)?;
+    Ok(Belief { entry: RegistryEntry { alpha: mean.alpha().to_vec(), covariance: mean.covariance(), updated: now, ..entry }, reports })
+}
+
 /// Decides about `c` given what is stored for its (model, terrain) and the
 /// width `model_k` of the model's other entries, if any. An error means a
 /// *stored* entry is unusable, which is the registry's fault, not the
@@ -289,7 +410,7 @@ pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, po
         return reject(Rejection::TooFewSamples { samples: c.samples, min: policy.min_samples });
     }
     let k = c.alpha.len();
-    let expected = state.current.as_ref().map(|e| e.alpha.len()).or(model_k);
+    let expected = state.current.as_ref().map(|b| b.entry.alpha.len()).or(model_k);
     if let Some(expected) = expected.filter(|e| *e != k) {
         return reject(Rejection::DimensionMismatch { expected, got: k });
     }
@@ -305,62 +426,85 @@ pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, po
             high / low
         )));
     }
-    // A first report: the spread between robots is taken to be as large as
-    // its own uncertainty until other reports measure it.
-    let first_spread = mean_variance(&incoming);
-    let spread = state.current.as_ref().map_or(first_spread, |e| e.spread);
-    let as_terrain = widened(&incoming, spread)?;
-    let fresh = |version: u32, revision: u64| RegistryEntry {
-        schema_version: SCHEMA_VERSION,
-        model_id: c.model_id.clone(),
-        terrain: c.terrain.clone(),
-        alpha: as_terrain.alpha().to_vec(),
-        covariance: as_terrain.covariance(),
-        revision,
-        version,
-        drift: policy.prior_drift(&c.covariance, k),
-        spread,
-        contributions: 1,
-        contributors: vec![c.robot.clone()],
-        created: now,
-        updated: now,
+    let report = FusedReport {
+        robot: c.robot.clone(),
+        alpha: c.alpha.clone(),
+        covariance: c.covariance.clone(),
+        samples: c.samples,
+        fit: c.fit,
+        received: now,
     };
-    let Some(entry) = &state.current else {
+    // A first report: the spread between reports is taken to be as large
+    // as its own uncertainty until other reports measure it.
+    let spread = state.current.as_ref().map_or_else(|| mean_variance(&incoming), |b| b.entry.spread);
+    let as_terrain = widened(&incoming, spread)?;
+    let fresh = |version: u32, revision: u64| Belief {
+        entry: RegistryEntry {
+            schema_version: SCHEMA_VERSION,
+            model_id: c.model_id.clone(),
+            terrain: c.terrain.clone(),
+            alpha: as_terrain.alpha().to_vec(),
+            covariance: as_terrain.covariance(),
+            revision,
+            version,
+            drift: policy.prior_drift(&c.covariance, k),
+            spread,
+            contributions: 1,
+            contributors: vec![c.robot.clone()],
+            created: now,
+            updated: now,
+        },
+        reports: vec![report.clone()],
+    };
+    let Some(current) = &state.current else {
         return Ok(Decision::Create(fresh(1, 1)));
     };
-    let stored = predicted(entry, now)?;
-    let gate = consistency_gate(&stored, &as_terrain, policy.gate_probability)?;
+    let entry = &current.entry;
+    let confirmed = |drift: f64, spread: f64| RegistryEntry {
+        revision: entry.revision + 1,
+        drift,
+        spread,
+        contributions: entry.contributions + 1,
+        contributors: with_robot(&entry.contributors, &c.robot),
+        ..entry.clone()
+    };
+    // The gate compares the report with the mean of every *other* report:
+    // the robot's own earlier report of this segment would pull the mean
+    // towards it.
+    let mut others = reports_of(current);
+    if let Some(i) = replaced_by(&others, c) {
+        others.remove(i);
+    }
+    if others.is_empty() {
+        // The only report was this segment's own, now grown: nothing to
+        // compare it with, and nothing it says about the spread or drift.
+        return Ok(Decision::Fuse(remeaned(confirmed(entry.drift, entry.spread), vec![report.clone()], now)?));
+    }
+    let reference = mean_of(&others, entry.spread, entry.drift, now)?;
+    let gate = consistency_gate(&reference, &as_terrain, policy.gate_probability)?;
     if gate.consistent() {
-        let fused = covariance_intersection(&stored, &as_terrain)?.estimate;
-        let (drift, spread) = updated_moments(entry, &incoming, now);
-        return Ok(Decision::Fuse(RegistryEntry {
-            alpha: fused.alpha().to_vec(),
-            covariance: fused.covariance(),
-            revision: entry.revision + 1,
-            drift,
-            spread,
-            contributions: entry.contributions + 1,
-            contributors: with_robot(&entry.contributors, &c.robot),
-            updated: now,
-            ..entry.clone()
-        }));
+        let last_confirmed = others.iter().map(|r| r.received).fold(f64::NEG_INFINITY, f64::max);
+        let unaged = mean_of(&others, entry.spread, 0.0, now)?;
+        let (drift, spread) = updated_moments(&unaged, last_confirmed, entry.drift, entry.spread, &incoming, now);
+        return Ok(Decision::Fuse(remeaned(confirmed(drift, spread), with_report(others, report.clone()), now)?));
     }
     // Disagreement: evidence for a new version, if it agrees with the
     // evidence so far; otherwise the evidence starts over from it.
     let next = entry.version + 1;
-    let joined = match state.forming.as_ref().filter(|f| f.version == next && now - f.created <= policy.version_window) {
+    let joined = match state.forming.as_ref().filter(|f| f.entry.version == next && now - f.entry.created <= policy.version_window) {
         Some(forming) => {
-            let so_far = Estimate::new(&forming.alpha, &forming.covariance)?;
+            let so_far = Estimate::new(&forming.entry.alpha, &forming.entry.covariance)?;
             if consistency_gate(&so_far, &as_terrain, policy.gate_probability)?.consistent() {
-                let fused = covariance_intersection(&so_far, &as_terrain)?.estimate;
-                Some(RegistryEntry {
-                    alpha: fused.alpha().to_vec(),
-                    covariance: fused.covariance(),
-                    contributions: forming.contributions + 1,
-                    contributors: with_robot(&forming.contributors, &c.robot),
-                    updated: now,
-                    ..forming.clone()
-                })
+                let mut reports = reports_of(forming);
+                if let Some(i) = replaced_by(&reports, c) {
+                    reports.remove(i);
+                }
+                let grown = RegistryEntry {
+                    contributions: forming.entry.contributions + 1,
+                    contributors: with_robot(&forming.entry.contributors, &c.robot),
+                    ..forming.entry.clone()
+                };
+                Some(remeaned(grown, with_report(reports, report.clone()), now)?)
             } else {
                 None
             }
@@ -368,16 +512,11 @@ pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, po
         None => None,
     };
     let forming = joined.unwrap_or_else(|| fresh(next, 0));
-    if forming.contributions >= policy.version_after {
-        let k = forming.alpha.len();
+    if forming.entry.contributions >= policy.version_after {
+        let Belief { entry: f, reports } = forming;
+        let drift = policy.prior_drift(&f.covariance, k);
         return Ok(Decision::NewVersion {
-            entry: RegistryEntry {
-                revision: entry.revision + 1,
-                drift: policy.prior_drift(&forming.covariance, k),
-                created: now,
-                updated: now,
-                ..forming
-            },
+            entry: Belief { entry: RegistryEntry { revision: entry.revision + 1, drift, created: now, updated: now, ..f }, reports },
             retired: entry.clone(),
         });
     }
@@ -386,7 +525,7 @@ pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, po
             d2: gate.d2,
             threshold: gate.threshold,
             probability: policy.gate_probability,
-            evidence: forming.contributions,
+            evidence: forming.entry.contributions,
             needed: policy.version_after,
         },
         forming: Some(forming),
@@ -408,15 +547,15 @@ fn widened(e: &Estimate, spread: f64) -> Result<Estimate, FusionError> {
 }
 
 /// The entry's drift and spread after fusing `incoming` (its own
-/// covariance, before the spread; see the module docs): under the model
-/// `E |a_c - a_e|^2 = tr(P_e + P_c) + k s + k q dt`, and each moment takes
-/// what the other's current estimate leaves.
-fn updated_moments(entry: &RegistryEntry, incoming: &Estimate, now: f64) -> (f64, f64) {
-    let k = entry.alpha.len();
-    let kf = k as f64;
-    let distance: f64 = entry.alpha.iter().zip(incoming.alpha()).map(|(a, b)| (a - b).powi(2)).sum();
-    let excess = distance - (0..k).map(|i| entry.covariance[i * k + i]).sum::<f64>() - incoming.trace();
-    let dt = (now - entry.updated).max(0.0);
+/// covariance, before the spread; see the module docs). `reference` is the
+/// other reports' mean without drift, last confirmed at `since`: under the
+/// model `E |a_c - a_r|^2 = tr(P_r + P_c) + k s + k q dt`, and each moment
+/// takes what the other's current estimate leaves.
+fn updated_moments(reference: &Estimate, since: f64, drift: f64, spread: f64, incoming: &Estimate, now: f64) -> (f64, f64) {
+    let kf = reference.k() as f64;
+    let distance: f64 = reference.alpha().iter().zip(incoming.alpha()).map(|(a, b)| (a - b).powi(2)).sum();
+    let excess = distance - reference.trace() - incoming.trace();
+    let dt = (now - since).max(0.0);
     let follow = |old: f64, sample: f64| {
         let new = old + DRIFT_GAIN * (sample.max(0.0) - old);
         if new.is_finite() {
@@ -425,9 +564,9 @@ fn updated_moments(entry: &RegistryEntry, incoming: &Estimate, now: f64) -> (f64
             old
         }
     };
-    let spread = follow(entry.spread, (excess - kf * entry.drift * dt) / kf);
-    let drift = if dt >= MIN_DRIFT_INTERVAL { follow(entry.drift, (excess - kf * entry.spread) / (kf * dt)) } else { entry.drift };
-    (drift, spread)
+    let new_spread = follow(spread, (excess - kf * drift * dt) / kf);
+    let new_drift = if dt >= MIN_DRIFT_INTERVAL { follow(drift, (excess - kf * spread) / (kf * dt)) } else { drift };
+    (new_drift, new_spread)
 }
 
 #[cfg(test)]
@@ -450,21 +589,22 @@ mod tests {
             covariance,
             samples: 50,
             stamp: 1.0,
+            fit: None,
         }
     }
 
-    fn on(current: &RegistryEntry) -> TerrainState {
+    fn on(current: &Belief) -> TerrainState {
         TerrainState { current: Some(current.clone()), forming: None }
     }
 
-    fn created(c: &Contribution) -> RegistryEntry {
+    fn created(c: &Contribution) -> Belief {
         match decide(&TerrainState::default(), None, c, &Policy::default(), 10.0).unwrap() {
             Decision::Create(e) => e,
             d => panic!("expected create, got {d:?}"),
         }
     }
 
-    fn fused(d: Decision) -> RegistryEntry {
+    fn fused(d: Decision) -> Belief {
         match d {
             Decision::Fuse(e) => e,
             d => panic!("expected fuse, got {d:?}"),
@@ -474,7 +614,7 @@ mod tests {
     #[test]
     fn create_then_fuse_counts_contributors_once() {
         let a = contribution("a", vec![1.0, 2.0]);
-        let e = created(&a);
+        let e = created(&a).entry;
         assert_eq!((e.revision, e.version, e.contributions, e.created, e.updated), (1, 1, 1, 10.0, 10.0));
         // The prior drift: the report's mean variance per drift_prior_seconds;
         // the prior spread between robots: that variance itself, which the
@@ -482,12 +622,17 @@ mod tests {
         assert!((e.drift - 0.1 / 120.0).abs() < 1e-15, "{}", e.drift);
         assert!((e.spread - 0.1).abs() < 1e-15, "{}", e.spread);
         assert!((e.covariance[0] - 0.2).abs() < 1e-15 && e.covariance[1] == 0.0, "{:?}", e.covariance);
-        let f = fused(decide(&on(&e), Some(2), &a, &Policy::default(), 20.0).unwrap());
-        assert_eq!((f.revision, f.version, f.contributions, f.created, f.updated), (2, 1, 2, 10.0, 20.0));
-        assert_eq!(f.contributors, ["a"]);
+        let f = fused(decide(&on(&created(&a)), Some(2), &a, &Policy::default(), 20.0).unwrap());
+        assert_eq!((f.entry.revision, f.entry.version, f.entry.contributions, f.entry.created, f.entry.updated), (2, 1, 2, 10.0, 20.0));
+        assert_eq!(f.entry.contributors, ["a"]);
+        // The same segment sent again replaces its report: one report, not two.
+        assert_eq!(f.reports.len(), 1);
+        let close = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(a, b)| (a - b).abs() < 1e-12);
+        assert!(close(&f.entry.alpha, &e.alpha) && close(&f.entry.covariance, &e.covariance), "{:?} vs {:?}", f.entry, e);
         let b = contribution("b", vec![1.05, 2.0]);
         let g = fused(decide(&on(&f), Some(2), &b, &Policy::default(), 30.0).unwrap());
-        assert_eq!(g.contributors, ["a", "b"]);
+        assert_eq!(g.entry.contributors, ["a", "b"]);
+        assert_eq!(g.reports.iter().map(|r| r.robot.as_str()).collect::<Vec<_>>(), ["a", "b"]);
     }
 
     #[test]
@@ -531,7 +676,9 @@ mod tests {
         for i in 0..MAX_CONTRIBUTORS + 10 {
             apply(&mut state, &contribution(&format!("r{i}"), vec![1.0, 2.0]), &policy, 10.0 + i as f64);
         }
-        let e = state.current.unwrap();
+        let Belief { entry: e, reports } = state.current.unwrap();
+        assert_eq!(reports.len(), MAX_CONTRIBUTORS);
+        assert_eq!(reports.first().map(|r| r.robot.as_str()), Some("r10"));
         assert_eq!(e.contributions, (MAX_CONTRIBUTORS + 10) as u64);
         assert_eq!(e.contributors.len(), MAX_CONTRIBUTORS);
         assert_eq!(e.contributors.first().map(String::as_str), Some("r10"), "the oldest go first");
@@ -566,30 +713,19 @@ mod tests {
 
     /// Applies `c` to `state` as the store would, returning the outcome's name.
     fn apply(state: &mut TerrainState, c: &Contribution, policy: &Policy, now: f64) -> &'static str {
-        match decide(state, Some(c.alpha.len()), c, policy, now).unwrap() {
-            Decision::Create(e) | Decision::Fuse(e) => {
-                let created = state.current.is_none();
-                state.current = Some(e);
-                if created {
-                    "created"
-                } else {
-                    "fused"
-                }
-            }
-            Decision::Reject { forming, .. } => {
-                if forming.is_some() {
-                    state.forming = forming;
-                }
-                "rejected"
-            }
+        let decision = decide(state, Some(c.alpha.len()), c, policy, now).unwrap();
+        let name = match &decision {
+            Decision::Create(_) => "created",
+            Decision::Fuse(_) => "fused",
+            Decision::Reject { .. } => "rejected",
             Decision::NewVersion { entry, retired } => {
-                assert_eq!(retired.version + 1, entry.version);
-                assert_eq!(Some(&retired), state.current.as_ref());
-                state.current = Some(entry);
-                state.forming = None;
+                assert_eq!(retired.version + 1, entry.entry.version);
+                assert_eq!(Some(retired), state.current.as_ref().map(|b| &b.entry));
                 "new_version"
             }
-        }
+        };
+        state.apply(decision);
+        name
     }
 
     #[test]
@@ -600,19 +736,19 @@ mod tests {
         // One outlier, then agreement again: no new version.
         assert_eq!(apply(&mut state, &contribution("b", vec![9.0, 2.0]), &policy, 1.0), "rejected");
         assert_eq!(apply(&mut state, &contribution("c", vec![1.1, 2.0]), &policy, 2.0), "fused");
-        assert_eq!(state.current.as_ref().unwrap().version, 1);
+        assert_eq!(state.current.as_ref().unwrap().entry.version, 1);
         // Outliers that disagree with each other start the evidence over.
         assert_eq!(apply(&mut state, &contribution("b", vec![-6.0, 2.0]), &policy, 3.0), "rejected");
-        assert_eq!(state.forming.as_ref().unwrap().contributions, 1);
+        assert_eq!(state.forming.as_ref().unwrap().entry.contributions, 1);
         assert_eq!(apply(&mut state, &contribution("b", vec![6.0, 9.0]), &policy, 4.0), "rejected");
-        assert_eq!(state.forming.as_ref().unwrap().contributions, 1);
+        assert_eq!(state.forming.as_ref().unwrap().entry.contributions, 1);
         // The terrain changed: three that agree with each other.
         for (i, robot) in ["a", "b"].iter().enumerate() {
             assert_eq!(apply(&mut state, &contribution(robot, vec![5.0 + 0.1 * i as f64, -1.0]), &policy, 5.0 + i as f64), "rejected");
         }
-        let before = state.current.clone().unwrap();
+        let before = state.current.clone().unwrap().entry;
         assert_eq!(apply(&mut state, &contribution("c", vec![5.05, -1.0]), &policy, 8.0), "new_version");
-        let now = state.current.clone().unwrap();
+        let now = state.current.clone().unwrap().entry;
         assert_eq!((now.version, now.revision, now.contributions), (2, before.revision + 1, 3));
         assert_eq!(now.contributors, ["a", "b", "c"]);
         assert!((now.alpha[0] - 5.05).abs() < 0.1 && (now.alpha[1] + 1.0).abs() < 1e-9, "{:?}", now.alpha);
@@ -628,11 +764,11 @@ mod tests {
         apply(&mut state, &contribution("a", vec![1.0, 2.0]), &policy, 0.0);
         apply(&mut state, &contribution("b", vec![5.0, -1.0]), &policy, 1.0);
         apply(&mut state, &contribution("b", vec![5.0, -1.0]), &policy, 2.0);
-        assert_eq!(state.forming.as_ref().unwrap().contributions, 2);
+        assert_eq!(state.forming.as_ref().unwrap().entry.contributions, 2);
         // 12 s after the first piece of evidence: it starts over.
         assert_eq!(apply(&mut state, &contribution("b", vec![5.0, -1.0]), &policy, 12.0), "rejected");
-        assert_eq!(state.forming.as_ref().unwrap().contributions, 1);
-        assert_eq!(state.current.as_ref().unwrap().version, 1);
+        assert_eq!(state.forming.as_ref().unwrap().entry.contributions, 1);
+        assert_eq!(state.current.as_ref().unwrap().entry.version, 1);
     }
 
     #[test]
@@ -644,20 +780,21 @@ mod tests {
         // 0.1 per 120 s) has made the entry's variance 0.7, and it is accepted.
         let moved = contribution("b", vec![3.5, 2.0]);
         assert!(matches!(decide(&on(&e), Some(2), &moved, &policy, 10.0).unwrap(), Decision::Reject { .. }));
-        let later = fused(decide(&on(&e), Some(2), &moved, &policy, 610.0).unwrap());
+        let later = fused(decide(&on(&e), Some(2), &moved, &policy, 610.0).unwrap()).entry;
         // It moved more than the covariances explain: the drift estimate rises.
-        assert!(later.drift > e.drift, "{} <= {}", later.drift, e.drift);
-        // Contributions that confirm the entry exactly bring it down.
-        let mut entry = e.clone();
-        let same = contribution("a", vec![1.0, 2.0]);
+        assert!(later.drift > e.entry.drift, "{} <= {}", later.drift, e.entry.drift);
+        // Other robots that confirm the entry exactly bring it down.
+        let mut belief = e.clone();
         for i in 1..=20 {
-            entry = fused(decide(&on(&entry), Some(2), &same, &policy, 10.0 + 5.0 * i as f64).unwrap());
+            let same = contribution(&format!("c{i}"), vec![1.0, 2.0]);
+            belief = fused(decide(&on(&belief), Some(2), &same, &policy, 10.0 + 5.0 * i as f64).unwrap());
         }
-        assert!(entry.drift < 0.05 * e.drift, "{} vs prior {}", entry.drift, e.drift);
+        let entry = &belief.entry;
+        assert!(entry.drift < 0.05 * e.entry.drift, "{} vs prior {}", entry.drift, e.entry.drift);
         // Confirmations less than a second apart say nothing about drift.
-        let quick =
-            fused(decide(&on(&entry), Some(2), &moved, &Policy { gate_probability: 0.999999999, ..policy }, entry.updated + 0.5).unwrap());
-        assert_eq!(quick.drift, entry.drift);
+        let near = contribution("b", vec![1.05, 2.0]);
+        let quick = fused(decide(&on(&belief), Some(2), &near, &policy, entry.updated + 0.5).unwrap());
+        assert_eq!(quick.entry.drift, entry.drift);
     }
 
     #[test]
@@ -675,23 +812,104 @@ mod tests {
                 fused += usize::from(apply(&mut state, &report(&format!("r{i}"), *a), &policy, now) == "fused");
             }
         }
-        let entry = state.current.clone().unwrap();
+        let belief = state.current.clone().unwrap();
+        let entry = &belief.entry;
         // Variance per coefficient of the scatter: about 0.1.
         assert!(entry.spread > 0.03, "spread {} did not grow towards the scatter", entry.spread);
         assert!(fused >= 25, "only {fused} of 29 honest reports fused");
         assert_eq!(entry.version, 1, "scatter is not a regime change");
         // A refused report changes nothing, spread included.
         let far = report("x", [40.0, 2.0]);
-        let Decision::Reject { .. } = decide(&on(&entry), Some(2), &far, &policy, 30.0).unwrap() else { panic!("far report fused") };
+        let Decision::Reject { .. } = decide(&on(&belief), Some(2), &far, &policy, 30.0).unwrap() else { panic!("far report fused") };
+    }
+
+    /// `c` on `samples` transitions.
+    fn on_samples(c: Contribution, samples: u64) -> Contribution {
+        Contribution { samples, ..c }
+    }
+
+    #[test]
+    fn the_entry_is_the_mean_of_its_reports_not_one_of_them() {
+        let policy = Policy::default();
+        // Six robots' honest reports, scattered symmetrically around (1, 2).
+        let scatter = [[1.3, 2.0], [0.7, 2.0], [1.0, 2.3], [1.0, 1.7], [1.2, 2.2], [0.8, 1.8]];
+        let mut state = TerrainState::default();
+        let mut traces = Vec::new();
+        for (i, a) in scatter.iter().enumerate() {
+            assert_ne!(apply(&mut state, &contribution(&format!("r{i}"), a.to_vec()), &policy, 10.0 + i as f64), "rejected");
+            traces.push(state.current.as_ref().unwrap().entry.covariance.iter().step_by(3).sum::<f64>());
+        }
+        let b = state.current.clone().unwrap();
+        assert_eq!(b.reports.len(), 6);
+        let error = ((b.entry.alpha[0] - 1.0).powi(2) + (b.entry.alpha[1] - 2.0).powi(2)).sqrt();
+        assert!(error < 0.05, "the mean of six reports is {:?}", b.entry.alpha);
+        // Independent reports add up: the entry is surer with each one.
+        assert!(traces.windows(2).all(|w| w[1] < w[0]), "{traces:?}");
+        // It is their random-effects mean at the time of the last change.
+        let mean = mean_of(&b.reports, b.entry.spread, b.entry.drift, b.entry.updated).unwrap();
+        assert_eq!((mean.alpha(), mean.covariance()), (b.entry.alpha.as_slice(), b.entry.covariance.clone()));
+    }
+
+    #[test]
+    fn a_robot_weighs_as_its_latest_segments_however_often_it_reports() {
+        let policy = Policy::default();
+        let mut state = TerrainState::default();
+        apply(&mut state, &contribution("a", vec![1.0, 2.0]), &policy, 0.0);
+        // The same segment, reported as it grows: it replaces itself, and a
+        // robot alone on a terrain is never refused by its own earlier report.
+        for (i, samples) in [60, 80, 120].into_iter().enumerate() {
+            let c = on_samples(contribution("a", vec![4.0 + i as f64, 2.0]), samples);
+            assert_eq!(apply(&mut state, &c, &policy, 1.0 + i as f64), "fused");
+        }
+        let b = state.current.clone().unwrap();
+        assert_eq!((b.reports.len(), b.entry.contributions), (1, 4));
+        assert!((b.entry.alpha[0] - 6.0).abs() < 1e-12, "{:?}", b.entry.alpha);
+        // New segments (fewer transitions than its latest) are new data, up
+        // to MAX_REPORTS_PER_ROBOT of them.
+        for i in 0..20 {
+            let c = on_samples(contribution("a", vec![6.0, 2.0]), 100 - i);
+            assert_eq!(apply(&mut state, &c, &policy, 10.0 + i as f64), "fused");
+        }
+        let b = state.current.clone().unwrap();
+        assert_eq!(b.reports.len(), MAX_REPORTS_PER_ROBOT);
+        assert_eq!(b.reports.last().map(|r| r.samples), Some(81));
+        // Another robot's one report still counts against all of them as
+        // one of nine reports, with the spread between reports in each.
+        apply(&mut state, &contribution("b", vec![6.2, 2.0]), &policy, 40.0);
+        assert_eq!(state.current.as_ref().unwrap().reports.len(), MAX_REPORTS_PER_ROBOT + 1);
+        // A robot that numbers its fits: a new fit is new data even on more
+        // samples (two segments handed over at once after a partition), and
+        // its own next report replaces it.
+        let fit = |n: u64, samples: u64| Contribution { fit: Some(n), ..on_samples(contribution("b", vec![6.1, 2.0]), samples) };
+        apply(&mut state, &fit(1, 90), &policy, 41.0);
+        apply(&mut state, &fit(2, 120), &policy, 42.0);
+        apply(&mut state, &fit(2, 150), &policy, 43.0);
+        let b = state.current.clone().unwrap();
+        let of_b: Vec<(Option<u64>, u64)> = b.reports.iter().filter(|r| r.robot == "b").map(|r| (r.fit, r.samples)).collect();
+        assert_eq!(of_b, [(None, 50), (Some(1), 90), (Some(2), 150)]);
+    }
+
+    #[test]
+    fn an_entry_stored_before_reports_were_kept_counts_as_one_report() {
+        let policy = Policy::default();
+        let mut old = created(&contribution("a", vec![1.0, 2.0]));
+        old.reports.clear();
+        let b = fused(decide(&on(&old), Some(2), &contribution("a", vec![1.1, 2.0]), &policy, 20.0).unwrap());
+        // Not replaced by "a" (whose report it may hold): kept beside it.
+        assert_eq!(b.reports.iter().map(|r| r.robot.as_str()).collect::<Vec<_>>(), [EARLIER_ENTRY, "a"]);
+        assert!(b.entry.alpha[0] > 1.0 && b.entry.alpha[0] < 1.1, "{:?}", b.entry.alpha);
     }
 
     #[test]
     fn predicted_adds_the_drift_since_the_last_change() {
-        let mut e = created(&contribution("a", vec![1.0, 2.0]));
+        let mut e = created(&contribution("a", vec![1.0, 2.0])).entry;
         e.drift = 0.01;
         let p = predicted(&e, e.updated + 30.0).unwrap().covariance();
         assert!((p[0] - 0.5).abs() < 1e-12 && (p[3] - 0.5).abs() < 1e-12 && p[1] == 0.0, "{p:?}");
         // A clock that went backwards adds nothing.
         assert_eq!(predicted(&e, e.updated - 30.0).unwrap().covariance(), e.covariance);
+        // A robot seeded from it: one draw around the mean, the spread (0.1) added.
+        let seed = e.seed_covariance_at(e.updated + 30.0);
+        assert!((seed[0] - 0.6).abs() < 1e-12 && (seed[3] - 0.6).abs() < 1e-12 && seed[1] == 0.0, "{seed:?}");
     }
 }

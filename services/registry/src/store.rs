@@ -1,14 +1,18 @@
-//! The registry's durable state: a redb file with four tables.
+//! The registry's durable state: a redb file with five tables.
 //!
 //! ```text
 //! entries   "<model>/<terrain>"             -> RegistryEntry JSON (the current version)
 //! versions  ("<model>/<terrain>", version)  -> RegistryEntry JSON (retired versions)
 //! forming   "<model>/<terrain>"             -> RegistryEntry JSON (evidence of the next version)
+//! reports   ("<model>/<terrain>", slot)     -> EntryReports JSON (the reports behind the
+//!                                              current version, slot 0, and the forming one, 1)
 //! history   ("<model>/<terrain>", seq)      -> ContributionRecord JSON   (seq from 0)
 //! ```
 //!
 //! A file written before versions existed opens as it is: its entries read
-//! as version 1 with no drift estimate, and the two new tables are created.
+//! as version 1 with no drift estimate, and the new tables are created. An
+//! entry with no reports (written before they were kept) stands for one
+//! report of its own ([`crate::policy::Belief`]).
 //!
 //! [`Store::apply`] reads, decides, writes the entry, the forming version
 //! and the history record and commits in one write transaction; redb's default durability fsyncs
@@ -20,8 +24,8 @@
 //! was on disk.
 
 use crate::fusion::FusionError;
-use crate::policy::{decide, Decision, Policy, TerrainState};
-use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, ContributionRecord, RegistryEntry};
+use crate::policy::{decide, Belief, Decision, Policy, TerrainState};
+use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, ContributionRecord, EntryReports, FusedReport, RegistryEntry};
 use grip_proto::{decode, encode, DecodeError, Message, ModelId, SCHEMA_VERSION};
 use redb::{Database, Durability, ReadableTable, ReadableTableMetadata, TableDefinition};
 use std::path::{Path, PathBuf};
@@ -34,6 +38,18 @@ const ENTRIES: TableDefinition<&str, &[u8]> = TableDefinition::new("entries");
 const HISTORY: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("history");
 const VERSIONS: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("versions");
 const FORMING: TableDefinition<&str, &[u8]> = TableDefinition::new("forming");
+const REPORTS: TableDefinition<(&str, u8), &[u8]> = TableDefinition::new("reports");
+/// The slots of [`REPORTS`].
+const CURRENT_REPORTS: u8 = 0;
+const FORMING_REPORTS: u8 = 1;
+
+fn reports_slot(forming: bool) -> u8 {
+    if forming {
+        FORMING_REPORTS
+    } else {
+        CURRENT_REPORTS
+    }
+}
 
 /// What went wrong inside the store (never the contributor's fault: those
 /// are rejections inside a successful [`ContributionAck`]).
@@ -144,6 +160,7 @@ impl Store {
         txn.open_table(HISTORY).map_err(|e| open_err(e.into()))?;
         txn.open_table(VERSIONS).map_err(|e| open_err(e.into()))?;
         txn.open_table(FORMING).map_err(|e| open_err(e.into()))?;
+        txn.open_table(REPORTS).map_err(|e| open_err(e.into()))?;
         txn.commit().map_err(|e| open_err(e.into()))?;
         Ok(Store { db })
     }
@@ -188,7 +205,7 @@ impl Store {
         })
     }
 
-    /// Runs `f` in one write transaction over the four tables and commits
+    /// Runs `f` in one write transaction over the five tables and commits
     /// (fsync) if it succeeds; an error drops the transaction, so nothing of
     /// it is stored.
     fn write<T>(&self, f: impl FnOnce(&mut Tables<'_>) -> Result<T>) -> Result<T> {
@@ -201,6 +218,7 @@ impl Store {
                 history: txn.open_table(HISTORY).map_err(db)?,
                 versions: txn.open_table(VERSIONS).map_err(db)?,
                 forming: txn.open_table(FORMING).map_err(db)?,
+                reports: txn.open_table(REPORTS).map_err(db)?,
             };
             f(&mut tables)?
         };
@@ -233,6 +251,16 @@ impl Store {
         let forming = txn.open_table(FORMING).map_err(db)?;
         let value = forming.get(key.as_str()).map_err(db)?;
         value.map(|v| parse(&format!("{key} (forming)"), v.value())).transpose()
+    }
+
+    /// The reports behind the current version of one (model, terrain) or,
+    /// with `forming`, behind the evidence of the next one.
+    pub fn reports(&self, model: &ModelId, terrain: &str, forming: bool) -> Result<Option<EntryReports>> {
+        let key = entry_key(model, terrain);
+        let txn = self.db.begin_read().map_err(db)?;
+        let reports = txn.open_table(REPORTS).map_err(db)?;
+        let value = reports.get((key.as_str(), reports_slot(forming))).map_err(db)?;
+        value.map(|v| parse(&format!("{key} (reports)"), v.value())).transpose()
     }
 
     pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
@@ -305,13 +333,13 @@ impl Store {
     }
 }
 
-/// Width of any stored entry of `model` (one model has one k).
-/// The four tables, open in one write transaction.
+/// The five tables, open in one write transaction.
 struct Tables<'txn> {
     entries: redb::Table<'txn, &'static str, &'static [u8]>,
     history: redb::Table<'txn, (&'static str, u64), &'static [u8]>,
     versions: redb::Table<'txn, (&'static str, u64), &'static [u8]>,
     forming: redb::Table<'txn, &'static str, &'static [u8]>,
+    reports: redb::Table<'txn, (&'static str, u8), &'static [u8]>,
 }
 
 impl Tables<'_> {
@@ -331,27 +359,34 @@ impl Tables<'_> {
             Some(_) => None,
             None => model_width(&self.entries, &c.model_id)?,
         };
+        let current = current.map(|e| self.belief(&key, e, false)).transpose()?;
+        let forming = forming.map(|e| self.belief(&key, e, true)).transpose()?;
         let state = TerrainState { current, forming };
         let decision = decide(&state, model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
         let (outcome, entry) = match decision {
-            Decision::Create(e) => (ContributionOutcome::Created, Some(e)),
-            Decision::Fuse(e) => (ContributionOutcome::Fused, Some(e)),
+            Decision::Create(b) => (ContributionOutcome::Created, Some(b)),
+            Decision::Fuse(b) => (ContributionOutcome::Fused, Some(b)),
             Decision::NewVersion { entry, retired } => {
                 self.versions.insert((key.as_str(), u64::from(retired.version)), encode(&retired).as_slice()).map_err(db)?;
                 self.forming.remove(key.as_str()).map_err(db)?;
+                self.reports.remove((key.as_str(), FORMING_REPORTS)).map_err(db)?;
                 (ContributionOutcome::NewVersion, Some(entry))
             }
             Decision::Reject { rejection, forming } => {
                 if let Some(f) = forming {
-                    self.forming.insert(key.as_str(), encode(&f).as_slice()).map_err(db)?;
+                    self.forming.insert(key.as_str(), encode(&f.entry).as_slice()).map_err(db)?;
+                    self.put_reports(&key, &f, true)?;
                 }
                 (ContributionOutcome::Rejected(rejection.to_string()), None)
             }
         };
-        if let Some(e) = &entry {
-            self.entries.insert(key.as_str(), encode(e).as_slice()).map_err(db)?;
+        if let Some(b) = &entry {
+            self.entries.insert(key.as_str(), encode(&b.entry).as_slice()).map_err(db)?;
+            self.put_reports(&key, b, false)?;
         }
-        let after = entry.as_ref().or(state.current.as_ref());
+        let entry = entry.map(|b| b.entry);
+        let current = state.current.map(|b| b.entry);
+        let after = entry.as_ref().or(current.as_ref());
         let record = ContributionRecord {
             schema_version: SCHEMA_VERSION,
             contribution: c.clone(),
@@ -377,7 +412,37 @@ impl Tables<'_> {
         for old in first..(seq + 1).saturating_sub(keep) {
             self.history.remove((key.as_str(), old)).map_err(db)?;
         }
-        Ok(ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(state.current) })
+        Ok(ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(current) })
+    }
+
+    /// `entry` with the reports stored for it (none when they are of
+    /// another version, or were never kept: the entry then stands for one).
+    fn belief(&self, key: &str, entry: RegistryEntry, forming: bool) -> Result<Belief> {
+        let reports: Vec<FusedReport> = match self.reports.get((key, reports_slot(forming))).map_err(db)? {
+            Some(v) => {
+                let stored: EntryReports = parse(&format!("{key} (reports{})", if forming { ", forming" } else { "" }), v.value())?;
+                if stored.version == entry.version {
+                    stored.reports
+                } else {
+                    Vec::new()
+                }
+            }
+            None => Vec::new(),
+        };
+        Ok(Belief { entry, reports })
+    }
+
+    fn put_reports(&mut self, key: &str, b: &Belief, forming: bool) -> Result<()> {
+        let stored = EntryReports {
+            schema_version: SCHEMA_VERSION,
+            model_id: b.entry.model_id.clone(),
+            terrain: b.entry.terrain.clone(),
+            version: b.entry.version,
+            forming,
+            reports: b.reports.clone(),
+        };
+        self.reports.insert((key, reports_slot(forming)), encode(&stored).as_slice()).map_err(db)?;
+        Ok(())
     }
 }
 
@@ -421,6 +486,7 @@ mod tests {
             covariance,
             samples: 100,
             stamp: 5.0,
+            fit: None,
         }
     }
 
@@ -445,6 +511,37 @@ mod tests {
             ContributionOutcome::Rejected(r) => r,
             o => panic!("expected a rejection, got {o:?}"),
         }
+    }
+
+    #[test]
+    fn the_reports_behind_each_version_are_stored_with_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path().join("r.redb")).unwrap();
+        let p = Policy::default();
+        let m = model();
+        store.apply_at(&contribution("a", "ice", vec![1.0, 2.0]), &p, 100.0).unwrap();
+        store.apply_at(&contribution("b", "ice", vec![1.1, 2.0]), &p, 101.0).unwrap();
+        let robots = |r: Option<EntryReports>| r.map(|r| (r.version, r.reports.into_iter().map(|r| r.robot).collect::<Vec<_>>()));
+        assert_eq!(robots(store.reports(&m, "ice", false).unwrap()), Some((1, vec!["a".into(), "b".into()])));
+        // The terrain changes: the evidence keeps its own reports, and they
+        // become the new version's.
+        for (i, robot) in ["a", "b"].iter().enumerate() {
+            store.apply_at(&contribution(robot, "ice", vec![4.0, -1.0]), &p, 110.0 + i as f64).unwrap();
+        }
+        assert_eq!(robots(store.reports(&m, "ice", true).unwrap()), Some((2, vec!["a".into(), "b".into()])));
+        let ack = store.apply_at(&contribution("c", "ice", vec![4.0, -1.0]), &p, 112.0).unwrap();
+        assert_eq!(ack.outcome, ContributionOutcome::NewVersion);
+        assert_eq!(robots(store.reports(&m, "ice", false).unwrap()), Some((2, vec!["a".into(), "b".into(), "c".into()])));
+        assert_eq!(store.reports(&m, "ice", true).unwrap(), None);
+        // An entry without reports (a file from before they were kept) stands for one.
+        {
+            let txn = store.db.begin_write().unwrap();
+            txn.open_table(REPORTS).unwrap().remove((entry_key(&m, "ice").as_str(), CURRENT_REPORTS)).unwrap();
+            txn.commit().unwrap();
+        }
+        store.apply_at(&contribution("d", "ice", vec![4.0, -1.0]), &p, 113.0).unwrap();
+        let after = robots(store.reports(&m, "ice", false).unwrap());
+        assert_eq!(after, Some((2, vec![crate::policy::EARLIER_ENTRY.into(), "d".into()])));
     }
 
     #[test]
@@ -483,7 +580,9 @@ mod tests {
         {
             let store = Store::open(&path).unwrap();
             store.apply_at(&contribution("a", "ice", vec![1.0, 2.0]), &p, 100.0).unwrap();
-            for (i, robot) in ["a", "b"].into_iter().enumerate() {
+            // (Robot a's own next report of the same fit would replace its
+            // first: a robot alone is not refused by its earlier report.)
+            for (i, robot) in ["d", "b"].into_iter().enumerate() {
                 let ack = store.apply_at(&contribution(robot, "ice", vec![4.0, -1.0]), &p, 101.0 + i as f64).unwrap();
                 assert!(rejected(&ack).contains(&format!("evidence of a new version: {} of 3", i + 1)), "{:?}", ack.outcome);
                 assert_eq!(store.forming(&model(), "ice").unwrap().unwrap().contributions, i as u64 + 1);

@@ -23,6 +23,7 @@ fn contribution(i: u64) -> Contribution {
         covariance: vec![0.1, 0.0, 0.0, 0.1],
         samples: 20,
         stamp: i as f64,
+        fit: None,
     }
 }
 

@@ -58,6 +58,7 @@ fn contribution(robot: &str, terrain: &str, alpha: Vec<f64>) -> Contribution {
         covariance,
         samples: 40,
         stamp: 1.0,
+        fit: None,
     }
 }
 

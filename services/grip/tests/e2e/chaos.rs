@@ -82,6 +82,7 @@ fn probe(
                 samples: 50,
                 // Unique per contribution: how it is found in the history.
                 stamp: f64::from(i),
+                fit: None,
             };
             if let Ok(ack) = get_one::<ContributionAck>(&session, &key, Some(encode(&c)), Duration::from_secs(2)).await {
                 if !matches!(&ack.outcome, ContributionOutcome::Rejected(why) if why.starts_with("rate_limited")) {

@@ -310,6 +310,7 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
         covariance: before[0].covariance.clone(),
         samples: 100,
         stamp: 0.0,
+        fit: None,
     };
     for g in garbage.iter().cloned().chain([encode(&wrong_model)]) {
         let r = get_one::<ContributionAck>(&session, &keys.registry_contribute("intruder").unwrap(), Some(g), Duration::from_secs(2)).await;

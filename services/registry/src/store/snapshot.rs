@@ -5,6 +5,7 @@
 //! {"table":"entry","value":<RegistryEntry>}          the current version of a terrain
 //! {"table":"version","value":<RegistryEntry>}        a retired version
 //! {"table":"forming","value":<RegistryEntry>}        evidence of a next version
+//! {"table":"reports","value":<EntryReports>}         the reports behind a current or forming version
 //! {"table":"history","value":<ContributionRecord>}   oldest first per terrain
 //! ```
 //!
@@ -14,8 +15,8 @@
 //! [`import`] writes a new database in one transaction and renames it into
 //! place, so a failed import leaves nothing behind.
 
-use super::{db, entry_key, parse, Store, StoreError, ENTRIES, FORMING, HISTORY, VERSIONS};
-use grip_proto::msg::{ContributionRecord, RegistryEntry};
+use super::{db, entry_key, parse, reports_slot, Store, StoreError, ENTRIES, FORMING, HISTORY, REPORTS, VERSIONS};
+use grip_proto::msg::{ContributionRecord, EntryReports, RegistryEntry};
 use grip_proto::{encode, Message};
 use redb::ReadableTable;
 use serde::{Deserialize, Serialize};
@@ -30,6 +31,7 @@ pub enum SnapshotLine {
     Entry(RegistryEntry),
     Version(RegistryEntry),
     Forming(RegistryEntry),
+    Reports(EntryReports),
     History(ContributionRecord),
 }
 
@@ -39,6 +41,7 @@ pub struct SnapshotCounts {
     pub entries: u64,
     pub versions: u64,
     pub forming: u64,
+    pub reports: u64,
     pub history: u64,
 }
 
@@ -48,6 +51,7 @@ impl SnapshotCounts {
             SnapshotLine::Entry(_) => self.entries += 1,
             SnapshotLine::Version(_) => self.versions += 1,
             SnapshotLine::Forming(_) => self.forming += 1,
+            SnapshotLine::Reports(_) => self.reports += 1,
             SnapshotLine::History(_) => self.history += 1,
         }
     }
@@ -55,8 +59,8 @@ impl SnapshotCounts {
 
 impl std::fmt::Display for SnapshotCounts {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let SnapshotCounts { entries, versions, forming, history } = self;
-        write!(f, "{entries} entries, {versions} retired versions, {forming} forming, {history} history records")
+        let SnapshotCounts { entries, versions, forming, reports, history } = self;
+        write!(f, "{entries} entries, {versions} retired versions, {forming} forming, {reports} report sets, {history} history records")
     }
 }
 
@@ -114,6 +118,11 @@ impl Store {
         for item in txn.open_table(FORMING).map_err(db)?.iter().map_err(db)? {
             let (k, v) = item.map_err(db)?;
             emit(parse(&format!("{} (forming)", k.value()), v.value()).map(SnapshotLine::Forming), &mut counts)?;
+        }
+        for item in txn.open_table(REPORTS).map_err(db)?.iter().map_err(db)? {
+            let (k, v) = item.map_err(db)?;
+            let (key, slot) = k.value();
+            emit(parse(&format!("{key} (reports {slot})"), v.value()).map(SnapshotLine::Reports), &mut counts)?;
         }
         for item in txn.open_table(HISTORY).map_err(db)?.iter().map_err(db)? {
             let (k, v) = item.map_err(db)?;
@@ -212,6 +221,7 @@ fn fill(store: &Store, input: impl BufRead) -> Result<SnapshotCounts, StoreError
         let mut versions = txn.open_table(VERSIONS).map_err(db)?;
         let mut forming = txn.open_table(FORMING).map_err(db)?;
         let mut history = txn.open_table(HISTORY).map_err(db)?;
+        let mut reports = txn.open_table(REPORTS).map_err(db)?;
         // History is renumbered from 0 per terrain, in file order.
         let mut next_seq: HashMap<String, u64> = HashMap::new();
         for (i, text) in input.lines().enumerate() {
@@ -236,6 +246,11 @@ fn fill(store: &Store, input: impl BufRead) -> Result<SnapshotCounts, StoreError
                 SnapshotLine::Forming(e) => {
                     let e = checked(number, e)?;
                     forming.insert(entry_key(&e.model_id, &e.terrain).as_str(), encode(&e).as_slice()).map_err(db)?;
+                }
+                SnapshotLine::Reports(r) => {
+                    let r = checked(number, r)?;
+                    let key = entry_key(&r.model_id, &r.terrain);
+                    reports.insert((key.as_str(), reports_slot(r.forming)), encode(&r).as_slice()).map_err(db)?;
                 }
                 SnapshotLine::History(r) => {
                     let r = checked(number, r)?;
@@ -294,7 +309,7 @@ mod tests {
         let store = busy_store(&dir.path().join("a.redb"));
         let (first, exported) = export_bytes(&store);
         assert!(exported.unreadable.is_empty());
-        assert_eq!(exported.counts, SnapshotCounts { entries: 2, versions: 1, forming: 1, history: 9 });
+        assert_eq!(exported.counts, SnapshotCounts { entries: 2, versions: 1, forming: 1, reports: 3, history: 9 });
         let copy = dir.path().join("b.redb");
         assert_eq!(import(&copy, first.as_slice()).unwrap(), exported.counts);
         let imported = Store::open(&copy).unwrap();
