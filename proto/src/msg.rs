@@ -170,6 +170,18 @@ pub fn trace(matrix: &[f64], k: usize) -> f64 {
     (0..k).map(|i| matrix.get(i * k + i).copied().unwrap_or(0.0)).sum()
 }
 
+/// `matrix` with `value` added to its diagonal: a covariance widened by an
+/// isotropic variance (drift over time, the spread between robots). A
+/// matrix that is not `k x k` row-major is returned unchanged.
+pub fn plus_diagonal(mut matrix: Vec<f64>, k: usize, value: f64) -> Vec<f64> {
+    if matrix.len() == k * k {
+        for i in 0..k {
+            matrix[i * k + i] += value;
+        }
+    }
+    matrix
+}
+
 /// A model adapted online by gradient steps (the MAML baseline): what the
 /// adapter publishes after each transition, for the planner to drive with.
 /// `params` are the weights of the model `model_id` names, in the order of
@@ -323,29 +335,24 @@ impl RegistryEntry {
     /// drift since the last change (row-major; nothing added for a clock
     /// that went backwards).
     pub fn covariance_at(&self, now: f64) -> Vec<f64> {
-        let k = self.alpha.len();
         let grown = self.drift * (now - self.updated).max(0.0);
-        let mut cov = self.covariance.clone();
-        if grown.is_finite() && grown > 0.0 && cov.len() == k * k {
-            for i in 0..k {
-                cov[i * k + i] += grown;
-            }
+        if grown.is_finite() && grown > 0.0 {
+            plus_diagonal(self.covariance.clone(), self.alpha.len(), grown)
+        } else {
+            self.covariance.clone()
         }
-        cov
     }
 
     /// What a robot starting on this terrain at `now` believes its own
     /// coefficients with: the mean's covariance at `now` plus the spread
     /// between robots' reports (the robot's own deviation from the mean).
     pub fn seed_covariance_at(&self, now: f64) -> Vec<f64> {
-        let k = self.alpha.len();
-        let mut cov = self.covariance_at(now);
-        if self.spread.is_finite() && self.spread > 0.0 && cov.len() == k * k {
-            for i in 0..k {
-                cov[i * k + i] += self.spread;
-            }
+        let cov = self.covariance_at(now);
+        if self.spread.is_finite() && self.spread > 0.0 {
+            plus_diagonal(cov, self.alpha.len(), self.spread)
+        } else {
+            cov
         }
-        cov
     }
 }
 

@@ -10,9 +10,11 @@ use grip_fe::Checkpoint;
 
 #[test]
 fn quick_van_der_pol_reproduces_the_paper() {
-    grip_train::tune_allocator();
     let dir = tempfile::tempdir().unwrap();
     let opts = VdpOptions::new(true, dir.path().to_path_buf());
+    let widest = eval_vdp::sizes(opts.quick, 0).0.hidden.into_iter().max().unwrap();
+    // SAFETY: the only test of its binary, so its process runs no other thread yet.
+    unsafe { grip_train::tune_process(widest) };
     let results = eval_vdp::run(&opts, &mut |_| {}).unwrap();
     report::write_all(&opts, &results).unwrap();
     let summary = report::summarize(&opts, &results);

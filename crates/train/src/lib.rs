@@ -53,16 +53,50 @@ pub struct Trained {
     pub y_scale: f64,
 }
 
+/// Layers at least this wide train faster with candle's matrix products
+/// split over every core; narrower ones faster on one. Measured on a 2-core
+/// Xeon (docs/benchmarks.md, "Training threads"): `grip eval vdp --quick`
+/// (2 x 32, 1,600-row batches) trains in 21-24 s on one thread against 26 s
+/// on two, and 24 s against 40 s when another process holds the second core;
+/// the paper's size (2 x 128, 35,200 rows) takes 16 % less time on two.
+pub const PARALLEL_MATMUL_WIDTH: usize = 128;
+
+/// Threads for candle's matrix products when training layers `widest` wide.
+pub fn matmul_threads(widest: usize) -> usize {
+    if widest >= PARALLEL_MATMUL_WIDTH {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        1
+    }
+}
+
+/// Process-wide set-up for training with layers up to `widest` wide.
+///
 /// candle allocates a fresh buffer for every tensor op; above glibc's default
 /// 128 KiB mmap threshold each one is an mmap, page faults and an munmap,
 /// which dominated training steps on this machine. This keeps such buffers
 /// on the heap (32 MiB is glibc's maximum threshold) and stops the heap from
-/// being trimmed after every step. Process-wide; call once at start-up.
-pub fn tune_allocator() {
+/// being trimmed after every step.
+///
+/// candle reads its thread count from `RAYON_NUM_THREADS` on every matrix
+/// product and, where that is unset, parses `/proc/cpuinfo` each time
+/// (a fifth of a small model's training time). This sets it to
+/// [`matmul_threads`] unless the user has set it.
+///
+/// # Safety
+///
+/// It writes the environment: call it before any other thread starts (the
+/// first thing in `main`, or at the start of a test process).
+pub unsafe fn tune_process(widest: usize) {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only changes allocator parameters.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
         libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: the caller guarantees that no other thread reads or
+        // writes the environment meanwhile.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", matmul_threads(widest).to_string()) };
     }
 }

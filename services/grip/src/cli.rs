@@ -420,12 +420,26 @@ struct VdpArgs {
 /// Parses, runs, prints an error once; exit code 1 on failure.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    grip_train::tune_allocator();
+    // SAFETY: nothing has started a thread yet (parsing starts none).
+    unsafe { grip_train::tune_process(cli.command.widest_trained_layer()) };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("error: {err:?}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+impl Command {
+    /// The widest hidden layer the command trains, 0 if it trains none: it
+    /// decides how many threads candle's products use.
+    fn widest_trained_layer(&self) -> usize {
+        match self {
+            Command::Eval(Eval::Vdp(a)) if a.models.is_none() => eval_vdp::sizes(a.quick, 0).0.hidden.into_iter().max().unwrap_or(0),
+            Command::Train(TrainArgs { command: Some(Train::Skid(a)), .. }) => a.width,
+            Command::Train(TrainArgs { command: None, data }) => data.width,
+            _ => 0,
         }
     }
 }

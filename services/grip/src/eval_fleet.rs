@@ -388,13 +388,7 @@ fn registry_run(dir: &Path, robots: usize, run: usize, change_at: f64, rec: &Loo
                 };
                 let Ok(gate) = grip_registry::consistency_gate(&ea, &eb, 0.5) else { continue };
                 let k = ea.k();
-                let widen = |c: &[f64]| -> Vec<f64> {
-                    let mut c = c.to_vec();
-                    for i in 0..k {
-                        c[i * k + i] += spread;
-                    }
-                    c
-                };
+                let widen = |c: &[f64]| grip_proto::msg::plus_diagonal(c.to_vec(), k, spread);
                 let (Ok(wa), Ok(wb)) = (
                     grip_registry::Estimate::new(&a.contribution.alpha, &widen(&a.contribution.covariance)),
                     grip_registry::Estimate::new(&b.contribution.alpha, &widen(&b.contribution.covariance)),

@@ -538,12 +538,7 @@ fn mean_variance(e: &Estimate) -> f64 {
 
 /// `e` with `spread` added to every coefficient's variance.
 fn widened(e: &Estimate, spread: f64) -> Result<Estimate, FusionError> {
-    let k = e.k();
-    let mut cov = e.covariance();
-    for i in 0..k {
-        cov[i * k + i] += spread;
-    }
-    Estimate::new(e.alpha(), &cov)
+    Estimate::new(e.alpha(), &grip_proto::msg::plus_diagonal(e.covariance(), e.k(), spread))
 }
 
 /// The entry's drift and spread after fusing `incoming` (its own
