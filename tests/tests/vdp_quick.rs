@@ -13,7 +13,7 @@ fn quick_van_der_pol_reproduces_the_paper() {
     let dir = tempfile::tempdir().unwrap();
     let opts = VdpOptions::new(true, dir.path().to_path_buf());
     let widest = eval_vdp::sizes(opts.quick, 0).0.hidden.into_iter().max().unwrap();
-    // SAFETY: the only test of its binary, so its process runs no other thread yet.
+    // SAFETY: the only test of its binary: no other thread reads the environment.
     unsafe { grip_train::tune_process(widest) };
     let results = eval_vdp::run(&opts, &mut |_| {}).unwrap();
     report::write_all(&opts, &results).unwrap();

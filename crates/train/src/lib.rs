@@ -55,10 +55,11 @@ pub struct Trained {
 
 /// Layers at least this wide train faster with candle's matrix products
 /// split over every core; narrower ones faster on one. Measured on a 2-core
-/// Xeon (docs/benchmarks.md, "Training threads"): `grip eval vdp --quick`
+/// Xeon (docs/training.md, "Training threads"): `grip eval vdp --quick`
 /// (2 x 32, 1,600-row batches) trains in 21-24 s on one thread against 26 s
-/// on two, and 24 s against 40 s when another process holds the second core;
-/// the paper's size (2 x 128, 35,200 rows) takes 16 % less time on two.
+/// on two, and 24 s against 40 s on candle's default when another process
+/// holds the second core; the paper's size (2 x 128, 35,200 rows) takes 16 %
+/// less time on two.
 pub const PARALLEL_MATMUL_WIDTH: usize = 128;
 
 /// Threads for candle's matrix products when training layers `widest` wide.

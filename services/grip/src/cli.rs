@@ -794,6 +794,18 @@ fn eval_vdp_cli(opts: &VdpOptions) -> Result<()> {
 mod tests {
     use super::*;
 
+    #[test]
+    fn training_commands_name_their_widest_layer_and_others_none() {
+        // A command line that does not parse reads as usize::MAX, which no assertion expects.
+        let widest = |args: &[&str]| Cli::try_parse_from(args).map_or(usize::MAX, |c| c.command.widest_trained_layer());
+        assert_eq!(widest(&["grip", "eval", "vdp", "--quick"]), 32);
+        assert_eq!(widest(&["grip", "eval", "vdp"]), 128);
+        assert_eq!(widest(&["grip", "eval", "vdp", "--models", "m"]), 0, "loading models trains nothing");
+        assert_eq!(widest(&["grip", "train", "--data", "a.mcap", "--width", "256"]), 256);
+        assert_eq!(widest(&["grip", "registry", "list"]), 0);
+        assert_eq!(grip_train::matmul_threads(32), 1);
+    }
+
     fn row(terrain: Option<&str>, reach: Option<f64>) -> crate::eval_stream::TableRow {
         crate::eval_stream::TableRow {
             file: "ice-log".into(),
