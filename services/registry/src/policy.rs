@@ -360,6 +360,16 @@ fn replaced_by(reports: &[FusedReport], c: &Contribution) -> Option<usize> {
     latest.filter(|(_, r)| r.samples <= c.samples).map(|(i, _)| i)
 }
 
+/// The reports of `belief` that `c` leaves standing: all but the one it
+/// replaces ([`replaced_by`]).
+fn others_than(belief: &Belief, c: &Contribution) -> Vec<FusedReport> {
+    let mut reports = reports_of(belief);
+    if let Some(i) = replaced_by(&reports, c) {
+        reports.remove(i);
+    }
+    reports
+}
+
 /// `others` (oldest first) with `report` added at the end: the robot keeps
 /// at most [`MAX_REPORTS_PER_ROBOT`], the entry at most [`MAX_CONTRIBUTORS`],
 /// the oldest going first.
@@ -471,10 +481,7 @@ pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, po
     // The gate compares the report with the mean of every *other* report:
     // the robot's own earlier report of this segment would pull the mean
     // towards it.
-    let mut others = reports_of(current);
-    if let Some(i) = replaced_by(&others, c) {
-        others.remove(i);
-    }
+    let others = others_than(current, c);
     if others.is_empty() {
         // The only report was this segment's own, now grown: nothing to
         // compare it with, and nothing it says about the spread or drift.
@@ -495,10 +502,7 @@ pub fn decide(state: &TerrainState, model_k: Option<usize>, c: &Contribution, po
         Some(forming) => {
             let so_far = Estimate::new(&forming.entry.alpha, &forming.entry.covariance)?;
             if consistency_gate(&so_far, &as_terrain, policy.gate_probability)?.consistent() {
-                let mut reports = reports_of(forming);
-                if let Some(i) = replaced_by(&reports, c) {
-                    reports.remove(i);
-                }
+                let reports = others_than(forming, c);
                 let grown = RegistryEntry {
                     contributions: forming.entry.contributions + 1,
                     contributors: with_robot(&forming.entry.contributors, &c.robot),
