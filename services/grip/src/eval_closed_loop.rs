@@ -573,18 +573,38 @@ pub(crate) fn visit_errors(fe: &Checkpoint, on: &[(Transition, f64)]) -> Result<
     Ok(VisitErrors { first_window_error, time_to_oracle, oracle_error: mean(&oracle) })
 }
 
-fn seeding_run(fe: &Checkpoint, registry: bool, run: usize, rec: &LoopRecording, robot: &str, terrain: &str) -> Result<SeedingRun> {
+/// A run whose robot left the terrain before two windows of transitions:
+/// reported and counted, not averaged (the closed loop is not repeatable,
+/// so one run sliding off the patch should not void the others).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ShortVisit {
+    pub registry: bool,
+    pub run: usize,
+    pub transitions: usize,
+}
+
+fn seeding_run(
+    fe: &Checkpoint,
+    registry: bool,
+    run: usize,
+    rec: &LoopRecording,
+    robot: &str,
+    terrain: &str,
+) -> Result<Result<SeedingRun, ShortVisit>> {
     let on = terrain_errors(rec, robot, terrain);
-    let v = visit_errors(fe, &on).with_context(|| format!("run {run}: {robot} on {terrain}: the scenario must keep it there longer"))?;
+    if on.len() < 2 * WINDOW {
+        return Ok(Err(ShortVisit { registry, run, transitions: on.len() }));
+    }
+    let v = visit_errors(fe, &on).with_context(|| format!("run {run}: {robot} on {terrain}"))?;
     let seeded = rec.estimates.get(robot).into_iter().flatten().any(|e| e.seeded.as_ref().is_some_and(|s| s.terrain == terrain));
-    Ok(SeedingRun {
+    Ok(Ok(SeedingRun {
         registry,
         run,
         first_window_error: v.first_window_error,
         time_to_oracle: v.time_to_oracle,
         oracle_error: v.oracle_error,
         seeded,
-    })
+    }))
 }
 
 fn spread(v: &[f64]) -> serde_json::Value {
@@ -610,7 +630,7 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
     let fe = Checkpoint::load(&opts.fe).with_context(|| format!("loading {}", opts.fe.display()))?;
     let robots: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
     let bar = crate::cli::progress((2 * opts.runs) as u64, "runs");
-    let mut runs = Vec::new();
+    let (mut runs, mut short) = (Vec::new(), Vec::new());
     for run in 0..opts.runs {
         for registry in [true, false] {
             let tag = if registry { "seeded" } else { "zero" };
@@ -627,28 +647,73 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
                 dir: opts.out.join(format!("{tag}-{run:02}")),
             };
             let rec = closed_loop::run(&spec, &robots).with_context(|| format!("{tag} run {run}"))?;
-            let r = seeding_run(&fe, registry, run, &rec, &opts.robot, &opts.terrain)?;
-            say(
-                &bar,
-                format!(
-                    "{tag} run {run}: first 2 s error {:.3e}, within 1.5x of the oracle after {} (seeded: {})",
-                    r.first_window_error,
-                    r.time_to_oracle.map_or("never".into(), |t| format!("{t:.1} s")),
-                    r.seeded
-                ),
-            );
-            runs.push(r);
+            match seeding_run(&fe, registry, run, &rec, &opts.robot, &opts.terrain)? {
+                Ok(r) => {
+                    say(
+                        &bar,
+                        format!(
+                            "{tag} run {run}: first 2 s error {:.3e}, within 1.5x of the oracle after {} (seeded: {})",
+                            r.first_window_error,
+                            r.time_to_oracle.map_or("never".into(), |t| format!("{t:.1} s")),
+                            r.seeded
+                        ),
+                    );
+                    runs.push(r);
+                }
+                Err(s) => {
+                    say(
+                        &bar,
+                        format!(
+                            "{tag} run {run}: {} left {} after {} transitions ({} needed): not measured",
+                            opts.robot,
+                            opts.terrain,
+                            s.transitions,
+                            2 * WINDOW
+                        ),
+                    );
+                    short.push(s);
+                }
+            }
             bar.inc(1);
         }
     }
     bar.finish_and_clear();
+    let (md, json) = seeding_summary(&scenario.name, opts, &runs, &short)?;
+    print!("{md}");
+    std::fs::write(opts.out.join("seeding.md"), &md).context("writing seeding.md")?;
+    std::fs::write(opts.out.join("seeding.json"), serde_json::to_string_pretty(&json)?).context("writing seeding.json")?;
+    println!("wrote {}/seeding.json, seeding.md", opts.out.display());
+    Ok(())
+}
+
+/// `seeding.md` and `seeding.json` from the measured runs and the short
+/// visits; an error if either start has no measured run at all.
+fn seeding_summary(
+    scenario: &str,
+    opts: &SeedingOptions,
+    runs: &[SeedingRun],
+    short: &[ShortVisit],
+) -> Result<(String, serde_json::Map<String, serde_json::Value>)> {
+    for (reg, name) in [(true, "with the registry"), (false, "alone")] {
+        if !runs.iter().any(|r| r.registry == reg) {
+            let lens: Vec<String> = short.iter().filter(|s| s.registry == reg).map(|s| s.transitions.to_string()).collect();
+            bail!(
+                "no run {name} kept {} on {} for {} transitions (visits: {}); the scenario must keep it there longer",
+                opts.robot,
+                opts.terrain,
+                2 * WINDOW,
+                lens.join(", ")
+            );
+        }
+    }
     let pick = |reg: bool, f: &dyn Fn(&SeedingRun) -> Option<f64>| -> Vec<f64> {
         runs.iter().filter(|r| r.registry == reg).filter_map(f).collect()
     };
     let never = |reg: bool| runs.iter().filter(|r| r.registry == reg && r.time_to_oracle.is_none()).count();
+    let too_short = |reg: bool| short.iter().filter(|s| s.registry == reg).count();
     let mut md = format!(
-        "Fleet seeding on `{}`: {} on {} ({} runs each)\n\n| start | first 2 s error: mean ± sd (median) | time to 1.5x oracle (s): mean ± sd (median) | never reached | seeded runs |\n|---|---|---|---|---|\n",
-        scenario.name, opts.robot, opts.terrain, opts.runs
+        "Fleet seeding on `{scenario}`: {} on {} ({} runs each)\n\n| start | first 2 s error: mean ± sd (median) | time to 1.5x oracle (s): mean ± sd (median) | never reached | seeded runs | too short to measure |\n|---|---|---|---|---|---|\n",
+        opts.robot, opts.terrain, opts.runs
     );
     let mut json = serde_json::Map::new();
     for (reg, name) in [(true, "registry"), (false, "zero")] {
@@ -657,31 +722,83 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
         let seeded = runs.iter().filter(|r| r.registry == reg && r.seeded).count();
         let (f, t) = (spread(&first), spread(&time));
         md.push_str(&format!(
-            "| {name} | {:.3e} ± {:.1e} ({:.3e}) | {:.2} ± {:.2} ({:.2}) | {} | {seeded} |\n",
+            "| {name} | {:.3e} ± {:.1e} ({:.3e}) | {:.2} ± {:.2} ({:.2}) | {} | {seeded} | {} |\n",
             f["mean"].as_f64().unwrap_or(f64::NAN),
             f["std"].as_f64().unwrap_or(f64::NAN),
             f["median"].as_f64().unwrap_or(f64::NAN),
             t["mean"].as_f64().unwrap_or(f64::NAN),
             t["std"].as_f64().unwrap_or(f64::NAN),
             t["median"].as_f64().unwrap_or(f64::NAN),
-            never(reg)
+            never(reg),
+            too_short(reg)
         ));
         json.insert(
             name.into(),
-            serde_json::json!({ "first_window_error": f, "time_to_oracle": t, "never": never(reg), "seeded_runs": seeded }),
+            serde_json::json!({ "first_window_error": f, "time_to_oracle": t, "never": never(reg), "seeded_runs": seeded, "too_short": too_short(reg) }),
         );
     }
-    print!("{md}");
-    std::fs::write(opts.out.join("seeding.md"), &md).context("writing seeding.md")?;
-    json.insert("runs".into(), serde_json::to_value(&runs)?);
-    std::fs::write(opts.out.join("seeding.json"), serde_json::to_string_pretty(&json)?).context("writing seeding.json")?;
-    println!("wrote {}/seeding.json, seeding.md", opts.out.display());
-    Ok(())
+    if !short.is_empty() {
+        md.push_str(&format!(
+            "\nToo short to measure ({} left {} before {} transitions): {}\n",
+            opts.robot,
+            opts.terrain,
+            2 * WINDOW,
+            short
+                .iter()
+                .map(|s| format!("{} run {} ({})", if s.registry { "seeded" } else { "zero" }, s.run, s.transitions))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    json.insert("runs".into(), serde_json::to_value(runs)?);
+    json.insert("too_short".into(), serde_json::to_value(short)?);
+    Ok((md, json))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn seeding_opts() -> SeedingOptions {
+        let sim = SimSettings { python: "python3".into(), max_time: 60.0, samples: 64, rollout_threads: 1, fast_tanh: false, ros2: None };
+        SeedingOptions {
+            scenario: "s.json".into(),
+            robot: "robot-b".into(),
+            terrain: "ice".into(),
+            runs: 2,
+            fe: "fe".into(),
+            sim,
+            out: "out".into(),
+        }
+    }
+
+    fn measured(registry: bool, run: usize, first: f64) -> SeedingRun {
+        SeedingRun { registry, run, first_window_error: first, time_to_oracle: Some(0.5), oracle_error: 1e-3, seeded: registry }
+    }
+
+    #[test]
+    fn a_short_visit_is_counted_and_not_averaged() {
+        let runs = [measured(true, 0, 1e-3), measured(false, 0, 4e-2), measured(false, 1, 6e-2)];
+        let short = [ShortVisit { registry: true, run: 1, transitions: 34 }];
+        let summary = seeding_summary("fleet-ice", &seeding_opts(), &runs, &short);
+        let (md, json) = summary.map_or_else(|e| (format!("{e:#}"), serde_json::Value::Null), |(md, json)| (md, json.into()));
+        let registry = &json["registry"];
+        assert_eq!(registry["first_window_error"]["n"], 1, "{md}");
+        assert_eq!(registry["first_window_error"]["mean"].as_f64(), Some(1e-3), "{md}");
+        assert_eq!(registry["too_short"], 1, "{md}");
+        assert_eq!(json["zero"]["too_short"], 0, "{md}");
+        assert_eq!(json["zero"]["first_window_error"]["n"], 2, "{md}");
+        assert_eq!(json["too_short"][0]["transitions"], 34, "{md}");
+        assert!(md.contains("seeded run 1 (34)"), "{md}");
+    }
+
+    #[test]
+    fn a_start_without_one_measured_run_is_an_error_that_names_the_visits() {
+        let runs = [measured(false, 0, 4e-2)];
+        let short = [ShortVisit { registry: true, run: 0, transitions: 12 }];
+        let err = seeding_summary("fleet-ice", &seeding_opts(), &runs, &short).map_or_else(|e| format!("{e:#}"), |_| String::new());
+        assert!(err.contains("no run with the registry kept robot-b on ice for 40 transitions (visits: 12)"), "{err}");
+    }
 
     #[test]
     fn polyline_distance_is_to_the_nearest_segment() {
