@@ -1,5 +1,5 @@
 //! The registry service on a real Zenoh session: session A (listening on a
-//! free loopback port) runs it, session B (connected to A) queries it.
+//! reserved loopback port) runs it, session B (connected to A) queries it.
 
 #![allow(clippy::unwrap_used)]
 
@@ -18,9 +18,8 @@ use std::time::{Duration, Instant};
 
 const TIMEOUT: Duration = Duration::from_secs(5);
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
+#[path = "../../../tests/support/ports.rs"]
+mod ports;
 
 async fn open(args: NetworkArgs, role: Role) -> Session {
     zenoh::open(zenoh_config(&args, role).unwrap()).await.unwrap()
@@ -76,8 +75,11 @@ impl Fleet {
     }
 
     async fn start_with(adjust: impl FnOnce(&mut RegistryOptions)) -> Fleet {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        // Held until A listens: after that the port is A's.
+        let reserved = ports::reserve_port();
+        let endpoint = format!("tcp/127.0.0.1:{}", reserved.port);
         let a = open(NetworkArgs { listen: vec![endpoint.clone()], ..Default::default() }, Role::Listen).await;
+        drop(reserved);
         let b = open(NetworkArgs { connect: vec![endpoint], ..Default::default() }, Role::Connect).await;
         let keys = Keys::new("qtest").unwrap();
         let dir = tempfile::tempdir().unwrap();

@@ -38,6 +38,7 @@ pub(crate) struct Fleet {
     pub(crate) project: String,
     pub(crate) port: u16,
     pub(crate) rest_port: u16,
+    _reserved: [crate::ports::ReservedPort; 2],
 }
 
 /// Builds the images (the base made by deploy/base-image.sh where it is
@@ -50,8 +51,10 @@ pub(crate) fn build_images() {
 
 impl Fleet {
     pub(crate) fn new(name: &str) -> Fleet {
-        let (port, rest_port) = (super::fleet::free_port(), super::fleet::free_port());
-        Fleet { dir: tempfile::tempdir().expect("tempdir"), project: format!("grip{name}{}", std::process::id()), port, rest_port }
+        let reserved = [crate::ports::reserve_port(), crate::ports::reserve_port()];
+        let (port, rest_port) = (reserved[0].port, reserved[1].port);
+        let project = format!("grip{name}{}", std::process::id());
+        Fleet { dir: tempfile::tempdir().expect("tempdir"), project, port, rest_port, _reserved: reserved }
     }
 
     /// `deploy/fleet VERB` for this fleet, three robots.

@@ -7,13 +7,13 @@
 //! keeps every acknowledged entry across kill -9.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use crate::ports::{reserve_port, ReservedPort};
 use grip::fleet_log::{segments, Recorder};
 use grip_node::net::{zenoh_config, Role};
 use grip_node::{get_one, NetworkArgs};
 use grip_proto::msg::*;
 use grip_proto::{encode, Keys, SCHEMA_VERSION};
 use grip_world::{Region, RobotSpec, Scenario};
-use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -39,10 +39,6 @@ impl Procs {
     }
 }
 
-pub(crate) fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
 fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
@@ -64,6 +60,7 @@ fn scenario() -> Scenario {
 struct Fleet {
     dir: tempfile::TempDir,
     ports: Vec<u16>,
+    _reserved: Vec<ReservedPort>,
     procs: Procs,
 }
 
@@ -152,6 +149,26 @@ fn rejected(h: &Health) -> u64 {
     h.counters.iter().filter(|(k, _)| k.starts_with("rejected.")).map(|(_, v)| v).sum()
 }
 
+#[test]
+fn reserved_ports_are_distinct_below_the_ephemeral_range_and_held() {
+    let ephemeral_floor: u16 = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|low| low.parse().ok()))
+        .unwrap_or(32768);
+    let held: Vec<ReservedPort> = (0..50).map(|_| reserve_port()).collect();
+    let mut ports: Vec<u16> = held.iter().map(|r| r.port).collect();
+    assert!(ports.iter().all(|p| (10_000..ephemeral_floor).contains(p)), "{ports:?}");
+    ports.sort_unstable();
+    ports.dedup();
+    assert_eq!(ports.len(), 50, "a port was handed out twice while held");
+    // While held, its lock file cannot be taken by another reservation.
+    let lock = std::fs::File::open(std::env::temp_dir().join("grip-test-ports").join(format!("{}.lock", held[0].port))).unwrap();
+    assert!(lock.try_lock().is_err(), "port {} is not locked while held", held[0].port);
+    let first = held[0].port;
+    drop(held);
+    assert!(lock.try_lock().is_ok(), "port {first} still locked after its guard was dropped");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     let dir = tempfile::tempdir().unwrap();
@@ -161,8 +178,9 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     let scenario_path: PathBuf = dir.path().join("scenario.json");
     std::fs::write(&scenario_path, serde_json::to_string(&scenario()).unwrap()).unwrap();
     let db = dir.path().join("registry.redb");
-    let ports: Vec<u16> = (0..6).map(|_| free_port()).collect();
-    let mut fleet = Fleet { dir, ports, procs: Procs(Vec::new()) };
+    let reserved: Vec<ReservedPort> = (0..6).map(|_| reserve_port()).collect();
+    let ports = reserved.iter().map(|r| r.port).collect();
+    let mut fleet = Fleet { dir, ports, _reserved: reserved, procs: Procs(Vec::new()) };
     let (m, sc, robots) = (path_arg(&model), path_arg(&scenario_path), ["--robot", "robot-a", "--robot", "robot-b"].map(String::from));
     let registry_args = vec!["--db".into(), path_arg(&db), "--model".into(), checkpoint.id().to_string()];
     fleet.spawn("registry", 0, &registry_args);

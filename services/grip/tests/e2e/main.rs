@@ -2,6 +2,9 @@
 //! own would be another link of zenoh, candle and MuJoCo's driver code,
 //! the slowest step of a CI build.
 
+#[path = "../../../../tests/support/ports.rs"]
+mod ports;
+
 mod chaos;
 mod cli;
 mod compose;

@@ -8,7 +8,8 @@
 //! graph shows grip's nodes with the right types and QoS.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::{free_port, Procs};
+use crate::fleet::Procs;
+use crate::ports::reserve_port;
 use grip_node::zenoh;
 use grip_proto::msg::{CoeffEstimate, PlanStatus, PlanSummary, UpdateOutcome};
 use grip_proto::{decode, Keys};
@@ -102,7 +103,8 @@ async fn a_ros2_robot_on_rmw_zenoh_is_learned_and_driven_to_its_goal_pose() {
     grip::fleet::embedded_model().unwrap().save(&model).unwrap();
     let robots_file = d.join("robots.json");
     std::fs::write(&robots_file, format!(r#"{{ "robots": [ {{ "name": "{ROBOT}", "namespace": "{NAMESPACE}" }} ] }}"#)).unwrap();
-    let port = free_port();
+    let reserved = reserve_port();
+    let port = reserved.port;
     let client = client_config(d, port).display().to_string();
     let (m, rf) = (model.display().to_string(), robots_file.display().to_string());
     let common = |extra: &[&str]| -> Vec<String> {

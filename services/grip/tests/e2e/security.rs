@@ -19,6 +19,7 @@ const FLEET: &str = "sec";
 struct Router {
     child: Child,
     port: u16,
+    _reserved: crate::ports::ReservedPort,
     dir: tempfile::TempDir,
 }
 
@@ -52,7 +53,8 @@ fn start_router_as(own: &str, names: &[&str], acl: Value) -> Router {
     certs(&tls_dir, names);
     // Same names, another CA: certificates nobody here trusts.
     certs(&dir.path().join("rogue"), &["robot-1"]);
-    let port = super::fleet::free_port();
+    let reserved = crate::ports::reserve_port();
+    let port = reserved.port;
     let config = tls::router(&[format!("tls/127.0.0.1:{port}")], &[], &Credentials::in_dir(&tls_dir, own), acl);
     let file = dir.path().join("router.json5");
     std::fs::write(&file, serde_json::to_string_pretty(&config).expect("json")).expect("write config");
@@ -65,7 +67,7 @@ fn start_router_as(own: &str, names: &[&str], acl: Value) -> Router {
         .stderr(log)
         .spawn()
         .expect("start grip-router");
-    Router { child, port, dir }
+    Router { child, port, _reserved: reserved, dir }
 }
 
 impl Router {
