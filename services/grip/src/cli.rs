@@ -425,7 +425,9 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("error: {err:?}");
+            // The cause chain on one line, as the services print it; `{:?}`
+            // would add a stack trace wherever RUST_BACKTRACE is set.
+            eprintln!("error: {err:#}");
             ExitCode::FAILURE
         }
     }

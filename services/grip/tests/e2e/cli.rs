@@ -4,8 +4,10 @@
 
 use std::process::Command;
 
+/// Runs grip as a user whose shell sets `RUST_BACKTRACE=1` (many do, and
+/// these machines do): errors must still read as one message.
 fn grip(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_grip")).args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_grip")).args(args).env("RUST_BACKTRACE", "1").output().unwrap();
     (out.status.success(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
 }
 
@@ -42,6 +44,10 @@ fn missing_models_name_the_path() {
     let (ok, text) = grip(&["eval", "vdp", "--quick", "--models", models.to_str().unwrap(), "--out", dir.path().to_str().unwrap()]);
     assert!(!ok);
     assert!(text.contains("no-such-models") && text.contains("loading the fe model"), "{text}");
+    // The cause chain on the error's one line, and no stack trace.
+    let error = text.lines().find(|l| l.starts_with("error: ")).unwrap_or_default();
+    assert!(error.contains("loading the fe model") && error.contains("no-such-models"), "{text}");
+    assert!(!text.contains("backtrace"), "{text}");
     // Nothing half-written: no summary without results.
     assert!(!dir.path().join("summary.json").exists());
 }
