@@ -140,7 +140,8 @@ pub struct PlannerOptions {
     #[arg(long)]
     pub lockstep: bool,
     /// In lockstep, wait up to this long (s, wall clock) for the estimate of
-    /// the step that just ended before planning, once an estimator has been heard.
+    /// the step that just ended before planning, from the run's first step
+    /// on; with no estimator heard yet, only once.
     #[arg(long, value_name = "SECONDS", default_value_t = 0.5)]
     pub lockstep_wait: f64,
     /// Threads one robot's rollouts run on (1 or 2): with 2, a large

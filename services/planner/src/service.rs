@@ -323,6 +323,9 @@ struct Robot {
     plant_clock: PlantClock,
     /// Lockstep: the last odometry stamp planned; a resent sample is not planned twice.
     last_planned: Option<f64>,
+    /// Lockstep: a wait for the first estimate ran out with no estimator
+    /// heard yet; until one is, plans do not wait.
+    waited_unheard: bool,
     /// When the last iteration started (local clock), for the timer's fallback.
     last_iteration: Option<Instant>,
     /// When the last iteration that fresh odometry started began: the rate cap.
@@ -377,6 +380,7 @@ impl Robot {
             adaptation,
             plant_clock: PlantClock::default(),
             last_planned: None,
+            waited_unheard: false,
             last_iteration: None,
             last_on_odometry: None,
             goal: None,
@@ -495,24 +499,31 @@ impl Robot {
 
     /// Lockstep: waits (bounded) for the estimate (or adapted weights) of
     /// the step that ended at the current odometry, so the plan uses it
-    /// whatever the message order. Only once an estimator or adapter has
-    /// been heard from: without one there is nothing to wait for.
+    /// whatever the message order, from the run's first transition on (the
+    /// first plan with an estimate must not depend on which message came
+    /// first, or runs with one seed differ from their first command). An
+    /// estimator or adapter that is not there costs one wait, not one per
+    /// step: after a wait that ran out with none heard, plans go on without
+    /// waiting until one is heard.
     async fn await_adaptation(
         &mut self,
         adaptations: &grip_node::zenoh::pubsub::Subscriber<grip_node::zenoh::handlers::FifoChannelHandler<Sample>>,
     ) {
         let Some((odom, _)) = &self.odom else { return };
         let stamp = odom.stamp;
-        if self.adaptation == Adaptation::Fixed || self.adapted_stamp.is_none() {
+        // The run's first sample ends no transition: nothing to wait for.
+        let ends_a_transition = self.plant_clock.elapsed(stamp).is_some_and(|t| t > 1e-9);
+        if self.adaptation == Adaptation::Fixed || !ends_a_transition || (self.adapted_stamp.is_none() && self.waited_unheard) {
             return;
         }
         let deadline = tokio::time::Instant::now() + self.shared.opts.lockstep_wait();
-        while self.adapted_stamp.is_some_and(|a| a < stamp - 1e-9) {
+        while self.adapted_stamp.is_none_or(|a| a < stamp - 1e-9) {
             match tokio::time::timeout_at(deadline, adaptations.recv_async()).await {
                 Ok(Ok(s)) => self.on_adaptation(&s),
                 Ok(Err(_)) => return,
                 Err(_) => {
                     self.shared.ctx.counters.incr("lockstep.estimate_timeouts");
+                    self.waited_unheard |= self.adapted_stamp.is_none();
                     return;
                 }
             }

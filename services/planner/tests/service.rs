@@ -477,3 +477,62 @@ async fn a_missing_model_is_an_error() {
     assert!(format!("{err:#}").contains("loading the model"), "{err:#}");
     session.close().await.unwrap();
 }
+
+/// In lockstep the plan for the sample that ends the run's first
+/// transition waits for that transition's estimate, even before any
+/// estimator has been heard: which message came first must not decide
+/// what the robot does (runs with one seed differed from there).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_lockstep_the_first_transitions_plan_waits_for_its_estimate() {
+    let dir = tempfile::tempdir().unwrap();
+    let checkpoint = common::save(common::linear_vehicle(true), dir.path());
+    let session = session().await;
+    let keys = Keys::new("test-lockstep").unwrap();
+    let ctx = ServiceContext::new(session.clone(), keys.clone(), "planner");
+    let counters = ctx.counters.clone();
+    let mut opts = PlannerOptions::new(dir.path());
+    opts.robots = vec![ROBOT.into()];
+    opts.lockstep = true;
+    opts.lockstep_wait = 30.0;
+    opts.dt = Some(0.1);
+    opts.stale_after = 60.0;
+    let plans = session.declare_subscriber(keys.plan(ROBOT).unwrap()).await.unwrap();
+    let service = tokio::spawn(grip_planner::run(ctx, opts));
+    let goal = Goal { schema_version: SCHEMA_VERSION, robot: ROBOT.into(), waypoints: vec![[3.0, 0.0]], tolerance: 0.3 };
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while counters.get("goal.received") == 0 {
+        assert!(tokio::time::Instant::now() < deadline, "the planner did not take the goal");
+        put_json(&session, &keys.goal(ROBOT).unwrap(), &goal).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let odom_key = keys.odom(ROBOT).unwrap();
+    let planned = |stamp: f64| move |b: &[u8]| decode::<PlanSummary>(b).ok().filter(|s| s.odometry_stamp == Some(stamp));
+    // Sample 1 (resent until planned, as a lockstep plant does) ends no transition.
+    let first = Odometry { seq: 1, stamp: 0.0, ..odometry(0.0) };
+    loop {
+        put_json(&session, &odom_key, &first).await.unwrap();
+        match tokio::time::timeout(Duration::from_millis(200), wait_for(&plans, "the first plan", planned(0.0))).await {
+            Ok(plan) => break assert_eq!(plan.status, PlanStatus::Driving, "{plan:?}"),
+            Err(_) => assert!(tokio::time::Instant::now() < deadline, "no plan for the first sample"),
+        }
+    }
+    put_json(&session, &odom_key, &Odometry { seq: 2, stamp: 0.1, ..odometry(0.05) }).await.unwrap();
+    while counters.get("odom.received") < 2 {
+        assert!(tokio::time::Instant::now() < deadline, "the second sample never arrived");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    // Heard, and no estimator yet: no plan for it until its estimate comes.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    while let Ok(Some(sample)) = plans.try_recv() {
+        let early = planned(0.1)(&sample.payload().to_bytes());
+        assert!(early.is_none(), "planned before the estimate of its transition: {early:?}");
+    }
+    let est = CoeffEstimate { stamp: 0.1, ..estimate(checkpoint.id().clone(), vec![1.0]) };
+    put_json(&session, &keys.coeffs(ROBOT).unwrap(), &est).await.unwrap();
+    let plan = wait_for(&plans, "the plan for the second sample", planned(0.1)).await;
+    assert_eq!(plan.status, PlanStatus::Driving, "{plan:?}");
+    assert_eq!(counters.get("coeffs.received"), 1);
+    assert_eq!(counters.get("lockstep.estimate_timeouts"), 0);
+    service.abort();
+    session.close().await.unwrap();
+}
