@@ -24,7 +24,7 @@ pub struct ReservedPort {
 }
 
 /// The lowest port of the kernel's ephemeral range (Linux default 32768).
-fn ephemeral_floor() -> u16 {
+pub fn ephemeral_floor() -> u16 {
     std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
         .ok()
         .and_then(|s| s.split_whitespace().next().and_then(|low| low.parse().ok()))

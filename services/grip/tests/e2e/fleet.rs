@@ -151,10 +151,7 @@ fn rejected(h: &Health) -> u64 {
 
 #[test]
 fn reserved_ports_are_distinct_below_the_ephemeral_range_and_held() {
-    let ephemeral_floor: u16 = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|low| low.parse().ok()))
-        .unwrap_or(32768);
+    let ephemeral_floor = crate::ports::ephemeral_floor();
     let held: Vec<ReservedPort> = (0..50).map(|_| reserve_port()).collect();
     let mut ports: Vec<u16> = held.iter().map(|r| r.port).collect();
     assert!(ports.iter().all(|p| (10_000..ephemeral_floor).contains(p)), "{ports:?}");
