@@ -140,6 +140,10 @@ pub struct LoopRecording {
     /// (sim stamp, unix time) of odometry as it arrived: maps what the
     /// services stamp on the wall clock (the registry's history) to sim time.
     pub clock: Vec<(f64, f64)>,
+    /// Plans the planner made without the estimate of the step just ended,
+    /// its `--lockstep-wait` having run out (`lockstep.estimate_timeouts`):
+    /// where this is not 0, the run depended on the machine's speed.
+    pub estimate_timeouts: u64,
 }
 
 impl LoopRecording {
@@ -290,7 +294,9 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
         let rec = Arc::new(Mutex::new(LoopRecording::default()));
         let _subs = subscribe(&session, &keys, rec.clone()).await?;
         let _ros_subs = subscribe_ros2(&session, &ros2_robots, rec.clone()).await?;
-        tasks.spawn(grip_planner::run(ctx("planner"), planner));
+        let planner_ctx = ctx("planner");
+        let planner_counters = planner_ctx.counters.clone();
+        tasks.spawn(grip_planner::run(planner_ctx, planner));
 
         let trace = spec.dir.join("trace.csv");
         let log = std::fs::File::create(spec.dir.join("plant.log")).context("creating plant.log")?;
@@ -351,6 +357,7 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
         outcome?;
         let mut r = std::mem::take(&mut *rec.lock().map_err(|_| anyhow!("recording lock poisoned"))?);
         r.wall_seconds = started.elapsed().as_secs_f64();
+        r.estimate_timeouts = planner_counters.get("lockstep.estimate_timeouts");
         let log = std::fs::read_to_string(spec.dir.join("plant.log")).unwrap_or_default();
         r.plant_summary = log.lines().rfind(|l| l.starts_with("grip-sim: ") && l.contains(" sim s, ")).unwrap_or_default().to_owned();
         r.odometry_to_command_ms = answer_latency(&r.plant_summary);

@@ -354,7 +354,7 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
             say(
                 &bar,
                 format!(
-                    "{} run {run}: {} in {:.1} s sim ({:.1} s wall), {} collisions, {:.2} m off the course at most, tracking {:.3} m{}",
+                    "{} run {run}: {} in {:.1} s sim ({:.1} s wall), {} collisions, {:.2} m off the course at most, tracking {:.3} m{}{}",
                     r.model,
                     if r.completed { "finished" } else { "did not finish" },
                     r.time_to_finish.unwrap_or(f64::NAN),
@@ -366,6 +366,7 @@ pub fn closed_loop(opts: &ClosedLoopOptions) -> Result<()> {
                         ", odometry -> command p50 {p50:.2} ms p99 {p99:.2} ms (planning {:.2} ms)",
                         r.planning_ms
                     )),
+                    timeouts_note(rec.estimate_timeouts),
                 ),
             );
             for (robot, odom) in &rec.odometry {
@@ -520,6 +521,14 @@ pub struct SeedingRun {
     pub seeded: bool,
 }
 
+/// Said after a run whose planner planned without the latest estimate.
+fn timeouts_note(timeouts: u64) -> String {
+    match timeouts {
+        0 => String::new(),
+        n => format!("; {n} plan(s) without the step's estimate (--lockstep-wait ran out)"),
+    }
+}
+
 /// (x, u, dt, x' - x) in f32, as the model takes them.
 type Sample32 = (Vec<f32>, Vec<f32>, f32, Vec<f32>);
 
@@ -652,10 +661,11 @@ pub fn seeding(opts: &SeedingOptions) -> Result<()> {
                     say(
                         &bar,
                         format!(
-                            "{tag} run {run}: first 2 s error {:.3e}, within 1.5x of the oracle after {} (seeded: {})",
+                            "{tag} run {run}: first 2 s error {:.3e}, within 1.5x of the oracle after {} (seeded: {}){}",
                             r.first_window_error,
                             r.time_to_oracle.map_or("never".into(), |t| format!("{t:.1} s")),
-                            r.seeded
+                            r.seeded,
+                            timeouts_note(rec.estimate_timeouts)
                         ),
                     );
                     runs.push(r);
