@@ -8,6 +8,7 @@ pub mod access;
 pub mod metrics;
 pub mod rest;
 pub mod tls;
+mod watchdog;
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
@@ -47,7 +48,7 @@ fn gateway_token(addr: SocketAddr, file: Option<&std::path::Path>) -> Result<Opt
 /// Runs the router until Ctrl-C / SIGTERM. Without a configuration file
 /// it listens on the loopback default, like `grip fleet up`.
 pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> {
-    grip_node::init_tracing();
+    watchdog::init_tracing();
     let keys = Keys::new(&common.fleet)?;
     let token = match opts.rest {
         Some(addr) => gateway_token(addr, opts.rest_token_file.as_deref())?,
