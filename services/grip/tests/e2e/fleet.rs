@@ -59,17 +59,17 @@ fn scenario() -> Scenario {
 
 struct Fleet {
     dir: tempfile::TempDir,
-    ports: Vec<u16>,
-    _reserved: Vec<ReservedPort>,
+    /// Held while the fleet lives: one each for services 0-4, one for the test.
+    ports: Vec<ReservedPort>,
     procs: Procs,
 }
 
 impl Fleet {
     fn args(&self, me: usize) -> Vec<String> {
-        let mut a = vec!["--fleet".into(), FLEET.into(), "--listen".into(), endpoint(self.ports[me])];
+        let mut a = vec!["--fleet".into(), FLEET.into(), "--listen".into(), endpoint(self.ports[me].port)];
         for (i, p) in self.ports.iter().enumerate() {
             if i != me {
-                a.extend(["--connect".into(), endpoint(*p)]);
+                a.extend(["--connect".into(), endpoint(p.port)]);
             }
         }
         a
@@ -122,7 +122,7 @@ impl Fleet {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_grip"));
         cmd.args(args).args(["--fleet", FLEET]);
         for p in &self.ports {
-            cmd.args(["--connect", &endpoint(*p)]);
+            cmd.args(["--connect", &endpoint(p.port)]);
         }
         let out = cmd.output().unwrap();
         if out.status.success() {
@@ -175,9 +175,8 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     let scenario_path: PathBuf = dir.path().join("scenario.json");
     std::fs::write(&scenario_path, serde_json::to_string(&scenario()).unwrap()).unwrap();
     let db = dir.path().join("registry.redb");
-    let reserved: Vec<ReservedPort> = (0..6).map(|_| reserve_port()).collect();
-    let ports = reserved.iter().map(|r| r.port).collect();
-    let mut fleet = Fleet { dir, ports, _reserved: reserved, procs: Procs(Vec::new()) };
+    let ports = (0..6).map(|_| reserve_port()).collect();
+    let mut fleet = Fleet { dir, ports, procs: Procs(Vec::new()) };
     let (m, sc, robots) = (path_arg(&model), path_arg(&scenario_path), ["--robot", "robot-a", "--robot", "robot-b"].map(String::from));
     let registry_args = vec!["--db".into(), path_arg(&db), "--model".into(), checkpoint.id().to_string()];
     fleet.spawn("registry", 0, &registry_args);
@@ -188,8 +187,8 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     // This test is a peer too: it records estimates and sends bad input.
     let net = NetworkArgs {
         zenoh_config: None,
-        listen: vec![endpoint(fleet.ports[5])],
-        connect: fleet.ports[..5].iter().map(|p| endpoint(*p)).collect(),
+        listen: vec![endpoint(fleet.ports[5].port)],
+        connect: fleet.ports[..5].iter().map(|p| endpoint(p.port)).collect(),
     };
     let session = zenoh::open(zenoh_config(&net, Role::Listen).unwrap()).await.unwrap();
     let keys = Keys::new(FLEET).unwrap();
