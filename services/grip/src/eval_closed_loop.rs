@@ -557,6 +557,10 @@ pub(crate) struct VisitErrors {
     pub time_to_oracle: Option<f64>,
     /// The batch oracle's mean error on the visit (its alpha fitted to all of it).
     pub oracle_error: f64,
+    /// The oracle's mean error over the same first-2-s window: what the
+    /// best constant coefficients for this visit (a perfect seed) would
+    /// have scored there, the floor under any seed.
+    pub oracle_first_window_error: f64,
 }
 
 pub(crate) fn visit_errors(fe: &Checkpoint, on: &[(Transition, f64)]) -> Result<VisitErrors> {
@@ -579,7 +583,8 @@ pub(crate) fn visit_errors(fe: &Checkpoint, on: &[(Transition, f64)]) -> Result<
     let time_to_oracle =
         (0..err.len() - half).find(|&i| mean(&err[i..i + half]) <= 1.5 * mean(&oracle[i..i + half])).map(|i| on[i].0.stamp - start);
     let (first_window_error, _) = crate::fleet_log::visit_windows(&err);
-    Ok(VisitErrors { first_window_error, time_to_oracle, oracle_error: mean(&oracle) })
+    let (oracle_first_window_error, _) = crate::fleet_log::visit_windows(&oracle);
+    Ok(VisitErrors { first_window_error, time_to_oracle, oracle_error: mean(&oracle), oracle_first_window_error })
 }
 
 /// A run whose robot left the terrain before two windows of transitions:

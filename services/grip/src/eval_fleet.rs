@@ -11,11 +11,13 @@
 //!   the same unchanged terrain, `d^2 = da^T (P1 + P2)^-1 da` should be
 //!   chi-square with k degrees of freedom (its PIT values uniform);
 //! - **versioning**: sim seconds from the first robot on wet turf to the
-//!   registry's new version of turf;
+//!   registry's new version of turf, and from the second robot on it (the
+//!   registry wants evidence from more than one short visit);
 //! - **seeding**: for each robot's arrival on a terrain another robot
 //!   crossed first, the first-2-s one-step error and the time to within
 //!   1.5x of the oracle, with the registry against alone (same robot, seed
-//!   and terrain), compared at the 90th percentile;
+//!   and terrain), compared at the 90th percentile; beside them the
+//!   visit's own oracle over the same window, the floor under any seed;
 //! - **knowledge**: each terrain's entry, replayed contribution by
 //!   contribution through the registry's own decision, scored on a held-out
 //!   visit (robot-0's, from the run without the registry);
@@ -126,6 +128,8 @@ pub struct Arrival {
     pub seeded: bool,
     pub transitions: usize,
     pub first_window_error: f64,
+    /// The visit's oracle over the same window (the floor under any seed).
+    pub oracle_first_window_error: f64,
     pub time_to_oracle: Option<f64>,
 }
 
@@ -185,6 +189,11 @@ pub struct VersionRow {
     pub run: usize,
     /// Sim second the first robot was on wet turf.
     pub first_on_changed: Option<f64>,
+    /// Sim second a second robot was on wet turf. The registry needs
+    /// evidence from more than one short visit, so when the first robot
+    /// only crossed a corner of the change, this is when the evidence
+    /// could begin to agree.
+    pub second_on_changed: Option<f64>,
     /// Sim second the registry opened turf's next version.
     pub new_version_at: Option<f64>,
     pub latency: Option<f64>,
@@ -288,6 +297,7 @@ fn arrivals(fe: &Checkpoint, robots: usize, run: usize, registry: bool, change_a
                 seeded,
                 transitions: on.len(),
                 first_window_error: v.first_window_error,
+                oracle_first_window_error: v.oracle_first_window_error,
                 time_to_oracle: v.time_to_oracle,
             });
         }
@@ -412,19 +422,24 @@ fn registry_run(dir: &Path, robots: usize, run: usize, change_at: f64, rec: &Loo
         }
         histories.push((terrain, history));
     }
-    // The first robot on wet turf: its first transition there after the change.
-    let first_on_changed = rec
+    // Each robot's first transition on wet turf, earliest first.
+    let mut on_changed: Vec<f64> = rec
         .transitions
         .values()
-        .flatten()
-        .filter(|t| t.terrain.as_deref() == Some(CHANGING) && t.stamp + t.dt >= change_at)
-        .map(|t| t.stamp.max(change_at))
-        .min_by(f64::total_cmp);
+        .filter_map(|ts| {
+            ts.iter()
+                .filter(|t| t.terrain.as_deref() == Some(CHANGING) && t.stamp + t.dt >= change_at)
+                .map(|t| t.stamp.max(change_at))
+                .min_by(f64::total_cmp)
+        })
+        .collect();
+    on_changed.sort_by(f64::total_cmp);
+    let (first_on_changed, second_on_changed) = (on_changed.first().copied(), on_changed.get(1).copied());
     let latency = match (first_on_changed, new_version_at) {
         (Some(a), Some(b)) => Some(b - a),
         _ => None,
     };
-    let version = VersionRow { robots, run, first_on_changed, new_version_at, latency, versions: turf_versions };
+    let version = VersionRow { robots, run, first_on_changed, second_on_changed, new_version_at, latency, versions: turf_versions };
     Ok(RegistryRun { contributions, nis, histories, version })
 }
 
@@ -628,15 +643,22 @@ fn summarize(
     );
     let _ = writeln!(
         md,
-        "| robots | contributions accepted (unchanged terrain) | of them, heavy robot | wet turf: new version after (s) | arrivals seeded | first 2 s p90: registry / alone (ratio) | time to 1.5x oracle p90 (s): registry / alone (ratio) |\n|---|---|---|---|---|---|---|"
+        "| robots | contributions accepted (unchanged terrain) | of them, heavy robot | wet turf: new version after the first robot on it (s) | arrivals seeded | first 2 s p90: registry / alone (ratio) | the same, a perfect seed (the visit's oracle) / alone | time to 1.5x oracle p90 (s): registry / alone (ratio) |\n|---|---|---|---|---|---|---|---|"
     );
     for &n in &opts.robots {
         let honest: Vec<&ContributionRow> = contributions.iter().filter(|c| c.robots == n && !c.changed).collect();
         let accepted = honest.iter().filter(|c| c.accepted).count();
         let heavy: Vec<&&ContributionRow> = honest.iter().filter(|c| c.heavy).collect();
         let heavy_accepted = heavy.iter().filter(|c| c.accepted).count();
-        let lat: Vec<String> =
-            versions.iter().filter(|v| v.robots == n).map(|v| v.latency.map_or("never".into(), |l| format!("{l:.1}"))).collect();
+        let lat: Vec<String> = versions
+            .iter()
+            .filter(|v| v.robots == n)
+            .map(|v| match (v.latency, v.new_version_at.zip(v.second_on_changed)) {
+                (Some(l), Some((at, second))) => format!("{l:.1} ({:.1} after the 2nd robot)", at - second),
+                (Some(l), None) => format!("{l:.1}"),
+                (None, _) => "never".into(),
+            })
+            .collect();
         let pairs = paired(arrivals, |a| a.robots == n && !a.first && !a.changed);
         let seeded = pairs.iter().filter(|(a, _)| a.seeded).count();
         let first_reg: Vec<f64> = pairs.iter().map(|(a, _)| a.first_window_error).collect();
@@ -644,16 +666,19 @@ fn summarize(
         let time_reg: Vec<f64> = pairs.iter().map(|(a, _)| oracle_time(a)).collect();
         let time_alone: Vec<f64> = pairs.iter().map(|(_, b)| oracle_time(b)).collect();
         let (fr, fa) = (quantile(first_reg.iter().copied(), 0.9), quantile(first_alone.iter().copied(), 0.9));
+        // The floor under any seed: the visit's own best constant coefficients.
+        let fo = quantile(pairs.iter().map(|(a, _)| a.oracle_first_window_error), 0.9);
         let (tr, ta) = (quantile(time_reg.iter().copied(), 0.9), quantile(time_alone.iter().copied(), 0.9));
         let _ = writeln!(
             md,
-            "| {n} | {accepted} / {} ({:.1} %) | {heavy_accepted} / {} | {} | {seeded} / {} | {fr:.3e} / {fa:.3e} ({:.2}) | {tr:.1} / {ta:.1} ({:.2}) |",
+            "| {n} | {accepted} / {} ({:.1} %) | {heavy_accepted} / {} | {} | {seeded} / {} | {fr:.3e} / {fa:.3e} ({:.2}) | {fo:.3e} ({:.2}) | {tr:.1} / {ta:.1} ({:.2}) |",
             honest.len(),
             pct(accepted, honest.len()),
             heavy.len(),
             lat.join(", "),
             pairs.len(),
             fr / fa,
+            fo / fa,
             tr / ta
         );
         json.insert(
@@ -663,7 +688,7 @@ fn summarize(
                 "heavy_contributions": heavy.len(), "heavy_accepted": heavy_accepted,
                 "version_latency_s": versions.iter().filter(|v| v.robots == n).map(|v| v.latency).collect::<Vec<_>>(),
                 "paired_arrivals": pairs.len(), "seeded_arrivals": seeded,
-                "first_window_error_p90": { "registry": fr, "alone": fa },
+                "first_window_error_p90": { "registry": fr, "alone": fa, "oracle": fo },
                 "time_to_oracle_p90": { "registry": tr, "alone": ta },
             }),
         );
@@ -680,7 +705,13 @@ fn summarize(
     let wet = paired(arrivals, |a| a.changed && !a.first);
     let (wr, wa) =
         (quantile(wet.iter().map(|(a, _)| a.first_window_error), 0.9), quantile(wet.iter().map(|(_, b)| b.first_window_error), 0.9));
-    let _ = writeln!(md, "Arrivals on wet turf ({}): first-2-s error p90 {wr:.3e} with the registry against {wa:.3e} alone.", wet.len());
+    if wet.is_empty() {
+        // Arrivals are first visits; on this course they all begin before the change unless it comes early.
+        let _ = writeln!(md, "Arrivals on wet turf: none (every robot's first visit of turf began before it got wet).");
+    } else {
+        let _ =
+            writeln!(md, "Arrivals on wet turf ({}): first-2-s error p90 {wr:.3e} with the registry against {wa:.3e} alone.", wet.len());
+    }
     // Calibration.
     let k = nis.first().map_or(0, |r| r.k);
     let _ = writeln!(
@@ -740,7 +771,12 @@ fn plots(opts: &FleetOptions, arrivals: &[Arrival], nis: &[NisRow], knowledge: &
             })
             .collect()
     };
-    let first = per(&|a| a.first_window_error);
+    let mut first = per(&|a| a.first_window_error);
+    // Beside them, the floor under any seed: each seeded visit's own oracle.
+    for (&n, bars) in opts.robots.iter().zip(&mut first) {
+        let pairs = paired(arrivals, |a| a.robots == n && !a.first && !a.changed);
+        bars.push(p10_50_90(&pairs.iter().map(|(a, _)| a.oracle_first_window_error).collect::<Vec<_>>()));
+    }
     if first.iter().flatten().flatten().any(|v| v.is_finite() && *v > 0.0) {
         interval_chart_png(
             &opts.out.join("first_window_error.png"),
@@ -748,7 +784,7 @@ fn plots(opts: &FleetOptions, arrivals: &[Arrival], nis: &[NisRow], knowledge: &
                 title: "First 2 s on a terrain another robot crossed first (p10, median, p90)",
                 y_label: "one-step squared error",
                 categories: &categories,
-                methods: &methods,
+                methods: &["registry", "alone", "a perfect seed (the visit's oracle)"],
                 values: &first,
             },
         )?;

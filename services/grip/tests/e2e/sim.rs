@@ -166,6 +166,9 @@ fn the_fleet_evaluation_runs_and_seeds_the_second_robot() {
     let (fused, all) = (two["accepted_unchanged"].as_u64().unwrap(), two["contributions_unchanged"].as_u64().unwrap());
     assert!(all >= 5 && fused >= all / 2, "{fused} of {all} honest contributions fused: {two}");
     assert!(summary["calibration"]["pairs"].as_u64().unwrap() >= 1, "{summary}");
+    // The floor under any seed is measured beside the seeded and lone errors.
+    let oracle = two["first_window_error_p90"]["oracle"].as_f64().unwrap();
+    assert!(oracle.is_finite() && oracle > 0.0, "the visits' oracle over the first 2 s: {two}");
     let contributions = std::fs::read_to_string(out.path().join("contributions.csv")).unwrap();
     assert!(contributions.lines().count() > all as usize, "one line per contribution and a header");
 }
