@@ -294,7 +294,8 @@ struct Adapted {
     model: Option<Arc<Model>>,
 }
 
-struct Keys {
+/// One robot's keys, resolved once from [`grip_proto::Keys`].
+struct RobotKeys {
     odom: String,
     /// `coeffs`, or `weights` for a MAML model.
     adaptation: String,
@@ -306,7 +307,7 @@ struct Keys {
 struct Robot {
     shared: Arc<Shared>,
     name: String,
-    keys: Keys,
+    keys: RobotKeys,
     /// Some for a ROS 2 robot: odometry, goals, commands and plans go through it.
     ros: Option<Arc<RosIo>>,
     odom: Option<(Odometry, Instant)>,
@@ -346,7 +347,7 @@ impl Robot {
         let adaptation = Adaptation::of(shared.model.arch.kind);
         let adaptation_key = if adaptation == Adaptation::Weights { k.weights(&name)? } else { k.coeffs(&name)? };
         let keys =
-            Keys { odom: k.odom(&name)?, adaptation: adaptation_key, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
+            RobotKeys { odom: k.odom(&name)?, adaptation: adaptation_key, goal: k.goal(&name)?, cmd: k.cmd(&name)?, plan: k.plan(&name)? };
         let mppi = Mppi::new(shared.opts.mppi_config(index)?, CONTROL_DIM)?;
         let mut dynamics = FeDynamics::with_threads(shared.model.clone(), shared.opts.samples, shared.opts.rollout_threads.into())?;
         if shared.opts.fast_tanh {
