@@ -654,7 +654,8 @@ fn summarize(
             .iter()
             .filter(|v| v.robots == n)
             .map(|v| match (v.latency, v.new_version_at.zip(v.second_on_changed)) {
-                (Some(l), Some((at, second))) => format!("{l:.1} ({:.1} after the 2nd robot)", at - second),
+                (Some(l), Some((at, second))) if at >= second => format!("{l:.1} ({:.1} after the 2nd robot)", at - second),
+                (Some(l), Some((at, second))) => format!("{l:.1} (before the 2nd robot, by {:.1})", second - at),
                 (Some(l), None) => format!("{l:.1}"),
                 (None, _) => "never".into(),
             })
