@@ -515,6 +515,12 @@ fn paired(arrivals: &[Arrival], keep: impl Fn(&Arrival) -> bool) -> Vec<(&Arriva
         .collect()
 }
 
+/// The pairs the seeding goals are judged on: arrivals of fleet size `n`
+/// on a terrain another robot crossed first, before it changed.
+fn after_another(arrivals: &[Arrival], n: usize) -> Vec<(&Arrival, &Arrival)> {
+    paired(arrivals, |a| a.robots == n && !a.first && !a.changed)
+}
+
 fn p10_50_90(v: &[f64]) -> [f64; 3] {
     [quantile(v.iter().copied(), 0.1), quantile(v.iter().copied(), 0.5), quantile(v.iter().copied(), 0.9)]
 }
@@ -660,7 +666,7 @@ fn summarize(
                 (None, _) => "never".into(),
             })
             .collect();
-        let pairs = paired(arrivals, |a| a.robots == n && !a.first && !a.changed);
+        let pairs = after_another(arrivals, n);
         let seeded = pairs.iter().filter(|(a, _)| a.seeded).count();
         let first_reg: Vec<f64> = pairs.iter().map(|(a, _)| a.first_window_error).collect();
         let first_alone: Vec<f64> = pairs.iter().map(|(_, b)| b.first_window_error).collect();
@@ -761,11 +767,11 @@ fn summarize(
 fn plots(opts: &FleetOptions, arrivals: &[Arrival], nis: &[NisRow], knowledge: &[KnowledgeRow]) -> Result<()> {
     let categories: Vec<String> = opts.robots.iter().map(|n| format!("{n} robots")).collect();
     let methods = ["registry", "alone"];
+    let by_size: Vec<Vec<(&Arrival, &Arrival)>> = opts.robots.iter().map(|&n| after_another(arrivals, n)).collect();
     let per = |f: &dyn Fn(&Arrival) -> f64| -> Vec<Vec<[f64; 3]>> {
-        opts.robots
+        by_size
             .iter()
-            .map(|&n| {
-                let pairs = paired(arrivals, |a| a.robots == n && !a.first && !a.changed);
+            .map(|pairs| {
                 let reg: Vec<f64> = pairs.iter().map(|(a, _)| f(a)).collect();
                 let alone: Vec<f64> = pairs.iter().map(|(_, b)| f(b)).collect();
                 vec![p10_50_90(&reg), p10_50_90(&alone)]
@@ -774,8 +780,7 @@ fn plots(opts: &FleetOptions, arrivals: &[Arrival], nis: &[NisRow], knowledge: &
     };
     let mut first = per(&|a| a.first_window_error);
     // Beside them, the floor under any seed: each seeded visit's own oracle.
-    for (&n, bars) in opts.robots.iter().zip(&mut first) {
-        let pairs = paired(arrivals, |a| a.robots == n && !a.first && !a.changed);
+    for (pairs, bars) in by_size.iter().zip(&mut first) {
         bars.push(p10_50_90(&pairs.iter().map(|(a, _)| a.oracle_first_window_error).collect::<Vec<_>>()));
     }
     if first.iter().flatten().flatten().any(|v| v.is_finite() && *v > 0.0) {
