@@ -24,6 +24,9 @@ pub enum FleetCommand {
     Up(UpArgs),
     /// Which services are alive, and their health counters.
     Status(StatusArgs),
+    /// Publish N synthetic robots' odometry, estimates and plans at the real
+    /// services' rates (load for the live page, `grip watch`, recorders).
+    Synthetic(crate::synthetic::SyntheticArgs),
 }
 
 #[derive(Debug, Args)]
@@ -52,6 +55,13 @@ pub struct UpArgs {
     /// (the planner's --on-timer: the behaviour before, for latency comparisons).
     #[arg(long)]
     pub planner_on_timer: bool,
+    /// Serve the operators' live fleet page (and the gateway's read-only
+    /// HTTP API) on this loopback address; open http://ADDR/ in a browser.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8000")]
+    pub page: std::net::SocketAddr,
+    /// No page.
+    #[arg(long, conflicts_with = "page")]
+    pub no_page: bool,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -92,6 +102,7 @@ pub fn run(c: FleetCommand) -> Result<()> {
     match c {
         FleetCommand::Up(a) => up(a),
         FleetCommand::Status(a) => status(a),
+        FleetCommand::Synthetic(a) => crate::synthetic::run(a),
     }
 }
 
@@ -100,6 +111,12 @@ fn up(a: UpArgs) -> Result<()> {
         if !(d > 0.0 && d.is_finite()) {
             bail!("--duration {d} must be > 0 seconds");
         }
+    }
+    if !a.no_page && !a.page.ip().is_loopback() {
+        bail!(
+            "--page {}: the local fleet's page has no token, so it listens on loopback only (grip-router --rest with --rest-token-file serves it to a network)",
+            a.page
+        );
     }
     let scenario = grip_plant::load_scenario(a.config.as_ref())?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
@@ -150,6 +167,7 @@ fn up(a: UpArgs) -> Result<()> {
         tasks.spawn(named("ingest", grip_ingest::run(ctx("ingest"), ingest)));
         tasks.spawn(named("planner", grip_planner::run(ctx("planner"), planner)));
         tasks.spawn(named("plant", grip_plant::run(ctx("plant"), plant)));
+        let page = if a.no_page { None } else { serve_page(&mut tasks, &session, &keys, a.page).await };
         let names: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
         let recorder = Recorder::start(&session, &keys, &names).await?;
         println!(
@@ -161,6 +179,9 @@ fn up(a: UpArgs) -> Result<()> {
             checkpoint.model.num_basis(),
             grip_node::net::DEFAULT_ENDPOINT
         );
+        if let Some(addr) = page {
+            println!("the fleet's live page: http://{addr}/");
+        }
         println!("try: grip query {0}   grip watch {0}   grip registry list   grip fleet status", scenario.robots[0].name);
         let started = Instant::now();
         let deadline = a.duration.map(Duration::from_secs_f64);
@@ -190,6 +211,27 @@ fn up(a: UpArgs) -> Result<()> {
         let _ = session.close().await;
         outcome
     })
+}
+
+/// The gateway with the live page on `addr`, beside the fleet; where the
+/// port is taken the fleet runs without it (and says so).
+async fn serve_page(
+    tasks: &mut tokio::task::JoinSet<(&'static str, Result<()>)>,
+    session: &grip_node::zenoh::Session,
+    keys: &Keys,
+    addr: std::net::SocketAddr,
+) -> Option<std::net::SocketAddr> {
+    match tokio::net::TcpListener::bind(addr).await {
+        Ok(listener) => {
+            let gateway = grip_router::rest::Gateway::new(session.clone(), keys, grip_node::Counters::default(), Duration::from_secs(2));
+            tasks.spawn(named("page", gateway.serve(listener)));
+            Some(addr)
+        }
+        Err(e) => {
+            eprintln!("no live page: --page {addr}: {e} (choose another address with --page, or --no-page)");
+            None
+        }
+    }
 }
 
 async fn named(name: &'static str, f: impl std::future::Future<Output = Result<()>>) -> (&'static str, Result<()>) {

@@ -20,6 +20,7 @@ pub mod plot_intervals;
 pub mod plot_map;
 pub mod report;
 pub mod stats;
+pub mod synthetic;
 pub mod train_data;
 pub mod train_skid;
 pub mod vdp;

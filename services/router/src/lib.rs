@@ -5,6 +5,7 @@
 //! deployment renders; they do no I/O.
 
 pub mod access;
+pub mod live;
 pub mod metrics;
 pub mod rest;
 pub mod tls;

@@ -8,14 +8,21 @@
 //! answers it in the OpenMetrics text format, for Prometheus
 //! ([`crate::metrics`]).
 //!
+//! `GET /` is the operators' live fleet page (plain HTML, CSS and
+//! JavaScript from `web/`, compiled in; they hold no fleet data, so they
+//! are served to anyone), and `GET /events` the server-sent events it
+//! reads: a snapshot of [`crate::live::FleetView`], then its updates.
+//!
 //! With a token ([`Gateway::with_token`]) every request must carry
 //! `Authorization: Bearer <token>`, or it is 401 before anything else is
 //! looked at; the router requires one on any address but loopback.
 
 use crate::access::operator_reads;
+use crate::live::Live;
 use anyhow::{anyhow, Result};
 use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
@@ -23,8 +30,11 @@ use grip_node::{get_raw, Counters};
 use grip_proto::msg::Health;
 use grip_proto::Keys;
 use serde_json::{json, Value};
+use std::convert::Infallible;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
+use tokio::sync::broadcast::error::RecvError;
 use zenoh::key_expr::OwnedKeyExpr;
 use zenoh::Session;
 
@@ -36,6 +46,9 @@ pub struct Gateway {
     counters: Counters,
     timeout: Duration,
     token: Option<Arc<str>>,
+    /// The fleet as the page shows it; started by [`Gateway::serve`].
+    live: Option<Live>,
+    pages_open: Arc<AtomicUsize>,
 }
 
 /// Shortest token accepted: a guessable one is no authentication.
@@ -64,7 +77,16 @@ impl Gateway {
     pub fn new(session: Session, keys: &Keys, counters: Counters, timeout: Duration) -> Self {
         // The patterns are built by Keys from checked names: always valid.
         let readable = operator_reads(keys).into_iter().filter_map(|k| OwnedKeyExpr::autocanonize(k).ok()).collect();
-        Gateway { session, keys: keys.clone(), readable: Arc::new(readable), counters, timeout, token: None }
+        Gateway {
+            session,
+            keys: keys.clone(),
+            readable: Arc::new(readable),
+            counters,
+            timeout,
+            token: None,
+            live: None,
+            pages_open: Arc::default(),
+        }
     }
 
     /// Requires `Authorization: Bearer <token>` on every request.
@@ -80,8 +102,16 @@ impl Gateway {
         given.is_some_and(|g| same(g.trim().as_bytes(), token.as_bytes()))
     }
 
-    pub async fn serve(self, listener: tokio::net::TcpListener) -> Result<()> {
-        let app = Router::new().route("/metrics", get(metrics)).route("/{*key}", get(answer)).with_state(self);
+    pub async fn serve(mut self, listener: tokio::net::TcpListener) -> Result<()> {
+        self.live = Some(Live::start(self.session.clone(), self.keys.clone(), self.counters.clone(), self.timeout).await?);
+        let app = Router::new()
+            .route("/", get(|| async { page(PAGE_HTML, "text/html; charset=utf-8") }))
+            .route("/app.js", get(|| async { page(PAGE_JS, "text/javascript; charset=utf-8") }))
+            .route("/style.css", get(|| async { page(PAGE_CSS, "text/css; charset=utf-8") }))
+            .route("/events", get(events))
+            .route("/metrics", get(metrics))
+            .route("/{*key}", get(answer))
+            .with_state(self);
         axum::serve(listener, app).await.map_err(|e| anyhow!("HTTP gateway: {e}"))
     }
 
@@ -97,6 +127,63 @@ impl Gateway {
             Err((StatusCode::FORBIDDEN, format!("{key} is not readable here (readable: {})", allowed.join(", "))))
         }
     }
+}
+
+const PAGE_HTML: &str = include_str!("../web/index.html");
+const PAGE_JS: &str = include_str!("../web/app.js");
+const PAGE_CSS: &str = include_str!("../web/style.css");
+
+fn page(body: &'static str, content_type: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, content_type), (header::CACHE_CONTROL, "no-cache")], body).into_response()
+}
+
+/// Counts a page while its event stream is open (the gauge `rest.pages_open`).
+struct OpenPage {
+    counters: Counters,
+    open: Arc<AtomicUsize>,
+}
+
+impl OpenPage {
+    fn new(gw: &Gateway) -> Self {
+        let open = gw.pages_open.fetch_add(1, Ordering::Relaxed) + 1;
+        gw.counters.set_gauge("rest.pages_open", open as f64);
+        gw.counters.incr("rest.pages");
+        OpenPage { counters: gw.counters.clone(), open: gw.pages_open.clone() }
+    }
+}
+
+impl Drop for OpenPage {
+    fn drop(&mut self) {
+        let open = self.open.fetch_sub(1, Ordering::Relaxed) - 1;
+        self.counters.set_gauge("rest.pages_open", open as f64);
+    }
+}
+
+/// The page's live feed: a `snapshot` event, then an `update` event a
+/// tick with what changed. A page that falls behind gets a new snapshot
+/// instead of the updates it missed.
+async fn events(State(gw): State<Gateway>, headers: HeaderMap) -> Response {
+    if let Some(refused) = refuse_unauthorized(&gw, &headers) {
+        return refused;
+    }
+    let Some(live) = gw.live.clone() else {
+        return (StatusCode::SERVICE_UNAVAILABLE, "the live view is not running").into_response();
+    };
+    let (updates, snapshot) = live.connect();
+    let state = (updates, Some(snapshot), live, OpenPage::new(&gw));
+    let stream = futures_util::stream::unfold(state, |(mut updates, first, live, open)| async move {
+        let event = |kind: &str, data: &str| Ok::<_, Infallible>(Event::default().event(kind).data(data));
+        if let Some(snapshot) = first {
+            return Some((event("snapshot", &snapshot), (updates, None, live, open)));
+        }
+        let next = match updates.recv().await {
+            Ok(update) => event("update", &update),
+            Err(RecvError::Lagged(_)) => event("snapshot", &live.snapshot()),
+            Err(RecvError::Closed) => return None,
+        };
+        Some((next, (updates, None, live, open)))
+    });
+    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
 }
 
 /// 401 unless the request carries the token (counted either way).
@@ -258,6 +345,65 @@ mod tests {
         assert_eq!(status(addr, state, Some(&bearer)).await, 200);
         assert_eq!(status(addr, "/grip/gw/registry/contribute/robot-1", Some(&bearer)).await, 403);
         assert_eq!(counters.get("rest.requests"), 6);
+        server.abort();
+        session.close().await.unwrap();
+    }
+
+    /// The page is served to anyone (it holds no data); its event stream
+    /// only with the token: a snapshot, then the estimates the fleet
+    /// publishes, as updates.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_page_is_static_and_its_event_stream_carries_the_fleet_behind_the_token() {
+        use grip_proto::msg::{CoeffEstimate, UpdateOutcome};
+        let session = lone_session().await;
+        let keys = Keys::new("gw").unwrap();
+        let token = "0123456789abcdef0123456789abcdef";
+        let gateway = Gateway::new(session.clone(), &keys, Counters::default(), Duration::from_millis(200)).with_token(token.to_owned());
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let server = tokio::spawn(gateway.serve(listener));
+        let (code, page) = get(addr, "/", None).await;
+        assert_eq!(code, 200, "{page}");
+        assert!(page.contains(r#"<script src="app.js""#) && page.contains("text/html"), "{page}");
+        assert_eq!(status(addr, "/app.js", None).await, 200);
+        assert_eq!(status(addr, "/style.css", None).await, 200);
+        assert_eq!(status(addr, "/events", None).await, 401);
+
+        let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+        // HTTP/1.0: the stream comes unchunked and ends with the connection.
+        let request = format!("GET /events HTTP/1.0\r\nAuthorization: Bearer {token}\r\n\r\n");
+        stream.write_all(request.as_bytes()).await.unwrap();
+        let mut seen = String::new();
+        let mut buf = vec![0u8; 1 << 16];
+        let estimate = CoeffEstimate {
+            schema_version: grip_proto::SCHEMA_VERSION,
+            robot: "robot-1".into(),
+            model_id: grip_proto::ModelId::from_digest(&[3; 16]),
+            seq: 42,
+            stamp: 1.0,
+            terrain: Some("grass".into()),
+            alpha: vec![0.25, -1.5],
+            covariance: vec![0.01, 0.0, 0.0, 0.04],
+            prediction_error: 0.0,
+            nis: 1.0,
+            outcome: UpdateOutcome::Accepted,
+            segment_samples: 42,
+            seeded: None,
+        };
+        let key = keys.coeffs("robot-1").unwrap();
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        while !(seen.contains("event: update") && seen.contains(r#""alpha":[0.25,-1.5]"#)) {
+            assert!(std::time::Instant::now() < deadline, "no update with the estimate:\n{seen}");
+            if seen.contains("event: snapshot") {
+                grip_node::put_json(&session, &key, &estimate).await.unwrap();
+            }
+            if let Ok(Ok(n)) = tokio::time::timeout(Duration::from_millis(300), stream.read(&mut buf)).await {
+                assert!(n > 0, "the stream ended:\n{seen}");
+                seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        }
+        assert!(seen.starts_with("HTTP/1.0 200") && seen.contains("text/event-stream"), "{seen}");
+        assert!(seen.contains(r#""seq":42"#) && seen.contains(r#""trace_p":0.05"#), "{seen}");
         server.abort();
         session.close().await.unwrap();
     }

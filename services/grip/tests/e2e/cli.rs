@@ -30,6 +30,9 @@ fn bad_options_fail_with_the_option_named() {
         (vec!["eval", "vdp", "--quick", "--mus", "1.0,-2", "--out", out], "--mus"),
         (vec!["eval", "vdp", "--quick", "--segment-steps", "5", "--out", out], "--segment-steps"),
         (vec!["eval", "vdp", "--seeds", "many"], "--seeds"),
+        // The local fleet's page has no token: never on the network.
+        (vec!["fleet", "up", "--page", "0.0.0.0:8000", "--out", out], "loopback only"),
+        (vec!["fleet", "synthetic", "--robots", "0"], "--robots"),
     ] {
         let (ok, text) = grip(&args);
         assert!(!ok, "{args:?} should fail");

@@ -10,6 +10,7 @@ mod cli;
 mod compose;
 mod fleet;
 mod logs;
+mod page;
 mod ros2;
 mod security;
 mod sim;
