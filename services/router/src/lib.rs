@@ -1,8 +1,10 @@
 //! The fleet's Zenoh router as a grip process: Zenoh in router mode from a
 //! configuration file (TLS, access control), the health every service
-//! answers, and a read-only HTTP gateway (`GET /grip/<fleet>/<robot>/state`)
-//! for operators. `access` and `tls` build the configurations the
-//! deployment renders; they do no I/O.
+//! answers, and a read-only HTTP gateway for operators (the live fleet
+//! page at `/`, `GET /grip/<fleet>/<robot>/state`, `/metrics`). `access`
+//! and `tls` build the configurations the deployment renders (no I/O);
+//! `live` keeps the page's view of the fleet (`FleetView`, no I/O) from the
+//! gateway's subscriptions.
 
 pub mod access;
 pub mod live;
@@ -21,7 +23,8 @@ use std::time::Duration;
 
 #[derive(Clone, Debug, Args)]
 pub struct RouterOptions {
-    /// Serve the read-only HTTP gateway on this address (e.g. 0.0.0.0:8000).
+    /// Serve the read-only HTTP gateway on this address (e.g. 0.0.0.0:8000):
+    /// the operators' live fleet page at /, key queries, /metrics.
     #[arg(long, value_name = "ADDR")]
     pub rest: Option<SocketAddr>,
     /// How long an HTTP GET waits for answers (ms).

@@ -37,6 +37,10 @@ pub const TRAIL_STEP_M: f64 = 0.25;
 pub const HISTORY_POINTS: usize = 300;
 /// Recent collisions kept per robot (for the map).
 pub const COLLISIONS_KEPT: usize = 20;
+/// Robots shown at most: a flood of made-up names (where no access control
+/// binds names to identities, as in the local fleet) must not grow the
+/// gateway or every page without bound. #25's fleet size.
+pub const MAX_ROBOTS: usize = 1000;
 /// A service that has not answered for this long is shown as not answering.
 pub const SILENT_AFTER_S: f64 = 3.0 * 2.0;
 
@@ -157,13 +161,19 @@ impl FleetView {
         FleetView { fleet: fleet.to_owned(), ..Default::default() }
     }
 
-    fn robot(&mut self, name: &str) -> &mut RobotView {
+    /// The robot's view, new if there is room ([`MAX_ROBOTS`]).
+    fn robot(&mut self, name: &str) -> Option<&mut RobotView> {
+        if !self.robots.contains_key(name) && self.robots.len() >= MAX_ROBOTS {
+            return None;
+        }
         self.dirty_robots.insert(name.to_owned());
-        self.robots.entry(name.to_owned()).or_default()
+        Some(self.robots.entry(name.to_owned()).or_default())
     }
 
-    pub fn odometry(&mut self, odom: &Odometry, now: f64) {
-        let robot = self.robot(&odom.robot);
+    /// Each message's effect; false when it was not taken (a robot past
+    /// [`MAX_ROBOTS`]).
+    pub fn odometry(&mut self, odom: &Odometry, now: f64) -> bool {
+        let Some(robot) = self.robot(&odom.robot) else { return false };
         let p = odom.pose;
         robot.pose = Some(json!({
             "x": cm(p.x), "y": cm(p.y), "yaw": cm(p.yaw), "speed": cm(odom.twist.vx.hypot(odom.twist.vy)),
@@ -183,17 +193,19 @@ impl FleetView {
                 robot.trail.pop_front();
             }
         }
+        true
     }
 
-    pub fn estimate(&mut self, estimate: CoeffEstimate, now: f64) {
-        let robot = self.robot(&estimate.robot.clone());
+    pub fn estimate(&mut self, estimate: CoeffEstimate, now: f64) -> bool {
+        let Some(robot) = self.robot(&estimate.robot.clone()) else { return false };
         robot.decisions.push_back((now, estimate.nis, estimate.outcome));
         robot.forget_before(now);
         robot.estimate = Some(estimate);
         robot.estimate_received = now;
+        true
     }
 
-    pub fn plan(&mut self, plan: &PlanSummary) {
+    pub fn plan(&mut self, plan: &PlanSummary) -> bool {
         let (status, reason) = match &plan.status {
             PlanStatus::Driving => ("driving", None),
             PlanStatus::Reached => ("reached", None),
@@ -206,16 +218,19 @@ impl FleetView {
             "waypoint": plan.waypoint, "nominal": nominal, "fallback": plan.fallback,
             "uncertainty": plan.uncertainty.as_ref().map(|u| json!({"method": u.method, "speed_limit": u.speed_limit})),
         });
-        self.robot(&plan.robot).plan = Some(value);
+        let Some(robot) = self.robot(&plan.robot) else { return false };
+        robot.plan = Some(value);
+        true
     }
 
-    pub fn collision(&mut self, collision: &Collision, now: f64) {
-        let robot = self.robot(&collision.robot);
+    pub fn collision(&mut self, collision: &Collision, now: f64) -> bool {
+        let Some(robot) = self.robot(&collision.robot) else { return false };
         robot.collisions.push_back([cm(collision.position[0]), cm(collision.position[1]), now]);
         robot.collisions_total += 1;
         if robot.collisions.len() > COLLISIONS_KEPT {
             robot.collisions.pop_front();
         }
+        true
     }
 
     /// The registry's entries as one poll answered them (keyed by their
@@ -329,7 +344,8 @@ fn lock(view: &Mutex<FleetView>) -> MutexGuard<'_, FleetView> {
 
 impl Live {
     /// Subscribes to the fleet's robots and starts polling the registry and
-    /// health. Undecodable messages are counted (`live.rejected`), never shown.
+    /// health. Undecodable messages are counted (`live.rejected`), never
+    /// shown, and so are robots past [`MAX_ROBOTS`] (`live.rejected.too_many_robots`).
     pub async fn start(session: Session, keys: Keys, counters: Counters, timeout: Duration) -> anyhow::Result<Self> {
         let view = Arc::new(Mutex::new(FleetView::new(keys.fleet())));
         let (updates, _) = broadcast::channel(64);
@@ -350,7 +366,7 @@ impl Live {
         leaf: &str,
         counters: &Counters,
         robot_of: fn(&M) -> &String,
-        apply: impl Fn(&mut FleetView, M, f64) + Send + Sync + 'static,
+        apply: impl Fn(&mut FleetView, M, f64) -> bool + Send + Sync + 'static,
     ) -> anyhow::Result<()> {
         let (view, counters, keys2) = (self.view.clone(), counters.clone(), keys.clone());
         session
@@ -359,7 +375,11 @@ impl Live {
                 let from = keys2.robot_of(sample.key_expr().as_str()).map(str::to_owned);
                 match decode::<M>(&sample.payload().to_bytes()) {
                     // A message about another robot than its key says is not shown.
-                    Ok(msg) if from.as_deref() == Some(robot_of(&msg).as_str()) => apply(&mut lock(&view), msg, grip_node::unix_now()),
+                    Ok(msg) if from.as_deref() == Some(robot_of(&msg).as_str()) => {
+                        if !apply(&mut lock(&view), msg, grip_node::unix_now()) {
+                            counters.incr("live.rejected.too_many_robots");
+                        }
+                    }
                     _ => counters.incr("live.rejected"),
                 }
             })
@@ -523,6 +543,20 @@ mod tests {
         let path: Vec<[f64; 2]> = (0..6).map(|i| [i as f64 + 0.123_4, -0.005_1]).collect();
         assert_eq!(thinned(&path), vec![[0.12, -0.01], [2.12, -0.01], [4.12, -0.01], [5.12, -0.01]]);
         assert!(thinned(&[]).is_empty());
+    }
+
+    #[test]
+    fn robots_past_the_limit_are_refused_and_known_ones_still_shown() {
+        let mut view = FleetView::new("f");
+        for i in 0..MAX_ROBOTS {
+            assert!(view.odometry(&odom(&format!("robot-{i}"), 0.0, "grass"), 0.0));
+        }
+        assert!(!view.odometry(&odom("one-too-many", 0.0, "grass"), 0.0));
+        assert!(!view.estimate(estimate("one-too-many", 1, 1.0, UpdateOutcome::Accepted), 0.0));
+        assert!(view.estimate(estimate("robot-7", 1, 1.0, UpdateOutcome::Accepted), 0.0));
+        let snap = view.snapshot(0.0);
+        assert_eq!(snap["robots"].as_object().unwrap().len(), MAX_ROBOTS);
+        assert!(snap["robots"].get("one-too-many").is_none());
     }
 
     #[test]

@@ -349,6 +349,29 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     assert_eq!(get(&state_path, None).0, "401", "the gateway answered without its token");
     let (code, _) = get(&format!("grip/{FLEET}/registry/contribute/robot-1"), Some(&token));
     assert_eq!(code, "403", "the gateway passed a registry write on");
+    // The live page through the same router: its files to anyone (they
+    // hold no data), its stream only with the token, and in the stream's
+    // first frame every robot with an estimate and the router's health.
+    let (code, page) = get("", None);
+    assert!(code == "200" && page.contains("app.js"), "GET /: {code} {page}");
+    assert_eq!(get("events", None).0, "401", "the page's stream answered without the token");
+    let stream = Command::new("curl")
+        .args(["-s", "-N", "-m", "4", "-H", &format!("Authorization: Bearer {}", token.trim())])
+        .arg(format!("http://127.0.0.1:{rest_port}/events"))
+        .output()
+        .expect("curl");
+    let text = String::from_utf8_lossy(&stream.stdout);
+    let snapshot: serde_json::Value = text
+        .lines()
+        .find_map(|l| l.strip_prefix("data: "))
+        .and_then(|d| serde_json::from_str(d).ok())
+        .unwrap_or_else(|| panic!("no snapshot on /events: {text}"));
+    assert_eq!(snapshot["kind"], "snapshot", "{snapshot}");
+    for robot in ROBOTS {
+        let alpha = snapshot["robots"][robot]["estimate"]["alpha"].as_array().map(Vec::len);
+        assert_eq!(alpha, Some(ice.alpha.len()), "{robot} has no estimate on the page's stream: {snapshot}");
+    }
+    assert_eq!(snapshot["services"]["router/router"]["status"], "ok", "the router's health is not on the page's stream: {snapshot}");
 
     // The registry SIGKILLed mid-run: every acknowledged entry is back.
     let before = entries(&session).await;
