@@ -3,7 +3,9 @@
 //! One dataset format, [MCAP](https://mcap.dev) (what Foxglove opens), with
 //! four JSON channels whose schemas are the generated `proto/schemas`:
 //! odometry as recorded, the applied commands, terrain labels, and the
-//! transitions built from them at the model's dt. Importers read the seed
+//! transitions built from them at the model's dt, and Foxglove's
+//! well-known pose, transform and path views of the odometry
+//! ([`foxglove`]) for its 3D panel. Importers read the seed
 //! paper's CSV layout ([`csv_log`]), ROS 2 bags ([`ros2`]) and a plant's
 //! MCAP recordings ([`plant_log`]); [`info`] summarises a dataset, warts
 //! included.
@@ -13,6 +15,7 @@
 
 pub mod csv_log;
 pub mod error;
+pub mod foxglove;
 pub mod info;
 pub mod log;
 pub mod mcap_io;

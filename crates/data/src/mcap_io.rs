@@ -1,9 +1,11 @@
 //! The dataset file: MCAP with zstd chunks, one JSON channel per stream,
 //! each with the message's generated JSON Schema (so Foxglove shows fields
-//! by name), and a `grip.dataset` metadata record saying where the data
-//! came from and how the transitions were built.
+//! by name), Foxglove's pose, transform and path views of the odometry
+//! (so its 3D panel shows the robot), and a `grip.dataset` metadata record
+//! saying where the data came from and how the transitions were built.
 
 use crate::error::DataError;
+use crate::foxglove;
 use crate::log::{BuildReport, RobotLog};
 use crate::transitions::BuilderConfig;
 use grip_proto::msg::{Odometry, TerrainLabel, Transition, Twist};
@@ -68,7 +70,22 @@ impl<W: Write + std::io::Seek> Channels<W> {
         self.writer.add_channel(schema, topic, "json", &BTreeMap::new())
     }
 
+    /// A JSON channel of one of Foxglove's schemas ([`crate::foxglove`]).
+    pub(crate) fn foxglove_channel(&mut self, schema_name: &str, topic: &str) -> Result<u16, mcap::McapError> {
+        let schema = self.writer.add_schema(schema_name, "jsonschema", crate::foxglove::schema(schema_name).as_bytes())?;
+        self.writer.add_channel(schema, topic, "json", &BTreeMap::new())
+    }
+
     pub(crate) fn put<M: Message>(&mut self, channel: u16, stamp: f64, m: &M) -> Result<(), mcap::McapError> {
+        self.put_bytes(channel, stamp, &grip_proto::encode(m))
+    }
+
+    pub(crate) fn put_json<T: Serialize>(&mut self, channel: u16, stamp: f64, value: &T) -> Result<(), mcap::McapError> {
+        // Plain data of numbers and strings: serialising cannot fail.
+        self.put_bytes(channel, stamp, &serde_json::to_vec(value).unwrap_or_default())
+    }
+
+    fn put_bytes(&mut self, channel: u16, stamp: f64, bytes: &[u8]) -> Result<(), mcap::McapError> {
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id: channel,
@@ -76,7 +93,7 @@ impl<W: Write + std::io::Seek> Channels<W> {
             log_time: nanos(stamp),
             publish_time: nanos(stamp),
         };
-        self.writer.write_to_known_channel(&header, &grip_proto::encode(m))
+        self.writer.write_to_known_channel(&header, bytes)
     }
 }
 
@@ -100,11 +117,22 @@ pub fn write_dataset(path: &Path, ds: &Dataset, compress: bool) -> Result<u64, D
     let cmd = out.channel::<Twist>(topic::COMMAND).map_err(mcap_err)?;
     let terrain = out.channel::<TerrainLabel>(topic::TERRAIN).map_err(mcap_err)?;
     let transition = out.channel::<Transition>(topic::TRANSITION).map_err(mcap_err)?;
+    let pose = out.foxglove_channel(foxglove::POSE_IN_FRAME, foxglove::topic::POSE).map_err(mcap_err)?;
+    let transform = out.foxglove_channel(foxglove::FRAME_TRANSFORM, foxglove::topic::TRANSFORM).map_err(mcap_err)?;
+    let driven = out.foxglove_channel(foxglove::POSES_IN_FRAME, foxglove::topic::PATH).map_err(mcap_err)?;
     for l in &ds.log.labels {
         out.put(terrain, l.stamp, l).map_err(mcap_err)?;
     }
+    if let Some(path) = foxglove::path(&ds.log.odometry) {
+        let stamp = ds.log.odometry.first().map_or(0.0, |o| o.stamp);
+        out.put_json(driven, stamp, &path).map_err(mcap_err)?;
+    }
     for o in &ds.log.odometry {
         out.put(odom, o.stamp, o).map_err(mcap_err)?;
+    }
+    for o in foxglove::view_samples(&ds.log.odometry) {
+        out.put_json(pose, o.stamp, &foxglove::pose_in_frame(o)).map_err(mcap_err)?;
+        out.put_json(transform, o.stamp, &foxglove::frame_transform(o)).map_err(mcap_err)?;
     }
     for c in &ds.log.commands {
         out.put(cmd, c.stamp, c).map_err(mcap_err)?;
@@ -278,6 +306,50 @@ pub(crate) mod tests {
         let nested = dir.path().join("new/folder/d.mcap");
         write_dataset(&nested, &ds, true).unwrap();
         assert_eq!(read_dataset(&nested).unwrap(), ds);
+    }
+
+    /// What Foxglove's 3D panel needs is there, in its own schemas: a
+    /// pose and a transform per odometry sample, and the driven path.
+    #[test]
+    fn the_odometry_is_also_in_foxgloves_pose_transform_and_path_schemas() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.mcap");
+        let mut ds = dataset();
+        for (i, o) in ds.log.odometry.iter_mut().enumerate() {
+            o.pose.yaw = 0.01 * i as f64;
+        }
+        write_dataset(&path, &ds, true).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let mut by_topic: BTreeMap<String, (String, String, Vec<serde_json::Value>)> = BTreeMap::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let schema = m.channel.schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone())).unwrap();
+            let entry = by_topic.entry(m.channel.topic.clone()).or_insert((schema.0, schema.1, Vec::new()));
+            if m.channel.topic.starts_with("/foxglove") || m.channel.topic == "/tf" {
+                assert_eq!(m.channel.message_encoding, "json");
+                entry.2.push(serde_json::from_slice(&m.data).unwrap());
+            }
+        }
+        let (schema, encoding, poses) = &by_topic[foxglove::topic::POSE];
+        assert_eq!((schema.as_str(), encoding.as_str()), (foxglove::POSE_IN_FRAME, "jsonschema"));
+        // The test log is 50 Hz; the views are at most 20 Hz.
+        let shown: Vec<&Odometry> = foxglove::view_samples(&ds.log.odometry).collect();
+        assert!(shown.len() < ds.log.odometry.len() / 2 && shown.len() > ds.log.odometry.len() / 4, "{}", shown.len());
+        assert_eq!(poses.len(), shown.len());
+        let (last, odom) = (&poses[poses.len() - 1], shown[shown.len() - 1]);
+        assert_eq!(last["frame_id"], foxglove::WORLD_FRAME);
+        assert_eq!(last["pose"]["position"]["x"].as_f64(), Some(odom.pose.x));
+        assert!((last["pose"]["orientation"]["z"].as_f64().unwrap() - (0.5 * odom.pose.yaw).sin()).abs() < 1e-12);
+        let (schema, _, transforms) = &by_topic[foxglove::topic::TRANSFORM];
+        assert_eq!(schema, foxglove::FRAME_TRANSFORM);
+        assert_eq!(transforms.len(), shown.len());
+        assert_eq!(transforms[0]["child_frame_id"], "r");
+        let (schema, _, paths) = &by_topic[foxglove::topic::PATH];
+        assert_eq!(schema, foxglove::POSES_IN_FRAME);
+        assert_eq!(paths.len(), 1);
+        assert!(paths[0]["poses"].as_array().unwrap().len() > 10);
+        // The dataset itself reads back unchanged.
+        assert_eq!(read_dataset(&path).unwrap(), ds);
     }
 
     #[test]
