@@ -158,7 +158,8 @@ pub fn schema(name: &str) -> String {
         POSES_IN_FRAME => json!({"timestamp": time, "frame_id": {"type": "string"}, "poses": {"type": "array", "items": pose}}),
         _ => json!({}),
     };
-    json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": name, "type": "object", "properties": properties}).to_string()
+    json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": name, "type": "object", "properties": properties})
+        .to_string()
 }
 
 #[cfg(test)]

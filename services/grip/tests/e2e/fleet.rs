@@ -37,6 +37,41 @@ impl Procs {
     pub(crate) fn dead(&mut self) -> Vec<String> {
         self.0.iter_mut().filter_map(|(n, c)| c.try_wait().unwrap().map(|_| n.clone())).collect()
     }
+
+    /// Starts `exe` as the child `name` (replacing one of that name), its
+    /// stderr in `dir/<name>.log` ([`log_tails`]).
+    pub(crate) fn spawn(&mut self, dir: &Path, name: &str, exe: &str, args: &[String]) {
+        let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
+        let child = Command::new(exe)
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
+        self.0.retain(|(n, _)| n != name);
+        self.0.push((name.to_owned(), child));
+    }
+
+    pub(crate) fn kill9(&mut self, name: &str) {
+        let (_, child) = self.0.iter_mut().find(|(n, _)| n == name).unwrap();
+        // Child::kill sends SIGKILL on Unix: no destructor, no flush runs.
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+}
+
+/// The last `lines` of each named child's log in `dir`, for a failure message.
+pub(crate) fn log_tails(dir: &Path, names: &[&str], lines: usize) -> String {
+    names
+        .iter()
+        .map(|n| {
+            let text = std::fs::read_to_string(dir.join(format!("{n}.log"))).unwrap_or_default();
+            let tail: Vec<&str> = text.lines().rev().take(lines).collect();
+            format!("--- {n}\n{}", tail.into_iter().rev().collect::<Vec<_>>().join("\n"))
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 fn endpoint(port: u16) -> String {
@@ -84,33 +119,16 @@ impl Fleet {
             "plant" => env!("CARGO_BIN_EXE_grip-plant"),
             _ => unreachable!(),
         };
-        let log = std::fs::File::create(self.dir.path().join(format!("{name}.log"))).unwrap();
-        let child = Command::new(exe)
-            .args(self.args(me))
-            .args(extra)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
-        self.procs.0.retain(|(n, _)| n != name);
-        self.procs.0.push((name.to_owned(), child));
+        let args = [self.args(me), extra.to_vec()].concat();
+        self.procs.spawn(self.dir.path(), name, exe, &args);
     }
 
     fn kill9(&mut self, name: &str) {
-        let (_, child) = self.procs.0.iter_mut().find(|(n, _)| n == name).unwrap();
-        // Child::kill sends SIGKILL on Unix: no destructor, no flush runs.
-        child.kill().unwrap();
-        child.wait().unwrap();
+        self.procs.kill9(name);
     }
 
     fn logs(&self) -> String {
-        ["registry", "estimator", "ingest", "planner", "plant"]
-            .iter()
-            .map(|n| format!("--- {n}\n{}", std::fs::read_to_string(self.dir.path().join(format!("{n}.log"))).unwrap_or_default()))
-            .map(|s| s.lines().rev().take(15).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n"))
-            .collect::<Vec<_>>()
-            .join("\n")
+        log_tails(self.dir.path(), &["registry", "estimator", "ingest", "planner", "plant"], 15)
     }
 
     fn grip(&self, args: &[&str]) -> String {

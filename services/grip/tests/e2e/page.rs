@@ -7,7 +7,7 @@
 //! `grip query --json` to the digits the page shows.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::Procs;
+use crate::fleet::{log_tails, Procs};
 use crate::ports::{reserve_port, ReservedPort};
 use grip_proto::msg::{EstimatorState, RegistryEntry};
 use grip_world::{Region, RobotSpec, Scenario};
@@ -116,16 +116,8 @@ impl Fleet {
     }
 
     fn spawn(&mut self, exe: &str, name: &str, args: &[String]) {
-        let log = std::fs::File::create(self.dir.path().join(format!("{name}.log"))).unwrap();
-        let child = Command::new(exe)
-            .args(["--fleet", FLEET])
-            .args(args)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
-        self.procs.0.push((name.to_owned(), child));
+        let args = [vec!["--fleet".to_owned(), FLEET.to_owned()], args.to_vec()].concat();
+        self.procs.spawn(self.dir.path(), name, exe, &args);
     }
 
     fn service(&mut self, exe: &str, name: &str, args: &[String]) {
@@ -133,22 +125,8 @@ impl Fleet {
         self.spawn(exe, name, &[config, args.to_vec()].concat());
     }
 
-    fn kill9(&mut self, name: &str) {
-        let (_, child) = self.procs.0.iter_mut().find(|(n, _)| n == name).unwrap();
-        child.kill().unwrap();
-        child.wait().unwrap();
-    }
-
     fn logs(&self) -> String {
-        ["router", "registry", "estimator", "ingest", "planner", "plant"]
-            .iter()
-            .map(|n| {
-                let text = std::fs::read_to_string(self.dir.path().join(format!("{n}.log"))).unwrap_or_default();
-                let tail: Vec<&str> = text.lines().rev().take(10).collect();
-                format!("--- {n}\n{}", tail.into_iter().rev().collect::<Vec<_>>().join("\n"))
-            })
-            .collect::<Vec<_>>()
-            .join("\n")
+        log_tails(self.dir.path(), &["router", "registry", "estimator", "ingest", "planner", "plant"], 10)
     }
 
     /// `grip ARGS --json` against this fleet, as an operator's client.
@@ -283,7 +261,7 @@ fn the_live_page_shows_the_fleet_through_the_router_only_with_the_token() {
 
     // Freeze the fleet: no odometry, so no estimate moves. Then the page
     // and `grip query` must agree, robot by robot.
-    fleet.kill9("plant");
+    fleet.procs.kill9("plant");
     let deadline = Instant::now() + minute;
     let mut last_difference = String::new();
     loop {

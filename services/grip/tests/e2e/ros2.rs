@@ -8,7 +8,7 @@
 //! graph shows grip's nodes with the right types and QoS.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::Procs;
+use crate::fleet::{log_tails, Procs};
 use crate::ports::reserve_port;
 use grip_node::zenoh;
 use grip_proto::msg::{CoeffEstimate, PlanStatus, PlanSummary, UpdateOutcome};
@@ -65,28 +65,8 @@ fn client_config(dir: &Path, port: u16) -> PathBuf {
     path
 }
 
-fn spawn(procs: &mut Procs, dir: &Path, name: &str, exe: &str, args: &[String]) {
-    let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
-    let child = Command::new(exe)
-        .args(args)
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
-        .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
-    procs.0.push((name.to_owned(), child));
-}
-
 fn logs(dir: &Path) -> String {
-    ["router", "ingest", "estimator", "planner", "robot"]
-        .iter()
-        .map(|n| {
-            let text = std::fs::read_to_string(dir.join(format!("{n}.log"))).unwrap_or_default();
-            let tail: Vec<&str> = text.lines().rev().take(12).collect();
-            format!("--- {n}\n{}", tail.into_iter().rev().collect::<Vec<_>>().join("\n"))
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
+    log_tails(dir, &["router", "ingest", "estimator", "planner", "robot"], 12)
 }
 
 /// The endpoints of the robot's last graph event that `role` names.
@@ -112,16 +92,16 @@ async fn a_ros2_robot_on_rmw_zenoh_is_learned_and_driven_to_its_goal_pose() {
     };
     let mut procs = Procs(Vec::new());
     let router_args: Vec<String> = ["--fleet", FLEET, "--listen", &format!("tcp/127.0.0.1:{port}")].map(String::from).to_vec();
-    spawn(&mut procs, d, "router", env!("CARGO_BIN_EXE_grip-router"), &router_args);
+    procs.spawn(d, "router", env!("CARGO_BIN_EXE_grip-router"), &router_args);
     // Clients give up on a router that is not there yet: wait for its listener.
     let deadline = Instant::now() + Duration::from_secs(20);
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
         assert!(Instant::now() < deadline && procs.dead().is_empty(), "grip-router never listened\n{}", logs(d));
         std::thread::sleep(Duration::from_millis(50));
     }
-    spawn(&mut procs, d, "ingest", env!("CARGO_BIN_EXE_grip-ingest"), &common(&["--ros2-robots", &rf]));
-    spawn(&mut procs, d, "estimator", env!("CARGO_BIN_EXE_grip-estimator"), &common(&["--model", &m, "--robot", ROBOT, "--no-registry"]));
-    spawn(&mut procs, d, "planner", env!("CARGO_BIN_EXE_grip-planner"), &common(&["--model", &m, "--robot", ROBOT, "--ros2-robots", &rf]));
+    procs.spawn(d, "ingest", env!("CARGO_BIN_EXE_grip-ingest"), &common(&["--ros2-robots", &rf]));
+    procs.spawn(d, "estimator", env!("CARGO_BIN_EXE_grip-estimator"), &common(&["--model", &m, "--robot", ROBOT, "--no-registry"]));
+    procs.spawn(d, "planner", env!("CARGO_BIN_EXE_grip-planner"), &common(&["--model", &m, "--robot", ROBOT, "--ros2-robots", &rf]));
 
     // The test watches grip's side through the router too.
     let config = zenoh::Config::from_file(&client).unwrap();
