@@ -246,7 +246,8 @@ impl FleetView {
         }
     }
 
-    /// Every service's health as one poll answered it.
+    /// Every service's health as one poll answered it (none, when the
+    /// poll failed: those not heard from for [`SILENT_AFTER_S`] show so).
     pub fn health(&mut self, replies: Vec<Health>, now: f64) {
         for h in replies {
             self.services.insert(format!("{}/{}", h.service, h.instance), (h, now));
@@ -402,11 +403,16 @@ impl Live {
             if let Ok(replies) = entries {
                 view.entries(replies.into_iter().filter_map(|r| r.map_err(|_| counters.incr("live.rejected")).ok()).collect(), now);
             }
-            if let Ok(replies) = health {
-                view.health(
+            match health {
+                Ok(replies) => view.health(
                     replies.into_iter().filter_map(|r| r.map_err(|_| counters.incr("live.rejected")).ok().map(|(_, h)| h)).collect(),
                     now,
-                );
+                ),
+                // Nobody answered at all: the services shown still age into "silent".
+                Err(_) => {
+                    counters.incr("live.poll_failed");
+                    view.health(Vec::new(), now);
+                }
             }
         }
     }
@@ -605,5 +611,9 @@ mod tests {
         assert_eq!(services["estimator/robot-a"]["status"], "degraded");
         assert_eq!(services["estimator/robot-a"]["reason"], "no model");
         assert_eq!(services["planner/robot-a"]["status"], "silent");
+        // A poll nobody answered still ages what is shown.
+        let later = 10.0 + 3.0 * SILENT_AFTER_S;
+        view.health(Vec::new(), later);
+        assert_eq!(view.take_update(later).unwrap()["services"]["estimator/robot-a"]["status"], "silent");
     }
 }
