@@ -85,12 +85,17 @@ impl RobotView {
         }
     }
 
+    /// Mean of the finite NIS values over the window; none without one.
+    fn mean_nis(&self) -> Option<f64> {
+        let (sum, n) = self.decisions.iter().map(|d| d.1).filter(|v| v.is_finite()).fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+        (n > 0).then(|| sum / n as f64)
+    }
+
     /// Mean NIS and the gate's decisions over the window.
     fn window(&self) -> Value {
         let n = self.decisions.len();
         let count = |o: UpdateOutcome| self.decisions.iter().filter(|d| d.2 == o).count();
-        let finite: Vec<f64> = self.decisions.iter().map(|d| d.1).filter(|v| v.is_finite()).collect();
-        let mean_nis = if finite.is_empty() { Value::Null } else { json!(finite.iter().sum::<f64>() / finite.len() as f64) };
+        let mean_nis = self.mean_nis();
         json!({
             "seconds": WINDOW_S,
             "updates": n,
@@ -197,7 +202,7 @@ impl FleetView {
     }
 
     pub fn estimate(&mut self, estimate: CoeffEstimate, now: f64) -> bool {
-        let Some(robot) = self.robot(&estimate.robot.clone()) else { return false };
+        let Some(robot) = self.robot(&estimate.robot) else { return false };
         robot.decisions.push_back((now, estimate.nis, estimate.outcome));
         robot.forget_before(now);
         robot.estimate = Some(estimate);
@@ -263,7 +268,7 @@ impl FleetView {
             let Some(estimate) = &robot.estimate else { continue };
             if now - robot.last_history >= 1.0 {
                 robot.last_history = now;
-                let mean = robot.window()["mean_nis"].as_f64().unwrap_or(f64::NAN);
+                let mean = robot.mean_nis().unwrap_or(f64::NAN);
                 robot.history.push_back([now.round(), estimate.covariance_trace(), mean]);
                 robot.history_total += 1;
                 if robot.history.len() > HISTORY_POINTS {
