@@ -1,5 +1,6 @@
 # The grip fleet: a Zenoh router, the registry, and per robot an on-board
-# router, the MuJoCo plant, ingest, estimator and planner.
+# router, the MuJoCo plant, ingest, estimator and planner; with the
+# monitoring profile, a Prometheus with the fleet's alert rules.
 # Rendered by `grip deploy render --robots 3` (deploy/fleet up runs it;
 # ROBOTS=N deploy/fleet up for another N);
 # edit the renderer (services/grip/src/deploy.rs), not this file.
@@ -18,6 +19,11 @@ x-grip: &grip
 
 x-plant: &plant
   image: "grip-plant:local"
+  user: "${GRIP_UID:-10001}:${GRIP_GID:-10001}"
+  restart: "on-failure"
+
+x-monitoring: &monitoring
+  image: "grip-prometheus:local"
   user: "${GRIP_UID:-10001}:${GRIP_GID:-10001}"
   restart: "on-failure"
 
@@ -207,6 +213,16 @@ services:
       - "./tls/robot-3-planner.key:/etc/grip/tls/robot-3-planner.key:ro"
       - "../models/sim-fe:/opt/grip/model:ro"
       - "./scenario.json:/etc/grip/scenario.json:ro"
+  prometheus:
+    <<: *monitoring
+    hostname: "prometheus"
+    command: ["prometheus", "--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/tmp/prometheus", "--web.listen-address=0.0.0.0:9090"]
+    networks: ["fleet"]
+    volumes:
+      - "./prometheus:/etc/prometheus:ro"
+      - "./tls/gateway.token:/etc/grip/tls/gateway.token:ro"
+    profiles: ["monitoring"]
+    ports: ["127.0.0.1:9090:9090"]
 
 networks:
   fleet: {}

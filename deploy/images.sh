@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds the fleet's two images, grip:local and grip-plant:local, on BASE
+# Builds the fleet's images, grip:local, grip-plant:local and the monitoring
+# profile's grip-prometheus:local (Debian's Prometheus, deploy/prometheus-bin.sh), on BASE
 # (default: the local image deploy/base-image.sh makes, made if missing).
 # The Rust binaries come from target/<profile>/ (built here if missing:
 # PROFILE=debug is the optimised dev profile the tests use, release the
@@ -34,6 +35,10 @@ python3 -m pip wheel -q --wheel-dir "$ctx/wheels" ./simulator
 
 docker build -q --build-arg BASE="$base" -f deploy/docker/grip.Dockerfile -t grip:local "$ctx" >/dev/null
 docker build -q --build-arg BASE="$base" -f deploy/docker/plant.Dockerfile -t grip-plant:local "$ctx" >/dev/null
+# Prometheus in a context of its own: its 50 MB stay out of the other two.
+prom=$(deploy/prometheus-bin.sh)
+mkdir -p "$ctx/prometheus" && cp "$prom/prometheus" "$prom/promtool" "$ctx/prometheus/"
+docker build -q --build-arg BASE="$base" -f deploy/docker/prometheus.Dockerfile -t grip-prometheus:local "$ctx/prometheus" >/dev/null
 # A rebuild leaves the previous images untagged: drop ours, nobody else's.
 docker image prune -f --filter label=grip.image=1 >/dev/null
-echo "grip:local grip-plant:local (on $base)"
+echo "grip:local grip-plant:local grip-prometheus:local (on $base)"

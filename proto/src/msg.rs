@@ -162,6 +162,13 @@ impl CoeffEstimate {
     pub fn covariance_trace(&self) -> f64 {
         trace(&self.covariance, self.alpha.len())
     }
+
+    /// Each coefficient's standard deviation, the square root of P's
+    /// diagonal (a negative diagonal counts as 0, a missing one is NaN).
+    pub fn sigma(&self) -> Vec<f64> {
+        let k = self.alpha.len();
+        (0..k).map(|i| self.covariance.get(i * k + i).copied().unwrap_or(f64::NAN).max(0.0).sqrt()).collect()
+    }
 }
 
 /// trace of a `k x k` row-major matrix (the wire layout of a covariance);

@@ -10,7 +10,7 @@ pub mod wire;
 pub use counters::{Counters, RejectLog};
 pub use net::{open_session, NetworkArgs, Role};
 pub use service::{service_main, CommonArgs, ServiceContext};
-pub use wire::{get_all, get_one, get_raw, put_json, reply_json, serve_health, HealthSource};
+pub use wire::{get_all, get_one, get_raw, on_robot_messages, put_json, reply_json, serve_health, HealthSource};
 pub use zenoh;
 
 use std::time::{SystemTime, UNIX_EPOCH};

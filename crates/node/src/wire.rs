@@ -19,6 +19,30 @@ pub async fn reply_json<M: Message>(query: &Query, key: &str, msg: &M) -> Result
     query.reply(key, encode(msg)).encoding(Encoding::APPLICATION_JSON).await.map_err(|e| anyhow!("reply on {key}: {e}"))
 }
 
+/// Calls `on` (in Zenoh's callback, so keep it short) with every message
+/// published on `leaf` of any robot of the fleet: `Some` when it decodes
+/// and names the robot its key names, `None` otherwise (to be counted).
+/// Lives until the session closes.
+pub async fn on_robot_messages<M: Message + 'static>(
+    session: &Session,
+    keys: &Keys,
+    leaf: &str,
+    robot_of: fn(&M) -> &String,
+    on: impl Fn(Option<M>) + Send + Sync + 'static,
+) -> Result<()> {
+    let keys2 = keys.clone();
+    session
+        .declare_subscriber(keys.any_robot(leaf))
+        .callback(move |sample| {
+            let from = keys2.robot_of(sample.key_expr().as_str()).map(str::to_owned);
+            let msg = decode::<M>(&sample.payload().to_bytes()).ok();
+            on(msg.filter(|m| from.as_deref() == Some(robot_of(m).as_str())));
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to {}: {e}", keys.any_robot(leaf)))
+}
+
 /// Sends a query (with an optional JSON payload) and returns every reply
 /// as (key, payload bytes); error replies are returned as errors.
 pub async fn get_raw(

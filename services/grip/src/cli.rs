@@ -38,6 +38,9 @@ enum Command {
     Registry(crate::operator::RegistryCommand),
     /// Send a robot to (X, Y) in the world frame.
     Goal(crate::operator::GoalArgs),
+    /// Serve the fleet live to Foxglove: every robot's pose, plan and
+    /// estimate on a Foxglove WebSocket server (docs/operators.md).
+    View(crate::view::ViewArgs),
     /// The docker-compose fleet's files (see deploy/README.md).
     #[command(subcommand)]
     Deploy(Deploy),
@@ -504,6 +507,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Watch(a) => crate::operator::watch(a),
         Command::Registry(c) => crate::operator::registry(c),
         Command::Goal(a) => crate::operator::goal(a),
+        Command::View(a) => crate::view::run(a),
         Command::Deploy(Deploy::Render(a)) => crate::deploy::run(a),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut <Cli as clap::CommandFactory>::command(), "grip", &mut std::io::stdout());

@@ -38,6 +38,14 @@ const REGISTRY_DIR: &str = "/var/lib/grip";
 /// the robots still drive at the end of a 10-minute chaos run or memory
 /// watch (tests/chaos.sh, deploy/planner-memory.sh).
 const LAPS: usize = 30;
+/// The monitoring profile's Prometheus: its files' folder in the container,
+/// its port, and where it keeps its samples (lost with the container: it
+/// watches the fleet, it is no archive).
+const PROMETHEUS_DIR: &str = "/etc/prometheus";
+const PROMETHEUS_PORT: u16 = 9090;
+const PROMETHEUS_DATA: &str = "/tmp/prometheus";
+/// The alert rules, hand-written beside their unit tests (alerts.test.yml).
+const ALERT_RULES: &str = include_str!("../prometheus/alerts.yml");
 
 #[derive(Debug, Args)]
 pub struct RenderArgs {
@@ -59,6 +67,9 @@ pub struct RenderArgs {
     /// Host port (on 127.0.0.1) of the router's HTTP gateway.
     #[arg(long, default_value_t = 8000)]
     pub rest_port: u16,
+    /// Host port (on 127.0.0.1) of the monitoring profile's Prometheus.
+    #[arg(long, default_value_t = 9090)]
+    pub prometheus_port: u16,
 }
 
 /// The rendered files, relative to the output folder.
@@ -143,6 +154,8 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     let host_creds = Credentials::in_dir(&args.out.join("tls"), OPERATOR);
     add(format!("{OPERATOR}.json5"), tls::client(&[format!("tls/localhost:{}", args.port)], &host_creds))?;
     files.push((PathBuf::from("scenario.json"), serde_json::to_string_pretty(&scenario(&robots))? + "\n"));
+    files.push((PathBuf::from("prometheus/prometheus.yml"), prometheus_config()));
+    files.push((PathBuf::from("prometheus/alerts.yml"), ALERT_RULES.to_owned()));
     files.push((PathBuf::from("docker-compose.yml"), compose(args, &robots, &relative_to(&args.model, &args.out)?, model_id, dt)?));
     Ok(Rendered { files })
 }
@@ -169,6 +182,33 @@ pub fn scenario(robots: &[String]) -> Value {
         "obstacles": [],
         "robots": robots,
     })
+}
+
+/// The monitoring profile's Prometheus: the fleet router's gateway scraped
+/// every 5 s with the gateway's token, the alert rules evaluated as often.
+fn prometheus_config() -> String {
+    format!(
+        r#"# Rendered by `grip deploy render`; edit the renderer, not this file.
+# The Prometheus of the compose fleet's monitoring profile
+# (MONITORING=1 deploy/fleet up): it scrapes the fleet router's gateway and
+# evaluates alerts.yml (a copy of services/grip/prometheus/alerts.yml).
+global:
+  scrape_interval: 5s
+  scrape_timeout: 4s
+  evaluation_interval: 5s
+rule_files: ["{PROMETHEUS_DIR}/alerts.yml"]
+scrape_configs:
+  - job_name: "grip"
+    # The samples' own fleet, service and instance labels win over the target's.
+    honor_labels: true
+    metrics_path: "/metrics"
+    authorization:
+      type: "Bearer"
+      credentials_file: "{TLS_DIR}/{GATEWAY_TOKEN}"
+    static_configs:
+      - targets: ["{ROUTER}:{REST_PORT}"]
+"#
+    )
 }
 
 /// `path` as seen from `dir` (compose resolves volumes against the file's
@@ -232,7 +272,8 @@ fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &st
     let mut out = String::new();
     out.push_str(&format!(
         r#"# The grip fleet: a Zenoh router, the registry, and per robot an on-board
-# router, the MuJoCo plant, ingest, estimator and planner.
+# router, the MuJoCo plant, ingest, estimator and planner; with the
+# monitoring profile, a Prometheus with the fleet's alert rules.
 # Rendered by `grip deploy render --robots {n}` (deploy/fleet up runs it;
 # ROBOTS=N deploy/fleet up for another N);
 # edit the renderer (services/grip/src/deploy.rs), not this file.
@@ -251,6 +292,11 @@ x-grip: &grip
 
 x-plant: &plant
   image: "grip-plant:local"
+  user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
+  restart: "on-failure"
+
+x-monitoring: &monitoring
+  image: "grip-prometheus:local"
   user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
   restart: "on-failure"
 
@@ -313,6 +359,21 @@ services:
             service(&mut out, Container { name: &name, image, command: &command, networks: net, volumes, extra: "" })?;
         }
     }
+    // Monitoring, only with its profile (COMPOSE_PROFILES=monitoring): it
+    // holds the gateway's token, which reads what an operator may read.
+    let prometheus = [
+        s("prometheus"),
+        format!("--config.file={PROMETHEUS_DIR}/prometheus.yml"),
+        format!("--storage.tsdb.path={PROMETHEUS_DATA}"),
+        format!("--web.listen-address=0.0.0.0:{PROMETHEUS_PORT}"),
+    ];
+    let extra = format!("    profiles: [\"monitoring\"]\n    ports: [\"127.0.0.1:{}:{PROMETHEUS_PORT}\"]\n", args.prometheus_port);
+    writeln!(out, "  prometheus:\n    <<: *monitoring\n    hostname: \"prometheus\"\n    command: {}", list(&prometheus))?;
+    writeln!(out, "    networks: {}\n    volumes:", list(&networks))?;
+    for v in [format!("./prometheus:{PROMETHEUS_DIR}:ro"), format!("./tls/{GATEWAY_TOKEN}:{TLS_DIR}/{GATEWAY_TOKEN}:ro")] {
+        writeln!(out, "      - {}", q(&v))?;
+    }
+    out.push_str(&extra);
     out.push_str("\nnetworks:\n  fleet: {}\n");
     for robot in robots {
         // A robot's own network: its containers and its on-board router only.
@@ -351,7 +412,15 @@ mod tests {
     use super::*;
 
     fn args(robots: usize) -> RenderArgs {
-        RenderArgs { robots, fleet: "demo".into(), model: "models/sim-fe".into(), out: "deploy".into(), port: 7447, rest_port: 8000 }
+        RenderArgs {
+            robots,
+            fleet: "demo".into(),
+            model: "models/sim-fe".into(),
+            out: "deploy".into(),
+            port: 7447,
+            rest_port: 8000,
+            prometheus_port: 9090,
+        }
     }
 
     /// deploy/ holds the N = 3 render; GRIP_BLESS=1 rewrites it.
@@ -386,6 +455,11 @@ mod tests {
         }
         let scenario: Value = serde_json::from_str(&file("scenario.json")).expect("scenario");
         assert_eq!(scenario["robots"].as_array().map(Vec::len), Some(5));
+        // Prometheus only with its profile, scraping the fleet router's gateway.
+        let prometheus = compose.split("  prometheus:\n").nth(1).expect("a prometheus service");
+        assert!(prometheus.contains("    profiles: [\"monitoring\"]\n"), "{prometheus}");
+        assert!(file("prometheus/prometheus.yml").contains("targets: [\"router:8000\"]"));
+        assert_eq!(file("prometheus/alerts.yml"), ALERT_RULES);
         let names = certificate_names(2).expect("names");
         assert_eq!(names[..4], ["router:localhost", "registry", "operator", "robot-1:robot-1-router"]);
         assert_eq!(names[4..9], ["robot-1-plant", "robot-1-ingest", "robot-1-estimator", "robot-1-planner", "robot-2:robot-2-router"]);
@@ -413,12 +487,14 @@ mod tests {
         assert_eq!(keys_of("router"), ["router.key", GATEWAY_TOKEN]);
         assert_eq!(keys_of("registry"), ["registry.key"]);
         assert_eq!(keys_of("robot-1-router"), ["robot-1.key"]);
+        // Prometheus reads the gateway with its token, and holds no key.
+        assert_eq!(keys_of("prometheus"), [GATEWAY_TOKEN]);
         for service in ["plant", "ingest", "estimator", "planner"] {
             assert_eq!(keys_of(&format!("robot-2-{service}")), [format!("robot-2-{service}.key")]);
             let config = &rendered.files.iter().find(|(p, _)| p == Path::new(&format!("zenoh/robot-2-{service}.json5"))).expect("config").1;
             assert!(config.contains(&format!("/etc/grip/tls/robot-2-{service}.key")), "{config}");
         }
-        assert!(compose.matches("user: \"${GRIP_UID:-10001}:${GRIP_GID:-10001}\"").count() == 2, "both images run unprivileged");
+        assert!(compose.matches("user: \"${GRIP_UID:-10001}:${GRIP_GID:-10001}\"").count() == 3, "all three images run unprivileged");
     }
 
     #[test]

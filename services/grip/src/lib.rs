@@ -24,3 +24,4 @@ pub mod synthetic;
 pub mod train_data;
 pub mod train_skid;
 pub mod vdp;
+pub mod view;

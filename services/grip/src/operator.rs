@@ -115,7 +115,7 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
 }
 
 /// Opens a session, waits briefly for the link, runs `f`, closes.
-fn with_session<T>(common: &CommonArgs, f: impl AsyncFnOnce(&Session, &Keys) -> Result<T>) -> Result<T> {
+pub(crate) fn with_session<T>(common: &CommonArgs, f: impl AsyncFnOnce(&Session, &Keys) -> Result<T>) -> Result<T> {
     runtime()?.block_on(async {
         let keys = Keys::new(&common.fleet)?;
         let session = open_session(&common.net, Role::Connect).await?;

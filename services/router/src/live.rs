@@ -16,7 +16,7 @@
 
 use grip_node::Counters;
 use grip_proto::msg::{CoeffEstimate, Collision, Health, HealthStatus, Odometry, PlanStatus, PlanSummary, RegistryEntry, UpdateOutcome};
-use grip_proto::{decode, Keys};
+use grip_proto::Keys;
 use serde_json::{json, Map, Value};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -74,6 +74,10 @@ struct RobotView {
     history_sent: u64,
     last_history: f64,
     plan: Option<Value>,
+    /// Arrival of the last odometry and plan (0: none yet), for /metrics.
+    odometry_received: f64,
+    plan_received: f64,
+    plan_stopped: bool,
     collisions: VecDeque<[f64; 3]>,
     collisions_total: u64,
 }
@@ -107,15 +111,13 @@ impl RobotView {
     }
 
     fn estimate_json(e: &CoeffEstimate, received: f64) -> Value {
-        let k = e.alpha.len();
-        let sigma: Vec<f64> = (0..k).map(|i| e.covariance.get(i * k + i).copied().unwrap_or(f64::NAN).max(0.0).sqrt()).collect();
         json!({
             "seq": e.seq,
             "stamp": e.stamp,
             "model_id": e.model_id.as_str(),
             "terrain": e.terrain,
             "alpha": e.alpha,
-            "sigma": sigma,
+            "sigma": e.sigma(),
             "trace_p": e.covariance_trace(),
             "nis": e.nis,
             "prediction_error": e.prediction_error,
@@ -147,6 +149,24 @@ impl RobotView {
             "collisions_total": self.collisions_total,
         })
     }
+}
+
+/// One robot as the gateway sees it from the fleet's messages: how long
+/// since each of its streams was last heard, and its estimate's state.
+/// Ages are `None` before the first message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotMetrics {
+    pub robot: String,
+    pub odometry_age_s: Option<f64>,
+    pub estimate_age_s: Option<f64>,
+    pub plan_age_s: Option<f64>,
+    /// The last plan says the planner stopped the robot.
+    pub plan_stopped: bool,
+    pub trace_p: Option<f64>,
+    pub mean_nis: Option<f64>,
+    /// Updates the innovation gate held back over [`WINDOW_S`].
+    pub gated: usize,
+    pub collisions: u64,
 }
 
 /// What the page shows, kept up to date from the fleet's messages.
@@ -184,6 +204,7 @@ impl FleetView {
             "x": cm(p.x), "y": cm(p.y), "yaw": cm(p.yaw), "speed": cm(odom.twist.vx.hypot(odom.twist.vy)),
             "terrain": odom.terrain, "stamp": odom.stamp, "received": now,
         }));
+        robot.odometry_received = now;
         let here = [cm(p.x), cm(p.y)];
         // A point every step of travel, and where the terrain changes.
         let new_point = robot
@@ -210,7 +231,7 @@ impl FleetView {
         true
     }
 
-    pub fn plan(&mut self, plan: &PlanSummary) -> bool {
+    pub fn plan(&mut self, plan: &PlanSummary, now: f64) -> bool {
         let (status, reason) = match &plan.status {
             PlanStatus::Driving => ("driving", None),
             PlanStatus::Reached => ("reached", None),
@@ -225,6 +246,8 @@ impl FleetView {
         });
         let Some(robot) = self.robot(&plan.robot) else { return false };
         robot.plan = Some(value);
+        robot.plan_received = now;
+        robot.plan_stopped = matches!(plan.status, PlanStatus::Stopped(_));
         true
     }
 
@@ -311,7 +334,27 @@ impl FleetView {
     pub fn snapshot(&self, now: f64) -> Value {
         let robots: Map<String, Value> = self.robots.iter().map(|(n, r)| (n.clone(), r.frame(true))).collect();
         let entries: Map<String, Value> = self.entries.iter().map(|(k, (e, seen))| (k.clone(), Self::entry_json(e, *seen))).collect();
-        json!({"kind": "snapshot", "fleet": self.fleet, "now": now, "robots": robots, "entries": entries, "services": self.services_json(now)})
+        json!({"kind": "snapshot", "fleet": self.fleet, "schema_version": grip_proto::SCHEMA_VERSION, "now": now,
+               "robots": robots, "entries": entries, "services": self.services_json(now)})
+    }
+
+    /// Every robot as the gateway sees it, for `/metrics`.
+    pub fn robot_metrics(&self, now: f64) -> Vec<RobotMetrics> {
+        let age = |at: f64| (at > 0.0).then(|| (now - at).max(0.0));
+        self.robots
+            .iter()
+            .map(|(name, r)| RobotMetrics {
+                robot: name.clone(),
+                odometry_age_s: age(r.odometry_received),
+                estimate_age_s: age(r.estimate_received),
+                plan_age_s: age(r.plan_received),
+                plan_stopped: r.plan_received > 0.0 && r.plan_stopped,
+                trace_p: r.estimate.as_ref().map(CoeffEstimate::covariance_trace),
+                mean_nis: r.mean_nis(),
+                gated: r.decisions.iter().filter(|d| d.2 == UpdateOutcome::Gated).count(),
+                collisions: r.collisions_total,
+            })
+            .collect()
     }
 
     /// What changed since the last update, or `None` when nothing did.
@@ -358,7 +401,7 @@ impl Live {
         let live = Live { view, updates };
         live.subscribe(&session, &keys, "odom", &counters, |m: &Odometry| &m.robot, |v, m, now| v.odometry(&m, now)).await?;
         live.subscribe(&session, &keys, "coeffs", &counters, |m: &CoeffEstimate| &m.robot, |v, m, now| v.estimate(m, now)).await?;
-        live.subscribe(&session, &keys, "plan", &counters, |m: &PlanSummary| &m.robot, |v, m, _| v.plan(&m)).await?;
+        live.subscribe(&session, &keys, "plan", &counters, |m: &PlanSummary| &m.robot, |v, m, now| v.plan(&m, now)).await?;
         live.subscribe(&session, &keys, "collision", &counters, |m: &Collision| &m.robot, |v, m, now| v.collision(&m, now)).await?;
         tokio::spawn(live.clone().poll(session.clone(), keys, counters, timeout));
         tokio::spawn(live.clone().broadcast(session));
@@ -374,24 +417,17 @@ impl Live {
         robot_of: fn(&M) -> &String,
         apply: impl Fn(&mut FleetView, M, f64) -> bool + Send + Sync + 'static,
     ) -> anyhow::Result<()> {
-        let (view, counters, keys2) = (self.view.clone(), counters.clone(), keys.clone());
-        session
-            .declare_subscriber(keys.any_robot(leaf))
-            .callback(move |sample| {
-                let from = keys2.robot_of(sample.key_expr().as_str()).map(str::to_owned);
-                match decode::<M>(&sample.payload().to_bytes()) {
-                    // A message about another robot than its key says is not shown.
-                    Ok(msg) if from.as_deref() == Some(robot_of(&msg).as_str()) => {
-                        if !apply(&mut lock(&view), msg, grip_node::unix_now()) {
-                            counters.incr("live.rejected.too_many_robots");
-                        }
-                    }
-                    _ => counters.incr("live.rejected"),
+        let (view, counters) = (self.view.clone(), counters.clone());
+        // A message about another robot than its key says is not shown.
+        grip_node::on_robot_messages(session, keys, leaf, robot_of, move |msg: Option<M>| match msg {
+            Some(msg) => {
+                if !apply(&mut lock(&view), msg, grip_node::unix_now()) {
+                    counters.incr("live.rejected.too_many_robots");
                 }
-            })
-            .background()
-            .await
-            .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.any_robot(leaf)))
+            }
+            None => counters.incr("live.rejected"),
+        })
+        .await
     }
 
     async fn poll(self, session: Session, keys: Keys, counters: Counters, timeout: Duration) {
@@ -449,6 +485,10 @@ impl Live {
 
     pub fn snapshot(&self) -> String {
         lock(&self.view).snapshot(grip_node::unix_now()).to_string()
+    }
+
+    pub fn robot_metrics(&self) -> Vec<RobotMetrics> {
+        lock(&self.view).robot_metrics(grip_node::unix_now())
     }
 }
 
@@ -547,6 +587,43 @@ mod tests {
         assert_eq!(robots["robot-a"]["pose"]["x"], 1.0);
         // A page connecting now gets the whole trail.
         assert_eq!(view.snapshot(1.6)["robots"]["robot-a"]["trail"].as_array().unwrap().len(), 4);
+    }
+
+    #[test]
+    fn robot_metrics_age_each_stream_from_its_last_message() {
+        let mut view = FleetView::new("f");
+        view.odometry(&odom("robot-a", 0.0, "grass"), 10.0);
+        view.estimate(estimate("robot-a", 1, 2.0, UpdateOutcome::Gated), 11.0);
+        let plan = |status: PlanStatus| PlanSummary {
+            schema_version: SCHEMA_VERSION,
+            robot: "robot-a".into(),
+            seq: 1,
+            stamp: 0.0,
+            status,
+            command: [0.0, 0.0],
+            cost: 0.0,
+            iteration_ms: 5.0,
+            samples: 64,
+            horizon: 20,
+            nominal: vec![],
+            waypoint: 0,
+            model_id: None,
+            odometry_stamp: None,
+            fallback: None,
+            uncertainty: None,
+        };
+        view.plan(&plan(PlanStatus::Driving), 12.0);
+        view.odometry(&odom("robot-b", 0.0, "grass"), 12.0);
+        let m = view.robot_metrics(20.0);
+        assert_eq!(m.len(), 2);
+        let a = &m[0];
+        assert_eq!((a.robot.as_str(), a.odometry_age_s, a.estimate_age_s, a.plan_age_s), ("robot-a", Some(10.0), Some(9.0), Some(8.0)));
+        assert_eq!((a.gated, a.mean_nis, a.plan_stopped), (1, Some(2.0), false));
+        assert!((a.trace_p.unwrap() - 0.13).abs() < 1e-12);
+        // robot-b has sent odometry and nothing else: no plan is no age.
+        assert_eq!((m[1].plan_age_s, m[1].estimate_age_s, m[1].trace_p), (None, None, None));
+        view.plan(&plan(PlanStatus::Stopped("estimate too old".into())), 21.0);
+        assert!(view.robot_metrics(21.0)[0].plan_stopped);
     }
 
     #[test]

@@ -6,9 +6,20 @@
 //! with the sample `grip_rejected_bad_json_total`; a gauge `iteration_ms.last`
 //! the family `grip_iteration_ms_last`. Each sample is labelled with the
 //! fleet, the service and the instance (in the compose fleet a robot's
-//! services are instances named after the robot). Every service also gives
-//! `grip_up` (1 when its status is ok, else 0) and `grip_uptime_seconds`.
+//! services are instances named after the robot); a service whose
+//! instance names a robot the gateway sees also gets `robot`. Every
+//! service also gives `grip_up` (1 when its status is ok, else 0) and
+//! `grip_uptime_seconds`.
+//!
+//! Per robot, whichever service or process serves it, the gateway adds
+//! what it sees of the robot's streams (`grip_robot_*`, labelled by fleet
+//! and robot): seconds since its last odometry, estimate and plan, whether
+//! the planner stopped it, trace P, mean NIS and gated updates over the
+//! last minute, collisions. A killed planner shows as a growing
+//! `grip_robot_plan_age_seconds` even where one planner serves many robots
+//! (the local fleet), which no service's own counters can say.
 
+use crate::live::RobotMetrics;
 use grip_proto::msg::{Health, HealthStatus};
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -46,10 +57,15 @@ struct Family {
 }
 
 /// The OpenMetrics exposition of `health` (one reply per service
-/// instance), ending in `# EOF`. Families are sorted by name; a gauge
-/// whose name any service's counter holds is named `<family>_gauge`.
-pub fn openmetrics(fleet: &str, health: &[Health]) -> String {
+/// instance) and of `robots`, ending in `# EOF`. Families are sorted by
+/// name; a gauge whose name any service's counter holds is named
+/// `<family>_gauge`.
+pub fn openmetrics(fleet: &str, health: &[Health], robots: &[RobotMetrics]) -> String {
     let mut families: BTreeMap<String, Family> = BTreeMap::new();
+    // The robots' names, sorted, to look instances up in.
+    let mut robots = robots.to_vec();
+    robots.sort_by(|a, b| a.robot.cmp(&b.robot));
+    let robots = robots.as_slice();
     let mut add = |name: String, kind: &'static str, help: &'static str, suffix: &str, labels: &str, value: String| {
         let name = match families.get(&name) {
             Some(f) if f.kind != kind => format!("{name}_{kind}"),
@@ -58,10 +74,16 @@ pub fn openmetrics(fleet: &str, health: &[Health]) -> String {
         let family = families.entry(name.clone()).or_insert_with(|| Family { kind, help, samples: Vec::new() });
         family.samples.push(format!("{name}{suffix}{{{labels}}} {value}"));
     };
+    let fleet = label_value(fleet);
+    let is_robot = |name: &str| robots.binary_search_by(|r| r.robot.as_str().cmp(name)).is_ok();
     let labels: Vec<String> = health
         .iter()
         .map(|h| {
-            format!("fleet=\"{}\",service=\"{}\",instance=\"{}\"", label_value(fleet), label_value(&h.service), label_value(&h.instance))
+            let mut l = format!("fleet=\"{fleet}\",service=\"{}\",instance=\"{}\"", label_value(&h.service), label_value(&h.instance));
+            if is_robot(&h.instance) {
+                let _ = write!(l, ",robot=\"{}\"", label_value(&h.instance));
+            }
+            l
         })
         .collect();
     // Every counter before any gauge: a name both use is the counter's in
@@ -78,6 +100,26 @@ pub fn openmetrics(fleet: &str, health: &[Health]) -> String {
         for (name, value) in &h.gauges {
             add(family_name(name), "gauge", "a grip service gauge", "", labels, number(*value));
         }
+    }
+    for r in robots {
+        let labels = format!("fleet=\"{fleet}\",robot=\"{}\"", label_value(&r.robot));
+        let mut gauge = |name: &str, help: &'static str, value: Option<f64>| {
+            if let Some(v) = value {
+                add(name.to_owned(), "gauge", help, "", &labels, number(v));
+            }
+        };
+        gauge("grip_robot_odometry_age_seconds", "seconds since the gateway last heard the robot's odometry", r.odometry_age_s);
+        gauge("grip_robot_estimate_age_seconds", "seconds since the robot's last coefficient estimate", r.estimate_age_s);
+        gauge("grip_robot_plan_age_seconds", "seconds since the robot's last plan", r.plan_age_s);
+        gauge(
+            "grip_robot_plan_stopped",
+            "1 when the last plan stopped the robot",
+            r.plan_age_s.map(|_| f64::from(u8::from(r.plan_stopped))),
+        );
+        gauge("grip_robot_trace_p", "trace of the coefficient covariance P", r.trace_p);
+        gauge("grip_robot_mean_nis", "mean normalised innovation squared over the last minute", r.mean_nis);
+        gauge("grip_robot_gated_last_minute", "updates the innovation gate held back in the last minute", Some(r.gated as f64));
+        add("grip_robot_collisions".into(), "counter", "collisions the gateway saw", "_total", &labels, r.collisions.to_string());
     }
     let mut out = String::new();
     for (name, f) in &families {
@@ -114,6 +156,7 @@ mod tests {
         let text = openmetrics(
             "demo",
             &[health("planner", "robot-1", HealthStatus::Ok), health("planner", "robot-\"2\"", HealthStatus::Degraded("slow".into()))],
+            &[],
         );
         let l1 = r#"fleet="demo",service="planner",instance="robot-1""#;
         let l2 = r#"fleet="demo",service="planner",instance="robot-\"2\"""#;
@@ -144,8 +187,48 @@ mod tests {
     }
 
     #[test]
+    fn each_robot_the_gateway_sees_gets_its_own_families_and_its_services_a_robot_label() {
+        let robot = |name: &str, plan_age_s: Option<f64>| RobotMetrics {
+            robot: name.into(),
+            odometry_age_s: Some(0.5),
+            estimate_age_s: None,
+            plan_age_s,
+            plan_stopped: true,
+            trace_p: Some(0.25),
+            mean_nis: None,
+            gated: 2,
+            collisions: 4,
+        };
+        let text = openmetrics(
+            "demo",
+            &[health("planner", "robot-1", HealthStatus::Ok), health("planner", "planner", HealthStatus::Ok)],
+            &[robot("robot-2", None), robot("robot-1", Some(7.5))],
+        );
+        for line in [
+            r#"grip_up{fleet="demo",service="planner",instance="robot-1",robot="robot-1"} 1"#,
+            // An instance that serves every robot (the local fleet) has no robot label.
+            r#"grip_up{fleet="demo",service="planner",instance="planner"} 1"#,
+            r#"grip_robot_plan_age_seconds{fleet="demo",robot="robot-1"} 7.5"#,
+            r#"grip_robot_plan_stopped{fleet="demo",robot="robot-1"} 1"#,
+            r#"grip_robot_odometry_age_seconds{fleet="demo",robot="robot-2"} 0.5"#,
+            r#"grip_robot_trace_p{fleet="demo",robot="robot-2"} 0.25"#,
+            r#"grip_robot_gated_last_minute{fleet="demo",robot="robot-2"} 2"#,
+            r#"grip_robot_collisions_total{fleet="demo",robot="robot-1"} 4"#,
+            "# TYPE grip_robot_collisions counter",
+        ] {
+            assert!(text.lines().any(|l| l == line), "no line {line:?} in\n{text}");
+        }
+        // What is not known yet is no sample (not a made-up zero).
+        for absent in
+            [r#"grip_robot_plan_age_seconds{fleet="demo",robot="robot-2"}"#, "grip_robot_mean_nis{", "grip_robot_estimate_age_seconds{"]
+        {
+            assert!(!text.contains(absent), "{absent} in\n{text}");
+        }
+    }
+
+    #[test]
     fn nothing_answering_is_an_empty_exposition() {
-        assert_eq!(openmetrics("demo", &[]), "# EOF\n");
+        assert_eq!(openmetrics("demo", &[], &[]), "# EOF\n");
         assert_eq!(number(f64::INFINITY), "+Inf");
         assert_eq!(number(f64::NEG_INFINITY), "-Inf");
     }

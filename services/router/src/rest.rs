@@ -5,8 +5,13 @@
 //! fleet, so the port gives no more than an operator certificate does.
 //!
 //! `GET /metrics` collects every service's health (`health/**`) and
-//! answers it in the OpenMetrics text format, for Prometheus
-//! ([`crate::metrics`]).
+//! answers it, with what the live view sees of each robot, in the
+//! OpenMetrics text format, for Prometheus ([`crate::metrics`]).
+//!
+//! `POST /grip/<fleet>/<robot>/goal` with a `Goal` message (JSON, as on
+//! the wire) publishes it: the one write the gateway passes on, what the
+//! operator's certificate may publish (`grip goal`), so the page can send
+//! a robot a goal from a click on its map. Any other key is 403.
 //!
 //! `GET /` is the operators' live fleet page (plain HTML, CSS and
 //! JavaScript from `web/`, compiled in; they hold no fleet data, so they
@@ -20,6 +25,7 @@
 use crate::access::operator_reads;
 use crate::live::Live;
 use anyhow::{anyhow, Result};
+use axum::extract::DefaultBodyLimit;
 use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -27,7 +33,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
 use grip_node::{get_raw, Counters};
-use grip_proto::msg::Health;
+use grip_proto::msg::{Goal, Health};
 use grip_proto::Keys;
 use serde_json::{json, Value};
 use std::convert::Infallible;
@@ -110,7 +116,7 @@ impl Gateway {
             .route("/style.css", get(|| async { page(PAGE_CSS, "text/css; charset=utf-8") }))
             .route("/events", get(events))
             .route("/metrics", get(metrics))
-            .route("/{*key}", get(answer))
+            .route("/{*key}", get(answer).post(send_goal).layer(DefaultBodyLimit::max(GOAL_BODY_LIMIT)))
             .with_state(self);
         axum::serve(listener, app).await.map_err(|e| anyhow!("HTTP gateway: {e}"))
     }
@@ -128,6 +134,10 @@ impl Gateway {
         }
     }
 }
+
+/// Largest goal body taken (a goal is a few waypoints; `MAX_PAYLOAD`
+/// would allow far more than any operator clicks).
+const GOAL_BODY_LIMIT: usize = 64 * 1024;
 
 const PAGE_HTML: &str = include_str!("../web/index.html");
 const PAGE_JS: &str = include_str!("../web/app.js");
@@ -220,7 +230,8 @@ async fn metrics(State(gw): State<Gateway>, headers: HeaderMap) -> Response {
         }
     }
     health.sort_by(|a, b| (&a.service, &a.instance).cmp(&(&b.service, &b.instance)));
-    ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], crate::metrics::openmetrics(gw.keys.fleet(), &health)).into_response()
+    let robots = gw.live.as_ref().map(Live::robot_metrics).unwrap_or_default();
+    ([(header::CONTENT_TYPE, crate::metrics::CONTENT_TYPE)], crate::metrics::openmetrics(gw.keys.fleet(), &health, &robots)).into_response()
 }
 
 async fn answer(State(gw): State<Gateway>, headers: HeaderMap, Path(key): Path<String>) -> Response {
@@ -236,6 +247,42 @@ async fn answer(State(gw): State<Gateway>, headers: HeaderMap, Path(key): Path<S
     };
     match query(&gw, &ke).await {
         Ok(replies) => Json(replies).into_response(),
+        Err(e) => {
+            gw.counters.incr("rest.failed");
+            (StatusCode::BAD_GATEWAY, format!("{e:#}")).into_response()
+        }
+    }
+}
+
+/// Publishes an operator's goal: the key must be a robot's `goal` of this
+/// fleet and the body a valid `Goal` for that robot.
+async fn send_goal(State(gw): State<Gateway>, headers: HeaderMap, Path(key): Path<String>, body: axum::body::Bytes) -> Response {
+    if let Some(refused) = refuse_unauthorized(&gw, &headers) {
+        return refused;
+    }
+    let robot = gw.keys.robot_of(&key).filter(|robot| gw.keys.goal(robot).is_ok_and(|goal| goal == key));
+    let Some(robot) = robot else {
+        gw.counters.incr("rest.rejected.forbidden");
+        let example = gw.keys.goal("ROBOT").unwrap_or_default();
+        return (StatusCode::FORBIDDEN, format!("{key} is not writable here: only a robot's goal ({example}) is")).into_response();
+    };
+    let goal: Goal = match grip_proto::decode(&body) {
+        Ok(goal) => goal,
+        Err(e) => {
+            gw.counters.incr(&format!("rest.rejected.goal_{}", e.reason()));
+            return (StatusCode::BAD_REQUEST, format!("not a goal: {e}")).into_response();
+        }
+    };
+    if goal.robot != robot {
+        gw.counters.incr("rest.rejected.goal_wrong_robot");
+        return (StatusCode::BAD_REQUEST, format!("the goal names robot {:?}, its key {robot:?}", goal.robot)).into_response();
+    }
+    match grip_node::put_json(&gw.session, &key, &goal).await {
+        Ok(()) => {
+            gw.counters.incr("rest.goals");
+            tracing::info!(robot, waypoints = ?goal.waypoints, "goal sent from the gateway");
+            (StatusCode::ACCEPTED, Json(json!({ "sent": key, "goal": goal }))).into_response()
+        }
         Err(e) => {
             gw.counters.incr("rest.failed");
             (StatusCode::BAD_GATEWAY, format!("{e:#}")).into_response()
@@ -266,10 +313,17 @@ mod tests {
 
     /// The status code and whole response of one plain HTTP/1.1 GET.
     async fn get(addr: std::net::SocketAddr, path: &str, authorization: Option<&str>) -> (u16, String) {
+        request(addr, "GET", path, authorization, b"").await
+    }
+
+    /// The same for any method, with a body.
+    async fn request(addr: std::net::SocketAddr, method: &str, path: &str, authorization: Option<&str>, body: &[u8]) -> (u16, String) {
         let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
         let auth = authorization.map(|a| format!("Authorization: {a}\r\n")).unwrap_or_default();
-        let request = format!("GET {path} HTTP/1.1\r\nHost: gateway\r\n{auth}Connection: close\r\n\r\n");
+        let length = if body.is_empty() { String::new() } else { format!("Content-Length: {}\r\n", body.len()) };
+        let request = format!("{method} {path} HTTP/1.1\r\nHost: gateway\r\n{auth}{length}Connection: close\r\n\r\n");
         stream.write_all(request.as_bytes()).await.unwrap();
+        stream.write_all(body).await.unwrap();
         let mut response = String::new();
         stream.read_to_string(&mut response).await.unwrap();
         (response.split_whitespace().nth(1).and_then(|code| code.parse().ok()).unwrap_or(0), response)
@@ -281,6 +335,21 @@ mod tests {
         let config =
             r#"{ mode: "peer", listen: { endpoints: [] }, connect: { endpoints: [] }, scouting: { multicast: { enabled: false } } }"#;
         zenoh::open(zenoh::Config::from_json5(config).unwrap()).await.unwrap()
+    }
+
+    const TOKEN: &str = "0123456789abcdef0123456789abcdef";
+
+    /// A gateway on `session` behind [`TOKEN`], on a port bound here
+    /// before serving (the address is ours, no race for a port).
+    async fn serve_with_token(
+        session: &Session,
+        keys: &Keys,
+        counters: &Counters,
+    ) -> (std::net::SocketAddr, tokio::task::JoinHandle<Result<()>>) {
+        let gateway = Gateway::new(session.clone(), keys, counters.clone(), Duration::from_millis(200)).with_token(TOKEN.to_owned());
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        (addr, tokio::spawn(gateway.serve(listener)))
     }
 
     async fn status(addr: std::net::SocketAddr, path: &str, authorization: Option<&str>) -> u16 {
@@ -326,15 +395,8 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn without_the_token_nothing_is_asked_and_with_it_only_operator_reads() {
-        let session = lone_session().await;
-        let keys = Keys::new("gw").unwrap();
-        let counters = Counters::default();
-        let token = "0123456789abcdef0123456789abcdef";
-        let gateway = Gateway::new(session.clone(), &keys, counters.clone(), Duration::from_millis(200)).with_token(token.to_owned());
-        // Bound here, before serving: the address is ours, no race for a port.
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        let server = tokio::spawn(gateway.serve(listener));
+        let (session, keys, counters, token) = (lone_session().await, Keys::new("gw").unwrap(), Counters::default(), TOKEN);
+        let (addr, server) = serve_with_token(&session, &keys, &counters).await;
         let state = "/grip/gw/robot-1/state";
         let bearer = format!("Bearer {token}");
         assert_eq!(status(addr, state, None).await, 401);
@@ -345,6 +407,42 @@ mod tests {
         assert_eq!(status(addr, state, Some(&bearer)).await, 200);
         assert_eq!(status(addr, "/grip/gw/registry/contribute/robot-1", Some(&bearer)).await, 403);
         assert_eq!(counters.get("rest.requests"), 6);
+        server.abort();
+        session.close().await.unwrap();
+    }
+
+    /// A goal POSTed with the token reaches the robot's goal key; nothing
+    /// else is written, and a bad goal is refused with its reason.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_goal_is_the_one_write_passed_on_and_only_a_valid_one() {
+        let (session, keys, counters, token) = (lone_session().await, Keys::new("gw").unwrap(), Counters::default(), TOKEN);
+        let (addr, server) = serve_with_token(&session, &keys, &counters).await;
+        let goals = session.declare_subscriber(keys.any_robot("goal")).await.unwrap();
+        let bearer = format!("Bearer {token}");
+        let goal = |robot: &str, x: f64| {
+            format!(r#"{{"schema_version":{},"robot":"{robot}","waypoints":[[{x},2.5]],"tolerance":0.5}}"#, grip_proto::SCHEMA_VERSION)
+        };
+        let post = |path: &'static str, auth: Option<String>, body: String| async move {
+            request(addr, "POST", path, auth.as_deref(), body.as_bytes()).await
+        };
+        let path = "/grip/gw/robot-1/goal";
+        assert_eq!(post(path, None, goal("robot-1", 4.0)).await.0, 401);
+        assert_eq!(post("/grip/gw/robot-1/cmd", Some(bearer.clone()), goal("robot-1", 4.0)).await.0, 403);
+        assert_eq!(post("/grip/gw/registry/contribute/robot-1", Some(bearer.clone()), goal("robot-1", 4.0)).await.0, 403);
+        let (code, why) = post(path, Some(bearer.clone()), goal("robot-2", 4.0)).await;
+        assert!(code == 400 && why.contains("robot-2"), "{why}");
+        let (code, why) = post(path, Some(bearer.clone()), goal("robot-1", 4.0).replace("0.5", "-1")).await;
+        assert!(code == 400 && why.contains("tolerance"), "{why}");
+        assert_eq!(post(path, Some(bearer.clone()), "{not json".into()).await.0, 400);
+        assert!(goals.try_recv().unwrap().is_none(), "a refused goal was published");
+        let (code, reply) = post(path, Some(bearer.clone()), goal("robot-1", 4.0)).await;
+        assert_eq!(code, 202, "{reply}");
+        let sample = tokio::time::timeout(Duration::from_secs(10), goals.recv_async()).await.unwrap().unwrap();
+        assert_eq!(sample.key_expr().as_str(), "grip/gw/robot-1/goal");
+        let sent: Goal = grip_proto::decode(&sample.payload().to_bytes()).unwrap();
+        assert_eq!((sent.robot.as_str(), sent.waypoints.clone()), ("robot-1", vec![[4.0, 2.5]]));
+        assert_eq!(counters.get("rest.goals"), 1);
+        assert_eq!(counters.get("rest.rejected.goal_wrong_robot"), 1);
         server.abort();
         session.close().await.unwrap();
     }

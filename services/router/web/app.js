@@ -6,7 +6,12 @@
 "use strict";
 
 const TOKEN_KEY = "grip-token";
-const fleet = { name: "", robots: {}, entries: {}, services: {}, clockOffset: 0, window: 60, frames: 0 };
+const fleet = { name: "", schema: 0, robots: {}, entries: {}, services: {}, clockOffset: 0, window: 60, frames: 0 };
+// Where the map's last drawing put the world (for a click), and the goals
+// sent from this page, drawn as flags until the robot reaches them.
+let mapView = null;
+const goalsSent = {};
+const GOAL_TOLERANCE_M = 0.5;
 let selectedEntry = null;
 let redrawQueued = false;
 
@@ -109,6 +114,7 @@ function mergeTail(list, from, items, max) {
 function apply(frame) {
   fleet.frames += 1;
   fleet.name = frame.fleet;
+  if (frame.schema_version) fleet.schema = frame.schema_version;
   fleet.clockOffset = Date.now() / 1000 - frame.now;
   if (frame.kind === "snapshot") { fleet.robots = {}; fleet.entries = {}; fleet.services = {}; }
   for (const [name, r] of Object.entries(frame.robots)) {
@@ -162,7 +168,12 @@ function render() {
   document.getElementById("summary").textContent =
     `${names.length} robots, ${planning} driving · ${Object.keys(fleet.entries).length} registry entries · ` +
     `${services.length} services${unwell ? `, ${unwell} not ok` : ""}`;
+  for (const n of Object.keys(goalsSent)) {
+    const r = fleet.robots[n];
+    if (r && r.pose && Math.hypot(r.pose.x - goalsSent[n][0], r.pose.y - goalsSent[n][1]) <= GOAL_TOLERANCE_M) delete goalsSent[n];
+  }
   drawMap(names);
+  renderGoalChoices(names);
   renderRobots(names);
   renderEntries();
   renderServices();
@@ -259,6 +270,7 @@ function drawMap(names) {
   const cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
   const X = (x) => canvas.width / 2 + (x - cx) * scale;
   const Y = (y) => canvas.height / 2 - (y - cy) * scale;
+  mapView = { cx, cy, scale };
   drawScale(g, canvas, scale);
   const terrains = new Set();
   for (const n of names) {
@@ -280,6 +292,13 @@ function drawMap(names) {
       const [px, py] = [X(c[0]), Y(c[1])];
       g.beginPath(); g.moveTo(px - 5, py - 5); g.lineTo(px + 5, py + 5); g.moveTo(px + 5, py - 5); g.lineTo(px - 5, py + 5); g.stroke();
     }
+    const goal = goalsSent[n];
+    if (goal) {
+      const [gx, gy] = [X(goal[0]), Y(goal[1])];
+      g.strokeStyle = robotColour(n); g.fillStyle = robotColour(n); g.lineWidth = 2;
+      g.beginPath(); g.moveTo(gx, gy); g.lineTo(gx, gy - 16); g.stroke();
+      g.beginPath(); g.moveTo(gx, gy - 16); g.lineTo(gx + 10, gy - 12); g.lineTo(gx, gy - 8); g.closePath(); g.fill();
+    }
     if (r.pose) {
       const [px, py, yaw] = [X(r.pose.x), Y(r.pose.y), r.pose.yaw];
       g.save(); g.translate(px, py); g.rotate(-yaw);
@@ -290,6 +309,49 @@ function drawMap(names) {
   }
   document.getElementById("legend").replaceChildren(...[...terrains].map((t) => el("span", {}, el("i", { style: `background:${terrainColour(t)}` }), t || "unlabelled")));
 }
+
+// ---- goals from a click on the map ---------------------------------------
+function renderGoalChoices(names) {
+  const select = document.getElementById("goal-robot");
+  const have = [...select.options].map((o) => o.value).filter(Boolean);
+  if (have.join() === names.join()) return;
+  const chosen = select.value;
+  select.replaceChildren(el("option", { value: "" }, "robot…"), ...names.map((n) => el("option", { value: n }, n)));
+  select.value = names.includes(chosen) ? chosen : "";
+}
+
+function goalStatus(text, cls) {
+  const status = document.getElementById("goal-status");
+  status.className = cls || "muted";
+  status.textContent = text;
+}
+
+document.getElementById("goal-bar").addEventListener("submit", (e) => e.preventDefault());
+document.getElementById("map").addEventListener("click", async (e) => {
+  const robot = document.getElementById("goal-robot").value;
+  if (!robot) { goalStatus("choose a robot first", "warn"); return; }
+  if (!mapView || !fleet.schema) { goalStatus("no map yet", "warn"); return; }
+  const canvas = e.currentTarget;
+  const rect = canvas.getBoundingClientRect();
+  // The canvas may be drawn smaller than its pixels: back to its own pixels, then to metres.
+  const px = ((e.clientX - rect.left) * canvas.width) / rect.width;
+  const py = ((e.clientY - rect.top) * canvas.height) / rect.height;
+  const x = Math.round((mapView.cx + (px - canvas.width / 2) / mapView.scale) * 100) / 100;
+  const y = Math.round((mapView.cy - (py - canvas.height / 2) / mapView.scale) * 100) / 100;
+  const goal = { schema_version: fleet.schema, robot, waypoints: [[x, y]], tolerance: GOAL_TOLERANCE_M };
+  goalStatus(`sending (${x}, ${y}) to ${robot}…`);
+  try {
+    const response = await fetch(`grip/${encodeURIComponent(fleet.name)}/${encodeURIComponent(robot)}/goal`, {
+      method: "POST", headers: { ...authHeaders(), "Content-Type": "application/json" }, body: JSON.stringify(goal),
+    });
+    if (!response.ok) throw new Error(`HTTP ${response.status}: ${await response.text()}`);
+    goalsSent[robot] = [x, y];
+    goalStatus(`goal (${x}, ${y}) sent to ${robot}`, "ok");
+    render();
+  } catch (err) {
+    goalStatus(`goal not sent: ${err.message}`, "bad");
+  }
+});
 
 function drawScale(g, canvas, scale) {
   const metres = [1, 2, 5, 10, 20, 50, 100, 200, 500].find((m) => m * scale > 60) || 1000;

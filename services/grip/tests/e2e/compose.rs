@@ -1,9 +1,10 @@
 //! The docker-compose fleet, from nothing, as a user starts it: the images
 //! built here (the base made by deploy/base-image.sh where it is missing),
 //! `deploy/fleet up` with three robots, then the faults an operator meets:
-//! the registry SIGKILLed, one robot cut off the network for 30 s, the
-//! router restarted. Everything is observed from the host over the router,
-//! with the operator's certificate, as an operator would.
+//! the registry SIGKILLed, one robot cut off the network for 30 s, one
+//! robot's planner SIGKILLed (the monitoring profile's Prometheus must
+//! alert), the router restarted. Everything is observed from the host over
+//! the router, with the operator's certificate, as an operator would.
 
 #![allow(clippy::expect_used)]
 
@@ -38,7 +39,11 @@ pub(crate) struct Fleet {
     pub(crate) project: String,
     pub(crate) port: u16,
     pub(crate) rest_port: u16,
-    _reserved: [crate::ports::ReservedPort; 2],
+    pub(crate) prometheus_port: u16,
+    /// With the monitoring profile's Prometheus (left out of the chaos
+    /// run, whose memory watch would see its samples pile up).
+    monitoring: bool,
+    _reserved: [crate::ports::ReservedPort; 3],
 }
 
 /// Builds the images (the base made by deploy/base-image.sh where it is
@@ -51,10 +56,24 @@ pub(crate) fn build_images() {
 
 impl Fleet {
     pub(crate) fn new(name: &str) -> Fleet {
-        let reserved = [crate::ports::reserve_port(), crate::ports::reserve_port()];
-        let (port, rest_port) = (reserved[0].port, reserved[1].port);
+        let reserved = [crate::ports::reserve_port(), crate::ports::reserve_port(), crate::ports::reserve_port()];
+        let (port, rest_port, prometheus_port) = (reserved[0].port, reserved[1].port, reserved[2].port);
         let project = format!("grip{name}{}", std::process::id());
-        Fleet { dir: tempfile::tempdir().expect("tempdir"), project, port, rest_port, _reserved: reserved }
+        Fleet {
+            dir: tempfile::tempdir().expect("tempdir"),
+            project,
+            port,
+            rest_port,
+            prometheus_port,
+            monitoring: false,
+            _reserved: reserved,
+        }
+    }
+
+    /// The same fleet with the monitoring profile.
+    pub(crate) fn monitored(mut self) -> Fleet {
+        self.monitoring = true;
+        self
     }
 
     /// `deploy/fleet VERB` for this fleet, three robots.
@@ -66,6 +85,8 @@ impl Fleet {
             .env("GRIP_PROJECT", &self.project)
             .env("GRIP_PORT", self.port.to_string())
             .env("GRIP_REST_PORT", self.rest_port.to_string())
+            .env("GRIP_PROMETHEUS_PORT", self.prometheus_port.to_string())
+            .env("MONITORING", if self.monitoring { "1" } else { "0" })
             .env("ROBOTS", "3");
         c
     }
@@ -73,7 +94,39 @@ impl Fleet {
     pub(crate) fn compose(&self) -> Command {
         let mut c = Command::new("docker-compose");
         c.arg("-p").arg(&self.project).arg("-f").arg(self.dir.path().join("docker-compose.yml"));
+        if self.monitoring {
+            c.env("COMPOSE_PROFILES", "monitoring");
+        }
         c
+    }
+
+    /// A GET of the monitoring profile's Prometheus HTTP API (`path` and
+    /// its query parameters, URL-encoded here), its JSON `data`.
+    pub(crate) fn prometheus(&self, path: &str, params: &[(&str, &str)]) -> serde_json::Value {
+        let mut curl = Command::new("curl");
+        curl.args(["-s", "-m", "10", "-G"]);
+        for (k, v) in params {
+            curl.arg("--data-urlencode").arg(format!("{k}={v}"));
+        }
+        let out = run(curl.arg(format!("http://127.0.0.1:{}/api/v1/{path}", self.prometheus_port)));
+        let reply: serde_json::Value = serde_json::from_slice(&out.stdout)
+            .unwrap_or_else(|e| panic!("Prometheus /api/v1/{path}: {e}: {}", String::from_utf8_lossy(&out.stdout)));
+        assert_eq!(reply["status"], "success", "Prometheus /api/v1/{path}: {reply}");
+        reply["data"].clone()
+    }
+
+    /// The robots a Prometheus alert of this name is in `state` for.
+    pub(crate) fn alerting(&self, alertname: &str, state: &str) -> Vec<String> {
+        let data = self.prometheus("alerts", &[]);
+        let mut robots: Vec<String> = data["alerts"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|a| a["labels"]["alertname"] == alertname && a["state"] == state)
+            .filter_map(|a| a["labels"]["robot"].as_str().map(str::to_owned))
+            .collect();
+        robots.sort();
+        robots
     }
 
     pub(crate) fn container(&self, service: &str) -> String {
@@ -161,6 +214,13 @@ impl Fleet {
 
 impl Drop for Fleet {
     fn drop(&mut self) {
+        // A failed run's whole logs, where asked (a failure message keeps
+        // only each container's last lines): GRIP_COMPOSE_LOGS=FILE.
+        if let Some(path) = std::env::var_os("GRIP_COMPOSE_LOGS").filter(|_| std::thread::panicking()) {
+            if let Ok(out) = self.compose().args(["logs", "--no-color", "--timestamps"]).output() {
+                let _ = std::fs::write(&path, out.stdout);
+            }
+        }
         let _ = self.compose().args(["down", "-v", "--remove-orphans", "-t", "5"]).output();
     }
 }
@@ -275,7 +335,7 @@ where
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     build_images();
-    let fleet = Fleet::new("test");
+    let fleet = Fleet::new("test").monitored();
     let rest_port = fleet.rest_port;
     let up = Instant::now();
     run(&mut fleet.script("up"));
@@ -290,7 +350,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
 
     // Least privilege, as deployed: no container runs as root, and each
     // sees its own certificate and key and the CA's certificate, nothing else.
-    let mut services = vec!["router".to_owned(), "registry".to_owned()];
+    let mut services = vec!["router".to_owned(), "registry".to_owned(), "prometheus".to_owned()];
     for robot in ROBOTS {
         services.extend(["router", "plant", "ingest", "estimator", "planner"].map(|s| format!("{robot}-{s}")));
     }
@@ -304,6 +364,10 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
         let mut want = vec!["ca.pem".to_owned(), format!("{identity}.key"), format!("{identity}.pem")];
         if service == "router" {
             want.push("gateway.token".to_owned());
+        }
+        // Prometheus only reads the gateway, with its token.
+        if service == "prometheus" {
+            want = vec!["gateway.token".to_owned()];
         }
         want.sort();
         let mut files: Vec<String> = exec(&["ls", "/etc/grip/tls"]).lines().map(str::to_owned).collect();
@@ -446,6 +510,53 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     let reconnect_s = restarted.elapsed().as_secs_f64();
     assert_eq!(fleet.starts("router"), starts, "a service restarted along with the router");
 
+    // Monitoring: the real Prometheus scrapes the gateway, and robot-3's
+    // planner SIGKILLed fires GripRobotNotPlanning for robot-3 alone, which
+    // clears once the planner is back.
+    // After the router restart, not before it: with the planner killed
+    // and started just before the restart, an on-board router's Zenoh
+    // routing broke at the restart in two runs of five (docs/reliability.md).
+    // The router has just restarted: Prometheus's last scrape may be older.
+    within(Duration::from_secs(60), "Prometheus scraping the gateway and seeing every robot planning", &fleet, || async {
+        let up = fleet.prometheus("targets", &[("state", "active")]);
+        if up["activeTargets"][0]["health"] != "up" {
+            return None;
+        }
+        let planning = fleet.prometheus("query", &[("query", "grip_robot_plan_age_seconds < 5")]);
+        let mut robots: Vec<&str> =
+            planning["result"].as_array().into_iter().flatten().filter_map(|r| r["metric"]["robot"].as_str()).collect();
+        robots.sort();
+        (robots == ROBOTS).then_some(())
+    })
+    .await;
+    assert!(
+        fleet.alerting("GripRobotNotPlanning", "firing").is_empty(),
+        "GripRobotNotPlanning firing before the planner is killed: {}",
+        fleet.prometheus("alerts", &[])
+    );
+    run(fleet.compose().args(["kill", "-s", "SIGKILL", "robot-3-planner"]));
+    let killed = Instant::now();
+    let firing = within(Duration::from_secs(90), "GripRobotNotPlanning firing for robot-3", &fleet, || async {
+        let firing = fleet.alerting("GripRobotNotPlanning", "firing");
+        (!firing.is_empty()).then_some(firing)
+    })
+    .await;
+    let to_alert_s = killed.elapsed().as_secs_f64();
+    assert_eq!(firing, ["robot-3"], "the alert names other robots than the one whose planner died");
+    // Every rule evaluates on the real metrics (a rule can be valid and
+    // still fail on them: two series of one label set, say).
+    let groups = fleet.prometheus("rules", &[]);
+    let rules: Vec<&serde_json::Value> =
+        groups["groups"].as_array().into_iter().flatten().flat_map(|g| g["rules"].as_array().into_iter().flatten()).collect();
+    assert!(rules.len() >= 7 && rules.iter().all(|r| r["health"] == "ok"), "a rule fails to evaluate: {groups}");
+    run(fleet.compose().args(["start", "robot-3-planner"]));
+    let restarted_planner = Instant::now();
+    within(Duration::from_secs(90), "GripRobotNotPlanning clearing once robot-3's planner is back", &fleet, || async {
+        fleet.alerting("GripRobotNotPlanning", "firing").is_empty().then_some(())
+    })
+    .await;
+    let to_clear_s = restarted_planner.elapsed().as_secs_f64();
+
     // down, then up again: the registry's volume keeps every entry.
     let kept = entries(&session).await;
     drop(_subs2);
@@ -468,7 +579,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     };
     assert!(latencies.len() > 100, "only {} commands traced to their odometry", latencies.len());
     eprintln!(
-        "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands; of it MPPI p50 {:.1} ms, p99 {:.1} ms); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining ({merged} fused, {refused} refused); router restart -> all planning {reconnect_s:.1} s",
+        "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands; of it MPPI p50 {:.1} ms, p99 {:.1} ms); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining ({merged} fused, {refused} refused); planner killed -> Prometheus alert {to_alert_s:.0} s, cleared {to_clear_s:.0} s after its restart; router restart -> all planning {reconnect_s:.1} s",
         quantile(&latencies, 0.5),
         quantile(&latencies, 0.99),
         latencies.len(),

@@ -4,7 +4,8 @@
 //! the router. The page refuses to show anything without the token; with
 //! it, the registry's ice entry appears while the page is open; and once
 //! the fleet is frozen, each robot's alpha and trace P on the page equal
-//! `grip query --json` to the digits the page shows.
+//! `grip query --json` to the digits the page shows. A click on the map
+//! sends a robot a goal through the gateway, which its planner receives.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use crate::fleet::{log_tails, Procs};
@@ -295,6 +296,41 @@ fn the_live_page_shows_the_fleet_through_the_router_only_with_the_token() {
     browser.call(json!({ "screenshot": screenshot }));
     let png = std::fs::read(&screenshot).unwrap();
     assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000, "{} is no screenshot", screenshot.display());
+
+    // A goal from a click on the map: robot-b chosen, a click three
+    // quarters across; the gateway publishes it and the planner counts it.
+    let received = r#"((fleet.services["planner/planner"] || {}).counters || {})["goal.received"] || 0"#;
+    let before = browser.read(received).as_u64().unwrap_or(0);
+    let click = r#"(() => {
+        const select = document.getElementById('goal-robot');
+        if (![...select.options].some(o => o.value === 'robot-b')) return false;
+        select.value = 'robot-b';
+        const map = document.getElementById('map');
+        const r = map.getBoundingClientRect();
+        // The view the click is read in (a new plan may move the map later).
+        const view = { ...mapView, width: map.width };
+        map.dispatchEvent(new MouseEvent('click', { clientX: r.left + 0.75 * r.width, clientY: r.top + 0.5 * r.height, bubbles: true }));
+        return view; })()"#;
+    let view = browser.read(click);
+    assert!(view.is_object(), "no robot-b to choose on the page: {view}");
+    browser
+        .until(r#"document.getElementById('goal-status').textContent.startsWith('goal (')"#, minute)
+        .unwrap_or_else(|shown| panic!("the goal was not sent:\n{shown}\n{}", fleet.logs()));
+    // Three quarters across, half-way down: a quarter of the canvas east
+    // of the centre the map had then, on its centre line (to the centimetre
+    // the page rounds to).
+    let sent = browser.read("goalsSent['robot-b']");
+    let (cx, cy, scale, width) =
+        (view["cx"].as_f64().unwrap(), view["cy"].as_f64().unwrap(), view["scale"].as_f64().unwrap(), view["width"].as_f64().unwrap());
+    let (x, y) = (sent[0].as_f64().unwrap_or(f64::NAN), sent[1].as_f64().unwrap_or(f64::NAN));
+    let east = cx + 0.25 * width / scale;
+    assert!(
+        (x - east).abs() < 0.011 + 1.0 / scale && (y - cy).abs() < 0.011 + 1.0 / scale,
+        "the goal {sent} is not where the map was clicked: {view}"
+    );
+    browser
+        .until(&format!("{received} > {before}"), minute)
+        .unwrap_or_else(|shown| panic!("the planner never received the page's goal {sent}:\n{shown}\n{}", fleet.logs()));
     assert!(fleet.procs.dead().len() == 1, "only the plant was stopped: {:?}\n{}", fleet.procs.dead(), fleet.logs());
 }
 
