@@ -17,7 +17,7 @@ from websockets.sync.client import connect
 def main() -> None:
     url, want, secs = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
     channels = {}
-    with connect(url, subprotocols=["foxglove.websocket.v1"], max_size=None) as ws:
+    with connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
         deadline = time.monotonic() + 60
         while len(channels) < want:
             if time.monotonic() > deadline:

@@ -3,12 +3,15 @@
 //! 20 Hz of odometry (`foxglove.PoseInFrame`), the transform from the
 //! dataset's world frame to the robot (`foxglove.FrameTransform`, so the
 //! panel can follow it) and the whole driven path in one message at the
-//! log's start (`foxglove.PosesInFrame`). The field names are Foxglove's
+//! log's start (`foxglove.PosesInFrame`), and that path again as terrain
+//! patches, one coloured, labelled strip per terrain span
+//! (`foxglove.SceneUpdate`). The field names are Foxglove's
 //! (github.com/foxglove/foxglove-sdk, `schemas/jsonschema`); the JSON
 //! Schemas written beside them are this crate's, naming those fields.
 //! The grip channels stay as they are: these are views of the same
 //! odometry, derived on writing and never read back.
 
+use crate::log::RobotLog;
 use grip_proto::msg::Odometry;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -16,12 +19,14 @@ use serde_json::{json, Value};
 pub const POSE_IN_FRAME: &str = "foxglove.PoseInFrame";
 pub const FRAME_TRANSFORM: &str = "foxglove.FrameTransform";
 pub const POSES_IN_FRAME: &str = "foxglove.PosesInFrame";
+pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
 
 /// Channel topics of the Foxglove views.
 pub mod topic {
     pub const POSE: &str = "/foxglove/pose";
     pub const TRANSFORM: &str = "/tf";
     pub const PATH: &str = "/foxglove/path";
+    pub const TERRAIN: &str = "/foxglove/terrain";
 }
 
 /// The frame odometry poses are in.
@@ -142,6 +147,172 @@ pub fn path(odometry: &[Odometry]) -> Option<PosesInFrame> {
     Some(PosesInFrame { timestamp: time(first.stamp), frame_id: WORLD_FRAME.to_owned(), poses })
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Color {
+    pub r: f64,
+    pub g: f64,
+    pub b: f64,
+    pub a: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct KeyValuePair {
+    pub key: String,
+    pub value: String,
+}
+
+/// `foxglove.LinePrimitive`; `type` 0 is a line strip.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LinePrimitive {
+    #[serde(rename = "type")]
+    pub kind: u8,
+    pub pose: Pose,
+    /// Metres (not pixels: `scale_invariant` is false), so a strip is a patch of ground.
+    pub thickness: f64,
+    pub scale_invariant: bool,
+    pub points: Vec<Vector3>,
+    pub color: Color,
+    pub colors: Vec<Color>,
+    pub indices: Vec<u32>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TextPrimitive {
+    pub pose: Pose,
+    pub billboard: bool,
+    pub font_size: f64,
+    pub scale_invariant: bool,
+    pub color: Color,
+    pub text: String,
+}
+
+/// `foxglove.SceneEntity` with lines and texts; its other primitive lists are empty.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SceneEntity {
+    pub timestamp: Time,
+    pub frame_id: String,
+    pub id: String,
+    /// Zero: shown until replaced or deleted.
+    pub lifetime: Time,
+    pub frame_locked: bool,
+    pub metadata: Vec<KeyValuePair>,
+    pub arrows: Vec<Value>,
+    pub cubes: Vec<Value>,
+    pub spheres: Vec<Value>,
+    pub cylinders: Vec<Value>,
+    pub lines: Vec<LinePrimitive>,
+    pub triangles: Vec<Value>,
+    pub texts: Vec<TextPrimitive>,
+    pub models: Vec<Value>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SceneUpdate {
+    pub deletions: Vec<Value>,
+    pub entities: Vec<SceneEntity>,
+}
+
+/// Width of a terrain patch (m): about a ground robot's track.
+pub const TERRAIN_PATCH_WIDTH_M: f64 = 0.6;
+
+/// A terrain's colour: the same name always gets the same hue (FNV-1a of
+/// the name), at a saturation and lightness readable on Foxglove's grid.
+pub fn terrain_color(terrain: &str) -> Color {
+    let hash = terrain.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+    let hue = (hash % 360) as f64 / 60.0;
+    // HSV with s = 0.7, v = 0.9 to RGB.
+    let (v, c) = (0.9, 0.9 * 0.7);
+    let x = c * (1.0 - (hue % 2.0 - 1.0).abs());
+    let (r, g, b) = match hue as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    Color { r: r + m, g: g + m, b: b + m, a: 0.6 }
+}
+
+/// The driven path as terrain patches: one entity per span of odometry on
+/// one terrain (its sample's own terrain, else the log's label at its
+/// stamp), a strip [`TERRAIN_PATCH_WIDTH_M`] wide through a point every
+/// [`PATH_STEP_M`] in the terrain's colour, named by a text at its start.
+/// Each strip starts where the one before it ended, so the path has no
+/// holes. Unlabelled spans get no patch; a log with no labelled odometry
+/// gets none. Stamped at the first sample, as [`path`] is.
+pub fn terrain_patches(log: &RobotLog) -> Option<SceneUpdate> {
+    let first = log.odometry.first()?;
+    let mut spans: Vec<(Option<&str>, f64, f64, Vec<Vector3>)> = Vec::new();
+    for o in &log.odometry {
+        let terrain = o.terrain.as_deref().or(log.terrain_at(o.stamp));
+        let point = Vector3 { x: o.pose.x, y: o.pose.y, z: 0.0 };
+        match spans.last_mut() {
+            Some(span) if span.0 == terrain => {
+                span.2 = o.stamp;
+                let far = span.3.last().is_none_or(|p| (p.x - point.x).hypot(p.y - point.y) >= PATH_STEP_M);
+                if far {
+                    span.3.push(point);
+                }
+            }
+            last => {
+                let mut points: Vec<Vector3> = last.and_then(|span| span.3.last().copied()).into_iter().collect();
+                points.push(point);
+                spans.push((terrain, o.stamp, o.stamp, points));
+            }
+        }
+    }
+    let upright = Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 };
+    let origin = Pose { position: Vector3 { x: 0.0, y: 0.0, z: 0.0 }, orientation: upright };
+    let entities: Vec<SceneEntity> = spans
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, (terrain, from, to, points))| {
+            let terrain = terrain?;
+            let color = terrain_color(terrain);
+            let label_at = Pose { position: Vector3 { z: 0.5, ..points[points.len().min(2) - 1] }, orientation: upright };
+            Some(SceneEntity {
+                timestamp: time(first.stamp),
+                frame_id: WORLD_FRAME.to_owned(),
+                id: format!("terrain-{i}"),
+                lifetime: Time { sec: 0, nsec: 0 },
+                frame_locked: false,
+                metadata: vec![
+                    KeyValuePair { key: "terrain".into(), value: terrain.to_owned() },
+                    KeyValuePair { key: "from_s".into(), value: format!("{from:.3}") },
+                    KeyValuePair { key: "to_s".into(), value: format!("{to:.3}") },
+                ],
+                arrows: Vec::new(),
+                cubes: Vec::new(),
+                spheres: Vec::new(),
+                cylinders: Vec::new(),
+                lines: vec![LinePrimitive {
+                    kind: 0,
+                    pose: origin,
+                    thickness: TERRAIN_PATCH_WIDTH_M,
+                    scale_invariant: false,
+                    points,
+                    color,
+                    colors: Vec::new(),
+                    indices: Vec::new(),
+                }],
+                triangles: Vec::new(),
+                texts: vec![TextPrimitive {
+                    pose: label_at,
+                    billboard: true,
+                    font_size: 14.0,
+                    scale_invariant: true,
+                    color: Color { a: 1.0, ..color },
+                    text: terrain.to_owned(),
+                }],
+                models: Vec::new(),
+            })
+        })
+        .collect();
+    (!entities.is_empty()).then_some(SceneUpdate { deletions: Vec::new(), entities })
+}
+
 /// The JSON Schema written with each channel.
 pub fn schema(name: &str) -> String {
     let time = json!({"type": "object", "title": "time", "properties": {
@@ -156,6 +327,27 @@ pub fn schema(name: &str) -> String {
         FRAME_TRANSFORM => json!({"timestamp": time, "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
                                   "translation": vector, "rotation": quaternion}),
         POSES_IN_FRAME => json!({"timestamp": time, "frame_id": {"type": "string"}, "poses": {"type": "array", "items": pose}}),
+        SCENE_UPDATE => {
+            let color = json!({"type": "object", "title": "foxglove.Color", "properties": {
+                "r": {"type": "number"}, "g": {"type": "number"}, "b": {"type": "number"}, "a": {"type": "number"}}});
+            let list = |items: Value| json!({"type": "array", "items": items});
+            let any = json!({"type": "object"});
+            let line = json!({"type": "object", "title": "foxglove.LinePrimitive", "properties": {
+                "type": {"type": "integer", "minimum": 0, "maximum": 2}, "pose": pose, "thickness": {"type": "number"},
+                "scale_invariant": {"type": "boolean"}, "points": list(vector.clone()), "color": color,
+                "colors": list(color.clone()), "indices": list(json!({"type": "integer", "minimum": 0}))}});
+            let text = json!({"type": "object", "title": "foxglove.TextPrimitive", "properties": {
+                "pose": pose, "billboard": {"type": "boolean"}, "font_size": {"type": "number"},
+                "scale_invariant": {"type": "boolean"}, "color": color, "text": {"type": "string"}}});
+            let pair = json!({"type": "object", "title": "foxglove.KeyValuePair", "properties": {
+                "key": {"type": "string"}, "value": {"type": "string"}}});
+            let entity = json!({"type": "object", "title": "foxglove.SceneEntity", "properties": {
+                "timestamp": time, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": time,
+                "frame_locked": {"type": "boolean"}, "metadata": list(pair), "arrows": list(any.clone()),
+                "cubes": list(any.clone()), "spheres": list(any.clone()), "cylinders": list(any.clone()),
+                "lines": list(line), "triangles": list(any.clone()), "texts": list(text), "models": list(any.clone())}});
+            json!({"deletions": list(any), "entities": list(entity)})
+        }
         _ => json!({}),
     };
     json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": name, "type": "object", "properties": properties})
@@ -200,6 +392,42 @@ mod tests {
         let shown: Vec<f64> = view_samples(&log).map(|o| o.stamp).collect();
         assert_eq!(shown.len(), 34, "2 s of 50 Hz at 20 Hz: every third sample (0.06 s apart), {shown:?}");
         assert!(shown.windows(2).all(|w| w[1] - w[0] >= VIEW_PERIOD_S - 1e-9));
+    }
+
+    #[test]
+    fn terrain_patches_follow_the_labels_without_holes() {
+        use grip_proto::msg::TerrainLabel;
+        let mut log = RobotLog { robot: "husky".into(), ..Default::default() };
+        log.odometry = (0..100).map(|i| odom(f64::from(i) * 0.1, 0.0, f64::from(i))).collect();
+        let label = |stamp: f64, terrain: &str| TerrainLabel {
+            schema_version: SCHEMA_VERSION,
+            robot: "husky".into(),
+            stamp,
+            terrain: terrain.into(),
+        };
+        assert!(terrain_patches(&log).is_none(), "no labels, no patches");
+        log.labels = vec![label(10.0, "grass"), label(60.0, "ice")];
+        let scene = terrain_patches(&log).unwrap();
+        // 0-9 s is unlabelled: no patch there.
+        assert_eq!(scene.entities.len(), 2);
+        let (grass, ice) = (&scene.entities[0], &scene.entities[1]);
+        assert_eq!((grass.texts[0].text.as_str(), ice.texts[0].text.as_str()), ("grass", "ice"));
+        assert_eq!(grass.metadata[1].value, "10.000");
+        assert_eq!(grass.metadata[2].value, "59.000");
+        let (g, i) = (&grass.lines[0].points, &ice.lines[0].points);
+        // Grass starts where the unlabelled span ended (x = 0.9) and runs to 5.9 m; ice starts there.
+        assert_eq!((g.len(), g[0].x, g[g.len() - 1].x), (51, 0.9, 5.9));
+        assert_eq!((i[0].x, i[1].x, i[i.len() - 1].x), (5.9, 6.0, 9.9));
+        assert_ne!(grass.lines[0].color, ice.lines[0].color);
+        assert_eq!(terrain_color("ice"), ice.lines[0].color, "one colour per name");
+        assert!(grass.timestamp == time(0.0) && ice.lifetime == Time { sec: 0, nsec: 0 });
+        // A sample's own terrain wins over the label.
+        log.odometry[80].terrain = Some("puddle".into());
+        assert_eq!(terrain_patches(&log).unwrap().entities.len(), 4);
+        let value: Value = serde_json::from_str(&schema(SCENE_UPDATE)).unwrap();
+        assert!(value["properties"]["entities"]["items"]["properties"]["lines"]["items"]["properties"]["points"].is_object());
+        let json = serde_json::to_value(&scene).unwrap();
+        assert_eq!(json["entities"][0]["lines"][0]["type"], 0);
     }
 
     #[test]

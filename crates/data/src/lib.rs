@@ -27,7 +27,7 @@ pub mod transitions;
 
 pub use error::DataError;
 pub use log::{build_transitions, BuildReport, RobotLog};
-pub use mcap_io::{read_dataset, write_dataset, Dataset, DatasetMeta};
+pub use mcap_io::{read_dataset, write_dataset, write_dataset_keeping_bag, Dataset, DatasetMeta};
 pub use plant_log::{is_recording, read_recording, Recording, RecordingOptions};
-pub use ros2::{read_bag, Ros2Options};
+pub use ros2::{read_bag, KeptChannels, Ros2Options};
 pub use transitions::{Accepted, BuilderConfig, Reject, TransitionBuilder};

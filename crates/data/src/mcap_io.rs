@@ -7,6 +7,7 @@
 use crate::error::DataError;
 use crate::foxglove;
 use crate::log::{BuildReport, RobotLog};
+use crate::ros2::KeptChannels;
 use crate::transitions::BuilderConfig;
 use grip_proto::msg::{Odometry, TerrainLabel, Transition, Twist};
 use grip_proto::Message;
@@ -100,6 +101,36 @@ impl<W: Write + std::io::Seek> Channels<W> {
 /// Writes `ds` to `path` atomically: into a temporary file beside it,
 /// renamed over `path` only when complete, so a failed write leaves nothing.
 pub fn write_dataset(path: &Path, ds: &Dataset, compress: bool) -> Result<u64, DataError> {
+    write(path, ds, compress, None).map(|(bytes, _)| bytes)
+}
+
+/// [`write_dataset`], with every channel of the ROS 2 bag `ds` was imported
+/// from (file or rosbag2 folder) copied in as recorded
+/// ([`ros2::copy_channels`](crate::ros2)), so the dataset opens in Foxglove
+/// with the robot's own topics beside grip's. Which bag topic became which
+/// is the [`ROS2_CHANNELS_METADATA`] record.
+pub fn write_dataset_keeping_bag(path: &Path, ds: &Dataset, compress: bool, bag: &Path) -> Result<(u64, KeptChannels), DataError> {
+    write(path, ds, compress, Some(bag)).map(|(bytes, kept)| (bytes, kept.unwrap_or_default()))
+}
+
+/// The metadata record naming, for each kept bag topic, its topic in the dataset.
+pub const ROS2_CHANNELS_METADATA: &str = "grip.ros2_channels";
+
+/// The topics of grip's own channels: a kept bag topic with one of these names is renamed.
+fn own_topics() -> [&'static str; 8] {
+    [
+        topic::ODOMETRY,
+        topic::COMMAND,
+        topic::TERRAIN,
+        topic::TRANSITION,
+        foxglove::topic::POSE,
+        foxglove::topic::TRANSFORM,
+        foxglove::topic::PATH,
+        foxglove::topic::TERRAIN,
+    ]
+}
+
+fn write(path: &Path, ds: &Dataset, compress: bool, bag: Option<&Path>) -> Result<(u64, Option<KeptChannels>), DataError> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     // An output folder that does not exist yet is made, as `--out` promises.
     std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
@@ -120,12 +151,17 @@ pub fn write_dataset(path: &Path, ds: &Dataset, compress: bool) -> Result<u64, D
     let pose = out.foxglove_channel(foxglove::POSE_IN_FRAME, foxglove::topic::POSE).map_err(mcap_err)?;
     let transform = out.foxglove_channel(foxglove::FRAME_TRANSFORM, foxglove::topic::TRANSFORM).map_err(mcap_err)?;
     let driven = out.foxglove_channel(foxglove::POSES_IN_FRAME, foxglove::topic::PATH).map_err(mcap_err)?;
+    let patches = out.foxglove_channel(foxglove::SCENE_UPDATE, foxglove::topic::TERRAIN).map_err(mcap_err)?;
     for l in &ds.log.labels {
         out.put(terrain, l.stamp, l).map_err(mcap_err)?;
     }
     if let Some(path) = foxglove::path(&ds.log.odometry) {
         let stamp = ds.log.odometry.first().map_or(0.0, |o| o.stamp);
         out.put_json(driven, stamp, &path).map_err(mcap_err)?;
+    }
+    if let Some(scene) = foxglove::terrain_patches(&ds.log) {
+        let stamp = ds.log.odometry.first().map_or(0.0, |o| o.stamp);
+        out.put_json(patches, stamp, &scene).map_err(mcap_err)?;
     }
     for o in &ds.log.odometry {
         out.put(odom, o.stamp, o).map_err(mcap_err)?;
@@ -140,9 +176,17 @@ pub fn write_dataset(path: &Path, ds: &Dataset, compress: bool) -> Result<u64, D
     for t in &ds.transitions {
         out.put(transition, t.stamp, t).map_err(mcap_err)?;
     }
+    let kept = match bag {
+        Some(bag) => Some(crate::ros2::copy_channels(bag, &mut out.writer, &own_topics())?),
+        None => None,
+    };
     let meta = serde_json::to_string(&ds.meta).map_err(|e| DataError::invalid(path, format!("metadata: {e}")))?;
     let record = mcap::records::Metadata { name: METADATA_NAME.into(), metadata: BTreeMap::from([("json".to_owned(), meta)]) };
     out.writer.write_metadata(&record).map_err(mcap_err)?;
+    if let Some(kept) = &kept {
+        let record = mcap::records::Metadata { name: ROS2_CHANNELS_METADATA.into(), metadata: kept.topics.clone() };
+        out.writer.write_metadata(&record).map_err(mcap_err)?;
+    }
     out.writer.finish().map_err(mcap_err)?;
     drop(out);
     tmp.as_file().sync_all().map_err(|e| DataError::io(path, e))?;
@@ -153,7 +197,7 @@ pub fn write_dataset(path: &Path, ds: &Dataset, compress: bool) -> Result<u64, D
         let _ = tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644));
     }
     let file = tmp.persist(path).map_err(|e| DataError::io(path, e.error))?;
-    Ok(file.metadata().map(|m| m.len()).unwrap_or(0))
+    Ok((file.metadata().map(|m| m.len()).unwrap_or(0), kept))
 }
 
 fn decode_into<M: Message>(bytes: &[u8], into: &mut Vec<M>, path: &Path, topic: &str) -> Result<(), DataError> {
@@ -348,6 +392,10 @@ pub(crate) mod tests {
         assert_eq!(schema, foxglove::POSES_IN_FRAME);
         assert_eq!(paths.len(), 1);
         assert!(paths[0]["poses"].as_array().unwrap().len() > 10);
+        let (schema, _, scenes) = &by_topic[foxglove::topic::TERRAIN];
+        assert_eq!(schema, foxglove::SCENE_UPDATE);
+        assert_eq!(scenes.len(), 1);
+        assert_eq!(scenes[0]["entities"][0]["texts"][0]["text"], "grass");
         // The dataset itself reads back unchanged.
         assert_eq!(read_dataset(&path).unwrap(), ds);
     }

@@ -216,6 +216,82 @@ fn read_records(path: &Path, mut file: impl Read, mut on: impl FnMut(Record<'_>)
     Ok(())
 }
 
+/// What [`copy_channels`] copied from a bag into a dataset.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct KeptChannels {
+    /// Each bag topic and the topic it has in the dataset: the same name,
+    /// unless one of grip's own channels has it (`/odom`, `/tf`, ...); then
+    /// it is kept under `/bag` (`/bag/odom`).
+    pub topics: BTreeMap<String, String>,
+    pub messages: u64,
+}
+
+/// The topic a bag's channel gets in a dataset whose own channels use `taken`.
+fn kept_topic(topic: &str, taken: &[&str]) -> String {
+    let mut kept = topic.to_owned();
+    while taken.contains(&kept.as_str()) {
+        kept = if kept.starts_with('/') { format!("/bag{kept}") } else { format!("/bag/{kept}") };
+    }
+    kept
+}
+
+/// Copies every schema, channel (with its metadata: rosbag2's QoS
+/// profiles) and message of the ROS 2 bag at `path` (file or rosbag2
+/// folder) into `writer` as recorded: same bytes, encodings, log and
+/// publish times and sequence numbers, so Foxglove opens them as it opens
+/// the bag. Only a topic that one of grip's own channels (`taken`) has is
+/// renamed (see [`KeptChannels::topics`]). One more streaming pass over the
+/// bag; memory scales with a chunk.
+pub(crate) fn copy_channels<W: std::io::Write + std::io::Seek>(
+    path: &Path,
+    writer: &mut mcap::Writer<W>,
+    taken: &[&str],
+) -> Result<KeptChannels, DataError> {
+    let file_path = bag_file(path)?;
+    let path = file_path.as_path();
+    let file = std::fs::File::open(path).map_err(|e| DataError::io(path, e))?;
+    let write_err = |e: mcap::McapError| DataError::Mcap { path: path.to_owned(), why: format!("copying the bag's channels: {e}") };
+    // Bag ids to dataset ids (the summary section repeats both records).
+    let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut kept = KeptChannels::default();
+    let mut seen = 0;
+    read_records(path, file, |record| {
+        match record {
+            Record::Schema { header, data } => {
+                if let std::collections::btree_map::Entry::Vacant(slot) = schemas.entry(header.id) {
+                    slot.insert(writer.add_schema(&header.name, &header.encoding, &data).map_err(write_err)?);
+                }
+            }
+            Record::Channel(c) if !channels.contains_key(&c.id) => {
+                let schema = match c.schema_id {
+                    0 => 0,
+                    id => *schemas.get(&id).ok_or_else(|| DataError::Mcap {
+                        path: path.to_owned(),
+                        why: format!("channel {:?} refers to schema {id}, which is not defined before it", c.topic),
+                    })?,
+                };
+                let topic = kept_topic(&c.topic, taken);
+                let id = writer.add_channel(schema, &topic, &c.message_encoding, &c.metadata).map_err(write_err)?;
+                channels.insert(c.id, id);
+                kept.topics.insert(c.topic, topic);
+            }
+            Record::Message { header, data } => {
+                seen += 1;
+                let channel_id = *channels.get(&header.channel_id).ok_or_else(|| DataError::Mcap {
+                    path: path.to_owned(),
+                    why: format!("message {} is on channel {}, which is not defined before it", seen - 1, header.channel_id),
+                })?;
+                writer.write_to_known_channel(&mcap::records::MessageHeader { channel_id, ..header }, &data).map_err(write_err)?;
+                kept.messages += 1;
+            }
+            _ => {} // attachments and the bag's own metadata are the bag's, not the dataset's
+        }
+        Ok(seen)
+    })?;
+    Ok(kept)
+}
+
 fn seconds(nanos: u64) -> f64 {
     // As `Stamp::seconds` does, so equal times give equal stamps.
     (nanos / 1_000_000_000) as f64 + (nanos % 1_000_000_000) as f64 * 1e-9
@@ -431,7 +507,9 @@ mod tests {
             let mut sequence = 0;
             for (topic, schema, encoding, messages) in topics {
                 let schema = w.add_schema(schema, "ros2msg", b"# definition not needed by grip").unwrap();
-                let channel = w.add_channel(schema, topic, encoding, &BTreeMap::new()).unwrap();
+                // rosbag2 writes each topic's QoS profiles as channel metadata.
+                let qos = BTreeMap::from([("offered_qos_profiles".to_owned(), format!("- history: keep_last # {topic}"))]);
+                let channel = w.add_channel(schema, topic, encoding, &qos).unwrap();
                 for (log_time, data) in messages {
                     sequence += 1;
                     let header =
@@ -483,6 +561,99 @@ mod tests {
 
     fn error(path: &Path, opts: &Ros2Options) -> String {
         read_bag(path, "jackal", opts).unwrap_err().to_string()
+    }
+
+    type Copied = (String, String, String, Vec<u8>, String, BTreeMap<String, String>, u32, u64, u64, Vec<u8>);
+
+    /// Every message of the MCAP file at `path` on a topic `wanted` maps,
+    /// under the name it maps to, with its schema, channel and header.
+    fn copied(path: &Path, wanted: &BTreeMap<String, String>) -> Vec<Copied> {
+        let bytes = std::fs::read(path).unwrap();
+        let mut out: Vec<Copied> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .filter_map(|m| {
+                let c = &m.channel;
+                let topic = wanted.get(&c.topic)?.clone();
+                let s = c.schema.as_ref().unwrap();
+                let (name, encoding, data) = (s.name.clone(), s.encoding.clone(), s.data.to_vec());
+                Some((
+                    topic,
+                    name,
+                    encoding,
+                    data,
+                    c.message_encoding.clone(),
+                    c.metadata.clone(),
+                    m.sequence,
+                    m.log_time,
+                    m.publish_time,
+                    m.data.to_vec(),
+                ))
+            })
+            .collect();
+        out.sort();
+        out
+    }
+
+    #[test]
+    fn a_dataset_keeps_the_bags_own_channels_as_recorded() {
+        use crate::mcap_io::{read_dataset, write_dataset_keeping_bag, Dataset, DatasetMeta, ROS2_CHANNELS_METADATA};
+        let dir = tempfile::tempdir().unwrap();
+        let camera = vec![(1, vec![0, 1, 0, 0, 9, 9]), (5, vec![0, 1, 0, 0, 7])];
+        let tf = vec![(2, vec![0, 1, 0, 0, 1, 2, 3, 4])];
+        let bag_path = write(
+            &dir,
+            "b.mcap",
+            &bag(&[
+                ("/odom", ODOMETRY_SCHEMA, "cdr", odom_messages(50)),
+                ("/cmd_vel", TWIST_SCHEMA, "cdr", twist_messages(10)),
+                ("/camera", "sensor_msgs/msg/Image", "cdr", camera),
+                ("/tf", "tf2_msgs/msg/TFMessage", "cdr", tf),
+            ]),
+        );
+        let log = read_bag(&bag_path, "jackal", &Ros2Options { terrain: Some("grass".into()), ..Default::default() }).unwrap();
+        let builder = crate::BuilderConfig::default();
+        let (transitions, report) = crate::build_transitions(&log, &builder);
+        let meta = DatasetMeta {
+            format: "ros2".into(),
+            source: bag_path.display().to_string(),
+            robot: "jackal".into(),
+            builder,
+            report,
+            created_by: "test".into(),
+        };
+        let ds = Dataset { meta, log, transitions };
+        let out = dir.path().join("ds.mcap");
+        let (_, kept) = write_dataset_keeping_bag(&out, &ds, true, &bag_path).unwrap();
+        // grip's own /odom and /tf keep their names; the bag's move under /bag.
+        let renamed: BTreeMap<String, String> =
+            [("/odom", "/bag/odom"), ("/cmd_vel", "/cmd_vel"), ("/camera", "/camera"), ("/tf", "/bag/tf")]
+                .map(|(a, b)| (a.to_owned(), b.to_owned()))
+                .into();
+        assert_eq!(kept, KeptChannels { topics: renamed.clone(), messages: 50 + 10 + 2 + 1 });
+        // Bytes, times, sequence numbers, schemas and QoS as in the bag.
+        let identity: BTreeMap<String, String> = renamed.values().map(|t| (t.clone(), t.clone())).collect();
+        let from_bag = copied(&bag_path, &renamed);
+        assert_eq!(from_bag.len(), 63);
+        assert_eq!(copied(&out, &identity), from_bag);
+        // grip's channels are untouched beside them, and the mapping is recorded.
+        assert_eq!(read_dataset(&out).unwrap(), ds);
+        let bytes = std::fs::read(&out).unwrap();
+        let own_tf = mcap::MessageStream::new(&bytes).unwrap().map(Result::unwrap).find(|m| m.channel.topic == "/tf").unwrap();
+        assert_eq!(own_tf.channel.schema.as_ref().unwrap().name, crate::foxglove::FRAME_TRANSFORM);
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let index = summary.metadata_indexes.iter().find(|i| i.name == ROS2_CHANNELS_METADATA).unwrap();
+        assert_eq!(mcap::read::metadata(&bytes, index).unwrap().metadata, renamed);
+
+        // A bag that no longer reads leaves no dataset behind, and says why.
+        let cut = std::fs::read(&bag_path).unwrap();
+        let broken = write(&dir, "cut.mcap", &cut[..cut.len() / 2]);
+        let out2 = dir.path().join("ds2.mcap");
+        let e = write_dataset_keeping_bag(&out2, &ds, true, &broken).unwrap_err().to_string();
+        assert!(e.contains("cut.mcap"), "{e}");
+        assert!(!out2.exists());
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert!(names.iter().all(|n| !n.to_string_lossy().ends_with(".part")), "{names:?}");
     }
 
     #[test]

@@ -9,7 +9,9 @@
 
 #![allow(clippy::unwrap_used)]
 
-use grip_data::{build_transitions, read_bag, BuilderConfig, DataError, RobotLog, Ros2Options};
+use grip_data::{
+    build_transitions, read_bag, write_dataset_keeping_bag, BuilderConfig, DataError, Dataset, DatasetMeta, RobotLog, Ros2Options,
+};
 use grip_ros2::cdr::Stamp;
 use serde_json::Value;
 use std::f64::consts::PI;
@@ -176,4 +178,69 @@ fn the_writer_is_the_independent_one() {
     let bytes = std::fs::read(bags.path("circle_twist.mcap")).unwrap();
     let text = String::from_utf8_lossy(&bytes[..256.min(bytes.len())]).into_owned();
     assert!(text.contains("mcap-ros2-support") && text.contains("ros2"), "{text:?}");
+}
+
+/// What the official reader (`mcap` + `mcap-ros2-support`'s decoder, as a
+/// Foxglove-like tool would read it) decodes on each of `topics` of the
+/// MCAP file at `path`: per topic, the number of messages and the first one.
+fn decoded_by_the_official_reader(path: &Path, topics: &[&str]) -> Value {
+    let script = r"
+import json, sys
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+def plain(v):
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, (bytes, bytearray)):
+        return list(v)
+    if isinstance(v, (list, tuple)):
+        return [plain(x) for x in v]
+    names = getattr(v, '__slots__', None) or list(vars(v))
+    return {n: plain(getattr(v, n)) for n in names}
+out = {}
+with open(sys.argv[1], 'rb') as f:
+    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+    for schema, channel, message, decoded in reader.iter_decoded_messages(topics=sys.argv[2:]):
+        seen = out.setdefault(channel.topic, {'schema': schema.name, 'messages': 0})
+        seen['messages'] += 1
+        if seen['messages'] == 1:
+            seen['log_time'] = message.log_time
+            seen['first'] = plain(decoded)
+print(json.dumps(out))
+";
+    let out = Command::new(python()).arg("-c").arg(script).arg(path).args(topics).output().unwrap();
+    assert!(out.status.success(), "the official reader failed on {}:\n{}", path.display(), String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn the_dataset_keeps_the_bags_channels_for_the_official_reader() {
+    let bags = write_bags();
+    let bag = bags.path("circle_twist.mcap");
+    let log = read_bag(&bag, "jackal", &Ros2Options { terrain: Some("sidewalk".into()), ..Default::default() }).unwrap();
+    let builder = BuilderConfig::default();
+    let (transitions, report) = build_transitions(&log, &builder);
+    let meta = DatasetMeta {
+        format: "ros2".into(),
+        source: bag.display().to_string(),
+        robot: "jackal".into(),
+        builder,
+        report,
+        created_by: "test".into(),
+    };
+    let ds = Dataset { meta, log, transitions };
+    let out = bags.path("dataset.mcap");
+    let (_, kept) = write_dataset_keeping_bag(&out, &ds, true, &bag).unwrap();
+    assert_eq!(kept.topics["/odom"], "/bag/odom", "grip's own /odom keeps its name");
+    assert_eq!((kept.topics["/cmd_vel"].as_str(), kept.topics["/status"].as_str()), ("/cmd_vel", "/status"));
+    let in_bag = decoded_by_the_official_reader(&bag, &["/odom", "/cmd_vel", "/status"]);
+    let in_dataset = decoded_by_the_official_reader(&out, &["/bag/odom", "/cmd_vel", "/status"]);
+    assert_eq!(in_dataset["/bag/odom"], in_bag["/odom"], "the bag's odometry, decoded by the official reader");
+    for topic in ["/cmd_vel", "/status"] {
+        assert_eq!(in_dataset[topic], in_bag[topic], "{topic}");
+    }
+    assert_eq!(in_bag["/odom"]["messages"].as_u64().unwrap(), bags.topic("circle_twist.mcap", "/odom").len() as u64);
+    assert_eq!(in_dataset["/status"]["first"]["data"], "driving", "{in_dataset}");
+    // And grip reads its own channels of that file back unchanged.
+    assert_eq!(grip_data::read_dataset(&out).unwrap(), ds);
 }

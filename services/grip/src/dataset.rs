@@ -88,6 +88,12 @@ pub struct ImportArgs {
     /// ROS 2 bag: command topic [default: the one geometry_msgs Twist or TwistStamped channel].
     #[arg(long)]
     pub cmd_topic: Option<String>,
+    /// ROS 2 bag: leave the bag's own channels out of the dataset. By default
+    /// every one of them (cameras and lidar included) is copied in as
+    /// recorded, so Foxglove shows them beside grip's; a topic grip's own
+    /// channels use (`/odom`, `/tf`) is kept as `/bag/odom`, `/bag/tf`.
+    #[arg(long)]
+    pub drop_ros_channels: bool,
     /// Write uncompressed chunks (zstd is the default).
     #[arg(long)]
     pub no_compression: bool,
@@ -213,7 +219,12 @@ pub fn run(c: DataCommand) -> Result<()> {
                 "{}: no transitions could be built (see `grip data info` on a partial import)",
                 a.source.display()
             );
-            let bytes = grip_data::write_dataset(&a.out, &ds, !a.no_compression)?;
+            let (bytes, kept) = if ds.meta.format == "ros2" && !a.drop_ros_channels {
+                let (bytes, kept) = grip_data::write_dataset_keeping_bag(&a.out, &ds, !a.no_compression, &a.source)?;
+                (bytes, Some(kept))
+            } else {
+                (grip_data::write_dataset(&a.out, &ds, !a.no_compression)?, None)
+            };
             let r = &ds.meta.report;
             println!(
                 "wrote {} ({:.1} MB): {} odometry, {} commands, {} labels, {} transitions at dt {} s; dropped {:?}, cut {:?}",
@@ -227,6 +238,16 @@ pub fn run(c: DataCommand) -> Result<()> {
                 r.dropped,
                 r.breaks
             );
+            if let Some(kept) = kept {
+                let renamed: Vec<String> =
+                    kept.topics.iter().filter(|(from, to)| from != to).map(|(from, to)| format!("{from} as {to}")).collect();
+                println!(
+                    "kept the bag's {} channel(s), {} messages, as recorded{}",
+                    kept.topics.len(),
+                    kept.messages,
+                    if renamed.is_empty() { String::new() } else { format!(" ({})", renamed.join(", ")) }
+                );
+            }
             Ok(())
         }
         DataCommand::Info(a) => {
