@@ -216,7 +216,7 @@ fn read_records(path: &Path, mut file: impl Read, mut on: impl FnMut(Record<'_>)
     Ok(())
 }
 
-/// What [`copy_channels`] copied from a bag into a dataset.
+/// What [`write_dataset_keeping_bag`](crate::write_dataset_keeping_bag) copied from a bag into a dataset.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct KeptChannels {
     /// Each bag topic and the topic it has in the dataset: the same name,

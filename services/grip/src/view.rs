@@ -214,9 +214,10 @@ pub fn run(a: ViewArgs) -> Result<()> {
             &channels,
             |m: &Odometry| &m.robot,
             |c, m, at| {
-                c.tf.log(&frame_transform(m, at));
+                // A robot past the cap gets no channels, and no transform either.
                 if let Some(r) = c.robot(&m.robot) {
                     r.pose.log(&pose_in_frame(m, at));
+                    c.tf.log(&frame_transform(m, at));
                 }
             },
         )
