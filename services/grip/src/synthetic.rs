@@ -4,13 +4,22 @@
 //! fleet (the gateway's live page, `grip watch`, a recorder). Robots drive
 //! circles of their own over two terrains; their coefficients drift and
 //! their covariance shrinks, so every value on a page keeps changing.
+//!
+//! With `--as-plants` it is a load generator for the fleet's own services
+//! instead: it publishes only what robots' plants publish (the applied
+//! command and odometry, at `--rate`), so the real ingest, estimator and
+//! registry do their work, and it times each estimate they send back
+//! against the odometry sample that ended its transition
+//! (`docs/scripts/fleet_scale.sh` runs it beside them and measures them).
 
 use anyhow::{bail, Result};
 use clap::Args;
 use grip_node::net::{open_session, Role};
 use grip_node::{put_json, CommonArgs};
-use grip_proto::msg::{BodyTwist, CoeffEstimate, Odometry, PlanStatus, PlanSummary, Pose2, UpdateOutcome};
+use grip_proto::msg::{BodyTwist, CoeffEstimate, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome};
 use grip_proto::{Keys, ModelId, SCHEMA_VERSION};
+use std::collections::BTreeSet;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Args)]
@@ -24,12 +33,18 @@ pub struct SyntheticArgs {
     /// Coefficients per estimate.
     #[arg(long, default_value_t = 3)]
     pub k: usize,
+    /// Odometry per robot per second (estimates and plans at half of it).
+    #[arg(long, default_value_t = 20.0)]
+    pub rate: f64,
+    /// Publish only what plants publish (applied command and odometry) for
+    /// the real ingest, estimator and registry, and print the odometry ->
+    /// estimate latency of what they send back (one `summary {json}` line).
+    #[arg(long)]
+    pub as_plants: bool,
     #[command(flatten)]
     pub common: CommonArgs,
 }
 
-/// Odometry every tick, an estimate and a plan every other one.
-const TICK: Duration = Duration::from_millis(50);
 const RADIUS_M: f64 = 3.0;
 const SPEED_MPS: f64 = 1.0;
 const HORIZON: usize = 25;
@@ -49,6 +64,9 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
     if a.k == 0 || a.k > 64 {
         bail!("--k {} must be 1 to 64", a.k);
     }
+    if !(a.rate > 0.0 && a.rate <= 1000.0) {
+        bail!("--rate {} must be above 0 and at most 1000 Hz", a.rate);
+    }
     if let Some(d) = a.duration {
         if !(d > 0.0 && d.is_finite()) {
             bail!("--duration {d} must be > 0 seconds");
@@ -60,10 +78,37 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
         let session = open_session(&a.common.net, Role::Connect).await?;
         let names: Vec<String> = (0..a.robots).map(|i| format!("robot-{i}")).collect();
         let model_id = ModelId::from_digest(&[0x5a; 16]);
-        println!("synthetic fleet {:?}: {} robots (odometry 20 Hz, estimates and plans 10 Hz)", keys.fleet(), a.robots);
         let started = Instant::now();
-        let mut every = tokio::time::interval(TICK);
+        let latency = Arc::new(Mutex::new(Latency::default()));
+        if a.as_plants {
+            println!("synthetic fleet {:?}: {} robots as plants (applied command and odometry {} Hz)", keys.fleet(), a.robots, a.rate);
+            let latency = latency.clone();
+            grip_node::on_robot_messages(
+                &session,
+                &keys,
+                "coeffs",
+                |m: &CoeffEstimate| &m.robot,
+                move |msg| {
+                    if let Some(m) = msg {
+                        // The estimate is stamped with the odometry sample that ended its transition.
+                        lock(&latency).record(&m.robot, started.elapsed().as_secs_f64() - m.stamp);
+                    }
+                },
+            )
+            .await?;
+        } else {
+            println!(
+                "synthetic fleet {:?}: {} robots (odometry {} Hz, estimates and plans {} Hz)",
+                keys.fleet(),
+                a.robots,
+                a.rate,
+                a.rate / 2.0
+            );
+        }
+        // Odometry every tick; in the viewers' load, an estimate and a plan every other one.
+        let mut every = tokio::time::interval(Duration::from_secs_f64(1.0 / a.rate));
         let mut seq = 0u64;
+        let mut sent = 0u64;
         loop {
             tokio::select! {
                 _ = every.tick() => {}
@@ -75,7 +120,19 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
             }
             seq += 1;
             for (i, robot) in names.iter().enumerate() {
+                // Each robot's own clock: a large fleet takes a while to publish.
+                let t = started.elapsed().as_secs_f64();
                 let (p, terrain) = pose(i, t);
+                if a.as_plants {
+                    let applied = Twist {
+                        schema_version: SCHEMA_VERSION,
+                        robot: robot.clone(),
+                        stamp: t,
+                        linear: SPEED_MPS,
+                        angular: SPEED_MPS / RADIUS_M,
+                    };
+                    put_json(&session, &keys.cmd_applied(robot)?, &applied).await?;
+                }
                 let odom = Odometry {
                     schema_version: SCHEMA_VERSION,
                     robot: robot.clone(),
@@ -86,7 +143,8 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
                     terrain: Some(terrain.to_owned()),
                 };
                 put_json(&session, &keys.odom(robot)?, &odom).await?;
-                if !seq.is_multiple_of(2) {
+                sent += 1;
+                if a.as_plants || !seq.is_multiple_of(2) {
                     continue;
                 }
                 let variance = 1.0 / (1.0 + t);
@@ -132,15 +190,68 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
                 put_json(&session, &keys.plan(robot)?, &plan).await?;
             }
         }
-        println!("synthetic fleet stopped after {:.1} s ({seq} ticks)", started.elapsed().as_secs_f64());
+        let seconds = started.elapsed().as_secs_f64();
+        println!("synthetic fleet stopped after {seconds:.1} s ({seq} ticks)");
+        if a.as_plants {
+            println!("summary {}", lock(&latency).summary(a.robots, seconds, sent));
+        }
         session.close().await.map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
         Ok(())
     })
 }
 
+/// Odometry -> estimate latency of what the fleet's services send back.
+#[derive(Default)]
+struct Latency {
+    seconds: Vec<f64>,
+    robots: BTreeSet<String>,
+}
+
+impl Latency {
+    fn record(&mut self, robot: &str, seconds: f64) {
+        self.seconds.push(seconds);
+        if !self.robots.contains(robot) {
+            self.robots.insert(robot.to_owned());
+        }
+    }
+
+    /// One JSON object: estimates received and their latency quantiles (ms).
+    fn summary(&self, robots: usize, seconds: f64, odometry_sent: u64) -> serde_json::Value {
+        let ms: Vec<f64> = self.seconds.iter().map(|s| s * 1e3).collect();
+        let q = |p: f64| crate::fleet_log::quantile(&ms, p);
+        serde_json::json!({
+            "robots": robots,
+            "seconds": seconds,
+            "odometry_sent": odometry_sent,
+            "estimates": ms.len(),
+            "estimates_per_s": ms.len() as f64 / seconds,
+            "robots_estimated": self.robots.len(),
+            "latency_ms": { "p50": q(0.5), "p99": q(0.99), "max": ms.iter().copied().fold(f64::NAN, f64::max) },
+        })
+    }
+}
+
+fn lock(latency: &Mutex<Latency>) -> std::sync::MutexGuard<'_, Latency> {
+    latency.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn the_latency_summary_counts_robots_and_quantiles() {
+        let mut l = Latency::default();
+        for i in 0..100 {
+            l.record(if i % 2 == 0 { "robot-0" } else { "robot-1" }, f64::from(i + 1) * 1e-3);
+        }
+        let s = l.summary(3, 10.0, 300);
+        assert_eq!((s["estimates"].as_u64(), s["robots_estimated"].as_u64()), (Some(100), Some(2)));
+        assert_eq!(s["estimates_per_s"].as_f64(), Some(10.0));
+        let ms = |k: &str| s["latency_ms"][k].as_f64().unwrap();
+        assert!((ms("p50") - 51.0).abs() < 1e-9 && (ms("p99") - 99.0).abs() < 1e-9 && (ms("max") - 100.0).abs() < 1e-9, "{s}");
+    }
 
     #[test]
     fn robots_drive_their_own_circles_over_both_terrains() {

@@ -33,6 +33,7 @@ fn bad_options_fail_with_the_option_named() {
         // The local fleet's page has no token: never on the network.
         (vec!["fleet", "up", "--page", "0.0.0.0:8000", "--out", out], "loopback only"),
         (vec!["fleet", "synthetic", "--robots", "0"], "--robots"),
+        (vec!["fleet", "synthetic", "--rate", "0"], "--rate"),
     ] {
         let (ok, text) = grip(&args);
         assert!(!ok, "{args:?} should fail");

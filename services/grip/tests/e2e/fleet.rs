@@ -61,6 +61,22 @@ impl Procs {
     }
 }
 
+/// Starts a grip-router of `fleet` on a reserved port as the child `router`,
+/// and writes `dir/client.json5`: a Zenoh client of it, as deployed (two
+/// peers that connect to one router are not routed to each other). Returns
+/// the port, held until dropped, and the client configuration's path.
+pub(crate) fn router_and_client_config(dir: &Path, fleet: &str, procs: &mut Procs) -> (ReservedPort, PathBuf) {
+    let port = reserve_port();
+    let router = endpoint(port.port);
+    let args = ["--fleet", fleet, "--listen", &router].map(str::to_owned);
+    procs.spawn(dir, "router", env!("CARGO_BIN_EXE_grip-router"), &args);
+    let client = serde_json::json!({ "mode": "client", "connect": { "endpoints": [router], "exit_on_failure": false, "timeout_ms": -1 },
+                                     "scouting": { "multicast": { "enabled": false } } });
+    let path = dir.join("client.json5");
+    std::fs::write(&path, client.to_string()).unwrap();
+    (port, path)
+}
+
 /// The last `lines` of each named child's log in `dir`, for a failure message.
 pub(crate) fn log_tails(dir: &Path, names: &[&str], lines: usize) -> String {
     names

@@ -13,6 +13,7 @@ mod logs;
 mod monitoring;
 mod page;
 mod ros2;
+mod scale;
 mod security;
 mod sim;
 mod view;

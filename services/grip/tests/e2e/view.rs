@@ -6,7 +6,7 @@
 //! as JSON).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::{log_tails, Procs};
+use crate::fleet::{log_tails, router_and_client_config, Procs};
 use crate::ports::reserve_port;
 use futures_util::{SinkExt, StreamExt};
 use prost::Message as _;
@@ -21,17 +21,11 @@ const FLEET: &str = "view";
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn foxglove_receives_each_robots_pose_and_estimate_from_grip_view() {
     let dir = tempfile::tempdir().unwrap();
-    let (router_port, view_port) = (reserve_port(), reserve_port());
-    let router = format!("tcp/127.0.0.1:{}", router_port.port);
+    let view_port = reserve_port();
     let s = |v: &str| v.to_owned();
     let mut procs = Procs(Vec::new());
+    let (_router_port, client_config) = router_and_client_config(dir.path(), FLEET, &mut procs);
     let fleet = [s("--fleet"), s(FLEET)];
-    procs.spawn(dir.path(), "router", env!("CARGO_BIN_EXE_grip-router"), &[&fleet[..], &[s("--listen"), router.clone()]].concat());
-    // Zenoh clients of the router, as deployed (peers would not be routed to each other).
-    let client = json!({ "mode": "client", "connect": { "endpoints": [router], "exit_on_failure": false, "timeout_ms": -1 },
-                         "scouting": { "multicast": { "enabled": false } } });
-    let client_config = dir.path().join("client.json5");
-    std::fs::write(&client_config, client.to_string()).unwrap();
     let connect = [s("--zenoh-config"), client_config.display().to_string()];
     let view_args = [vec![s("view"), s("--ws"), format!("127.0.0.1:{}", view_port.port)], fleet.to_vec(), connect.to_vec()].concat();
     procs.spawn(dir.path(), "view", env!("CARGO_BIN_EXE_grip"), &view_args);
