@@ -15,7 +15,9 @@
 # contributions over the whole run: received and kept (created or fused)
 # by the registry, acknowledged to the estimator, and the registry's
 # durable commits (health counters). Uses the built binaries in $BIN
-# (default target/debug: the dev profile the tests build).
+# (default target/debug: the dev profile the tests build). BURST=1: every
+# robot publishes at the start of each period, back to back, instead of at
+# a phase of its own (`--burst`).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin=${BIN:-target/debug}
@@ -40,7 +42,7 @@ cpu_ticks() { awk '{print $14 + $15}' "/proc/$1/stat"; }
 rss_mb() { awk '/^VmRSS/ {printf "%.0f", $2 / 1024}' "/proc/$1/status"; }
 pct() { printf '%.1f' "$(echo "100 * ($2 - $1) / $tick / $secs" | bc -l)"; }
 
-echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), AVX-512: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no); $(nproc) cores; binaries in ${bin}; ${rate} Hz a robot; ${warm} s warm-up, ${secs} s measured"
+echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), AVX-512: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no); $(nproc) cores; binaries in ${bin}; ${rate} Hz a robot$([ -n "${BURST:-}" ] && echo ', all at once' || echo ', phases spread'); ${warm} s warm-up, ${secs} s measured"
 printf '| robots | odometry/s | estimates/s | odom -> estimate p50 / p99 (ms) | router CPU | ingest CPU | estimator CPU | registry CPU | generator CPU | ingest / estimator memory (MB) | contributions received / kept / acknowledged / store commits |\n'
 printf '|---|---|---|---|---|---|---|---|---|---|---|\n'
 for n in "${sizes[@]}"; do
@@ -56,7 +58,7 @@ for n in "${sizes[@]}"; do
   "$bin/grip-estimator" "${common[@]}" --model "$model" --max-robots "$n" >"$work/estimator.log" 2>&1 &
   estimator=$!
   sleep 2
-  "$bin/grip" fleet synthetic "${common[@]}" --robots "$n" --rate "$rate" --as-plants --duration $((warm + secs + 2)) >"$work/gen.log" 2>&1 &
+  "$bin/grip" fleet synthetic "${common[@]}" --robots "$n" --rate "$rate" --as-plants ${BURST:+--burst} --duration $((warm + secs + 2)) >"$work/gen.log" 2>&1 &
   gen=$!
   sleep "$warm"
   pids=($router $ingest $estimator $registry $gen)

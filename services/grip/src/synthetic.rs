@@ -41,6 +41,11 @@ pub struct SyntheticArgs {
     /// estimate latency of what they send back (one `summary {json}` line).
     #[arg(long)]
     pub as_plants: bool,
+    /// With --as-plants: every robot publishes at the start of each period,
+    /// back to back (the worst case for queueing), instead of at a phase of
+    /// its own spread over the period.
+    #[arg(long, requires = "as_plants")]
+    pub burst: bool,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -106,20 +111,25 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
             );
         }
         // Odometry every tick; in the viewers' load, an estimate and a plan every other one.
-        let mut every = tokio::time::interval(Duration::from_secs_f64(1.0 / a.rate));
+        let period = Duration::from_secs_f64(1.0 / a.rate);
+        let mut every = tokio::time::interval(period);
         let mut seq = 0u64;
         let mut sent = 0u64;
         loop {
-            tokio::select! {
-                _ = every.tick() => {}
+            let tick = tokio::select! {
+                tick = every.tick() => tick,
                 _ = grip_node::shutdown_signal() => break,
-            }
+            };
             let t = started.elapsed().as_secs_f64();
             if a.duration.is_some_and(|d| t >= d) {
                 break;
             }
             seq += 1;
             for (i, robot) in names.iter().enumerate() {
+                if a.as_plants && !a.burst {
+                    // Robots publish at phases of their own, spread over the period, as a fleet does.
+                    tokio::time::sleep_until(tick + period.mul_f64(i as f64 / names.len() as f64)).await;
+                }
                 // Each robot's own clock: a large fleet takes a while to publish.
                 let t = started.elapsed().as_secs_f64();
                 let (p, terrain) = pose(i, t);
