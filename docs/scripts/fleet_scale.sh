@@ -20,6 +20,7 @@
 # a phase of its own (`--burst`).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source docs/scripts/measure.sh
 bin=${BIN:-target/debug}
 secs=${SECS:-30}
 warm=${WARM:-10}
@@ -28,21 +29,15 @@ zport=${ZPORT:-17480}
 fleet=scale
 model=models/sim-fe
 model_id=$(python3 -c "import json; print(json.load(open('$model/manifest.json'))['model_id'])")
-tick=$(getconf CLK_TCK)
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(10 100 1000)
 work=$(mktemp -d)
 trap 'kill $(jobs -p) 2>/dev/null || true; wait 2>/dev/null || true; rm -rf "$work"' EXIT
-cat >"$work/client.json5" <<JSON
-{ "mode": "client", "connect": { "endpoints": ["tcp/127.0.0.1:$zport"], "exit_on_failure": false, "timeout_ms": -1 },
-  "scouting": { "multicast": { "enabled": false } } }
-JSON
+client_config "$work/client.json5" "$zport"
 
-cpu_ticks() { awk '{print $14 + $15}' "/proc/$1/stat"; }
 rss_mb() { awk '/^VmRSS/ {printf "%.0f", $2 / 1024}' "/proc/$1/status"; }
-pct() { printf '%.1f' "$(echo "100 * ($2 - $1) / $tick / $secs" | bc -l)"; }
 
-echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), AVX-512: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no); $(nproc) cores; binaries in ${bin}; ${rate} Hz a robot$([ -n "${BURST:-}" ] && echo ', all at once' || echo ', phases spread'); ${warm} s warm-up, ${secs} s measured"
+echo "$(cpu_line); $(nproc) cores; binaries in ${bin}; ${rate} Hz a robot$([ -n "${BURST:-}" ] && echo ', all at once' || echo ', phases spread'); ${warm} s warm-up, ${secs} s measured"
 printf '| robots | odometry/s | estimates/s | odom -> estimate p50 / p99 (ms) | router CPU | ingest CPU | estimator CPU | registry CPU | generator CPU | ingest / estimator memory (MB) | contributions received / kept / acknowledged / store commits |\n'
 printf '|---|---|---|---|---|---|---|---|---|---|---|\n'
 for n in "${sizes[@]}"; do
@@ -79,7 +74,7 @@ counters = {h["service"]: h["counters"] for h in json.load(sys.stdin).get("healt
 r, e = counters.get("registry", {}), counters.get("estimator", {})
 kept = r.get("contributions.created", 0) + r.get("contributions.fused", 0)
 print(r.get("contributions.received", 0), "/", kept, "/", e.get("contributions.acknowledged", 0), "/", r.get("store.commits", 0))' 2>/dev/null || echo "?")
-  cpu=(); for i in "${!pids[@]}"; do cpu+=("$(pct "${before[$i]}" "${after[$i]}") %"); done
+  cpu=(); for i in "${!pids[@]}"; do cpu+=("$(cpu_pct "${before[$i]}" "${after[$i]}" "$secs") %"); done
   printf '| %s | %s | %s | %s / %s | %s | %s | %s | %s | %s | %s | %s |\n' "$n" "$odom_s" "$est_s" "$p50" "$p99" \
     "${cpu[0]}" "${cpu[1]}" "${cpu[2]}" "${cpu[3]}" "${cpu[4]}" "$mem" "$contributions"
   echo "$health" >"$work/health-$n.json"

@@ -12,19 +12,17 @@
 # open (curl, counting bytes), from the router's /proc utime + stime.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source docs/scripts/measure.sh
 bin=${BIN:-target/debug}
 secs=${SECS:-30}
 port=${PORT:-18080}
 zport=${ZPORT:-17460}
-tick=$(getconf CLK_TCK)
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(3 50)
 logs=$(mktemp -d)
 trap 'kill $(jobs -p) 2>/dev/null || true; rm -rf "$logs"' EXIT
 
-cpu_ticks() { awk '{print $14 + $15}' "/proc/$1/stat"; }
-
-echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), AVX-512: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no); ${secs} s a measurement"
+echo "$(cpu_line); ${secs} s a measurement"
 printf '| robots | page (HTML+JS+CSS) bytes | first snapshot bytes | stream bytes/s | router CPU, no page | router CPU, one page |\n|---|---|---|---|---|---|\n'
 for n in "${sizes[@]}"; do
   "$bin/grip-router" --fleet load --listen "tcp/127.0.0.1:$zport" --rest "127.0.0.1:$port" >"$logs/router.log" 2>&1 &
@@ -41,8 +39,7 @@ for n in "${sizes[@]}"; do
   c0=$(cpu_ticks $router); sleep "$secs"; c1=$(cpu_ticks $router)
   bytes=$(curl -sN --max-time "$secs" "http://127.0.0.1:$port/events" | wc -c || true)
   c2=$(cpu_ticks $router)
-  pct() { printf '%.1f' "$(echo "100 * ($2 - $1) / $tick / $secs" | bc -l)"; }
-  printf '| %s | %s | %s | %s | %s %% | %s %% |\n' "$n" "$page" "$snapshot" "$((bytes / secs))" "$(pct $c0 $c1)" "$(pct $c1 $c2)"
+  printf '| %s | %s | %s | %s | %s %% | %s %% |\n' "$n" "$page" "$snapshot" "$((bytes / secs))" "$(cpu_pct $c0 $c1 $secs)" "$(cpu_pct $c1 $c2 $secs)"
   kill $gen $router 2>/dev/null || true
   wait $gen $router 2>/dev/null || true
 done

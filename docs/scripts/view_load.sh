@@ -12,26 +12,21 @@
 # from PyPI (target/view-load-venv). $SECS seconds a measurement (default 30).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source docs/scripts/measure.sh
 bin=${BIN:-target/debug}
 secs=${SECS:-30}
 zport=${ZPORT:-17470}
 wsport=${WSPORT:-18770}
-tick=$(getconf CLK_TCK)
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(3 50)
 venv=target/view-load-venv
 [ -x "$venv/bin/python" ] || { python3 -m venv "$venv" && "$venv/bin/pip" install -q websockets; }
 logs=$(mktemp -d)
 trap 'kill $(jobs -p) 2>/dev/null || true; rm -rf "$logs"' EXIT
-cat >"$logs/client.json5" <<JSON
-{ "mode": "client", "connect": { "endpoints": ["tcp/127.0.0.1:$zport"], "exit_on_failure": false, "timeout_ms": -1 },
-  "scouting": { "multicast": { "enabled": false } } }
-JSON
+client_config "$logs/client.json5" "$zport"
 
-cpu_ticks() { awk '{print $14 + $15}' "/proc/$1/stat"; }
-pct() { printf '%.1f' "$(echo "100 * ($2 - $1) / $tick / $secs" | bc -l)"; }
 
-echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), AVX-512: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no); ${secs} s a measurement"
+echo "$(cpu_line); ${secs} s a measurement"
 printf '| robots | channels | to one client, bytes/s | messages/s | grip view CPU, no client | grip view CPU, one client |\n|---|---|---|---|---|---|\n'
 for n in "${sizes[@]}"; do
   "$bin/grip-router" --fleet load --listen "tcp/127.0.0.1:$zport" >"$logs/router.log" 2>&1 &
@@ -48,7 +43,7 @@ for n in "${sizes[@]}"; do
   client=$("$venv/bin/python" docs/scripts/foxglove_client.py "ws://127.0.0.1:$wsport" $((3 * n + 1)) "$secs")
   c2=$(cpu_ticks $view)
   read -r channels bps mps < <(echo "$client" | python3 -c 'import json,sys; d=json.load(sys.stdin); print(d["channels"], d["bytes_per_s"], d["messages_per_s"])')
-  printf '| %s | %s | %s | %s | %s %% | %s %% |\n' "$n" "$channels" "$bps" "$mps" "$(pct $c0 $c1)" "$(pct $c1 $c2)"
+  printf '| %s | %s | %s | %s | %s %% | %s %% |\n' "$n" "$channels" "$bps" "$mps" "$(cpu_pct $c0 $c1 $secs)" "$(cpu_pct $c1 $c2 $secs)"
   kill $gen $view $router 2>/dev/null || true
   wait $gen $view $router 2>/dev/null || true
 done
