@@ -59,6 +59,7 @@ where
     Fut: Future<Output = Result<()>>,
 {
     crate::init_tracing();
+    crate::exit_on_panic(service, crate::PanicExit::InZenoh);
     let keys = Keys::new(&common.fleet)?;
     let session = open_session(&common.net, Role::Connect).await?;
     let instance = common.instance.clone().unwrap_or_else(|| service.to_owned());

@@ -13,6 +13,8 @@ pub mod rest;
 pub mod tls;
 mod watchdog;
 
+pub use watchdog::BROKEN_GRAPH_EXIT;
+
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use grip_node::{CommonArgs, Role, ServiceContext};
@@ -53,6 +55,7 @@ fn gateway_token(addr: SocketAddr, file: Option<&std::path::Path>) -> Result<Opt
 /// it listens on the loopback default, like `grip fleet up`.
 pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> {
     watchdog::init_tracing();
+    grip_node::exit_on_panic("grip-router", grip_node::PanicExit::Any);
     let keys = Keys::new(&common.fleet)?;
     let token = match opts.rest {
         Some(addr) => gateway_token(addr, opts.rest_token_file.as_deref())?,

@@ -283,10 +283,14 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
         let codes = fleet.exit_codes(name, up_since);
         !codes.is_empty() && codes.iter().all(|c| *c == 128 + 4 || *c == 128 + 11)
     };
-    let (known, other): (Vec<&String>, Vec<&String>) = unexpected.iter().partition(|n| !long && upstream_crash(n));
+    // A router that stopped itself for a broken routing graph (exit 75)
+    // and came back is the same upstream defect healed (services/router
+    // watchdog): reported by the short run, a failure of the long one.
+    let (known, other): (Vec<&String>, Vec<&String>) =
+        unexpected.iter().partition(|n| !long && (upstream_crash(n) || fleet.only_watchdog_restarts(n, up_since)));
     if !known.is_empty() {
         eprintln!(
-            "KNOWN UPSTREAM DEFECT (eclipse-zenoh/zenoh#2557): {known:?} died of SIGILL/SIGSEGV and were restarted\n{}",
+            "KNOWN UPSTREAM DEFECT (eclipse-zenoh/zenoh#2557, or Zenoh 1.10's routing graph): {known:?} died of SIGILL/SIGSEGV or stopped for a broken graph (exit 75) and were restarted\n{}",
             post_mortems.join("\n")
         );
     }

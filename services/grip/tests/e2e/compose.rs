@@ -184,6 +184,15 @@ impl Fleet {
         out.map(|o| String::from_utf8_lossy(&o.stdout).lines().filter_map(|l| l.trim().parse().ok()).collect()).unwrap_or_default()
     }
 
+    /// Whether every death of `container` since unix time `since` was an
+    /// on-board or fleet router stopping itself for a broken routing graph
+    /// (`grip-router`'s watchdog, exit 75): the designed recovery from
+    /// Zenoh 1.10's routing defect, not a fault of its own.
+    pub(crate) fn only_watchdog_restarts(&self, container: &str, since: u64) -> bool {
+        let codes = self.exit_codes(container, since);
+        container.ends_with("router_1") && !codes.is_empty() && codes.iter().all(|c| *c == grip_router::BROKEN_GRAPH_EXIT)
+    }
+
     /// Why a container stopped (the exit codes of its deaths since `since`,
     /// OOM kill) and its own last lines, `docker logs` of every start: what
     /// a test that saw an unexpected restart prints first, before the
@@ -206,10 +215,106 @@ impl Fleet {
         format!("--- {name}: exit codes {codes:?}; {}--- its last lines:\n{}", text(state), text(logs))
     }
 
+    /// What a failed check prints: first each container's distinct
+    /// warnings and errors over the whole run (counted, with the time of
+    /// the first and last), so the cause survives the failure output being
+    /// cut short; then each container's last 30 lines.
     pub(crate) fn logs(&self) -> String {
-        let out = self.compose().args(["logs", "--no-color", "--tail", "30"]).output();
-        out.map(|o| String::from_utf8_lossy(&o.stdout).into_owned()).unwrap_or_default()
+        let text = |args: &[&str]| {
+            let out = self.compose().args(args).output();
+            out.map(|o| String::from_utf8_lossy(&o.stdout).into_owned()).unwrap_or_default()
+        };
+        format!("{}\n{}", log_digest(&text(&["logs", "--no-color"])), text(&["logs", "--no-color", "--tail", "30"]))
     }
+}
+
+/// The distinct WARN and ERROR lines of `docker-compose logs` (its
+/// `container | line` form; the services' tracing lines start with a
+/// timestamp, which is left out of the comparison), per container in the
+/// order first seen, each with its count and the first and last time.
+fn log_digest(logs: &str) -> String {
+    struct Seen {
+        count: usize,
+        first: String,
+        last: String,
+    }
+    let mut distinct: Vec<((String, String), Seen)> = Vec::new();
+    let mut left_out: BTreeMap<String, usize> = BTreeMap::new();
+    for line in logs.lines() {
+        let line = strip_ansi(line);
+        let Some((container, rest)) = line.split_once(" | ") else { continue };
+        let rest = rest.trim_start();
+        let (stamp, message) = match rest.split_once(' ') {
+            Some((t, m)) if t.len() > 20 && t.as_bytes()[4] == b'-' && t.ends_with('Z') => (t, m.trim_start()),
+            _ => ("", rest),
+        };
+        let alarming =
+            message.starts_with("WARN") || message.starts_with("ERROR") || message.contains("panicked") || message.starts_with("Traceback");
+        if !alarming {
+            continue;
+        }
+        let key = (container.trim().to_owned(), message.to_owned());
+        let shown = distinct.iter().filter(|((c, _), _)| *c == key.0).count();
+        match distinct.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, seen)) => {
+                seen.count += 1;
+                seen.last = stamp.to_owned();
+            }
+            // A few per container: messages that carry changing values
+            // would otherwise each be one.
+            None if shown >= DIGEST_PER_CONTAINER => *left_out.entry(key.0).or_insert(0) += 1,
+            None => distinct.push((key, Seen { count: 1, first: stamp.to_owned(), last: stamp.to_owned() })),
+        }
+    }
+    let mut out = format!("--- warnings and errors over the whole run ({} distinct shown):\n", distinct.len());
+    for ((container, message), seen) in &distinct {
+        out.push_str(&format!("{container} | {}x {} .. {}: {message}\n", seen.count, seen.first, seen.last));
+    }
+    for (container, n) in &left_out {
+        out.push_str(&format!("{container} | and {n} more lines of other warnings\n"));
+    }
+    out
+}
+
+/// `line` without terminal colour sequences (`ESC [ ... m`).
+fn strip_ansi(line: &str) -> String {
+    let mut out = String::with_capacity(line.len());
+    let mut chars = line.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The distinct warnings a failure message shows of one container.
+const DIGEST_PER_CONTAINER: usize = 12;
+
+#[test]
+fn the_log_digest_counts_each_containers_distinct_warnings() {
+    let logs = "\
+router_1  | 2026-12-24T01:02:19.865253Z  WARN zenoh: link lost
+router_1  | 2026-12-24T01:02:20.000000Z  INFO zenoh: fine
+router_1  | \u{1b}[2m2026-12-24T01:02:21.100000Z\u{1b}[0m \u{1b}[33m WARN\u{1b}[0m zenoh: link lost
+robot-1-estimator_1  | 2026-12-24T01:02:22.000000Z  WARN zenoh: link lost
+robot-1-estimator_1  | thread 'main' panicked at src/x.rs:1:1:
+";
+    let digest = log_digest(logs);
+    assert!(digest.contains("router_1 | 2x 2026-12-24T01:02:19.865253Z .. 2026-12-24T01:02:21.100000Z: WARN zenoh: link lost"), "{digest}");
+    assert!(digest.contains("robot-1-estimator_1 | 1x"), "{digest}");
+    assert!(digest.contains("panicked at src/x.rs"), "{digest}");
+    assert!(!digest.contains("fine"), "{digest}");
+    let many: String = (0..20).map(|i| format!("a_1  | 2026-12-24T01:02:19.865253Z  WARN value {i}\n")).collect();
+    let digest = log_digest(&many);
+    assert!(digest.contains("a_1 | and 8 more lines"), "{digest}");
+    assert_eq!(digest.lines().filter(|l| l.contains("WARN value")).count(), DIGEST_PER_CONTAINER, "{digest}");
 }
 
 impl Drop for Fleet {
@@ -493,6 +598,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     // The router restarted: everything reconnects by itself.
     let starts = fleet.starts("router");
     let restarted = Instant::now();
+    let restarted_unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
     run(fleet.compose().args(["restart", "-t", "5", "router"]));
     drop(_subs);
     let _ = session.close().await;
@@ -508,7 +614,18 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     })
     .await;
     let reconnect_s = restarted.elapsed().as_secs_f64();
-    assert_eq!(fleet.starts("router"), starts, "a service restarted along with the router");
+    // No service restarted along with the router; an on-board router may
+    // have stopped itself for a broken routing graph and come back (its
+    // watchdog, the known upstream defect), which is reported.
+    let after = fleet.starts("router");
+    let moved: Vec<&String> = starts.iter().filter(|(name, start)| after.get(*name) != Some(start)).map(|(n, _)| n).collect();
+    let (healed, other): (Vec<&String>, Vec<&String>) =
+        moved.into_iter().partition(|name| fleet.only_watchdog_restarts(name, restarted_unix));
+    if !healed.is_empty() {
+        eprintln!("KNOWN UPSTREAM DEFECT (Zenoh 1.10 routing graph): {healed:?} stopped for a broken graph and came back");
+    }
+    let post_mortems: Vec<String> = other.iter().map(|name| fleet.post_mortem(name, restarted_unix)).collect();
+    assert!(other.is_empty(), "restarted along with the router: {other:?}\n{}", post_mortems.join("\n"));
 
     // Monitoring: the real Prometheus scrapes the gateway, and robot-3's
     // planner SIGKILLed fires GripRobotNotPlanning for robot-3 alone, which
