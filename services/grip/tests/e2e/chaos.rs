@@ -16,7 +16,7 @@
 
 #![allow(clippy::expect_used)]
 
-use super::compose::{build_images, operator, repo, run, watch, within, Fleet, Seen, FLEET, ROBOTS};
+use super::compose::{build_images, operator, repo, run, unix_secs, watch, within, Fleet, Seen, FLEET, ROBOTS};
 use grip_node::{get_all, get_one};
 use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, ContributionRecord};
 use grip_proto::{encode, ModelId, SCHEMA_VERSION};
@@ -148,16 +148,13 @@ fn pick(rng: &mut impl Rng, n: usize, long: bool) -> Fault {
 async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
     let seconds: u64 = std::env::var("GRIP_CHAOS_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let long = seconds >= 300;
-    let seed: u64 = std::env::var("GRIP_CHAOS_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0));
+    let seed: u64 = std::env::var("GRIP_CHAOS_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(unix_secs);
     eprintln!("chaos: {seconds} s of faults, seed {seed} (GRIP_CHAOS_SEED={seed} repeats them)");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let checkpoint = grip_fe::Checkpoint::load(&repo().join("models/sim-fe")).expect("models/sim-fe");
 
     build_images();
-    let up_since = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let up_since = unix_secs();
     let fleet = Fleet::new("chaos");
     run(&mut fleet.script("up"));
     let session = operator(fleet.dir.path()).await;

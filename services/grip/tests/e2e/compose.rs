@@ -32,6 +32,11 @@ pub(crate) fn run(cmd: &mut Command) -> Output {
     out
 }
 
+/// Whole seconds since the Unix epoch, as `docker events --since` takes them.
+pub(crate) fn unix_secs() -> u64 {
+    grip_node::unix_now() as u64
+}
+
 /// A compose fleet of its own: files in a temporary folder, a project
 /// name and host ports no other fleet here uses.
 pub(crate) struct Fleet {
@@ -175,7 +180,7 @@ impl Fleet {
         let name = container.trim_start_matches('/');
         // Events of the current second may not be listed yet.
         std::thread::sleep(Duration::from_millis(1100));
-        let until = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        let until = unix_secs();
         let out = Command::new("docker")
             .args(["events", "--since", &since.to_string(), "--until", &until.to_string(), "--filter"])
             .arg(format!("container={name}"))
@@ -598,7 +603,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     // The router restarted: everything reconnects by itself.
     let starts = fleet.starts("router");
     let restarted = Instant::now();
-    let restarted_unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let restarted_unix = unix_secs();
     run(fleet.compose().args(["restart", "-t", "5", "router"]));
     drop(_subs);
     let _ = session.close().await;
