@@ -85,7 +85,7 @@ services:
   robot-1-estimator:
     <<: *grip
     hostname: "robot-1-estimator"
-    command: ["grip-estimator", "--instance", "robot-1", "--robot", "robot-1", "--zenoh-config", "/etc/grip/zenoh/robot-1-estimator.json5", "--model", "/opt/grip/model"]
+    command: ["grip-estimator", "--instance", "robot-1", "--robot", "robot-1", "--zenoh-config", "/etc/grip/zenoh/robot-1-estimator.json5", "--model", "/opt/grip/model", "--handover-timeout-ms", "0"]
     networks: ["robot-1-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
@@ -139,7 +139,7 @@ services:
   robot-2-estimator:
     <<: *grip
     hostname: "robot-2-estimator"
-    command: ["grip-estimator", "--instance", "robot-2", "--robot", "robot-2", "--zenoh-config", "/etc/grip/zenoh/robot-2-estimator.json5", "--model", "/opt/grip/model"]
+    command: ["grip-estimator", "--instance", "robot-2", "--robot", "robot-2", "--zenoh-config", "/etc/grip/zenoh/robot-2-estimator.json5", "--model", "/opt/grip/model", "--handover-timeout-ms", "0"]
     networks: ["robot-2-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
@@ -193,7 +193,7 @@ services:
   robot-3-estimator:
     <<: *grip
     hostname: "robot-3-estimator"
-    command: ["grip-estimator", "--instance", "robot-3", "--robot", "robot-3", "--zenoh-config", "/etc/grip/zenoh/robot-3-estimator.json5", "--model", "/opt/grip/model"]
+    command: ["grip-estimator", "--instance", "robot-3", "--robot", "robot-3", "--zenoh-config", "/etc/grip/zenoh/robot-3-estimator.json5", "--model", "/opt/grip/model", "--handover-timeout-ms", "0"]
     networks: ["robot-3-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"

@@ -17,7 +17,14 @@
 # durable commits (health counters). Uses the built binaries in $BIN
 # (default target/debug: the dev profile the tests build). BURST=1: every
 # robot publishes at the start of each period, back to back, instead of at
-# a phase of its own (`--burst`).
+# a phase of its own (`--burst`). SHARDS=S: S ingest and S estimator
+# processes, each `--shard i/S` (CPU and memory are their sums; the ack
+# latency is the worst estimator's). The registry's ack latency is what
+# the estimators measured from sending a contribution to its
+# acknowledgement (gauges contributions.ack_ms.p50 / .p99 over their last
+# 1,024). MODEL=DIR: the estimator's model (default models/sim-fe, k = 4,
+# 2 x 32; a paper-size one, k = 8, 2 x 128: `grip train skid --out DIR
+# --num-basis 8 --width 128 --steps 20`, weights do not matter for cost).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source docs/scripts/measure.sh
@@ -25,9 +32,10 @@ bin=${BIN:-target/debug}
 secs=${SECS:-30}
 warm=${WARM:-10}
 rate=${RATE:-10}
+shards=${SHARDS:-1}
 zport=${ZPORT:-17480}
 fleet=scale
-model=models/sim-fe
+model=${MODEL:-models/sim-fe}
 model_id=$(python3 -c "import json; print(json.load(open('$model/manifest.json'))['model_id'])")
 sizes=("$@")
 [ ${#sizes[@]} -gt 0 ] || sizes=(10 100 1000)
@@ -37,9 +45,9 @@ client_config "$work/client.json5" "$zport"
 
 rss_mb() { awk '/^VmRSS/ {printf "%.0f", $2 / 1024}' "/proc/$1/status"; }
 
-echo "$(cpu_line); $(nproc) cores; binaries in ${bin}; ${rate} Hz a robot$([ -n "${BURST:-}" ] && echo ', all at once' || echo ', phases spread'); ${warm} s warm-up, ${secs} s measured"
-printf '| robots | odometry/s | estimates/s | odom -> estimate p50 / p99 (ms) | router CPU | ingest CPU | estimator CPU | registry CPU | generator CPU | ingest / estimator memory (MB) | contributions received / kept / acknowledged / store commits |\n'
-printf '|---|---|---|---|---|---|---|---|---|---|---|\n'
+echo "$(cpu_line); $(nproc) cores; binaries in ${bin}; ${rate} Hz a robot$([ -n "${BURST:-}" ] && echo ', all at once' || echo ', phases spread'); ${shards} ingest and ${shards} estimator process(es); ${warm} s warm-up, ${secs} s measured"
+printf '| robots | odometry/s | estimates/s | odom -> estimate p50 / p99 (ms) | router CPU | ingest CPU | estimator CPU | registry CPU | generator CPU | ingest / estimator memory (MB) | contributions received / kept / acknowledged / store commits | registry ack p50 / p99 (ms) |\n'
+printf '|---|---|---|---|---|---|---|---|---|---|---|---|\n'
 for n in "${sizes[@]}"; do
   rm -f "$work"/*.redb "$work"/*.jsonl
   common=(--fleet "$fleet" --zenoh-config "$work/client.json5")
@@ -48,19 +56,25 @@ for n in "${sizes[@]}"; do
   sleep 1
   "$bin/grip-registry" "${common[@]}" --db "$work/registry.redb" --model "$model_id" --no-backup >"$work/registry.log" 2>&1 &
   registry=$!
-  "$bin/grip-ingest" "${common[@]}" --max-robots "$n" >"$work/ingest.log" 2>&1 &
-  ingest=$!
-  "$bin/grip-estimator" "${common[@]}" --model "$model" --max-robots "$n" >"$work/estimator.log" 2>&1 &
-  estimator=$!
+  ingests=(); estimators=()
+  for i in $(seq 0 $((shards - 1))); do
+    split=(--max-robots "$n"); [ "$shards" = 1 ] || split+=(--shard "$i/$shards")
+    "$bin/grip-ingest" "${common[@]}" --instance "ingest-$i" "${split[@]}" >"$work/ingest-$i.log" 2>&1 &
+    ingests+=($!)
+    "$bin/grip-estimator" "${common[@]}" --instance "estimator-$i" --model "$model" "${split[@]}" >"$work/estimator-$i.log" 2>&1 &
+    estimators+=($!)
+  done
   sleep 2
   "$bin/grip" fleet synthetic "${common[@]}" --robots "$n" --rate "$rate" --as-plants ${BURST:+--burst} --duration $((warm + secs + 2)) >"$work/gen.log" 2>&1 &
   gen=$!
   sleep "$warm"
-  pids=($router $ingest $estimator $registry $gen)
-  before=(); for p in "${pids[@]}"; do before+=("$(cpu_ticks "$p")"); done
+  groups=("$router" "${ingests[*]}" "${estimators[*]}" "$registry" "$gen")
+  ticks() { local t=0; for p in $1; do t=$((t + $(cpu_ticks "$p"))); done; echo $t; }
+  before=(); for g in "${groups[@]}"; do before+=("$(ticks "$g")"); done
   sleep "$secs"
-  after=(); for p in "${pids[@]}"; do after+=("$(cpu_ticks "$p")"); done
-  mem="$(rss_mb $ingest) / $(rss_mb $estimator)"
+  after=(); for g in "${groups[@]}"; do after+=("$(ticks "$g")"); done
+  rss_sum() { local t=0; for p in "$@"; do t=$((t + $(rss_mb "$p"))); done; echo $t; }
+  mem="$(rss_sum "${ingests[@]}") / $(rss_sum "${estimators[@]}")"
   health=$("$bin/grip" fleet status --json "${common[@]}" 2>/dev/null || echo '[]')
   wait $gen || { echo "generator failed:"; tail -5 "$work/gen.log"; exit 1; }
   summary=$(sed -n 's/^summary //p' "$work/gen.log")
@@ -68,17 +82,23 @@ for n in "${sizes[@]}"; do
 import json, sys
 d = json.load(sys.stdin)
 print(round(d["odometry_sent"] / d["seconds"]), round(d["estimates_per_s"]), round(d["latency_ms"]["p50"], 1), round(d["latency_ms"]["p99"], 1))')
-  contributions=$(echo "$health" | python3 -c '
+  read -r contributions ack < <(echo "$health" | python3 -c '
 import json, sys
-counters = {h["service"]: h["counters"] for h in json.load(sys.stdin).get("health", [])}
-r, e = counters.get("registry", {}), counters.get("estimator", {})
-kept = r.get("contributions.created", 0) + r.get("contributions.fused", 0)
-print(r.get("contributions.received", 0), "/", kept, "/", e.get("contributions.acknowledged", 0), "/", r.get("store.commits", 0))' 2>/dev/null || echo "?")
-  cpu=(); for i in "${!pids[@]}"; do cpu+=("$(cpu_pct "${before[$i]}" "${after[$i]}" "$secs") %"); done
-  printf '| %s | %s | %s | %s / %s | %s | %s | %s | %s | %s | %s | %s |\n' "$n" "$odom_s" "$est_s" "$p50" "$p99" \
-    "${cpu[0]}" "${cpu[1]}" "${cpu[2]}" "${cpu[3]}" "${cpu[4]}" "$mem" "$contributions"
+health = json.load(sys.stdin).get("health", [])
+def total(service, name):
+    return sum(h["counters"].get(name, 0) for h in health if h["service"] == service)
+def worst(name):
+    values = [h["gauges"][name] for h in health if h["service"] == "estimator" and name in h.get("gauges", {})]
+    return f"{max(values):.1f}" if values else "?"
+kept = total("registry", "contributions.created") + total("registry", "contributions.fused")
+received, acknowledged = total("registry", "contributions.received"), total("estimator", "contributions.acknowledged")
+commits = total("registry", "store.commits")
+print("%d/%d/%d/%d %s/%s" % (received, kept, acknowledged, commits, worst("contributions.ack_ms.p50"), worst("contributions.ack_ms.p99")))' 2>/dev/null || echo "? ?")
+  cpu=(); for i in "${!groups[@]}"; do cpu+=("$(cpu_pct "${before[$i]}" "${after[$i]}" "$secs") %"); done
+  printf '| %s | %s | %s | %s / %s | %s | %s | %s | %s | %s | %s | %s | %s |\n' "$n" "$odom_s" "$est_s" "$p50" "$p99" \
+    "${cpu[0]}" "${cpu[1]}" "${cpu[2]}" "${cpu[3]}" "${cpu[4]}" "$mem" "${contributions//\// / }" "${ack//\// / }"
   echo "$health" >"$work/health-$n.json"
   [ -z "${KEEP:-}" ] || cp "$work/health-$n.json" "$KEEP/"
-  kill $estimator $ingest $registry $router 2>/dev/null || true
-  wait $estimator $ingest $registry $router 2>/dev/null || true
+  kill "${estimators[@]}" "${ingests[@]}" $registry $router 2>/dev/null || true
+  wait "${estimators[@]}" "${ingests[@]}" $registry $router 2>/dev/null || true
 done

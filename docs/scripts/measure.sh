@@ -9,7 +9,13 @@ cpu_ticks() { awk '{print $14 + $15}' "/proc/$1/stat"; }
 cpu_pct() { printf '%.1f' "$(echo "100 * ($2 - $1) / $(getconf CLK_TCK) / $3" | bc -l)"; }
 
 # The CPU model and whether it has AVX-512, as every figure must say.
-cpu_line() { echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), AVX-512: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no)"; }
+# (family and model too: "AMD EPYC" alone names several generations).
+cpu_line() {
+  local family model
+  family=$(awk -F': ' '/^cpu family/ {print $2; exit}' /proc/cpuinfo)
+  model=$(awk -F': ' '/^model[[:space:]]*:/ {print $2; exit}' /proc/cpuinfo)
+  echo "CPU: $(lscpu | sed -n 's/^Model name: *//p') (family $family, model $model), AVX-512: $(grep -q avx512f /proc/cpuinfo && echo yes || echo no)"
+}
 
 # Writes to $1 a Zenoh client configuration of the router on 127.0.0.1:$2
 # (clients of one router are routed to each other; peers that connect to it are not).

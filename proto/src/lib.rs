@@ -10,10 +10,12 @@ pub mod msg;
 pub mod names;
 pub mod order;
 pub mod schema;
+pub mod shard;
 pub mod wire;
 
 pub use keys::Keys;
 pub use names::check_name;
+pub use shard::Shard;
 pub use wire::{decode, encode, DecodeError, Message, MAX_CONTRIBUTORS};
 
 use serde::{Deserialize, Serialize};

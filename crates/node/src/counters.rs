@@ -2,7 +2,7 @@
 //! rate-limited warnings for rejected input (a flood of garbage must not
 //! become a flood of log lines).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -10,7 +10,12 @@ use std::time::{Duration, Instant};
 struct Inner {
     counters: BTreeMap<String, u64>,
     gauges: BTreeMap<String, f64>,
+    /// The last [`OBSERVED_WINDOW`] values of each observed quantity.
+    observed: BTreeMap<String, VecDeque<f64>>,
 }
+
+/// How many of a quantity's latest values [`Counters::observe`] summarises.
+pub const OBSERVED_WINDOW: usize = 1024;
 
 /// Shared, cheap to clone.
 #[derive(Clone, Debug, Default)]
@@ -33,6 +38,28 @@ impl Counters {
     }
     pub fn set_gauge(&self, name: &str, value: f64) {
         self.lock().gauges.insert(name.to_owned(), value);
+    }
+    /// Records one value of a measured quantity (a latency, say) and sets
+    /// the gauges `<name>.p50`, `<name>.p99` and `<name>.max` over its last
+    /// [`OBSERVED_WINDOW`] values (nearest-rank quantiles). Non-finite
+    /// values are not recorded.
+    pub fn observe(&self, name: &str, value: f64) {
+        if !value.is_finite() {
+            return;
+        }
+        let mut inner = self.lock();
+        let window = inner.observed.entry(name.to_owned()).or_default();
+        if window.len() == OBSERVED_WINDOW {
+            window.pop_front();
+        }
+        window.push_back(value);
+        let mut sorted: Vec<f64> = window.iter().copied().collect();
+        sorted.sort_unstable_by(f64::total_cmp);
+        let rank = |q: f64| sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1];
+        let summary = [("p50", rank(0.5)), ("p99", rank(0.99)), ("max", rank(1.0))];
+        for (what, v) in summary {
+            inner.gauges.insert(format!("{name}.{what}"), v);
+        }
     }
     pub fn counters(&self) -> BTreeMap<String, u64> {
         self.lock().counters.clone()
@@ -75,6 +102,23 @@ impl RejectLog {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn observed_values_are_summarised_over_the_latest_window() {
+        let c = Counters::default();
+        for v in 1..=100 {
+            c.observe("ack_ms", f64::from(v));
+        }
+        c.observe("ack_ms", f64::NAN);
+        let g = c.gauges();
+        assert_eq!((g["ack_ms.p50"], g["ack_ms.p99"], g["ack_ms.max"]), (50.0, 99.0, 100.0));
+        // Only the latest window counts: 1..=100 have all left it.
+        for _ in 0..OBSERVED_WINDOW {
+            c.observe("ack_ms", 7.0);
+        }
+        let g = c.gauges();
+        assert_eq!((g["ack_ms.p50"], g["ack_ms.p99"], g["ack_ms.max"]), (7.0, 7.0, 7.0));
+    }
 
     #[test]
     fn rejections_are_counted_by_reason() {

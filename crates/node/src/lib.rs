@@ -3,11 +3,13 @@
 //! rejections, liveliness tokens, health queries, tracing and shutdown.
 
 pub mod counters;
+pub mod hosting;
 pub mod net;
 pub mod service;
 pub mod wire;
 
 pub use counters::{Counters, RejectLog};
+pub use hosting::HostingArgs;
 pub use net::{open_session, NetworkArgs, Role};
 pub use service::{service_main, CommonArgs, ServiceContext};
 pub use wire::{get_all, get_one, get_raw, on_robot_messages, put_json, reply_json, serve_health, HealthSource};

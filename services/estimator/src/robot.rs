@@ -332,6 +332,48 @@ impl RobotEstimator {
         Ok(())
     }
 
+    /// Numbers this robot's segment fits from `first` on. A process that
+    /// serves a robot another one served before (a restart, a re-shard)
+    /// must not reuse that one's numbers: the registry takes a report with
+    /// the same number and more samples as that fit grown, and would
+    /// replace the older fit's report with it.
+    pub fn number_fits_from(&mut self, first: u64) {
+        self.fits = first;
+    }
+
+    /// Continues from the state another estimator published for this robot
+    /// (a robot moved between estimators): its coefficients and covariance,
+    /// terrain, innovation statistics, seed and where its transition
+    /// numbering stood, so the next transition updates what that estimator
+    /// knew. The segment's own least-squares fit starts again: its next
+    /// report to the registry is a new fit. Refused (nothing changes) for
+    /// another robot or model, or a state RLS cannot start from.
+    pub fn resume(&mut self, state: &EstimatorState) -> Result<(), String> {
+        if state.robot != self.robot {
+            return Err(format!("state is robot {:?}'s, this is {:?}", state.robot, self.robot));
+        }
+        if &state.model_id != self.model_id() {
+            return Err(format!("state is for model {}, this estimator runs {}", state.model_id, self.model_id()));
+        }
+        if state.innovation.dof != self.innovation.dof {
+            return Err(format!("state's innovations have {} degrees of freedom, the model {}", state.innovation.dof, self.innovation.dof));
+        }
+        // A published P was multiplied by the NIS inflation: take it as the
+        // (more cautious) covariance to go on from.
+        self.rls.seed(&state.alpha, &state.covariance).map_err(|e| e.to_string())?;
+        self.terrain = state.terrain.clone();
+        self.segment_samples = state.segment_samples;
+        self.seeded = state.seeded.clone();
+        self.innovation = state.innovation.clone();
+        self.order = SeqOrder::default();
+        if let Some(last) = state.last_seq {
+            self.order.take(last);
+        }
+        self.fit.reset();
+        self.recent.clear();
+        Ok(())
+    }
+
     /// What the published P is RLS's multiplied by (1 unless
     /// `inflate_covariance_by_nis`).
     pub fn covariance_inflation(&self) -> f64 {
@@ -652,6 +694,56 @@ mod tests {
         let next = e.observe(&transition(3, "grass")).unwrap();
         assert!(!next.numbering_restarted);
         assert_eq!(e.state(Default::default()).last_seq, Some(3));
+    }
+
+    #[test]
+    fn a_resumed_robot_goes_on_exactly_where_the_other_estimator_was() {
+        let ck = checkpoint();
+        let truth = [0.7f32, -0.3];
+        let mut before = RobotEstimator::new("r", ck.clone(), config()).unwrap();
+        for s in 1..=30 {
+            before.observe(&generated(&ck, s, &truth)).unwrap();
+        }
+        // As it crosses the network: the state query's JSON.
+        let state: EstimatorState = grip_proto::decode(&grip_proto::encode(&before.state(Default::default()))).unwrap();
+        let mut after = RobotEstimator::new("r", ck.clone(), config()).unwrap();
+        after.number_fits_from(1_000);
+        after.resume(&state).unwrap();
+        let mut fresh = RobotEstimator::new("r", ck.clone(), config()).unwrap();
+        // A transition the other estimator had already taken is stale here too.
+        assert_eq!(after.observe(&generated(&ck, 30, &truth)).unwrap_err().reason(), "stale_seq");
+        let (mut contributed_before, mut contributed_after) = (Vec::new(), Vec::new());
+        for s in 31..=45 {
+            let t = generated(&ck, s, &truth);
+            let (a, b) = (before.observe(&t).unwrap(), after.observe(&t).unwrap());
+            assert_eq!(a.estimate.alpha, b.estimate.alpha, "alpha at seq {s}");
+            assert_eq!(a.estimate.covariance, b.estimate.covariance, "P at seq {s}");
+            assert_eq!((a.estimate.terrain, a.estimate.segment_samples), (b.estimate.terrain, b.estimate.segment_samples));
+            assert!(b.entered.is_none(), "the terrain was handed over: no seed to ask for");
+            contributed_before.extend(a.contributions.into_iter().map(|c| c.fit));
+            contributed_after.extend(b.contributions.into_iter().map(|c| c.fit));
+            fresh.observe(&t).unwrap();
+            if s == 31 {
+                let gap = fresh.alpha().iter().zip(before.alpha()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(gap > 1e-2, "a fresh start would not know the same after one transition: {gap}");
+            }
+        }
+        // Reports after the move are new fits, numbered apart from the other estimator's.
+        assert!(!contributed_after.is_empty() && contributed_after.iter().all(|f| f.is_some_and(|n| n >= 1_000)), "{contributed_after:?}");
+        assert!(contributed_before.iter().all(|f| f.is_some_and(|n| n < 1_000)), "{contributed_before:?}");
+
+        // What cannot be resumed from changes nothing.
+        let untouched = format!("{:?}", fresh.state(Default::default()));
+        let mut other_robot = state.clone();
+        other_robot.robot = "s".into();
+        let mut other_model = state.clone();
+        other_model.model_id = ModelId::from_digest(&[9; 16]);
+        let mut indefinite = state.clone();
+        indefinite.covariance = vec![1.0, 2.0, 2.0, 1.0];
+        for bad in [other_robot, other_model, indefinite] {
+            assert!(fresh.resume(&bad).is_err());
+            assert_eq!(format!("{:?}", fresh.state(Default::default())), untouched);
+        }
     }
 
     #[test]

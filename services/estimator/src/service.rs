@@ -5,26 +5,24 @@ use crate::robot::{EstimatorConfig, Observation, RobotEstimator};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use grip_fe::Checkpoint;
-use grip_node::{get_one, put_json, reply_json, unix_now, RejectLog, ServiceContext};
-use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, MatchReply, RegistryEntry, Transition};
-use grip_proto::{check_name, decode, encode};
-use std::collections::HashMap;
+use grip_node::{get_one, put_json, reply_json, unix_now, HostingArgs, RejectLog, ServiceContext};
+use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, EstimatorState, MatchReply, RegistryEntry, Transition};
+use grip_proto::{decode, encode};
+use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::mpsc;
 use zenoh::key_expr::KeyExpr;
+use zenoh::sample::Locality;
 
 #[derive(Clone, Debug, Args)]
 pub struct EstimatorOptions {
     /// Trained function encoder (checkpoint directory).
     #[arg(long, value_name = "DIR")]
     pub model: PathBuf,
-    /// Robots to estimate (repeatable); none = every robot that sends transitions, up to --max-robots.
-    #[arg(long = "robot", value_name = "NAME")]
-    pub robots: Vec<String>,
-    #[arg(long, default_value_t = 1000)]
-    pub max_robots: usize,
+    #[command(flatten)]
+    pub hosting: HostingArgs,
     /// RLS forgetting factor (paper: 0.95).
     #[arg(long, default_value_t = 0.95)]
     pub forgetting: f64,
@@ -54,6 +52,12 @@ pub struct EstimatorOptions {
     /// How long to wait for the registry (ms).
     #[arg(long, default_value_t = 1000)]
     pub registry_timeout_ms: u64,
+    /// How long a robot new to this estimator waits for the state another
+    /// estimator published for it (a re-shard moves robots; docs/scale.md)
+    /// before it starts from what the registry knows. Its transitions wait
+    /// meanwhile. 0: do not ask.
+    #[arg(long, default_value_t = 500)]
+    pub handover_timeout_ms: u64,
 }
 
 /// A registry answer on its way back to the loop that owns the estimators.
@@ -64,6 +68,16 @@ struct Seed {
     how: &'static str,
 }
 
+/// What other estimators answered for a robot new to this one.
+struct Handover {
+    robot: String,
+    state: Option<EstimatorState>,
+}
+
+/// Transitions kept per robot while its handover is asked for; the oldest
+/// go first beyond it (5 s of a 10 Hz robot).
+const HANDOVER_BUFFER: usize = 50;
+
 struct Estimator {
     ctx: ServiceContext,
     checkpoint: Arc<Checkpoint>,
@@ -72,6 +86,9 @@ struct Estimator {
     robots: HashMap<String, RobotEstimator>,
     rejects: RejectLog,
     seeds: mpsc::Sender<Seed>,
+    handovers: mpsc::Sender<Handover>,
+    /// Robots whose handover is being asked for, with their transitions so far.
+    awaiting: HashMap<String, VecDeque<Transition>>,
     outbox: Arc<Mutex<Outbox>>,
 }
 
@@ -90,25 +107,12 @@ impl Estimator {
         Duration::from_millis(self.opts.registry_timeout_ms)
     }
 
-    fn robot(&mut self, name: &str) -> Result<&mut RobotEstimator, &'static str> {
-        if !self.robots.contains_key(name) {
-            let allowed = if self.opts.robots.is_empty() {
-                self.robots.len() < self.opts.max_robots
-            } else {
-                self.opts.robots.iter().any(|r| r == name)
-            };
-            if !allowed {
-                return Err("unknown_robot");
-            }
-            let est = RobotEstimator::new(name, self.checkpoint.clone(), self.config.clone()).map_err(|_| "model_error")?;
-            tracing::info!(robot = name, "estimating from zero knowledge");
-            self.robots.insert(name.to_owned(), est);
-        }
-        self.robots.get_mut(name).ok_or("unknown_robot")
-    }
-
     async fn on_transition(&mut self, key: &str, bytes: &[u8]) {
         let c = self.ctx.counters.clone();
+        // Another shard's robot: expected on the shared key, not an error.
+        if self.opts.hosting.another_shards(&self.ctx.keys, key) {
+            return c.incr("transitions.other_shard");
+        }
         c.incr("transitions.received");
         let t = match decode::<Transition>(bytes) {
             Ok(t) => t,
@@ -117,10 +121,84 @@ impl Estimator {
         if self.ctx.keys.robot_of(key) != Some(t.robot.as_str()) {
             return self.rejects.reject("wrong_robot", key, &format!("transition names robot {:?}", t.robot));
         }
-        let est = match self.robot(&t.robot) {
+        if let Some(waiting) = self.awaiting.get_mut(&t.robot) {
+            if waiting.len() == HANDOVER_BUFFER {
+                waiting.pop_front();
+                c.incr("handover.transitions_dropped");
+            }
+            return waiting.push_back(t);
+        }
+        if !self.robots.contains_key(&t.robot) {
+            if !self.opts.hosting.admits(&t.robot, self.robots.len() + self.awaiting.len()) {
+                return self.rejects.reject("unknown_robot", key, &format!("robot {:?} not estimated here", t.robot));
+            }
+            return self.ask_handover(t);
+        }
+        self.update(key, t).await;
+    }
+
+    /// A robot new here: ask the estimators that may have served it for
+    /// its state, keeping its transitions until they answer.
+    fn ask_handover(&mut self, first: Transition) {
+        let robot = first.robot.clone();
+        self.awaiting.insert(robot.clone(), VecDeque::from([first]));
+        // The name came from a checked key, so its state key exists; without
+        // one the robot starts from zero rather than wait for ever.
+        let key = self.ctx.keys.state(&robot).ok();
+        let (session, timeout, tx) =
+            (self.ctx.session.clone(), Duration::from_millis(self.opts.handover_timeout_ms), self.handovers.clone());
+        tokio::spawn(async move {
+            let state = match key {
+                Some(key) if !timeout.is_zero() => latest_state_elsewhere(&session, &key, timeout).await,
+                _ => None,
+            };
+            let _ = tx.send(Handover { robot, state }).await;
+        });
+    }
+
+    /// Starts estimating a robot, from the handed-over state if one came,
+    /// then takes the transitions that waited for it.
+    async fn on_handover(&mut self, handover: Handover) {
+        let c = self.ctx.counters.clone();
+        let Some(waiting) = self.awaiting.remove(&handover.robot) else { return };
+        let robot = handover.robot;
+        let mut est = match RobotEstimator::new(&robot, self.checkpoint.clone(), self.config.clone()) {
             Ok(e) => e,
-            Err(reason) => return self.rejects.reject(reason, key, &format!("robot {:?} not estimated here", t.robot)),
+            Err(e) => return self.rejects.reject("model_error", &robot, &e),
         };
+        // Fits numbered from now in ms: apart from every earlier process's
+        // fits for this robot (RobotEstimator::number_fits_from).
+        est.number_fits_from((unix_now() * 1e3) as u64);
+        let mut resumed_after = None;
+        match handover.state {
+            Some(state) => match est.resume(&state) {
+                Ok(()) => {
+                    c.incr("handover.resumed");
+                    resumed_after = state.last_seq;
+                    tracing::info!(robot, last_seq = ?state.last_seq, terrain = ?state.terrain, "resuming from another estimator's state");
+                }
+                Err(e) => self.rejects.reject("bad_handover", &robot, &e),
+            },
+            None => {
+                c.incr("handover.none");
+                tracing::info!(robot, "estimating from zero knowledge");
+            }
+        }
+        self.robots.insert(robot.clone(), est);
+        let key = self.ctx.keys.transition(&robot).unwrap_or_default();
+        for t in waiting {
+            // What the other estimator had taken is in its state already.
+            if resumed_after.is_some_and(|last| t.seq <= last) {
+                c.incr("handover.transitions_known");
+                continue;
+            }
+            self.update(&key, t).await;
+        }
+    }
+
+    async fn update(&mut self, key: &str, t: Transition) {
+        let c = self.ctx.counters.clone();
+        let Some(est) = self.robots.get_mut(&t.robot) else { return };
         let obs = match est.observe(&t) {
             Ok(o) => o,
             Err(e) => return self.rejects.reject(e.reason(), key, &e),
@@ -143,8 +221,11 @@ impl Estimator {
         let (session, counters, timeout, outbox) =
             (self.ctx.session.clone(), self.ctx.counters.clone(), self.timeout(), self.outbox.clone());
         tokio::spawn(async move {
+            let sent = std::time::Instant::now();
             match get_one::<ContributionAck>(&session, &key, Some(encode(&contribution)), timeout).await {
                 Ok(ack) => {
+                    // From the query to its answer: the registry's queue, its durable commit and two network hops.
+                    counters.observe("contributions.ack_ms", sent.elapsed().as_secs_f64() * 1e3);
                     lock(&outbox).answered(&ticket);
                     match ack.outcome {
                         ContributionOutcome::Created | ContributionOutcome::Fused => counters.incr("contributions.acknowledged"),
@@ -277,7 +358,15 @@ impl Estimator {
     async fn on_state_query(&self, query: zenoh::query::Query) {
         let c = &self.ctx.counters;
         c.incr("queries.state");
-        for (name, est) in &self.robots {
+        // One robot's own key (what a handover asks, once per robot moved)
+        // is a lookup, not a scan of every robot served.
+        let asked = query.key_expr().as_str();
+        let one = self.ctx.keys.robot_of(asked).filter(|r| self.ctx.keys.state(r).is_ok_and(|k| k == asked));
+        let robots: Vec<(&String, &RobotEstimator)> = match one {
+            Some(robot) => self.robots.get_key_value(robot).into_iter().collect(),
+            None => self.robots.iter().collect(),
+        };
+        for (name, est) in robots {
             let Ok(key) = self.ctx.keys.state(name) else { continue };
             let Ok(ke) = KeyExpr::try_from(key.as_str()) else { continue };
             if query.key_expr().intersects(&ke) {
@@ -291,11 +380,31 @@ impl Estimator {
     }
 }
 
+/// The newest state (by transition number) that estimators other than this
+/// process publish on `key`, if any answers within `timeout`.
+async fn latest_state_elsewhere(session: &zenoh::Session, key: &str, timeout: Duration) -> Option<EstimatorState> {
+    let replies = match session.get(key).allowed_destination(Locality::Remote).timeout(timeout).await {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!("handover query {key}: {e}");
+            return None;
+        }
+    };
+    let mut newest: Option<EstimatorState> = None;
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        match decode::<EstimatorState>(&sample.payload().to_bytes()) {
+            Ok(s) if newest.as_ref().is_none_or(|n| s.last_seq > n.last_seq) => newest = Some(s),
+            Ok(_) => {}
+            Err(e) => tracing::warn!("handover reply on {key}: {e}"),
+        }
+    }
+    newest
+}
+
 /// Loads the model and the options into a ready configuration.
 fn configure(opts: &EstimatorOptions) -> Result<(Arc<Checkpoint>, EstimatorConfig)> {
-    for r in &opts.robots {
-        check_name("robot", r)?;
-    }
+    opts.hosting.check()?;
     let checkpoint = Checkpoint::load(&opts.model).with_context(|| format!("loading model {}", opts.model.display()))?;
     let mut config = EstimatorConfig::for_model(&checkpoint);
     config.rls.forgetting = opts.forgetting;
@@ -319,13 +428,13 @@ pub async fn run(ctx: ServiceContext, opts: EstimatorOptions) -> Result<()> {
     let (checkpoint, config) = configure(&opts)?;
     let transitions = ctx
         .session
-        .declare_subscriber(ctx.keys.hosted(&opts.robots, "transition")?)
+        .declare_subscriber(opts.hosting.key(&ctx.keys, "transition")?)
         .await
         .map_err(|e| anyhow!("subscribe transitions: {e}"))?;
-    let states =
-        ctx.session.declare_queryable(ctx.keys.hosted(&opts.robots, "state")?).await.map_err(|e| anyhow!("state queryable: {e}"))?;
+    let states = ctx.session.declare_queryable(opts.hosting.key(&ctx.keys, "state")?).await.map_err(|e| anyhow!("state queryable: {e}"))?;
     ctx.spawn_health("estimator", Arc::new(ctx.counters.clone()));
     let (tx, mut rx) = mpsc::channel(256);
+    let (handovers, mut handed_over) = mpsc::channel(256);
     let outbox = Arc::new(Mutex::new(Outbox::new(OUTBOX_CAPACITY)));
     tracing::info!(model = %checkpoint.id(), k = checkpoint.model.num_basis(), "estimator running");
     let mut est = Estimator {
@@ -336,6 +445,8 @@ pub async fn run(ctx: ServiceContext, opts: EstimatorOptions) -> Result<()> {
         opts,
         robots: HashMap::new(),
         seeds: tx,
+        handovers,
+        awaiting: HashMap::new(),
         outbox,
     };
     let mut resend = tokio::time::interval(RESEND_EVERY);
@@ -352,6 +463,7 @@ pub async fn run(ctx: ServiceContext, opts: EstimatorOptions) -> Result<()> {
                 Err(_) => break,
             },
             Some(seed) = rx.recv() => est.apply_seed(seed),
+            Some(handover) = handed_over.recv() => est.on_handover(handover).await,
         }
     }
     Ok(())

@@ -346,7 +346,10 @@ services:
                 OnboardService::Plant => volumes.push(scenario.clone()),
                 OnboardService::Ingest => command.extend([s("--dt"), format!("{dt}")]),
                 OnboardService::Estimator => {
-                    command.extend([s("--model"), s(MODEL)]);
+                    // One estimator per robot, on board: none to hand the
+                    // robot over from, and its access control allows it no
+                    // state query (which would wait out the timeout).
+                    command.extend([s("--model"), s(MODEL), s("--handover-timeout-ms"), s("0")]);
                     volumes.push(model.clone());
                 }
                 OnboardService::Planner => {

@@ -5,9 +5,9 @@ use clap::Args;
 use grip_data::record::Recorder;
 use grip_data::transitions::{Accepted, BuilderConfig, TransitionBuilder};
 use grip_data::{BuildReport, DataError, DatasetMeta};
-use grip_node::{put_json, Counters, RejectLog, ServiceContext};
+use grip_node::{put_json, Counters, HostingArgs, RejectLog, ServiceContext};
 use grip_proto::msg::{Odometry, TerrainLabel, Transition, Twist};
-use grip_proto::{check_name, decode, Keys, SCHEMA_VERSION};
+use grip_proto::{decode, Keys, SCHEMA_VERSION};
 use grip_ros2::config::RosRobot;
 use grip_ros2::graph::Qos;
 use grip_ros2::link::{self, RosNode};
@@ -19,9 +19,8 @@ use zenoh::sample::Sample;
 
 #[derive(Clone, Debug, Args)]
 pub struct IngestOptions {
-    /// Robots to ingest (repeatable); none = every robot that publishes, up to --max-robots.
-    #[arg(long = "robot", value_name = "NAME")]
-    pub robots: Vec<String>,
+    #[command(flatten)]
+    pub hosting: HostingArgs,
     /// ROS 2 robots to ingest too, from a robots file (JSON; `docs/ros2.md`):
     /// each robot's odometry (nav_msgs/Odometry), the command it applied
     /// (geometry_msgs/Twist or TwistStamped, on its cmd_vel topic, or its
@@ -40,9 +39,6 @@ pub struct IngestOptions {
     /// Faster apparent speed (m/s) is an implausible jump.
     #[arg(long, default_value_t = 10.0)]
     pub max_speed: f64,
-    /// With no --robot list: most robots tracked at once (names beyond are refused).
-    #[arg(long, default_value_t = 1000)]
-    pub max_robots: usize,
     /// Record what ingest takes in as MCAP datasets (`grip data info`,
     /// `grip train --data`): every accepted odometry sample and applied
     /// command, a terrain label whenever the odometry's label changes, and
@@ -265,8 +261,9 @@ enum RosTopic {
 struct Ingest {
     ctx: ServiceContext,
     config: BuilderConfig,
-    allowed: Vec<String>,
-    max_robots: usize,
+    hosting: HostingArgs,
+    /// ROS robots are ingested whatever --robot or --shard say: the robots file names them.
+    ros2_names: Vec<String>,
     builders: HashMap<String, TransitionBuilder>,
     rejects: RejectLog,
     recording: Option<Recording>,
@@ -278,10 +275,10 @@ struct Ingest {
 
 impl Ingest {
     fn builder(&mut self, robot: &str) -> Option<&mut TransitionBuilder> {
-        let known = self.builders.contains_key(robot);
-        let allowed =
-            if self.allowed.is_empty() { known || self.builders.len() < self.max_robots } else { self.allowed.iter().any(|r| r == robot) };
-        if !allowed {
+        if !self.builders.contains_key(robot)
+            && !self.hosting.admits(robot, self.builders.len())
+            && !self.ros2_names.iter().any(|r| r == robot)
+        {
             return None;
         }
         Some(self.builders.entry(robot.to_owned()).or_insert_with(|| TransitionBuilder::new(robot, self.config.clone())))
@@ -295,6 +292,10 @@ impl Ingest {
         let key = sample.key_expr().as_str().to_owned();
         let bytes = sample.payload().to_bytes();
         let c = self.ctx.counters.clone();
+        // Another shard's robot: expected on the shared key, not an error.
+        if matches!(input, Input::Odom | Input::Cmd) && self.hosting.another_shards(&self.ctx.keys, &key) {
+            return c.incr("other_shard");
+        }
         let (robot, odom, cmd) = match input {
             Input::Odom => {
                 c.incr("odom.received");
@@ -436,9 +437,7 @@ impl Ingest {
 /// `--record`, the recordings are finished either way.
 pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
     let config = opts.builder_config()?;
-    for r in &opts.robots {
-        check_name("robot", r)?;
-    }
+    opts.hosting.check()?;
     let ros2: Vec<Arc<RosRobot>> = opts.ros2_robots()?.into_iter().map(Arc::new).collect();
     let recording = opts.record_base()?.map(|base| Recording {
         base,
@@ -453,8 +452,8 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
         let session = session.clone();
         async move { session.declare_subscriber(&key).await.map_err(|e| anyhow!("subscribe {key}: {e}")) }
     };
-    let odom = sub(ctx.keys.hosted(&opts.robots, "odom")?).await?;
-    let cmd = sub(ctx.keys.hosted(&opts.robots, "cmd_applied")?).await?;
+    let odom = sub(opts.hosting.key(&ctx.keys, "odom")?).await?;
+    let cmd = sub(opts.hosting.key(&ctx.keys, "cmd_applied")?).await?;
     let (tx, mut rx) = tokio::sync::mpsc::channel::<(Input, Sample)>(1024);
     // Each ROS robot's node must outlive the loop: it holds the graph tokens.
     let mut ros2_nodes = Vec::new();
@@ -487,19 +486,14 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
         rejects: RejectLog::new(ctx.counters.clone()),
         ctx,
         config,
-        // ROS robots are ingested whatever --robot says: the file names them.
-        allowed: if opts.robots.is_empty() {
-            Vec::new()
-        } else {
-            opts.robots.iter().cloned().chain(ros2.iter().map(|r| r.name.clone())).collect()
-        },
-        max_robots: opts.max_robots,
+        hosting: opts.hosting.clone(),
+        ros2_names: ros2.iter().map(|r| r.name.clone()).collect(),
         builders: HashMap::new(),
         recording,
         ros2_terrain: HashMap::new(),
         ros2_count: HashMap::new(),
     };
-    tracing::info!(dt = opts.dt, robots = ?opts.robots, record = ?opts.record, "ingest running");
+    tracing::info!(dt = opts.dt, robots = ?opts.hosting.robots, shard = ?opts.hosting.shard.map(|s| s.to_string()), record = ?opts.record, "ingest running");
     loop {
         tokio::select! {
             s = odom.recv_async() => match s {

@@ -26,7 +26,7 @@ async fn session() -> Session {
 }
 
 fn options(record: Option<PathBuf>) -> IngestOptions {
-    IngestOptions { robots: vec![], ros2_robots: None, dt: 0.1, max_gap: 0.5, max_speed: 10.0, max_robots: 1000, record }
+    IngestOptions { hosting: Default::default(), ros2_robots: None, dt: 0.1, max_gap: 0.5, max_speed: 10.0, record }
 }
 
 fn odometry(robot: &str, seq: u64, t: f64) -> Odometry {

@@ -72,8 +72,7 @@ async fn ros2_robots_on_rmw_zenoh_and_bridge_keys_become_transitions() {
     let transitions = session.declare_subscriber(keys.transition("jackal").unwrap()).await.unwrap();
     let old_transitions = session.declare_subscriber(keys.transition("old-bot").unwrap()).await.unwrap();
     let husky_transitions = session.declare_subscriber(keys.transition("husky").unwrap()).await.unwrap();
-    let opts =
-        IngestOptions { robots: vec![], ros2_robots: Some(file), dt: 0.1, max_gap: 0.5, max_speed: 10.0, max_robots: 1000, record: None };
+    let opts = IngestOptions { hosting: Default::default(), ros2_robots: Some(file), dt: 0.1, max_gap: 0.5, max_speed: 10.0, record: None };
     let service = tokio::spawn(grip_ingest::run(ctx, opts));
     // Ingest is up once its node is in the graph.
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);

@@ -64,3 +64,96 @@ fn the_load_generator_drives_the_real_services_and_times_their_estimates() {
     assert!(ms("p50") > 0.0 && ms("p50") <= ms("p99") && ms("p99") <= ms("max"), "{summary}");
     assert!(procs.dead().is_empty(), "a service died: {:?}\n{}", procs.dead(), logs());
 }
+
+/// A re-shard moves a robot to another estimator process; the new one asks
+/// for the robot's state, and from then on both estimate it identically
+/// (RLS without its gate is a function of the state and the transitions
+/// alone), where a fresh start would begin from zero knowledge.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_moved_to_another_estimator_goes_on_from_its_state() {
+    use grip_node::{get_all, get_one};
+    use grip_proto::msg::{EstimatorState, Health};
+    use grip_proto::Keys;
+
+    let dir = tempfile::tempdir().unwrap();
+    let s = |v: &str| v.to_owned();
+    let mut procs = Procs(Vec::new());
+    let (_router_port, client_config) = router_and_client_config(dir.path(), FLEET, &mut procs);
+    let common = vec![s("--fleet"), s(FLEET), s("--zenoh-config"), client_config.display().to_string()];
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/sim-fe");
+    let estimator = |instance: &str, more: &[&str]| {
+        let own = [s("--model"), s(model), s("--instance"), s(instance), s("--gate-probability"), s("0"), s("--no-registry")];
+        [common.clone(), own.to_vec(), more.iter().map(|m| s(m)).collect()].concat()
+    };
+    procs.spawn(dir.path(), "ingest", env!("CARGO_BIN_EXE_grip-ingest"), &common);
+    procs.spawn(dir.path(), "est-a", env!("CARGO_BIN_EXE_grip-estimator"), &estimator("est-a", &[]));
+    let logs = || log_tails(dir.path(), &["router", "ingest", "est-a", "est-b", "generator"], 15);
+
+    let session = zenoh::open(zenoh::Config::from_file(&client_config).unwrap()).await.unwrap();
+    let keys = Keys::new(FLEET).unwrap();
+    let health = |service: &'static str, instance: &'static str| {
+        let (session, key) = (session.clone(), keys.health(service, instance).unwrap());
+        async move { get_one::<Health>(&session, &key, None, Duration::from_millis(500)).await.ok() }
+    };
+    let deadline = Instant::now() + Duration::from_secs(90);
+    while health("ingest", "ingest").await.is_none() || health("estimator", "est-a").await.is_none() {
+        assert!(procs.dead().is_empty() && Instant::now() < deadline, "the services never answered\n{}", logs());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let generator = [
+        vec![s("fleet"), s("synthetic"), s("--robots"), s("2"), s("--rate"), s("10"), s("--as-plants"), s("--duration"), s("120")],
+        common.clone(),
+    ]
+    .concat();
+    procs.spawn(dir.path(), "generator", env!("CARGO_BIN_EXE_grip"), &generator);
+
+    // est-a has learned something about robot-0 ...
+    let state_key = keys.state("robot-0").unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let state = get_one::<EstimatorState>(&session, &state_key, None, Duration::from_millis(500)).await;
+        if state.is_ok_and(|s| s.last_seq.unwrap_or(0) >= 20) {
+            break;
+        }
+        assert!(procs.dead().is_empty() && Instant::now() < deadline, "est-a never estimated robot-0\n{}", logs());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // ... when robot-0 is given to est-b as well (the configuration of a re-shard).
+    procs.spawn(dir.path(), "est-b", env!("CARGO_BIN_EXE_grip-estimator"), &estimator("est-b", &["--robot", "robot-0"]));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let counters = loop {
+        if let Some(h) = health("estimator", "est-b").await.filter(|h| h.counters.contains_key("updates")) {
+            break h.counters;
+        }
+        assert!(procs.dead().is_empty() && Instant::now() < deadline, "est-b never estimated robot-0\n{}", logs());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert_eq!(counters.get("handover.resumed"), Some(&1), "est-b resumed robot-0 from est-a's state: {counters:?}\n{}", logs());
+    assert_eq!(counters.get("handover.none"), None, "{counters:?}");
+
+    // Both answer robot-0's state now: where they stand at the same
+    // transition, they hold the same coefficients and covariance.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let (a, b) = loop {
+        let states: Vec<EstimatorState> = get_all::<EstimatorState>(&session, &state_key, None, Duration::from_secs(1))
+            .await
+            .unwrap()
+            .into_iter()
+            .filter_map(|r| r.ok().map(|(_, s)| s))
+            .collect();
+        if let [a, b] = &states[..] {
+            if a.last_seq == b.last_seq {
+                break (a.clone(), b.clone());
+            }
+        }
+        assert!(Instant::now() < deadline, "never two states at the same transition: {states:?}\n{}", logs());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert_eq!(a.alpha, b.alpha, "at seq {:?}", a.last_seq);
+    assert_eq!(a.covariance, b.covariance, "at seq {:?}", a.last_seq);
+    assert_eq!(a.terrain, b.terrain);
+    // (A fresh start at est-b would not match to the bit: RLS from another
+    // prior over fewer transitions; `robot::tests` shows the difference.)
+    assert_eq!(a.segment_samples, b.segment_samples, "est-b counts on from est-a's segment");
+    assert!(procs.dead().is_empty(), "a service died: {:?}\n{}", procs.dead(), logs());
+}
