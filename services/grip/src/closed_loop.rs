@@ -240,7 +240,8 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     };
     let ingest: grip_ingest::IngestOptions =
         crate::fleet::options(&[robot_flags.clone(), ros2_flag.clone(), vec![s("--dt"), s(checkpoint.manifest.dt)]].concat())?;
-    let mut est_argv = [model_flag.clone(), robot_flags.clone()].concat();
+    // The run's only estimator: no other to hand a robot over from.
+    let mut est_argv = [model_flag.clone(), robot_flags.clone(), vec![s("--handover-timeout-ms"), s("0")]].concat();
     if !spec.registry {
         est_argv.push(s("--no-registry"));
     }

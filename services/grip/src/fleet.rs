@@ -143,7 +143,8 @@ fn up(a: UpArgs) -> Result<()> {
     }
     let plant: grip_plant::PlantOptions = options(&plant_argv)?;
     let ingest: grip_ingest::IngestOptions = options(&[robots.clone(), vec![s("--dt"), s(checkpoint.manifest.dt)]].concat())?;
-    let mut est_argv = [model_flag.clone(), robots.clone()].concat();
+    // The only estimator of this fleet: no other to hand a robot over from.
+    let mut est_argv = [model_flag.clone(), robots.clone(), vec![s("--handover-timeout-ms"), s("0")]].concat();
     if a.no_registry {
         est_argv.push(s("--no-registry"));
     }
