@@ -1,9 +1,10 @@
-//! The registry on the bus: four queryables over one [`Store`].
+//! The registry on the bus: four queryables over one [`Backend`] (a redb
+//! file by default, or an etcd cluster shared by several registries).
 //!
 //! The read queryables serve their queries one at a time; the four run
 //! concurrently. Store work runs on tokio's blocking pool, and every write
-//! is one redb transaction, so the store is never half-updated whatever
-//! the interleaving (redb serialises writers; readers see committed state).
+//! is one transaction (redb's, or etcd's compare-and-swap), so the store
+//! is never half-updated whatever the interleaving.
 //!
 //! Contributions are group-committed: the contribute queryable checks and
 //! decodes each query as it arrives and queues it, in arrival order, for
@@ -16,7 +17,9 @@
 use crate::fusion::rank;
 use crate::limit::{Limiter, RateLimit};
 use crate::policy::{Policy, Rejection};
-use crate::store::{default_backup_path, Readable, Store, StoreError};
+#[cfg(feature = "etcd")]
+use crate::store::EtcdStore;
+use crate::store::{default_backup_path, Backend, Readable, Store, StoreError};
 use anyhow::{anyhow, Context, Result};
 use grip_node::zenoh::bytes::Encoding;
 use grip_node::zenoh::handlers::FifoChannelHandler;
@@ -78,6 +81,19 @@ pub struct RegistryOptions {
     /// Take no backup at start.
     #[arg(long)]
     pub no_backup: bool,
+    /// Keep the registry in this etcd cluster instead of --db (repeatable:
+    /// any of its nodes, HOST:PORT). Several registry processes may share
+    /// one cluster, and the fleet keeps its registry when one of them or a
+    /// minority of etcd's nodes is lost (docs/scale.md). No start-up
+    /// backup: etcd takes its own (`etcdctl snapshot save`).
+    #[arg(long = "etcd", value_name = "HOST:PORT")]
+    pub etcd: Vec<String>,
+    /// Where the registry's keys start in etcd (default `grip/<fleet>/registry/`).
+    #[arg(long, value_name = "PREFIX", requires = "etcd")]
+    pub etcd_prefix: Option<String>,
+    /// How long to wait for etcd to connect and answer (ms).
+    #[arg(long, value_name = "MS", default_value_t = 5000)]
+    pub etcd_timeout_ms: u64,
 }
 
 fn parse_seconds(s: &str) -> Result<f64, String> {
@@ -122,7 +138,7 @@ impl RegistryOptions {
 
 /// State shared by the queryables and the health reply.
 struct Shared {
-    store: Arc<Store>,
+    store: Arc<Backend>,
     policy: Policy,
     keys: Keys,
     counters: Counters,
@@ -169,6 +185,81 @@ pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
     policy.validate().map_err(|e| anyhow!(e))?;
     let rate_limit = opts.rate_limit();
     rate_limit.validate().map_err(|e| anyhow!(e))?;
+    let store = if opts.etcd.is_empty() { open_redb(&opts, &ctx.counters).await? } else { open_etcd(&opts, &ctx.keys).await? };
+    let shared = Arc::new(Shared {
+        store: Arc::new(store),
+        policy,
+        keys: ctx.keys.clone(),
+        counters: ctx.counters.clone(),
+        rejects: RejectLog::new(ctx.counters.clone()),
+        store_fault: Mutex::new(None),
+        limiter: Mutex::new(Limiter::new(rate_limit)),
+        started: Instant::now(),
+    });
+    // Complete: each registry holds all of the registry's answers, so a
+    // query (Zenoh's default target, best matching) goes to one of several
+    // registries sharing an etcd cluster, not to every one (which would
+    // apply a contribution once per registry).
+    let declare = |key: String| {
+        let session = ctx.session.clone();
+        async move { session.declare_queryable(&key).complete(true).await.map_err(|e| anyhow!("queryable {key}: {e}")) }
+    };
+    let entries = declare(ctx.keys.registry_entries(None)).await?;
+    let history = declare(ctx.keys.registry_history_all()).await?;
+    let contribute = declare(ctx.keys.registry_contribute_all()).await?;
+    let matching = declare(ctx.keys.registry_match()).await?;
+    ctx.spawn_health("registry", shared.clone());
+    let (queue, queued) = tokio::sync::mpsc::channel(MAX_BATCH);
+    tokio::join!(
+        serve(entries, &shared, answer_entries),
+        serve(history, &shared, answer_history),
+        serve_contributions(contribute, &shared, queue),
+        commit(&shared, queued),
+        serve(matching, &shared, answer_match),
+    );
+    Ok(())
+}
+
+#[cfg(feature = "etcd")]
+async fn open_etcd(opts: &RegistryOptions, keys: &Keys) -> Result<Backend> {
+    let (endpoints, timeout) = (opts.etcd.clone(), std::time::Duration::from_millis(opts.etcd_timeout_ms));
+    let prefix = opts.etcd_prefix.clone().unwrap_or_else(|| format!("grip/{}/registry/", keys.fleet()));
+    Ok(Backend::Etcd(Box::new(connect_etcd(endpoints, prefix, timeout).await?)))
+}
+
+#[cfg(not(feature = "etcd"))]
+async fn open_etcd(_: &RegistryOptions, _: &Keys) -> Result<Backend> {
+    anyhow::bail!("--etcd: this grip-registry was built without etcd (cargo build --release --features etcd; needs protoc)")
+}
+
+#[cfg(feature = "etcd")]
+/// Connects to etcd, trying again every second until a quorum answers: its
+/// nodes may start after this registry (a compose fleet), and a registry
+/// without its store has nothing to serve.
+async fn connect_etcd(endpoints: Vec<String>, prefix: String, timeout: std::time::Duration) -> Result<EtcdStore> {
+    let mut tries = 0u64;
+    loop {
+        let (at, connecting) = (endpoints.clone(), prefix.clone());
+        // The store blocks: it is only ever called on the blocking pool.
+        let connect = move || EtcdStore::connect(&at, &connecting, timeout).and_then(|s| s.len().map(|n| (s, n)));
+        match tokio::task::spawn_blocking(connect).await.context("connecting to etcd")? {
+            Ok((store, entries)) => {
+                tracing::info!(etcd = endpoints.join(","), prefix, entries, "registry store: etcd");
+                return Ok(store);
+            }
+            Err(e) => {
+                if tries.is_multiple_of(10) {
+                    tracing::warn!("waiting for etcd: {e}");
+                }
+                tries += 1;
+                tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+            }
+        }
+    }
+}
+
+/// Opens the redb file (taking the start-up backup unless told not to).
+async fn open_redb(opts: &RegistryOptions, counters: &Counters) -> Result<Backend> {
     let path = opts.db.clone();
     let backup = (!opts.no_backup).then(|| opts.backup.clone().unwrap_or_else(|| default_backup_path(&opts.db)));
     let recovery = backup.clone().unwrap_or_else(|| default_backup_path(&opts.db));
@@ -182,10 +273,10 @@ pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
             )
         })?;
     let entries = store.len().unwrap_or(0);
-    tracing::info!(db = %opts.db.display(), entries, models = policy.models.len(), "registry store open");
+    tracing::info!(db = %opts.db.display(), entries, models = opts.models.len(), "registry store open");
     let store = Arc::new(store);
     if let Some(path) = backup {
-        let (store, counters) = (store.clone(), ctx.counters.clone());
+        let (store, counters) = (store.clone(), counters.clone());
         let taken = tokio::task::spawn_blocking(move || store.backup_to(&path)).await.context("taking the start-up backup")?;
         // A backup that cannot be written is a fault to fix, not a reason to
         // leave the fleet without its registry.
@@ -204,34 +295,8 @@ pub async fn run(ctx: ServiceContext, opts: RegistryOptions) -> Result<()> {
             }
         }
     }
-    let shared = Arc::new(Shared {
-        store,
-        policy,
-        keys: ctx.keys.clone(),
-        counters: ctx.counters.clone(),
-        rejects: RejectLog::new(ctx.counters.clone()),
-        store_fault: Mutex::new(None),
-        limiter: Mutex::new(Limiter::new(rate_limit)),
-        started: Instant::now(),
-    });
-    let declare = |key: String| {
-        let session = ctx.session.clone();
-        async move { session.declare_queryable(&key).await.map_err(|e| anyhow!("queryable {key}: {e}")) }
-    };
-    let entries = declare(ctx.keys.registry_entries(None)).await?;
-    let history = declare(ctx.keys.registry_history_all()).await?;
-    let contribute = declare(ctx.keys.registry_contribute_all()).await?;
-    let matching = declare(ctx.keys.registry_match()).await?;
-    ctx.spawn_health("registry", shared.clone());
-    let (queue, queued) = tokio::sync::mpsc::channel(MAX_BATCH);
-    tokio::join!(
-        serve(entries, &shared, answer_entries),
-        serve(history, &shared, answer_history),
-        serve_contributions(contribute, &shared, queue),
-        commit(&shared, queued),
-        serve(matching, &shared, answer_match),
-    );
-    Ok(())
+    let store = Arc::into_inner(store).ok_or_else(|| anyhow!("the registry database is still held by its backup"))?;
+    Ok(Backend::Redb(store))
 }
 
 /// Takes contribution queries in arrival order: refused ones are answered
@@ -313,7 +378,7 @@ impl Shared {
     async fn blocking<T, F>(&self, f: F) -> Result<T, String>
     where
         T: Send + 'static,
-        F: FnOnce(&Store) -> Result<T, StoreError> + Send + 'static,
+        F: FnOnce(&Backend) -> Result<T, StoreError> + Send + 'static,
     {
         let store = self.store.clone();
         let started = Instant::now();

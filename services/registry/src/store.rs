@@ -31,7 +31,11 @@ use redb::{Database, Durability, ReadableTable, ReadableTableMetadata, TableDefi
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
+#[cfg(feature = "etcd")]
+mod etcd;
 mod snapshot;
+#[cfg(feature = "etcd")]
+pub use etcd::EtcdStore;
 pub use snapshot::{default_backup_path, import, Backup, Exported, SnapshotCounts, SnapshotLine};
 
 const ENTRIES: TableDefinition<&str, &[u8]> = TableDefinition::new("entries");
@@ -86,6 +90,15 @@ pub enum StoreError {
     },
     #[error("snapshot line {line}: {why}")]
     BadSnapshot { line: usize, why: String },
+    #[cfg(feature = "etcd")]
+    #[error("registry store: {what}: {source}")]
+    Remote {
+        what: String,
+        #[source]
+        source: Box<etcd_client::Error>,
+    },
+    #[error("entry {key}: another registry changed it first {attempts} times in a row")]
+    Contended { key: String, attempts: u32 },
 }
 
 type Result<T> = std::result::Result<T, StoreError>;
@@ -333,6 +346,174 @@ impl Store {
     }
 }
 
+/// Where the registry keeps its state: a redb file on this machine (the
+/// default), or an etcd cluster that several registry processes share
+/// (`EtcdStore`, with the `etcd` feature). The service reads and writes through this alone.
+#[derive(Debug)]
+pub enum Backend {
+    Redb(Store),
+    // Boxed: etcd's client is large beside redb's handle.
+    #[cfg(feature = "etcd")]
+    Etcd(Box<EtcdStore>),
+}
+
+impl Backend {
+    /// Group commit on redb ([`Store::apply_batch_at`]); on etcd each
+    /// contribution is its own transaction (`EtcdStore::apply_batch_at`).
+    pub fn apply_batch(&self, batch: &[Contribution], policy: &Policy) -> Result<Vec<Result<ContributionAck>>> {
+        let now = grip_node::unix_now();
+        match self {
+            Backend::Redb(s) => s.apply_batch_at(batch, policy, now),
+            #[cfg(feature = "etcd")]
+            Backend::Etcd(s) => Ok(s.apply_batch_at(batch, policy, now)),
+        }
+    }
+    pub fn list(&self, model: Option<&ModelId>) -> Result<Readable<RegistryEntry>> {
+        match self {
+            Backend::Redb(s) => s.list(model),
+            #[cfg(feature = "etcd")]
+            Backend::Etcd(s) => s.list(model),
+        }
+    }
+    pub fn history(&self, model: &ModelId, terrain: &str) -> Result<Readable<ContributionRecord>> {
+        match self {
+            Backend::Redb(s) => s.history(model, terrain),
+            #[cfg(feature = "etcd")]
+            Backend::Etcd(s) => s.history(model, terrain),
+        }
+    }
+    pub fn history_keys(&self) -> Result<Vec<(ModelId, String)>> {
+        match self {
+            Backend::Redb(s) => s.history_keys(),
+            #[cfg(feature = "etcd")]
+            Backend::Etcd(s) => s.history_keys(),
+        }
+    }
+    pub fn len(&self) -> Result<u64> {
+        match self {
+            Backend::Redb(s) => s.len(),
+            #[cfg(feature = "etcd")]
+            Backend::Etcd(s) => s.len(),
+        }
+    }
+    pub fn is_empty(&self) -> Result<bool> {
+        Ok(self.len()? == 0)
+    }
+}
+
+/// What deciding about one contribution reads and writes, inside one
+/// transaction of the backend that holds the registry: redb's five tables
+/// ([`Tables`]), or etcd's keys read at one revision and committed by
+/// compare-and-swap (`etcd::EtcdTxn`). Values are wire JSON; `key` is
+/// [`entry_key`].
+pub(crate) trait EntryTxn {
+    fn entry(&mut self, key: &str) -> Result<Option<Vec<u8>>>;
+    fn forming(&mut self, key: &str) -> Result<Option<Vec<u8>>>;
+    fn reports(&mut self, key: &str, slot: u8) -> Result<Option<Vec<u8>>>;
+    /// The width of the model's stored entries (the first readable one's:
+    /// an unreadable entry keeps no other terrain from being created).
+    fn model_width(&mut self, model: &ModelId) -> Result<Option<usize>>;
+    /// The first and last number of the entry's history records.
+    fn history_span(&mut self, key: &str) -> Result<Option<(u64, u64)>>;
+    fn put_entry(&mut self, key: &str, value: &[u8]) -> Result<()>;
+    fn put_forming(&mut self, key: &str, value: &[u8]) -> Result<()>;
+    fn remove_forming(&mut self, key: &str) -> Result<()>;
+    fn put_reports(&mut self, key: &str, slot: u8, value: &[u8]) -> Result<()>;
+    fn remove_reports(&mut self, key: &str, slot: u8) -> Result<()>;
+    fn put_version(&mut self, key: &str, version: u64, value: &[u8]) -> Result<()>;
+    fn put_history(&mut self, key: &str, seq: u64, value: &[u8]) -> Result<()>;
+    fn remove_history(&mut self, key: &str, seq: u64) -> Result<()>;
+}
+
+/// One contribution: every read and the decision come before any write,
+/// so an error other than the backend's own leaves the store as it was.
+pub(crate) fn apply_one(tx: &mut impl EntryTxn, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
+    let key = entry_key(&c.model_id, &c.terrain);
+    let current: Option<RegistryEntry> = tx.entry(&key)?.map(|v| parse(&key, &v)).transpose()?;
+    let forming: Option<RegistryEntry> = tx.forming(&key)?.map(|v| parse(&format!("{key} (forming)"), &v)).transpose()?;
+    let model_k = match &current {
+        Some(_) => None,
+        None => tx.model_width(&c.model_id)?,
+    };
+    let current = current.map(|e| belief(tx, &key, e, false)).transpose()?;
+    let forming = forming.map(|e| belief(tx, &key, e, true)).transpose()?;
+    let state = TerrainState { current, forming };
+    let decision = decide(&state, model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
+    let (outcome, entry) = match decision {
+        Decision::Create(b) => (ContributionOutcome::Created, Some(b)),
+        Decision::Fuse(b) => (ContributionOutcome::Fused, Some(b)),
+        Decision::NewVersion { entry, retired } => {
+            tx.put_version(&key, u64::from(retired.version), &encode(&retired))?;
+            tx.remove_forming(&key)?;
+            tx.remove_reports(&key, FORMING_REPORTS)?;
+            (ContributionOutcome::NewVersion, Some(entry))
+        }
+        Decision::Reject { rejection, forming } => {
+            if let Some(f) = forming {
+                tx.put_forming(&key, &encode(&f.entry))?;
+                put_reports(tx, &key, &f, true)?;
+            }
+            (ContributionOutcome::Rejected(rejection.to_string()), None)
+        }
+    };
+    if let Some(b) = &entry {
+        tx.put_entry(&key, &encode(&b.entry))?;
+        put_reports(tx, &key, b, false)?;
+    }
+    let entry = entry.map(|b| b.entry);
+    let current = state.current.map(|b| b.entry);
+    let after = entry.as_ref().or(current.as_ref());
+    let record = ContributionRecord {
+        schema_version: SCHEMA_VERSION,
+        contribution: c.clone(),
+        received: now,
+        outcome: outcome.clone(),
+        revision_after: after.map_or(0, |e| e.revision),
+        version_after: after.map_or(0, |e| e.version),
+    };
+    let span = tx.history_span(&key)?;
+    let seq = span.map_or(0, |(_, last)| last + 1);
+    tx.put_history(&key, seq, &encode(&record))?;
+    // Retention: the oldest records go once there are more than
+    // `history_keep` (records are numbered without gaps, so the count is
+    // last - first + 1).
+    let first = span.map_or(seq, |(first, _)| first);
+    let keep = policy.history_keep.max(1);
+    for old in first..(seq + 1).saturating_sub(keep) {
+        tx.remove_history(&key, old)?;
+    }
+    Ok(ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(current) })
+}
+
+/// `entry` with the reports stored for it (none when they are of another
+/// version, or were never kept: the entry then stands for one).
+fn belief(tx: &mut impl EntryTxn, key: &str, entry: RegistryEntry, forming: bool) -> Result<Belief> {
+    let reports: Vec<FusedReport> = match tx.reports(key, reports_slot(forming))? {
+        Some(v) => {
+            let stored: EntryReports = parse(&format!("{key} (reports{})", if forming { ", forming" } else { "" }), &v)?;
+            if stored.version == entry.version {
+                stored.reports
+            } else {
+                Vec::new()
+            }
+        }
+        None => Vec::new(),
+    };
+    Ok(Belief { entry, reports })
+}
+
+fn put_reports(tx: &mut impl EntryTxn, key: &str, b: &Belief, forming: bool) -> Result<()> {
+    let stored = EntryReports {
+        schema_version: SCHEMA_VERSION,
+        model_id: b.entry.model_id.clone(),
+        terrain: b.entry.terrain.clone(),
+        version: b.entry.version,
+        forming,
+        reports: b.reports.clone(),
+    };
+    tx.put_reports(key, reports_slot(forming), &encode(&stored))
+}
+
 /// The five tables, open in one write transaction.
 struct Tables<'txn> {
     entries: redb::Table<'txn, &'static str, &'static [u8]>,
@@ -343,106 +524,59 @@ struct Tables<'txn> {
 }
 
 impl Tables<'_> {
-    /// One contribution: every read and the decision come before any write,
-    /// so an error other than [`StoreError::Db`] leaves the tables as they were.
     fn apply(&mut self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
-        let key = entry_key(&c.model_id, &c.terrain);
-        let current: Option<RegistryEntry> = match self.entries.get(key.as_str()).map_err(db)? {
-            Some(v) => Some(parse(&key, v.value())?),
-            None => None,
+        apply_one(self, c, policy, now)
+    }
+}
+
+impl EntryTxn for Tables<'_> {
+    fn entry(&mut self, key: &str) -> Result<Option<Vec<u8>>> {
+        Ok(self.entries.get(key).map_err(db)?.map(|v| v.value().to_vec()))
+    }
+    fn forming(&mut self, key: &str) -> Result<Option<Vec<u8>>> {
+        Ok(self.forming.get(key).map_err(db)?.map(|v| v.value().to_vec()))
+    }
+    fn reports(&mut self, key: &str, slot: u8) -> Result<Option<Vec<u8>>> {
+        Ok(self.reports.get((key, slot)).map_err(db)?.map(|v| v.value().to_vec()))
+    }
+    fn model_width(&mut self, model: &ModelId) -> Result<Option<usize>> {
+        model_width(&self.entries, model)
+    }
+    fn history_span(&mut self, key: &str) -> Result<Option<(u64, u64)>> {
+        let all = (key, 0)..=(key, u64::MAX);
+        let last = match self.history.range(all.clone()).map_err(db)?.next_back() {
+            Some(last) => last.map_err(db)?.0.value().1,
+            None => return Ok(None),
         };
-        let forming: Option<RegistryEntry> = match self.forming.get(key.as_str()).map_err(db)? {
-            Some(v) => Some(parse(&format!("{key} (forming)"), v.value())?),
-            None => None,
-        };
-        let model_k = match &current {
-            Some(_) => None,
-            None => model_width(&self.entries, &c.model_id)?,
-        };
-        let current = current.map(|e| self.belief(&key, e, false)).transpose()?;
-        let forming = forming.map(|e| self.belief(&key, e, true)).transpose()?;
-        let state = TerrainState { current, forming };
-        let decision = decide(&state, model_k, c, policy, now).map_err(|source| StoreError::Unusable { key: key.clone(), source })?;
-        let (outcome, entry) = match decision {
-            Decision::Create(b) => (ContributionOutcome::Created, Some(b)),
-            Decision::Fuse(b) => (ContributionOutcome::Fused, Some(b)),
-            Decision::NewVersion { entry, retired } => {
-                self.versions.insert((key.as_str(), u64::from(retired.version)), encode(&retired).as_slice()).map_err(db)?;
-                self.forming.remove(key.as_str()).map_err(db)?;
-                self.reports.remove((key.as_str(), FORMING_REPORTS)).map_err(db)?;
-                (ContributionOutcome::NewVersion, Some(entry))
-            }
-            Decision::Reject { rejection, forming } => {
-                if let Some(f) = forming {
-                    self.forming.insert(key.as_str(), encode(&f.entry).as_slice()).map_err(db)?;
-                    self.put_reports(&key, &f, true)?;
-                }
-                (ContributionOutcome::Rejected(rejection.to_string()), None)
-            }
-        };
-        if let Some(b) = &entry {
-            self.entries.insert(key.as_str(), encode(&b.entry).as_slice()).map_err(db)?;
-            self.put_reports(&key, b, false)?;
-        }
-        let entry = entry.map(|b| b.entry);
-        let current = state.current.map(|b| b.entry);
-        let after = entry.as_ref().or(current.as_ref());
-        let record = ContributionRecord {
-            schema_version: SCHEMA_VERSION,
-            contribution: c.clone(),
-            received: now,
-            outcome: outcome.clone(),
-            revision_after: after.map_or(0, |e| e.revision),
-            version_after: after.map_or(0, |e| e.version),
-        };
-        let all = (key.as_str(), 0)..=(key.as_str(), u64::MAX);
-        let seq = match self.history.range(all.clone()).map_err(db)?.next_back() {
-            Some(last) => last.map_err(db)?.0.value().1 + 1,
-            None => 0,
-        };
-        self.history.insert((key.as_str(), seq), encode(&record).as_slice()).map_err(db)?;
-        // Retention: the oldest records go once there are more than
-        // `history_keep` (records are numbered without gaps, so the
-        // count is last - first + 1).
         let first = match self.history.range(all).map_err(db)?.next() {
             Some(first) => first.map_err(db)?.0.value().1,
-            None => seq,
+            None => last,
         };
-        let keep = policy.history_keep.max(1);
-        for old in first..(seq + 1).saturating_sub(keep) {
-            self.history.remove((key.as_str(), old)).map_err(db)?;
-        }
-        Ok(ContributionAck { schema_version: SCHEMA_VERSION, outcome, entry: entry.or(current) })
+        Ok(Some((first, last)))
     }
-
-    /// `entry` with the reports stored for it (none when they are of
-    /// another version, or were never kept: the entry then stands for one).
-    fn belief(&self, key: &str, entry: RegistryEntry, forming: bool) -> Result<Belief> {
-        let reports: Vec<FusedReport> = match self.reports.get((key, reports_slot(forming))).map_err(db)? {
-            Some(v) => {
-                let stored: EntryReports = parse(&format!("{key} (reports{})", if forming { ", forming" } else { "" }), v.value())?;
-                if stored.version == entry.version {
-                    stored.reports
-                } else {
-                    Vec::new()
-                }
-            }
-            None => Vec::new(),
-        };
-        Ok(Belief { entry, reports })
+    fn put_entry(&mut self, key: &str, value: &[u8]) -> Result<()> {
+        self.entries.insert(key, value).map_err(db).map(drop)
     }
-
-    fn put_reports(&mut self, key: &str, b: &Belief, forming: bool) -> Result<()> {
-        let stored = EntryReports {
-            schema_version: SCHEMA_VERSION,
-            model_id: b.entry.model_id.clone(),
-            terrain: b.entry.terrain.clone(),
-            version: b.entry.version,
-            forming,
-            reports: b.reports.clone(),
-        };
-        self.reports.insert((key, reports_slot(forming)), encode(&stored).as_slice()).map_err(db)?;
-        Ok(())
+    fn put_forming(&mut self, key: &str, value: &[u8]) -> Result<()> {
+        self.forming.insert(key, value).map_err(db).map(drop)
+    }
+    fn remove_forming(&mut self, key: &str) -> Result<()> {
+        self.forming.remove(key).map_err(db).map(drop)
+    }
+    fn put_reports(&mut self, key: &str, slot: u8, value: &[u8]) -> Result<()> {
+        self.reports.insert((key, slot), value).map_err(db).map(drop)
+    }
+    fn remove_reports(&mut self, key: &str, slot: u8) -> Result<()> {
+        self.reports.remove((key, slot)).map_err(db).map(drop)
+    }
+    fn put_version(&mut self, key: &str, version: u64, value: &[u8]) -> Result<()> {
+        self.versions.insert((key, version), value).map_err(db).map(drop)
+    }
+    fn put_history(&mut self, key: &str, seq: u64, value: &[u8]) -> Result<()> {
+        self.history.insert((key, seq), value).map_err(db).map(drop)
+    }
+    fn remove_history(&mut self, key: &str, seq: u64) -> Result<()> {
+        self.history.remove((key, seq)).map_err(db).map(drop)
     }
 }
 

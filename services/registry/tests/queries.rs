@@ -96,6 +96,9 @@ impl Fleet {
             rate_burst: 300.0,
             backup: None,
             no_backup: false,
+            etcd: Vec::new(),
+            etcd_prefix: None,
+            etcd_timeout_ms: 5000,
         };
         adjust(&mut opts);
         let ctx = ServiceContext::new(a, keys.clone(), "registry-test");

@@ -2,6 +2,8 @@
 //! own would be another link of zenoh, candle and MuJoCo's driver code,
 //! the slowest step of a CI build.
 
+#[path = "../../../../tests/support/etcd.rs"]
+mod etcd;
 #[path = "../../../../tests/support/ports.rs"]
 mod ports;
 

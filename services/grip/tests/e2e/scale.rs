@@ -157,3 +157,101 @@ async fn a_robot_moved_to_another_estimator_goes_on_from_its_state() {
     assert_eq!(a.segment_samples, b.segment_samples, "est-b counts on from est-a's segment");
     assert!(procs.dead().is_empty(), "a service died: {:?}\n{}", procs.dead(), logs());
 }
+
+/// The replicated registry (docs/scale.md): two registry processes over a
+/// 3-node etcd cluster behind the router. A client sends contributions as
+/// an estimator does (each again until it is acknowledged); the registry
+/// that answers them is SIGKILLed, later an etcd node is. Every
+/// acknowledged contribution is in the history the survivor serves, and
+/// the longest wait for an acknowledgement is printed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replicated_registry_keeps_every_acknowledged_contribution_when_a_registry_and_an_etcd_node_die() {
+    use grip_node::{get_all, get_one};
+    use grip_proto::msg::{Contribution, ContributionAck, ContributionRecord, Health};
+    use grip_proto::{encode, Keys, ModelId, SCHEMA_VERSION};
+
+    let dir = tempfile::tempdir().unwrap();
+    let s = |v: &str| v.to_owned();
+    let mut procs = Procs(Vec::new());
+    let mut nodes = crate::etcd::cluster(dir.path(), 3);
+    let (_router_port, client_config) = router_and_client_config(dir.path(), FLEET, &mut procs);
+    let mut registry = vec![s("--fleet"), s(FLEET), s("--zenoh-config"), client_config.display().to_string()];
+    for e in crate::etcd::endpoints(&nodes) {
+        registry.extend([s("--etcd"), e]);
+    }
+    for name in ["reg-a", "reg-b"] {
+        procs.spawn(dir.path(), name, env!("CARGO_BIN_EXE_grip-registry"), &[registry.clone(), vec![s("--instance"), s(name)]].concat());
+    }
+    let logs = || log_tails(dir.path(), &["router", "reg-a", "reg-b", "n0", "n1", "n2"], 15);
+    let session = zenoh::open(zenoh::Config::from_file(&client_config).unwrap()).await.unwrap();
+    let keys = Keys::new(FLEET).unwrap();
+    let health = |instance: &'static str| {
+        let (session, key) = (session.clone(), keys.health("registry", instance).unwrap());
+        async move { get_one::<Health>(&session, &key, None, Duration::from_millis(500)).await.ok() }
+    };
+    let deadline = Instant::now() + Duration::from_secs(90);
+    while health("reg-a").await.is_none() || health("reg-b").await.is_none() {
+        assert!(procs.dead().is_empty() && Instant::now() < deadline, "the registries never answered\n{}", logs());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+
+    let model = ModelId::from_digest(&[5; 16]);
+    let contribution = |i: u64| Contribution {
+        schema_version: SCHEMA_VERSION,
+        model_id: model.clone(),
+        terrain: s("grass"),
+        robot: format!("robot-{}", i % 4),
+        alpha: vec![1.0 + 0.001 * i as f64, 2.0],
+        covariance: vec![0.04, 0.0, 0.0, 0.04],
+        samples: 100,
+        stamp: 5.0,
+        fit: Some(i),
+    };
+    let (mut acknowledged, mut longest, mut killed) = (Vec::new(), Duration::ZERO, Vec::new());
+    for i in 0..150u64 {
+        if i == 50 {
+            // The registry that has been answering.
+            let received = |h: Option<Health>| h.and_then(|h| h.counters.get("contributions.received").copied()).unwrap_or(0);
+            let (a, b) = (received(health("reg-a").await), received(health("reg-b").await));
+            let serving = if a >= b { "reg-a" } else { "reg-b" };
+            procs.kill9(serving);
+            killed.push(serving);
+        }
+        if i == 100 {
+            let node = nodes.remove(0);
+            killed.push("etcd n0");
+            drop(node);
+        }
+        let c = contribution(i);
+        let key = keys.registry_contribute(&c.robot).unwrap();
+        let tried = Instant::now();
+        let ack = loop {
+            match get_one::<ContributionAck>(&session, &key, Some(encode(&c)), Duration::from_secs(1)).await {
+                Ok(ack) => break ack,
+                Err(e) => assert!(tried.elapsed() < Duration::from_secs(60), "contribution {i} not acknowledged for 60 s: {e}\n{}", logs()),
+            }
+        };
+        longest = longest.max(tried.elapsed());
+        acknowledged.push((c, ack));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let history_key = keys.registry_history(&model, "grass").unwrap();
+    let tried = Instant::now();
+    let history: Vec<ContributionRecord> = loop {
+        let replies = get_all::<ContributionRecord>(&session, &history_key, None, Duration::from_secs(2)).await.unwrap();
+        let records: Vec<ContributionRecord> = replies.into_iter().filter_map(|r| r.ok().map(|(_, r)| r)).collect();
+        if !records.is_empty() {
+            break records;
+        }
+        assert!(tried.elapsed() < Duration::from_secs(30), "no history from the surviving registry\n{}", logs());
+    };
+    for (c, _) in &acknowledged {
+        assert!(history.iter().any(|r| &r.contribution == c), "acknowledged, then lost: {c:?}\n{}", logs());
+    }
+    println!(
+        "{} contributions acknowledged, {killed:?} killed; longest wait for one acknowledgement {:.0} ms; {} history records",
+        acknowledged.len(),
+        longest.as_secs_f64() * 1e3,
+        history.len()
+    );
+}

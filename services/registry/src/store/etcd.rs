@@ -1,0 +1,327 @@
+//! The registry's state in etcd, so that it survives losing a machine:
+//! several stateless registry processes serve one fleet over one 3- or
+//! 5-node etcd cluster, and any of them (or a minority of etcd's nodes) may
+//! die. The same decision ([`super::apply_one`]) runs over etcd's keys:
+//!
+//! ```text
+//! <prefix>entries/<model>/<terrain>              RegistryEntry JSON (current version)
+//! <prefix>forming/<model>/<terrain>              RegistryEntry JSON (evidence of the next)
+//! <prefix>reports/<model>/<terrain>/<slot>       EntryReports JSON (0 current, 1 forming)
+//! <prefix>versions/<model>/<terrain>/<version>   RegistryEntry JSON (retired versions)
+//! <prefix>history/<model>/<terrain>/<seq>        ContributionRecord JSON
+//! ```
+//!
+//! (numbers zero-padded to 20 digits, so key order is number order; model
+//! ids and terrain names hold no `/`). A contribution reads its entry's
+//! keys at one revision, decides, and commits every write in one etcd
+//! transaction that holds only if none of the keys it read changed since
+//! (compare-and-swap on each key's `mod_revision`) and its history number
+//! is still free; otherwise another registry got there first and it reads
+//! and decides again. etcd acknowledges a transaction once a quorum has it
+//! in its fsynced log, so an acknowledged contribution survives losing a
+//! minority of the cluster.
+//!
+//! The model width read for a new terrain is not part of the compare (two
+//! registries creating different terrains of one model at once with
+//! different widths could both succeed; a contribution's width is checked
+//! against its own model's manifest elsewhere).
+
+use super::{apply_one, entry_key, parse, split_key, EntryTxn, Readable, Result, StoreError};
+use crate::policy::Policy;
+use etcd_client::{Client, Compare, CompareOp, GetOptions, KeyValue, SortOrder, SortTarget, Txn, TxnOp};
+use grip_proto::msg::{Contribution, ContributionAck, ContributionRecord, EntryReports, RegistryEntry};
+use grip_proto::ModelId;
+use std::future::Future;
+use std::time::Duration;
+use tokio::runtime::Handle;
+
+/// How often one contribution is decided again after losing a race to
+/// another registry before it fails (with `store_error`; the estimator
+/// keeps it and sends it again).
+const MAX_ATTEMPTS: u32 = 32;
+
+/// A connection to an etcd cluster holding one fleet's registry.
+/// `Send + Sync`; its blocking methods run the client on the runtime it
+/// was opened in and must be called from a blocking thread (tokio's
+/// `spawn_blocking`, or outside any runtime), as redb's are.
+#[derive(Clone)]
+pub struct EtcdStore {
+    client: Client,
+    prefix: String,
+    runtime: Handle,
+}
+
+impl std::fmt::Debug for EtcdStore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EtcdStore").field("prefix", &self.prefix).finish_non_exhaustive()
+    }
+}
+
+fn etcd(what: &str, e: etcd_client::Error) -> StoreError {
+    StoreError::Remote { what: what.to_owned(), source: Box::new(e) }
+}
+
+fn number(n: u64) -> String {
+    format!("{n:020}")
+}
+
+impl EtcdStore {
+    /// Connects to the cluster at `endpoints` (`host:port`, any of its
+    /// nodes), keeping every key under `prefix`. Needs a tokio runtime to
+    /// be current (it stays the client's); fails if no node answers within
+    /// `timeout`.
+    pub fn connect(endpoints: &[String], prefix: &str, timeout: Duration) -> Result<EtcdStore> {
+        let runtime = Handle::try_current().map_err(|e| StoreError::Io {
+            what: "the etcd client needs a tokio runtime".into(),
+            source: std::io::Error::other(e.to_string()),
+        })?;
+        let options = etcd_client::ConnectOptions::new().with_connect_timeout(timeout).with_timeout(timeout);
+        let what = format!("connecting to etcd at {}", endpoints.join(","));
+        let connect = Client::connect(endpoints.to_vec(), Some(options));
+        let client = block(&runtime, connect).map_err(|e| etcd(&what, e))?;
+        let store = EtcdStore { client, prefix: prefix.to_owned(), runtime };
+        // A cluster that accepted the connection but has no quorum answers nothing: find out now.
+        store.len()?;
+        Ok(store)
+    }
+
+    fn key(&self, table: &str, rest: &str) -> String {
+        format!("{}{table}/{rest}", self.prefix)
+    }
+
+    fn run<T>(&self, f: impl Future<Output = T>) -> T {
+        block(&self.runtime, f)
+    }
+
+    fn range(&self, what: &str, prefix: String, options: GetOptions) -> Result<Vec<KeyValue>> {
+        let mut kv = self.client.kv_client();
+        let response = self.run(kv.get(prefix, Some(options.with_prefix()))).map_err(|e| etcd(what, e))?;
+        Ok(response.kvs().to_vec())
+    }
+
+    fn one(&self, what: &str, key: String) -> Result<Option<Vec<u8>>> {
+        let mut kv = self.client.kv_client();
+        let response = self.run(kv.get(key, None)).map_err(|e| etcd(what, e))?;
+        Ok(response.kvs().first().map(|kv| kv.value().to_vec()))
+    }
+
+    /// Decides about `c` and commits the outcome ([`super::Store::apply_at`]),
+    /// again from a fresh read each time another registry changed the
+    /// entry first.
+    pub fn apply_at(&self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
+        for _ in 0..MAX_ATTEMPTS {
+            let mut txn = EtcdTxn { store: self, revision: None, compares: Vec::new(), ops: Vec::new() };
+            let ack = apply_one(&mut txn, c, policy, now)?;
+            let commit = Txn::new().when(txn.compares).and_then(txn.ops);
+            let mut kv = self.client.kv_client();
+            let response = self.run(kv.txn(commit)).map_err(|e| etcd("committing a contribution", e))?;
+            if response.succeeded() {
+                return Ok(ack);
+            }
+        }
+        Err(StoreError::Contended { key: entry_key(&c.model_id, &c.terrain), attempts: MAX_ATTEMPTS })
+    }
+
+    /// Each contribution in order, each in its own transaction: etcd
+    /// batches concurrent transactions into its log itself.
+    pub fn apply_batch_at(&self, batch: &[Contribution], policy: &Policy, now: f64) -> Vec<Result<ContributionAck>> {
+        batch.iter().map(|c| self.apply_at(c, policy, now)).collect()
+    }
+
+    pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
+        let key = entry_key(model, terrain);
+        self.one("reading an entry", self.key("entries", &key))?.map(|v| parse(&key, &v)).transpose()
+    }
+
+    pub fn forming(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
+        let key = entry_key(model, terrain);
+        self.one("reading a forming version", self.key("forming", &key))?.map(|v| parse(&format!("{key} (forming)"), &v)).transpose()
+    }
+
+    pub fn reports(&self, model: &ModelId, terrain: &str, forming: bool) -> Result<Option<EntryReports>> {
+        let key = entry_key(model, terrain);
+        let slot = super::reports_slot(forming);
+        self.one("reading reports", self.key("reports", &format!("{key}/{slot}")))?
+            .map(|v| parse(&format!("{key} (reports)"), &v))
+            .transpose()
+    }
+
+    /// Every entry, or every entry of one model, in key order; an
+    /// unreadable one is skipped and reported.
+    pub fn list(&self, model: Option<&ModelId>) -> Result<Readable<RegistryEntry>> {
+        let prefix = self.key("entries", &model.map(|m| format!("{m}/")).unwrap_or_default());
+        let mut out = Readable::default();
+        for kv in self.range("listing entries", prefix, GetOptions::new())? {
+            let key = String::from_utf8_lossy(kv.key()).trim_start_matches(&self.key("entries", "")).to_owned();
+            out.take(parse(&key, kv.value()));
+        }
+        Ok(out)
+    }
+
+    /// Every version of one (model, terrain), oldest first.
+    pub fn versions(&self, model: &ModelId, terrain: &str) -> Result<Vec<RegistryEntry>> {
+        let key = entry_key(model, terrain);
+        let mut out = Vec::new();
+        for kv in self.range("reading versions", self.key("versions", &format!("{key}/")), GetOptions::new())? {
+            out.push(parse(&format!("{key} version {}", String::from_utf8_lossy(kv.key())), kv.value())?);
+        }
+        out.extend(self.get(model, terrain)?);
+        Ok(out)
+    }
+
+    /// The records kept of one (model, terrain), oldest first.
+    pub fn history(&self, model: &ModelId, terrain: &str) -> Result<Readable<ContributionRecord>> {
+        let key = entry_key(model, terrain);
+        let mut out = Readable::default();
+        for kv in self.range("reading history", self.key("history", &format!("{key}/")), GetOptions::new())? {
+            out.take(parse(&format!("{key}#{}", String::from_utf8_lossy(kv.key())), kv.value()));
+        }
+        Ok(out)
+    }
+
+    /// Every (model, terrain) with a history.
+    pub fn history_keys(&self) -> Result<Vec<(ModelId, String)>> {
+        let base = self.key("history", "");
+        let mut out: Vec<(ModelId, String)> = Vec::new();
+        for kv in self.range("listing histories", base.clone(), GetOptions::new().with_keys_only())? {
+            let full = String::from_utf8_lossy(kv.key()).into_owned();
+            let rest = full.strip_prefix(&base).unwrap_or(&full);
+            let entry = rest.rsplit_once('/').map_or(rest, |(entry, _seq)| entry);
+            let parsed = split_key(entry)?;
+            if out.last() != Some(&parsed) {
+                out.push(parsed);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Number of entries.
+    pub fn len(&self) -> Result<u64> {
+        let mut kv = self.client.kv_client();
+        let options = GetOptions::new().with_prefix().with_count_only();
+        let response = self.run(kv.get(self.key("entries", ""), Some(options))).map_err(|e| etcd("counting entries", e))?;
+        Ok(response.count().max(0) as u64)
+    }
+
+    pub fn is_empty(&self) -> Result<bool> {
+        Ok(self.len()? == 0)
+    }
+}
+
+/// Runs `f` to completion on `runtime` from a thread that may block.
+fn block<T>(runtime: &Handle, f: impl Future<Output = T>) -> T {
+    runtime.block_on(f)
+}
+
+/// One contribution's reads at one revision, and the writes that commit
+/// only if those reads still hold.
+struct EtcdTxn<'s> {
+    store: &'s EtcdStore,
+    /// The revision every read is at: the first read's.
+    revision: Option<i64>,
+    compares: Vec<Compare>,
+    ops: Vec<TxnOp>,
+}
+
+impl EtcdTxn<'_> {
+    fn options(&self) -> GetOptions {
+        match self.revision {
+            Some(r) => GetOptions::new().with_revision(r),
+            None => GetOptions::new(),
+        }
+    }
+
+    /// Reads `key` and makes the commit depend on it being unchanged.
+    fn read(&mut self, key: String) -> Result<Option<Vec<u8>>> {
+        let mut kv = self.store.client.kv_client();
+        let response = self.store.run(kv.get(key.clone(), Some(self.options()))).map_err(|e| etcd("reading", e))?;
+        if self.revision.is_none() {
+            self.revision = response.header().map(|h| h.revision());
+        }
+        let found = response.kvs().first();
+        self.compares.push(Compare::mod_revision(key, CompareOp::Equal, found.map_or(0, |kv| kv.mod_revision())));
+        Ok(found.map(|kv| kv.value().to_vec()))
+    }
+
+    /// The first or last history number under `prefix`.
+    fn history_end(&mut self, prefix: &str, order: SortOrder) -> Result<Option<u64>> {
+        let mut kv = self.store.client.kv_client();
+        let options = self.options().with_prefix().with_keys_only().with_sort(SortTarget::Key, order).with_limit(1);
+        let response = self.store.run(kv.get(prefix.to_owned(), Some(options))).map_err(|e| etcd("reading history", e))?;
+        if self.revision.is_none() {
+            self.revision = response.header().map(|h| h.revision());
+        }
+        let Some(found) = response.kvs().first() else { return Ok(None) };
+        let full = String::from_utf8_lossy(found.key()).into_owned();
+        let seq = full.strip_prefix(prefix).and_then(|n| n.parse().ok());
+        seq.map(Some).ok_or(StoreError::BadKey(full))
+    }
+
+    fn put(&mut self, key: String, value: &[u8]) {
+        self.ops.push(TxnOp::put(key, value.to_vec(), None));
+    }
+
+    fn delete(&mut self, key: String) {
+        self.ops.push(TxnOp::delete(key, None));
+    }
+}
+
+impl EntryTxn for EtcdTxn<'_> {
+    fn entry(&mut self, key: &str) -> Result<Option<Vec<u8>>> {
+        self.read(self.store.key("entries", key))
+    }
+    fn forming(&mut self, key: &str) -> Result<Option<Vec<u8>>> {
+        self.read(self.store.key("forming", key))
+    }
+    fn reports(&mut self, key: &str, slot: u8) -> Result<Option<Vec<u8>>> {
+        self.read(self.store.key("reports", &format!("{key}/{slot}")))
+    }
+    fn model_width(&mut self, model: &ModelId) -> Result<Option<usize>> {
+        let mut kv = self.store.client.kv_client();
+        let prefix = self.store.key("entries", &format!("{model}/"));
+        let options = self.options().with_prefix();
+        let response = self.store.run(kv.get(prefix, Some(options))).map_err(|e| etcd("reading the model's entries", e))?;
+        Ok(response.kvs().iter().find_map(|kv| parse::<RegistryEntry>("", kv.value()).ok()).map(|e| e.alpha.len()))
+    }
+    fn history_span(&mut self, key: &str) -> Result<Option<(u64, u64)>> {
+        let prefix = self.store.key("history", &format!("{key}/"));
+        let Some(last) = self.history_end(&prefix, SortOrder::Descend)? else { return Ok(None) };
+        let first = self.history_end(&prefix, SortOrder::Ascend)?.unwrap_or(last);
+        Ok(Some((first, last)))
+    }
+    fn put_entry(&mut self, key: &str, value: &[u8]) -> Result<()> {
+        self.put(self.store.key("entries", key), value);
+        Ok(())
+    }
+    fn put_forming(&mut self, key: &str, value: &[u8]) -> Result<()> {
+        self.put(self.store.key("forming", key), value);
+        Ok(())
+    }
+    fn remove_forming(&mut self, key: &str) -> Result<()> {
+        self.delete(self.store.key("forming", key));
+        Ok(())
+    }
+    fn put_reports(&mut self, key: &str, slot: u8, value: &[u8]) -> Result<()> {
+        self.put(self.store.key("reports", &format!("{key}/{slot}")), value);
+        Ok(())
+    }
+    fn remove_reports(&mut self, key: &str, slot: u8) -> Result<()> {
+        self.delete(self.store.key("reports", &format!("{key}/{slot}")));
+        Ok(())
+    }
+    fn put_version(&mut self, key: &str, version: u64, value: &[u8]) -> Result<()> {
+        self.put(self.store.key("versions", &format!("{key}/{}", number(version))), value);
+        Ok(())
+    }
+    fn put_history(&mut self, key: &str, seq: u64, value: &[u8]) -> Result<()> {
+        let record = self.store.key("history", &format!("{key}/{}", number(seq)));
+        // The number must still be free: another registry may have taken it.
+        self.compares.push(Compare::create_revision(record.clone(), CompareOp::Equal, 0));
+        self.put(record, value);
+        Ok(())
+    }
+    fn remove_history(&mut self, key: &str, seq: u64) -> Result<()> {
+        self.delete(self.store.key("history", &format!("{key}/{}", number(seq))));
+        Ok(())
+    }
+}

@@ -1,0 +1,56 @@
+//! A real etcd cluster on loopback for a test (Debian's `etcd-server`,
+//! which `.ci/run` installs): each node on reserved ports, killed on drop.
+//! The registry's etcd tests and the end-to-end tests include this file by
+//! `#[path]`, beside `ports.rs`.
+
+// A test that cannot start etcd fails there, loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used, dead_code)]
+
+use crate::ports::{reserve_port, ReservedPort};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+
+/// One etcd node, killed on drop.
+pub struct Node {
+    pub name: String,
+    child: Child,
+    pub client: ReservedPort,
+    _peer: ReservedPort,
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// An etcd cluster of `n` nodes with data in `dir`.
+pub fn cluster(dir: &Path, n: usize) -> Vec<Node> {
+    let ports: Vec<(ReservedPort, ReservedPort)> = (0..n).map(|_| (reserve_port(), reserve_port())).collect();
+    let initial: Vec<String> = ports.iter().enumerate().map(|(i, (_, p))| format!("n{i}=http://127.0.0.1:{}", p.port)).collect();
+    ports
+        .into_iter()
+        .enumerate()
+        .map(|(i, (client, peer))| {
+            let name = format!("n{i}");
+            let url = |p: u16| format!("http://127.0.0.1:{p}");
+            let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
+            let child = Command::new("etcd")
+                .args(["--name", &name, "--data-dir"])
+                .arg(dir.join(&name))
+                .args(["--listen-client-urls", &url(client.port), "--advertise-client-urls", &url(client.port)])
+                .args(["--listen-peer-urls", &url(peer.port), "--initial-advertise-peer-urls", &url(peer.port)])
+                .args(["--initial-cluster", &initial.join(","), "--initial-cluster-state", "new"])
+                .stdout(Stdio::null())
+                .stderr(log)
+                .spawn()
+                .unwrap_or_else(|e| panic!("starting etcd ({e}): these tests need Debian's etcd-server (apt-get install etcd-server)"));
+            Node { name, child, client, _peer: peer }
+        })
+        .collect()
+}
+
+pub fn endpoints(nodes: &[Node]) -> Vec<String> {
+    nodes.iter().map(|n| format!("127.0.0.1:{}", n.client.port)).collect()
+}
