@@ -25,6 +25,10 @@
 # 1,024). MODEL=DIR: the estimator's model (default models/sim-fe, k = 4,
 # 2 x 32; a paper-size one, k = 8, 2 x 128: `grip train skid --out DIR
 # --num-basis 8 --width 128 --steps 20`, weights do not matter for cost).
+# ETCD=N: the registry keeps its state in an N-node etcd cluster on
+# loopback (Debian's etcd-server; the binaries built with the etcd
+# feature, as the test build is) instead of a redb file; etcd's CPU is
+# added to the registry's column.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source docs/scripts/measure.sh
@@ -54,7 +58,23 @@ for n in "${sizes[@]}"; do
   "$bin/grip-router" --fleet "$fleet" --listen "tcp/127.0.0.1:$zport" >"$work/router.log" 2>&1 &
   router=$!
   sleep 1
-  "$bin/grip-registry" "${common[@]}" --db "$work/registry.redb" --model "$model_id" --no-backup >"$work/registry.log" 2>&1 &
+  store=(--db "$work/registry.redb" --no-backup)
+  etcds=()
+  if [ -n "${ETCD:-}" ]; then
+    store=()
+    cluster=""
+    for i in $(seq 0 $((ETCD - 1))); do cluster+="${cluster:+,}e$i=http://127.0.0.1:$((zport + 20 + 2 * i + 1))"; done
+    for i in $(seq 0 $((ETCD - 1))); do
+      c=$((zport + 20 + 2 * i)); p=$((c + 1))
+      rm -rf "$work/etcd-$i"
+      etcd --name "e$i" --data-dir "$work/etcd-$i" --listen-client-urls "http://127.0.0.1:$c" --advertise-client-urls "http://127.0.0.1:$c" \
+        --listen-peer-urls "http://127.0.0.1:$p" --initial-advertise-peer-urls "http://127.0.0.1:$p" --initial-cluster "$cluster" >"$work/etcd-$i.log" 2>&1 &
+      etcds+=($!)
+      store+=(--etcd "127.0.0.1:$c")
+    done
+    store+=(--etcd-prefix "run-$n-$(date +%s)/")
+  fi
+  "$bin/grip-registry" "${common[@]}" "${store[@]}" --model "$model_id" >"$work/registry.log" 2>&1 &
   registry=$!
   ingests=(); estimators=()
   for i in $(seq 0 $((shards - 1))); do
@@ -68,7 +88,7 @@ for n in "${sizes[@]}"; do
   "$bin/grip" fleet synthetic "${common[@]}" --robots "$n" --rate "$rate" --as-plants ${BURST:+--burst} --duration $((warm + secs + 2)) >"$work/gen.log" 2>&1 &
   gen=$!
   sleep "$warm"
-  groups=("$router" "${ingests[*]}" "${estimators[*]}" "$registry" "$gen")
+  groups=("$router" "${ingests[*]}" "${estimators[*]}" "$registry ${etcds[*]}" "$gen")
   ticks() { local t=0; for p in $1; do t=$((t + $(cpu_ticks "$p"))); done; echo $t; }
   before=(); for g in "${groups[@]}"; do before+=("$(ticks "$g")"); done
   sleep "$secs"
@@ -99,6 +119,6 @@ print("%d/%d/%d/%d %s/%s" % (received, kept, acknowledged, commits, worst("contr
     "${cpu[0]}" "${cpu[1]}" "${cpu[2]}" "${cpu[3]}" "${cpu[4]}" "$mem" "${contributions//\// / }" "${ack//\// / }"
   echo "$health" >"$work/health-$n.json"
   [ -z "${KEEP:-}" ] || cp "$work/health-$n.json" "$KEEP/"
-  kill "${estimators[@]}" "${ingests[@]}" $registry $router 2>/dev/null || true
-  wait "${estimators[@]}" "${ingests[@]}" $registry $router 2>/dev/null || true
+  kill "${estimators[@]}" "${ingests[@]}" $registry $router "${etcds[@]}" 2>/dev/null || true
+  wait "${estimators[@]}" "${ingests[@]}" $registry $router "${etcds[@]}" 2>/dev/null || true
 done
