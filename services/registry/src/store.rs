@@ -99,6 +99,9 @@ pub enum StoreError {
     },
     #[error("entry {key}: another registry changed it first {attempts} times in a row")]
     Contended { key: String, attempts: u32 },
+    /// A batch's contribution that was not committed because the store failed for the batch.
+    #[error("registry store: {0}")]
+    Failed(String),
 }
 
 type Result<T> = std::result::Result<T, StoreError>;

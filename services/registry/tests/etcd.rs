@@ -98,6 +98,18 @@ fn etcd_decides_as_the_redb_store_does() {
         assert_eq!(outcome(&ours), outcome(&theirs), "contribution {i}: {c:?}");
         outcomes.push(ours.outcome);
     }
+    // The same sequence as one batch (the service's group commit): one
+    // transaction per entry, entries in parallel, the same decisions.
+    let batched = connect(&rt, &nodes, "grip/test/batched/");
+    let acks = std::thread::scope(|s| s.spawn(|| batched.apply_batch_at(&sequence, &policy(), 100.0)).join().unwrap());
+    let again = Store::open(dir.path().join("again.redb")).unwrap();
+    for (i, (ours, c)) in acks.into_iter().zip(&sequence).enumerate() {
+        let theirs = again.apply_at(c, &policy(), 100.0).unwrap();
+        assert_eq!(outcome(&ours.unwrap()), outcome(&theirs), "batched contribution {i}: {c:?}");
+    }
+    let (m, grass) = (model(), "grass".to_owned());
+    let batched_history = std::thread::scope(|s| s.spawn(|| batched.history(&m, &grass).unwrap()).join().unwrap()).items;
+    assert_eq!(format!("{batched_history:?}"), format!("{:?}", again.history(&m, &grass).unwrap().items));
     for kind in ["Created", "Fused", "Rejected", "NewVersion"] {
         assert!(outcomes.iter().any(|o| format!("{o:?}").starts_with(kind)), "the sequence never gave {kind}: {outcomes:?}");
     }

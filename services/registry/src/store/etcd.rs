@@ -31,6 +31,7 @@ use crate::policy::Policy;
 use etcd_client::{Client, Compare, CompareOp, GetOptions, KeyValue, SortOrder, SortTarget, Txn, TxnOp};
 use grip_proto::msg::{Contribution, ContributionAck, ContributionRecord, EntryReports, RegistryEntry};
 use grip_proto::ModelId;
+use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
 use std::time::Duration;
 use tokio::runtime::Handle;
@@ -39,6 +40,11 @@ use tokio::runtime::Handle;
 /// another registry before it fails (with `store_error`; the estimator
 /// keeps it and sends it again).
 const MAX_ATTEMPTS: u32 = 32;
+
+/// Most contributions in one etcd transaction: each writes its history
+/// record (and may drop one old one) beside the entry's few keys, and etcd
+/// takes at most 128 operations a transaction by default.
+const PER_TRANSACTION: usize = 32;
 
 /// A connection to an etcd cluster holding one fleet's registry.
 /// `Send + Sync`; its blocking methods run the client on the runtime it
@@ -109,23 +115,68 @@ impl EtcdStore {
     /// again from a fresh read each time another registry changed the
     /// entry first.
     pub fn apply_at(&self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
-        for _ in 0..MAX_ATTEMPTS {
-            let mut txn = EtcdTxn { store: self, revision: None, compares: Vec::new(), ops: Vec::new() };
-            let ack = apply_one(&mut txn, c, policy, now)?;
-            let commit = Txn::new().when(txn.compares).and_then(txn.ops);
-            let mut kv = self.client.kv_client();
-            let response = self.run(kv.txn(commit)).map_err(|e| etcd("committing a contribution", e))?;
-            if response.succeeded() {
-                return Ok(ack);
-            }
-        }
-        Err(StoreError::Contended { key: entry_key(&c.model_id, &c.terrain), attempts: MAX_ATTEMPTS })
+        let mut results = self.apply_to_one_entry(&[c], policy, now);
+        results.pop().unwrap_or_else(|| Err(StoreError::Failed("no result".into())))
     }
 
-    /// Each contribution in order, each in its own transaction: etcd
-    /// batches concurrent transactions into its log itself.
+    /// Group commit on etcd: the contributions to one entry, in order, go
+    /// into one transaction of up to [`PER_TRANSACTION`] (each decided
+    /// over what the ones before it wrote), entries one after another in
+    /// the order they first appear. Each result is as
+    /// [`EtcdStore::apply_at`]'s would be in the batch's order.
     pub fn apply_batch_at(&self, batch: &[Contribution], policy: &Policy, now: f64) -> Vec<Result<ContributionAck>> {
-        batch.iter().map(|c| self.apply_at(c, policy, now)).collect()
+        let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+        for (i, c) in batch.iter().enumerate() {
+            let key = entry_key(&c.model_id, &c.terrain);
+            match groups.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, members)) => members.push(i),
+                None => groups.push((key, vec![i])),
+            }
+        }
+        let mut out: Vec<Option<Result<ContributionAck>>> = batch.iter().map(|_| None).collect();
+        // One entry after another, not in parallel: a new terrain's width
+        // is checked against the model's other entries, which an earlier
+        // group may have just created.
+        for (_, members) in &groups {
+            let contributions: Vec<&Contribution> = members.iter().map(|&i| &batch[i]).collect();
+            for (&i, r) in members.iter().zip(self.apply_to_one_entry(&contributions, policy, now)) {
+                out[i] = Some(r);
+            }
+        }
+        out.into_iter().map(|r| r.unwrap_or_else(|| Err(StoreError::Failed("no result".into())))).collect()
+    }
+
+    /// Contributions to one entry, committed [`PER_TRANSACTION`] at a time.
+    fn apply_to_one_entry(&self, contributions: &[&Contribution], policy: &Policy, now: f64) -> Vec<Result<ContributionAck>> {
+        let mut out = Vec::with_capacity(contributions.len());
+        for chunk in contributions.chunks(PER_TRANSACTION) {
+            out.extend(self.commit_chunk(chunk, policy, now));
+        }
+        out
+    }
+
+    fn commit_chunk(&self, chunk: &[&Contribution], policy: &Policy, now: f64) -> Vec<Result<ContributionAck>> {
+        let all_fail = |why: String| chunk.iter().map(|_| Err(StoreError::Failed(why.clone()))).collect();
+        for _ in 0..MAX_ATTEMPTS {
+            let mut txn = EtcdTxn::new(self);
+            let mut results = Vec::with_capacity(chunk.len());
+            for c in chunk {
+                match apply_one(&mut txn, c, policy, now) {
+                    // The store itself failed: nothing of the chunk is committed.
+                    Err(e @ StoreError::Remote { .. }) => return all_fail(e.to_string()),
+                    other => results.push(other),
+                }
+            }
+            let ops = txn.ops();
+            let commit = Txn::new().when(txn.compares).and_then(ops);
+            let mut kv = self.client.kv_client();
+            match self.run(kv.txn(commit)) {
+                Ok(response) if response.succeeded() => return results,
+                Ok(_) => continue,
+                Err(e) => return all_fail(etcd("committing contributions", e).to_string()),
+            }
+        }
+        chunk.iter().map(|c| Err(StoreError::Contended { key: entry_key(&c.model_id, &c.terrain), attempts: MAX_ATTEMPTS })).collect()
     }
 
     pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
@@ -213,17 +264,28 @@ fn block<T>(runtime: &Handle, f: impl Future<Output = T>) -> T {
     runtime.block_on(f)
 }
 
-/// One contribution's reads at one revision, and the writes that commit
-/// only if those reads still hold.
+/// Contributions' reads at one revision, and the writes that commit only
+/// if those reads still hold. Later contributions in the same transaction
+/// read what the earlier ones wrote.
 struct EtcdTxn<'s> {
     store: &'s EtcdStore,
     /// The revision every read is at: the first read's.
     revision: Option<i64>,
     compares: Vec<Compare>,
-    ops: Vec<TxnOp>,
+    /// What was read from etcd (each key compared once).
+    seen: HashMap<String, Option<Vec<u8>>>,
+    /// What this transaction writes: a value, or `None` to delete (etcd
+    /// takes one operation per key in a transaction).
+    written: BTreeMap<String, Option<Vec<u8>>>,
+    /// Each entry's history numbers as this transaction leaves them.
+    spans: HashMap<String, Option<(u64, u64)>>,
 }
 
-impl EtcdTxn<'_> {
+impl<'s> EtcdTxn<'s> {
+    fn new(store: &'s EtcdStore) -> Self {
+        EtcdTxn { store, revision: None, compares: Vec::new(), seen: HashMap::new(), written: BTreeMap::new(), spans: HashMap::new() }
+    }
+
     fn options(&self) -> GetOptions {
         match self.revision {
             Some(r) => GetOptions::new().with_revision(r),
@@ -231,16 +293,22 @@ impl EtcdTxn<'_> {
         }
     }
 
-    /// Reads `key` and makes the commit depend on it being unchanged.
+    /// Reads `key` (this transaction's own write first) and makes the
+    /// commit depend on it being unchanged.
     fn read(&mut self, key: String) -> Result<Option<Vec<u8>>> {
+        if let Some(v) = self.written.get(&key).or_else(|| self.seen.get(&key)) {
+            return Ok(v.clone());
+        }
         let mut kv = self.store.client.kv_client();
         let response = self.store.run(kv.get(key.clone(), Some(self.options()))).map_err(|e| etcd("reading", e))?;
         if self.revision.is_none() {
             self.revision = response.header().map(|h| h.revision());
         }
         let found = response.kvs().first();
-        self.compares.push(Compare::mod_revision(key, CompareOp::Equal, found.map_or(0, |kv| kv.mod_revision())));
-        Ok(found.map(|kv| kv.value().to_vec()))
+        self.compares.push(Compare::mod_revision(key.clone(), CompareOp::Equal, found.map_or(0, |kv| kv.mod_revision())));
+        let value = found.map(|kv| kv.value().to_vec());
+        self.seen.insert(key, value.clone());
+        Ok(value)
     }
 
     /// The first or last history number under `prefix`.
@@ -258,11 +326,22 @@ impl EtcdTxn<'_> {
     }
 
     fn put(&mut self, key: String, value: &[u8]) {
-        self.ops.push(TxnOp::put(key, value.to_vec(), None));
+        self.written.insert(key, Some(value.to_vec()));
     }
 
     fn delete(&mut self, key: String) {
-        self.ops.push(TxnOp::delete(key, None));
+        self.written.insert(key, None);
+    }
+
+    /// The writes, one operation per key.
+    fn ops(&self) -> Vec<TxnOp> {
+        self.written
+            .iter()
+            .map(|(k, v)| match v {
+                Some(v) => TxnOp::put(k.clone(), v.clone(), None),
+                None => TxnOp::delete(k.clone(), None),
+            })
+            .collect()
     }
 }
 
@@ -284,10 +363,16 @@ impl EntryTxn for EtcdTxn<'_> {
         Ok(response.kvs().iter().find_map(|kv| parse::<RegistryEntry>("", kv.value()).ok()).map(|e| e.alpha.len()))
     }
     fn history_span(&mut self, key: &str) -> Result<Option<(u64, u64)>> {
+        if let Some(span) = self.spans.get(key) {
+            return Ok(*span);
+        }
         let prefix = self.store.key("history", &format!("{key}/"));
-        let Some(last) = self.history_end(&prefix, SortOrder::Descend)? else { return Ok(None) };
-        let first = self.history_end(&prefix, SortOrder::Ascend)?.unwrap_or(last);
-        Ok(Some((first, last)))
+        let span = match self.history_end(&prefix, SortOrder::Descend)? {
+            Some(last) => Some((self.history_end(&prefix, SortOrder::Ascend)?.unwrap_or(last), last)),
+            None => None,
+        };
+        self.spans.insert(key.to_owned(), span);
+        Ok(span)
     }
     fn put_entry(&mut self, key: &str, value: &[u8]) -> Result<()> {
         self.put(self.store.key("entries", key), value);
@@ -318,10 +403,17 @@ impl EntryTxn for EtcdTxn<'_> {
         // The number must still be free: another registry may have taken it.
         self.compares.push(Compare::create_revision(record.clone(), CompareOp::Equal, 0));
         self.put(record, value);
+        let first = self.spans.get(key).copied().flatten().map_or(seq, |(first, _)| first);
+        self.spans.insert(key.to_owned(), Some((first, seq)));
         Ok(())
     }
     fn remove_history(&mut self, key: &str, seq: u64) -> Result<()> {
         self.delete(self.store.key("history", &format!("{key}/{}", number(seq))));
+        if let Some(Some((first, last))) = self.spans.get(key).copied() {
+            if seq == first {
+                self.spans.insert(key.to_owned(), (seq < last).then_some((seq + 1, last)));
+            }
+        }
         Ok(())
     }
 }
