@@ -362,7 +362,7 @@ pub enum Backend {
 
 impl Backend {
     /// Group commit on redb ([`Store::apply_batch_at`]); on etcd each
-    /// contribution is its own transaction (`EtcdStore::apply_batch_at`).
+    /// entry's contributions share one transaction (`EtcdStore::apply_batch_at`).
     pub fn apply_batch(&self, batch: &[Contribution], policy: &Policy) -> Result<Vec<Result<ContributionAck>>> {
         let now = grip_node::unix_now();
         match self {
