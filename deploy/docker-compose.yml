@@ -2,7 +2,8 @@
 # router, the MuJoCo plant, ingest, estimator and planner; with the
 # monitoring profile, a Prometheus with the fleet's alert rules.
 # Rendered by `grip deploy render --robots 3` (deploy/fleet up runs it;
-# ROBOTS=N deploy/fleet up for another N);
+# ROBOTS=N deploy/fleet up for another N, ETCD=3 for the registry as two
+# instances over a 3-node etcd cluster);
 # edit the renderer (services/grip/src/deploy.rs), not this file.
 # Each container mounts only its own certificate and key (and the CA's
 # certificate, never its key) and runs as an unprivileged user: GRIP_UID,

@@ -1,6 +1,6 @@
 # The monitoring profile's Prometheus: Debian's own build of it (the
 # binary from the host's release's `prometheus` package, which
-# deploy/prometheus-bin.sh unpacks), on the same base as the fleet's
+# deploy/debian-bin.sh unpacks), on the same base as the fleet's
 # images; no network inside the build. Its configuration and alert rules
 # are mounted (deploy/prometheus/, rendered by `grip deploy render`).
 ARG BASE=debian:bookworm-slim

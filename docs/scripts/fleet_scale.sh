@@ -68,7 +68,8 @@ for n in "${sizes[@]}"; do
       c=$((zport + 20 + 2 * i)); p=$((c + 1))
       rm -rf "$work/etcd-$i"
       etcd --name "e$i" --data-dir "$work/etcd-$i" --listen-client-urls "http://127.0.0.1:$c" --advertise-client-urls "http://127.0.0.1:$c" \
-        --listen-peer-urls "http://127.0.0.1:$p" --initial-advertise-peer-urls "http://127.0.0.1:$p" --initial-cluster "$cluster" >"$work/etcd-$i.log" 2>&1 &
+        --listen-peer-urls "http://127.0.0.1:$p" --initial-advertise-peer-urls "http://127.0.0.1:$p" --initial-cluster "$cluster" \
+        --grpc-keepalive-min-time 1s >"$work/etcd-$i.log" 2>&1 &
       etcds+=($!)
       store+=(--etcd "127.0.0.1:$c")
     done

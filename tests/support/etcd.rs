@@ -18,6 +18,16 @@ pub struct Node {
     _peer: ReservedPort,
 }
 
+impl Node {
+    /// Stops the node without closing anything (SIGSTOP): its connections
+    /// stay open and nothing answers, as a frozen process or a gray
+    /// failure looks to a client.
+    pub fn freeze(&self) {
+        let status = Command::new("kill").args(["-STOP", &self.child.id().to_string()]).status().unwrap();
+        assert!(status.success(), "kill -STOP {}", self.name);
+    }
+}
+
 impl Drop for Node {
     fn drop(&mut self) {
         let _ = self.child.kill();
@@ -42,6 +52,8 @@ pub fn cluster(dir: &Path, n: usize) -> Vec<Node> {
                 .args(["--listen-client-urls", &url(client.port), "--advertise-client-urls", &url(client.port)])
                 .args(["--listen-peer-urls", &url(peer.port), "--initial-advertise-peer-urls", &url(peer.port)])
                 .args(["--initial-cluster", &initial.join(","), "--initial-cluster-state", "new"])
+                // The registry pings every second a node it waits on.
+                .args(["--grpc-keepalive-min-time", "1s"])
                 .stdout(Stdio::null())
                 .stderr(log)
                 .spawn()

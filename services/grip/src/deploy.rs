@@ -9,12 +9,15 @@
 //! plant, ingest, estimator and planner are clients of, on a network of its
 //! own; the on-board router connects to the fleet router, where the
 //! registry and operators are. Cut a robot off and its control loop keeps
-//! running through its own router.
+//! running through its own router. With `--etcd N` the registry is two
+//! stateless instances over an N-node etcd cluster, on a network only they
+//! and the store's nodes are on (etcd runs without TLS or auth here: the
+//! network is its access control).
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use grip_proto::{check_name, Keys};
-use grip_router::access::{self, onboard_identity, OnboardService, OPERATOR, REGISTRY, ROUTER};
+use grip_router::access::{self, onboard_identity, registry_instance, OnboardService, OPERATOR, REGISTRY, ROUTER};
 use grip_router::tls::{self, Credentials};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
@@ -34,6 +37,14 @@ pub const GATEWAY_TOKEN: &str = "gateway.token";
 /// (relative to the rendered folder) and in its container.
 const REGISTRY_DATA: &str = "./data/registry";
 const REGISTRY_DIR: &str = "/var/lib/grip";
+/// The registry over etcd: how many registry instances share the cluster
+/// (one may die; at most `access::MAX_REGISTRY_INSTANCES`), the nodes' ports, and where each keeps its data (on the
+/// host, `./data/etcd-N`; etcd makes the `data` folder itself, mode 0700).
+const REGISTRY_INSTANCES: usize = 2;
+const MAX_ETCD_NODES: usize = 7;
+const ETCD_CLIENT_PORT: u16 = 2379;
+const ETCD_PEER_PORT: u16 = 2380;
+const ETCD_DIR: &str = "/var/lib/etcd";
 /// Laps (there and back) of the compose scenario: about half an hour, so
 /// the robots still drive at the end of a 10-minute chaos run or memory
 /// watch (tests/chaos.sh, deploy/planner-memory.sh).
@@ -70,6 +81,11 @@ pub struct RenderArgs {
     /// Host port (on 127.0.0.1) of the monitoring profile's Prometheus.
     #[arg(long, default_value_t = 9090)]
     pub prometheus_port: u16,
+    /// Keep the registry in an etcd cluster of this many nodes (containers
+    /// etcd-1 ... etcd-N; odd, so that 3 outlive the loss of one), served
+    /// by two registry instances; 0: one registry over its redb file.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub etcd: usize,
 }
 
 /// The rendered files, relative to the output folder.
@@ -129,6 +145,9 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     }
     if !(dt.is_finite() && dt > 0.0) {
         bail!("model time step {dt} is not a positive number");
+    }
+    if args.etcd > MAX_ETCD_NODES {
+        bail!("--etcd {}: an etcd cluster here has 0 (no etcd: the registry's redb file) to {MAX_ETCD_NODES} nodes", args.etcd);
     }
     let keys = Keys::new(&args.fleet)?;
     let robots = robot_names(args.robots);
@@ -254,7 +273,8 @@ fn service(out: &mut String, c: Container) -> Result<()> {
     writeln!(out, "    hostname: {}", q(c.name))?;
     writeln!(out, "    command: {}", list(c.command))?;
     writeln!(out, "    networks: {}", list(c.networks))?;
-    let mut volumes = vec![format!("./zenoh:{ZENOH_DIR}:ro")];
+    // etcd reads no Zenoh configuration.
+    let mut volumes = if c.image == "etcd" { Vec::new() } else { vec![format!("./zenoh:{ZENOH_DIR}:ro")] };
     volumes.extend(c.volumes);
     writeln!(out, "    volumes:")?;
     for v in &volumes {
@@ -274,8 +294,9 @@ fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &st
         r#"# The grip fleet: a Zenoh router, the registry, and per robot an on-board
 # router, the MuJoCo plant, ingest, estimator and planner; with the
 # monitoring profile, a Prometheus with the fleet's alert rules.
-# Rendered by `grip deploy render --robots {n}` (deploy/fleet up runs it;
-# ROBOTS=N deploy/fleet up for another N);
+# Rendered by `grip deploy render --robots {n}{etcd_flag}` (deploy/fleet up runs it;
+# ROBOTS=N deploy/fleet up for another N, ETCD=3 for the registry as two
+# instances over a 3-node etcd cluster);
 # edit the renderer (services/grip/src/deploy.rs), not this file.
 # Each container mounts only its own certificate and key (and the CA's
 # certificate, never its key) and runs as an unprivileged user: GRIP_UID,
@@ -299,11 +320,17 @@ x-monitoring: &monitoring
   image: "grip-prometheus:local"
   user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
   restart: "on-failure"
-
+{etcd_anchor}
 services:
 "#,
         n = robots.len(),
         fleet = q(fleet),
+        etcd_flag = if args.etcd > 0 { format!(" --etcd {}", args.etcd) } else { String::new() },
+        etcd_anchor = if args.etcd > 0 {
+            "\nx-etcd: &etcd\n  image: \"grip-etcd:local\"\n  user: \"${GRIP_UID:-10001}:${GRIP_GID:-10001}\"\n  restart: \"on-failure\"\n"
+        } else {
+            ""
+        },
     ));
     let model = format!("{}:{MODEL}:ro", model_dir.display());
     let scenario = format!("./scenario.json:{SCENARIO}:ro");
@@ -315,11 +342,15 @@ services:
     let networks = [s("fleet")];
     let volumes = [tls_mounts(ROUTER), vec![token]].concat();
     service(&mut out, Container { name: ROUTER, image: "grip", command: &router, networks: &networks, volumes, extra: &ports })?;
-    let mut registry = vec![s("grip-registry"), s("--instance"), s(REGISTRY), s("--db"), format!("{REGISTRY_DIR}/registry.redb")];
-    registry.extend([s("--model"), s(model_id)]);
-    registry.extend(zcfg(REGISTRY));
-    let volumes = [tls_mounts(REGISTRY), vec![format!("{REGISTRY_DATA}:{REGISTRY_DIR}")]].concat();
-    service(&mut out, Container { name: REGISTRY, image: "grip", command: &registry, networks: &networks, volumes, extra: "" })?;
+    if args.etcd == 0 {
+        let mut registry = vec![s("grip-registry"), s("--instance"), s(REGISTRY), s("--db"), format!("{REGISTRY_DIR}/registry.redb")];
+        registry.extend([s("--model"), s(model_id)]);
+        registry.extend(zcfg(REGISTRY));
+        let volumes = [tls_mounts(REGISTRY), vec![format!("{REGISTRY_DATA}:{REGISTRY_DIR}")]].concat();
+        service(&mut out, Container { name: REGISTRY, image: "grip", command: &registry, networks: &networks, volumes, extra: "" })?;
+    } else {
+        etcd_registry(&mut out, args.etcd, fleet, model_id, &zcfg(REGISTRY))?;
+    }
     for robot in robots {
         let onboard = format!("{robot}-router");
         let net = format!("{robot}-net");
@@ -378,11 +409,62 @@ services:
     }
     out.push_str(&extra);
     out.push_str("\nnetworks:\n  fleet: {}\n");
+    if args.etcd > 0 {
+        // The store's network: its nodes and the registry instances only.
+        out.push_str("  store:\n    internal: true\n");
+    }
     for robot in robots {
         // A robot's own network: its containers and its on-board router only.
         out.push_str(&format!("  {robot}-net:\n    internal: true\n"));
     }
     Ok(out)
+}
+
+/// The name of etcd node `i` (1-based), its container's host name.
+fn etcd_node(i: usize) -> String {
+    format!("etcd-{i}")
+}
+
+/// The registry over etcd: `nodes` etcd containers forming one cluster on
+/// the `store` network, and [`REGISTRY_INSTANCES`] registries (one Zenoh
+/// identity, `registry`) on the fleet's network and the store's.
+fn etcd_registry(out: &mut String, nodes: usize, fleet: &str, model_id: &str, zenoh_config: &[String]) -> Result<()> {
+    let s = |v: &str| v.to_owned();
+    let peer_url = |i: usize| format!("http://{}:{ETCD_PEER_PORT}", etcd_node(i));
+    let cluster: Vec<String> = (1..=nodes).map(|i| format!("{}={}", etcd_node(i), peer_url(i))).collect();
+    for i in 1..=REGISTRY_INSTANCES {
+        let name = registry_instance(i);
+        let mut command = vec![s("grip-registry"), s("--instance"), name.clone()];
+        for n in 1..=nodes {
+            command.extend([s("--etcd"), format!("{}:{ETCD_CLIENT_PORT}", etcd_node(n))]);
+        }
+        command.extend([s("--model"), s(model_id)]);
+        command.extend(zenoh_config.iter().cloned());
+        let networks = [s("fleet"), s("store")];
+        service(
+            out,
+            Container { name: &name, image: "grip", command: &command, networks: &networks, volumes: tls_mounts(REGISTRY), extra: "" },
+        )?;
+    }
+    for i in 1..=nodes {
+        let name = etcd_node(i);
+        let mut command = vec![s("etcd"), s("--name"), name.clone(), s("--data-dir"), format!("{ETCD_DIR}/data")];
+        command.extend([s("--listen-client-urls"), format!("http://0.0.0.0:{ETCD_CLIENT_PORT}")]);
+        command.extend([s("--advertise-client-urls"), format!("http://{name}:{ETCD_CLIENT_PORT}")]);
+        command.extend([s("--listen-peer-urls"), format!("http://0.0.0.0:{ETCD_PEER_PORT}")]);
+        command.extend([s("--initial-advertise-peer-urls"), peer_url(i)]);
+        command.extend([s("--initial-cluster"), cluster.join(",")]);
+        command.extend([s("--initial-cluster-state"), s("new"), s("--initial-cluster-token"), format!("grip-{fleet}")]);
+        command.extend([s("--logger"), s("zap"), s("--log-outputs"), s("stderr")]);
+        // The registry pings a node it waits on every second (to find one cut off).
+        command.extend([s("--grpc-keepalive-min-time"), s("1s")]);
+        // A node back from a partition asks before it calls an election
+        // (the default from etcd 3.5 on), instead of unseating the leader.
+        command.push(s("--pre-vote"));
+        let volumes = vec![format!("./data/{name}:{ETCD_DIR}")];
+        service(out, Container { name: &name, image: "etcd", command: &command, networks: &[s("store")], volumes, extra: "" })?;
+    }
+    Ok(())
 }
 
 /// Writes the rendered files under `out`, each through a temporary file
@@ -423,6 +505,7 @@ mod tests {
             port: 7447,
             rest_port: 8000,
             prometheus_port: 9090,
+            etcd: 0,
         }
     }
 
@@ -498,6 +581,40 @@ mod tests {
             assert!(config.contains(&format!("/etc/grip/tls/robot-2-{service}.key")), "{config}");
         }
         assert!(compose.matches("user: \"${GRIP_UID:-10001}:${GRIP_GID:-10001}\"").count() == 3, "all three images run unprivileged");
+    }
+
+    #[test]
+    fn the_registry_over_etcd_is_two_instances_on_a_network_only_they_and_the_store_reach() {
+        let rendered = render_for(&RenderArgs { etcd: 3, ..args(2) }, "0123456789abcdef0123456789abcdef", 0.1).expect("render");
+        let compose = &rendered.files.iter().find(|(p, _)| p == Path::new("docker-compose.yml")).expect("compose").1;
+        // A service's lines: its name's, then those indented under it.
+        let block = |name: &str| {
+            let mut lines = compose.lines().skip_while(|l| *l != format!("  {name}:"));
+            let head = lines.next().unwrap_or_else(|| panic!("no service {name}"));
+            let body: Vec<&str> = lines.take_while(|l| l.starts_with("    ")).collect();
+            format!("{head}\n{}", body.join("\n"))
+        };
+        assert!(!compose.contains("\n  registry:\n"), "the redb registry is rendered beside etcd's");
+        for i in 1..=2 {
+            let registry = block(&format!("registry-{i}"));
+            assert!(registry.contains("--etcd\", \"etcd-1:2379\", \"--etcd\", \"etcd-2:2379\", \"--etcd\", \"etcd-3:2379\""), "{registry}");
+            assert!(registry.contains("networks: [\"fleet\", \"store\"]"), "{registry}");
+            assert!(!registry.contains("--db"), "{registry}");
+        }
+        for i in 1..=3 {
+            let node = block(&format!("etcd-{i}"));
+            assert!(node.contains("<<: *etcd") && node.contains("networks: [\"store\"]"), "{node}");
+            assert!(node.contains("etcd-1=http://etcd-1:2380,etcd-2=http://etcd-2:2380,etcd-3=http://etcd-3:2380"), "{node}");
+            assert!(node.contains(&format!("\"--advertise-client-urls\", \"http://etcd-{i}:2379\"")), "{node}");
+            // The registry pings a node every second; a node back from a partition asks before it calls an election.
+            assert!(node.contains("\"--grpc-keepalive-min-time\", \"1s\"") && node.contains("\"--pre-vote\""), "{node}");
+            // Its data and nothing else: no key, no Zenoh configuration.
+            assert!(node.contains(&format!("\"./data/etcd-{i}:/var/lib/etcd\"")) && !node.contains("/etc/grip"), "{node}");
+        }
+        assert!(compose.contains("  store:\n    internal: true\n"), "the store's network reaches outside");
+        // Nothing of a robot is on the store's network.
+        assert_eq!(compose.matches("\"store\"]").count(), 2 + 3, "{compose}");
+        assert!(render_for(&RenderArgs { etcd: 8, ..args(2) }, "0123456789abcdef0123456789abcdef", 0.1).is_err());
     }
 
     #[test]

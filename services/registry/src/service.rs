@@ -85,14 +85,21 @@ pub struct RegistryOptions {
     /// any of its nodes, HOST:PORT). Several registry processes may share
     /// one cluster, and the fleet keeps its registry when one of them or a
     /// minority of etcd's nodes is lost (docs/scale.md). No start-up
-    /// backup: etcd takes its own (`etcdctl snapshot save`).
+    /// backup: etcd takes its own (`etcdctl snapshot save`). The nodes
+    /// should run with `--grpc-keepalive-min-time 1s`: the registry pings
+    /// a node it waits on every second, to find one cut off.
+    // Listed in --help only where built with etcd: scripts test for it.
     #[arg(long = "etcd", value_name = "HOST:PORT")]
+    #[cfg_attr(not(feature = "etcd"), arg(hide = true))]
     pub etcd: Vec<String>,
     /// Where the registry's keys start in etcd (default `grip/<fleet>/registry/`).
     #[arg(long, value_name = "PREFIX", requires = "etcd")]
+    #[cfg_attr(not(feature = "etcd"), arg(hide = true))]
     pub etcd_prefix: Option<String>,
-    /// How long to wait for etcd to connect and answer (ms).
-    #[arg(long, value_name = "MS", default_value_t = 5000)]
+    /// How long to wait for etcd to connect and answer one request (ms);
+    /// a node that does not answer in time is left for the next.
+    #[arg(long, value_name = "MS", default_value_t = 2000)]
+    #[cfg_attr(not(feature = "etcd"), arg(hide = true))]
     pub etcd_timeout_ms: u64,
 }
 

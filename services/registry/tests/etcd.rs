@@ -2,7 +2,8 @@
 //! loopback (Debian's `etcd-server`; `.ci/run` installs it): it decides
 //! exactly as the redb store does, two registries racing for one entry
 //! lose no contribution, and a 3-node cluster that loses a node mid-load
-//! keeps every acknowledged contribution and goes on answering.
+//! (killed, or frozen with its connections open) keeps every acknowledged
+//! contribution and goes on answering.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 // The workspace's test build enables it (grip's dev-dependencies).
 #![cfg(feature = "etcd")]
@@ -51,6 +52,15 @@ fn contribution(robot: &str, terrain: &str, offset: f64, fit: u64) -> Contributi
     }
 }
 
+/// A contribution of another model width (3) than the others (2).
+fn three_wide(robot: &str, terrain: &str) -> Contribution {
+    Contribution {
+        alpha: vec![1.0, 2.0, 3.0],
+        covariance: vec![0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 0.04],
+        ..contribution(robot, terrain, 0.0, 1)
+    }
+}
+
 fn policy() -> Policy {
     Policy { version_after: 2, ..Policy::default() }
 }
@@ -73,11 +83,7 @@ fn etcd_decides_as_the_redb_store_does() {
         contribution("a", "grass", 0.0, 1),
         contribution("b", "grass", 0.05, 1),
         contribution("c", "ice", -0.1, 1),
-        Contribution {
-            alpha: vec![1.0, 2.0, 3.0],
-            covariance: vec![0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 0.04],
-            ..contribution("d", "mud", 0.0, 1)
-        },
+        three_wide("d", "mud"),
         Contribution { samples: 2, ..contribution("e", "grass", 0.0, 1) },
         contribution("a", "grass", 3.0, 2),
         contribution("b", "grass", 3.02, 2),
@@ -107,6 +113,31 @@ fn etcd_decides_as_the_redb_store_does() {
         let theirs = again.apply_at(c, &policy(), 100.0).unwrap();
         assert_eq!(outcome(&ours.unwrap()), outcome(&theirs), "batched contribution {i}: {c:?}");
     }
+    // A second batch over the entries the first made: existing entries
+    // are committed in parallel, the new terrains after them in order (the
+    // first sets the model's width for the next).
+    let second = vec![
+        contribution("d", "grass", 3.0, 3),
+        contribution("e", "ice", -0.1, 2),
+        three_wide("f", "clay"),
+        contribution("g", "sand", 0.2, 1),
+        contribution("h", "ice", -0.12, 3),
+        contribution("i", "sand", 0.21, 1),
+        contribution("j", "clay", 0.0, 1),
+    ];
+    let acks = std::thread::scope(|s| s.spawn(|| batched.apply_batch_at(&second, &policy(), 200.0)).join().unwrap());
+    let mut second_outcomes = Vec::new();
+    for (i, (ours, c)) in acks.into_iter().zip(&second).enumerate() {
+        let theirs = again.apply_at(c, &policy(), 200.0).unwrap();
+        let ours = ours.unwrap();
+        assert_eq!(outcome(&ours), outcome(&theirs), "second batch, contribution {i}: {c:?}");
+        second_outcomes.push(ours.outcome);
+    }
+    // Fused into the existing entries, one new terrain of another width refused, two created.
+    assert!(matches!(second_outcomes[1], ContributionOutcome::Fused), "{second_outcomes:?}");
+    assert!(matches!(second_outcomes[2], ContributionOutcome::Rejected(_)), "{second_outcomes:?}");
+    assert!(matches!(second_outcomes[3], ContributionOutcome::Created), "{second_outcomes:?}");
+    assert!(matches!(second_outcomes[6], ContributionOutcome::Created), "{second_outcomes:?}");
     let (m, grass) = (model(), "grass".to_owned());
     let batched_history = std::thread::scope(|s| s.spawn(|| batched.history(&m, &grass).unwrap()).join().unwrap()).items;
     assert_eq!(format!("{batched_history:?}"), format!("{:?}", again.history(&m, &grass).unwrap().items));
@@ -162,6 +193,24 @@ fn two_registries_racing_for_one_entry_lose_no_contribution() {
 
 #[test]
 fn a_cluster_that_loses_a_node_mid_load_keeps_every_acknowledged_contribution() {
+    a_cluster_keeps_every_acknowledged_contribution(Fault::Kill);
+}
+
+/// A node that stops answering without closing its connections (a frozen
+/// process): the store must move on to another node by itself, not keep
+/// sending it a share of the requests and waiting out each one.
+#[test]
+fn a_cluster_with_a_node_that_stops_answering_keeps_every_acknowledged_contribution() {
+    a_cluster_keeps_every_acknowledged_contribution(Fault::Freeze);
+}
+
+#[derive(Debug)]
+enum Fault {
+    Kill,
+    Freeze,
+}
+
+fn a_cluster_keeps_every_acknowledged_contribution(fault: Fault) {
     let dir = tempfile::tempdir().unwrap();
     let mut nodes = cluster(dir.path(), 3);
     let rt = tokio::runtime::Runtime::new().unwrap();
@@ -172,10 +221,14 @@ fn a_cluster_that_loses_a_node_mid_load_keeps_every_acknowledged_contribution() 
     let start = Instant::now();
     for i in 0..120u64 {
         if i == 40 {
-            // The node the client is most likely on: the first endpoint.
-            let node = nodes.remove(0);
-            killed = Some(node.name.clone());
-            drop(node);
+            // The node the store sends its requests to.
+            let pinned = store.pinned_endpoint().to_owned();
+            let at = endpoints(&nodes).iter().position(|e| *e == pinned).expect("the pinned node is one of the cluster's");
+            killed = Some(nodes[at].name.clone());
+            match fault {
+                Fault::Kill => drop(nodes.remove(at)),
+                Fault::Freeze => nodes[at].freeze(),
+            }
         }
         let c = contribution(&format!("r{}", i % 4), "grass", 0.001 * i as f64, i);
         let tried = Instant::now();
@@ -204,7 +257,7 @@ fn a_cluster_that_loses_a_node_mid_load_keeps_every_acknowledged_contribution() 
         assert!(copies >= 1, "acknowledged contribution lost after node {killed:?} died: {c:?}");
     }
     println!(
-        "{} contributions acknowledged in {:.1} s with node {killed:?} killed at the 41st; longest wait for one acknowledgement {:.0} ms",
+        "{} contributions acknowledged in {:.1} s with node {killed:?} ({fault:?}) at the 41st; longest wait for one acknowledgement {:.0} ms",
         acknowledged.len(),
         start.elapsed().as_secs_f64(),
         gap.as_secs_f64() * 1e3

@@ -19,6 +19,16 @@ pub const REGISTRY: &str = "registry";
 pub const OPERATOR: &str = "operator";
 pub const ROUTER: &str = "router";
 
+/// Registry processes sharing one store (etcd) run as instances
+/// `registry-1` ... `registry-N` of the one `registry` identity, each with
+/// its own health and liveliness keys; this many at most.
+pub const MAX_REGISTRY_INSTANCES: usize = 8;
+
+/// The instance name of the `i`-th (1-based) of several registry processes.
+pub fn registry_instance(i: usize) -> String {
+    format!("{REGISTRY}-{i}")
+}
+
 const PUT: &[&str] = &["put", "delete"];
 const SUBSCRIBE: &[&str] = &["declare_subscriber"];
 const SERVE: &[&str] = &["declare_queryable", "reply"];
@@ -112,8 +122,14 @@ pub fn fleet_router(keys: &Keys, robots: &[String]) -> Result<Value, NameError> 
         check_name("robot", robot)?;
         acl.subject(robot, robot_ingress(keys, robot)?, robot_egress(keys, robot)?);
     }
-    let registry_keys = vec![keys.registry_all(), keys.health_of_instance(REGISTRY)?];
-    acl.subject(REGISTRY, vec![(SERVE, registry_keys), (TOKEN, vec![keys.alive_of_instance(REGISTRY)?])], vec![]);
+    let instances: Vec<String> = std::iter::once(REGISTRY.to_owned()).chain((1..=MAX_REGISTRY_INSTANCES).map(registry_instance)).collect();
+    let mut registry_keys = vec![keys.registry_all()];
+    let mut alive = Vec::new();
+    for instance in &instances {
+        registry_keys.push(keys.health_of_instance(instance)?);
+        alive.push(keys.alive_of_instance(instance)?);
+    }
+    acl.subject(REGISTRY, vec![(SERVE, registry_keys), (TOKEN, alive)], vec![]);
     acl.subject(
         OPERATOR,
         vec![

@@ -48,6 +48,9 @@ pub(crate) struct Fleet {
     /// With the monitoring profile's Prometheus (left out of the chaos
     /// run, whose memory watch would see its samples pile up).
     monitoring: bool,
+    robots: usize,
+    /// Nodes of the registry's etcd cluster (0: the registry's redb file).
+    etcd: usize,
     _reserved: [crate::ports::ReservedPort; 3],
 }
 
@@ -71,6 +74,8 @@ impl Fleet {
             rest_port,
             prometheus_port,
             monitoring: false,
+            robots: ROBOTS.len(),
+            etcd: 0,
             _reserved: reserved,
         }
     }
@@ -81,7 +86,14 @@ impl Fleet {
         self
     }
 
-    /// `deploy/fleet VERB` for this fleet, three robots.
+    /// The same fleet with `robots` robots and the registry over an
+    /// etcd cluster of `nodes` containers (`ETCD=nodes deploy/fleet up`).
+    pub(crate) fn sized(mut self, robots: usize, nodes: usize) -> Fleet {
+        (self.robots, self.etcd) = (robots, nodes);
+        self
+    }
+
+    /// `deploy/fleet VERB` for this fleet.
     pub(crate) fn script(&self, verb: &str) -> Command {
         let mut c = Command::new(repo().join("deploy/fleet"));
         c.arg(verb)
@@ -92,7 +104,8 @@ impl Fleet {
             .env("GRIP_REST_PORT", self.rest_port.to_string())
             .env("GRIP_PROMETHEUS_PORT", self.prometheus_port.to_string())
             .env("MONITORING", if self.monitoring { "1" } else { "0" })
-            .env("ROBOTS", "3");
+            .env("ROBOTS", self.robots.to_string())
+            .env("ETCD", self.etcd.to_string());
         c
     }
 
@@ -411,16 +424,16 @@ pub(crate) async fn operator(dir: &Path) -> Session {
         .expect("operator session")
 }
 
-async fn entries(session: &Session) -> BTreeMap<String, RegistryEntry> {
+pub(crate) async fn entries(session: &Session) -> BTreeMap<String, RegistryEntry> {
     let replies = get_all::<RegistryEntry>(session, &format!("grip/{FLEET}/registry/entry/*/*"), None, Duration::from_secs(2)).await;
     replies.into_iter().flatten().flatten().map(|(_, e)| (e.terrain.clone(), e)).collect()
 }
 
-async fn health(session: &Session, service: &str, robot: &str) -> Option<Health> {
+pub(crate) async fn health(session: &Session, service: &str, robot: &str) -> Option<Health> {
     get_one::<Health>(session, &format!("grip/{FLEET}/health/{service}/{robot}"), None, Duration::from_secs(2)).await.ok()
 }
 
-fn counter(h: &Health, name: &str) -> u64 {
+pub(crate) fn counter(h: &Health, name: &str) -> u64 {
     h.counters.get(name).copied().unwrap_or(0)
 }
 

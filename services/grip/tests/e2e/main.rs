@@ -10,6 +10,7 @@ mod ports;
 mod chaos;
 mod cli;
 mod compose;
+mod compose_etcd;
 mod fleet;
 mod logs;
 mod monitoring;

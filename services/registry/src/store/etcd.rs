@@ -24,7 +24,9 @@
 //! The model width read for a new terrain is not part of the compare (two
 //! registries creating different terrains of one model at once with
 //! different widths could both succeed; a contribution's width is checked
-//! against its own model's manifest elsewhere).
+//! against its own model's manifest elsewhere). Within one registry's
+//! batch, entries that exist are committed in parallel and new terrains
+//! after them, one at a time, so a batch decides as it would one by one.
 
 use super::{apply_one, entry_key, parse, split_key, EntryTxn, Readable, Result, StoreError};
 use crate::policy::Policy;
@@ -33,6 +35,8 @@ use grip_proto::msg::{Contribution, ContributionAck, ContributionRecord, EntryRe
 use grip_proto::ModelId;
 use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::runtime::Handle;
 
@@ -46,13 +50,33 @@ const MAX_ATTEMPTS: u32 = 32;
 /// takes at most 128 operations a transaction by default.
 const PER_TRANSACTION: usize = 32;
 
+/// How often the client pings an etcd node it waits on, and how long it
+/// waits for the answer before it takes the node for gone. etcd refuses
+/// pings more often than its `--grpc-keepalive-min-time` (default 5 s),
+/// so its nodes run with `--grpc-keepalive-min-time 1s` (as
+/// `grip deploy render --etcd` renders them).
+const KEEP_ALIVE_INTERVAL: Duration = Duration::from_secs(1);
+const KEEP_ALIVE_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// Most entries of one batch committed at once (one thread each): their
+/// keys are disjoint, so their transactions cannot conflict, and a batch's
+/// wait is then its slowest entry's round trips, not their sum.
+const PARALLEL_ENTRIES: usize = 8;
+
 /// A connection to an etcd cluster holding one fleet's registry.
 /// `Send + Sync`; its blocking methods run the client on the runtime it
 /// was opened in and must be called from a blocking thread (tokio's
 /// `spawn_blocking`, or outside any runtime), as redb's are.
+///
+/// One client per node, and every request goes to one of them, the pinned
+/// node, until a request to it fails; then the next node is pinned. A
+/// balanced client over all nodes keeps sending a share of its requests to
+/// a node that holds its connections open and answers nothing (a frozen
+/// process), each waiting out the timeout; pinned, that costs one request.
 #[derive(Clone)]
 pub struct EtcdStore {
-    client: Client,
+    nodes: Vec<(String, Client)>,
+    pinned: Arc<AtomicUsize>,
     prefix: String,
     runtime: Handle,
 }
@@ -81,14 +105,66 @@ impl EtcdStore {
             what: "the etcd client needs a tokio runtime".into(),
             source: std::io::Error::other(e.to_string()),
         })?;
-        let options = etcd_client::ConnectOptions::new().with_connect_timeout(timeout).with_timeout(timeout);
-        let what = format!("connecting to etcd at {}", endpoints.join(","));
-        let connect = Client::connect(endpoints.to_vec(), Some(options));
-        let client = block(&runtime, connect).map_err(|e| etcd(&what, e))?;
-        let store = EtcdStore { client, prefix: prefix.to_owned(), runtime };
-        // A cluster that accepted the connection but has no quorum answers nothing: find out now.
-        store.len()?;
-        Ok(store)
+        // HTTP/2 pings, while requests are out, find a node cut off the
+        // network (its connection stays open, nothing comes back) before
+        // `timeout`: the request fails and the next node is pinned.
+        let options = etcd_client::ConnectOptions::new()
+            .with_connect_timeout(timeout)
+            .with_timeout(timeout)
+            .with_keep_alive(KEEP_ALIVE_INTERVAL, KEEP_ALIVE_TIMEOUT)
+            .with_keep_alive_while_idle(false);
+        if endpoints.is_empty() {
+            return Err(StoreError::Failed("no etcd endpoint given".into()));
+        }
+        let mut nodes = Vec::with_capacity(endpoints.len());
+        for endpoint in endpoints {
+            let connect = Client::connect([endpoint.as_str()], Some(options.clone()));
+            let client = block(&runtime, connect).map_err(|e| etcd(&format!("connecting to etcd at {endpoint}"), e))?;
+            nodes.push((endpoint.clone(), client));
+        }
+        let store = EtcdStore { nodes, pinned: Arc::new(AtomicUsize::new(0)), prefix: prefix.to_owned(), runtime };
+        // A cluster that accepted the connection but has no quorum answers
+        // nothing: find out now, from the first node that answers.
+        let mut last = None;
+        for _ in 0..store.nodes.len() {
+            match store.len() {
+                Ok(_) => return Ok(store),
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.unwrap_or_else(|| StoreError::Failed("no etcd node answered".into())))
+    }
+
+    /// The node (`host:port`) requests go to now.
+    pub fn pinned_endpoint(&self) -> &str {
+        &self.nodes[self.pinned().0].0
+    }
+
+    /// The pinned node: its index and client.
+    fn pinned(&self) -> (usize, &Client) {
+        let i = self.pinned.load(Ordering::Relaxed) % self.nodes.len();
+        (i, &self.nodes[i].1)
+    }
+
+    /// A request to node `i` failed: pin the next one (unless another
+    /// thread has moved on already).
+    fn fail_over(&self, i: usize) {
+        let next = (i + 1) % self.nodes.len();
+        if next != i && self.pinned.compare_exchange(i, next, Ordering::Relaxed, Ordering::Relaxed).is_ok() {
+            tracing::warn!(from = self.nodes[i].0, to = self.nodes[next].0, "etcd node did not answer: moving to the next");
+        }
+    }
+
+    /// One request to the pinned node; on failure the next node is pinned.
+    fn request<T, Fut>(&self, what: &str, f: impl FnOnce(Client) -> Fut) -> Result<T>
+    where
+        Fut: Future<Output = std::result::Result<T, etcd_client::Error>>,
+    {
+        let (i, client) = self.pinned();
+        self.run(f(client.clone())).map_err(|e| {
+            self.fail_over(i);
+            etcd(what, e)
+        })
     }
 
     fn key(&self, table: &str, rest: &str) -> String {
@@ -100,14 +176,12 @@ impl EtcdStore {
     }
 
     fn range(&self, what: &str, prefix: String, options: GetOptions) -> Result<Vec<KeyValue>> {
-        let mut kv = self.client.kv_client();
-        let response = self.run(kv.get(prefix, Some(options.with_prefix()))).map_err(|e| etcd(what, e))?;
+        let response = self.request(what, |c| async move { c.kv_client().get(prefix, Some(options.with_prefix())).await })?;
         Ok(response.kvs().to_vec())
     }
 
     fn one(&self, what: &str, key: String) -> Result<Option<Vec<u8>>> {
-        let mut kv = self.client.kv_client();
-        let response = self.run(kv.get(key, None)).map_err(|e| etcd(what, e))?;
+        let response = self.request(what, |c| async move { c.kv_client().get(key, None).await })?;
         Ok(response.kvs().first().map(|kv| kv.value().to_vec()))
     }
 
@@ -115,15 +189,18 @@ impl EtcdStore {
     /// again from a fresh read each time another registry changed the
     /// entry first.
     pub fn apply_at(&self, c: &Contribution, policy: &Policy, now: f64) -> Result<ContributionAck> {
-        let mut results = self.apply_to_one_entry(&[c], policy, now);
+        let mut results = self.apply_to_one_entry(&[c], policy, now, false).unwrap_or_default();
         results.pop().unwrap_or_else(|| Err(StoreError::Failed("no result".into())))
     }
 
     /// Group commit on etcd: the contributions to one entry, in order, go
     /// into one transaction of up to [`PER_TRANSACTION`] (each decided
-    /// over what the ones before it wrote), entries one after another in
-    /// the order they first appear. Each result is as
-    /// [`EtcdStore::apply_at`]'s would be in the batch's order.
+    /// over what the ones before it wrote). Entries that exist are
+    /// committed at once, up to [`PARALLEL_ENTRIES`]; a group that would
+    /// create a terrain goes after them, one after another in the order
+    /// they first appear, because a new terrain's width is checked against
+    /// the model's other entries, which an earlier group may create. Each
+    /// result is as [`EtcdStore::apply_at`]'s would be in the batch's order.
     pub fn apply_batch_at(&self, batch: &[Contribution], policy: &Policy, now: f64) -> Vec<Result<ContributionAck>> {
         let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
         for (i, c) in batch.iter().enumerate() {
@@ -134,49 +211,92 @@ impl EtcdStore {
             }
         }
         let mut out: Vec<Option<Result<ContributionAck>>> = batch.iter().map(|_| None).collect();
-        // One entry after another, not in parallel: a new terrain's width
-        // is checked against the model's other entries, which an earlier
-        // group may have just created.
-        for (_, members) in &groups {
-            let contributions: Vec<&Contribution> = members.iter().map(|&i| &batch[i]).collect();
-            for (&i, r) in members.iter().zip(self.apply_to_one_entry(&contributions, policy, now)) {
-                out[i] = Some(r);
+        let members_of = |members: &[usize]| -> Vec<&Contribution> { members.iter().map(|&i| &batch[i]).collect() };
+        let mut creating = Vec::new();
+        for wave in groups.chunks(PARALLEL_ENTRIES) {
+            let results: Vec<Option<Vec<Result<ContributionAck>>>> = if let [(_, members)] = wave {
+                vec![self.apply_to_one_entry(&members_of(members), policy, now, true)]
+            } else {
+                std::thread::scope(|scope| {
+                    let running: Vec<_> = wave
+                        .iter()
+                        .map(|(_, members)| scope.spawn(move || self.apply_to_one_entry(&members_of(members), policy, now, true)))
+                        .collect();
+                    // A thread that panicked leaves its members without a result: failed, below.
+                    running.into_iter().map(|t| t.join().unwrap_or_else(|_| Some(Vec::new()))).collect()
+                })
+            };
+            for ((_, members), result) in wave.iter().zip(results) {
+                match result {
+                    Some(results) => members.iter().zip(results).for_each(|(&i, r)| out[i] = Some(r)),
+                    None => creating.push(members),
+                }
             }
+        }
+        for members in creating {
+            let results = self.apply_to_one_entry(&members_of(members), policy, now, false).unwrap_or_default();
+            members.iter().zip(results).for_each(|(&i, r)| out[i] = Some(r));
         }
         out.into_iter().map(|r| r.unwrap_or_else(|| Err(StoreError::Failed("no result".into())))).collect()
     }
 
-    /// Contributions to one entry, committed [`PER_TRANSACTION`] at a time.
-    fn apply_to_one_entry(&self, contributions: &[&Contribution], policy: &Policy, now: f64) -> Vec<Result<ContributionAck>> {
+    /// Contributions to one entry, committed [`PER_TRANSACTION`] at a time;
+    /// `None`, with nothing committed, where `defer_creating` and the first
+    /// transaction would read the model's width (the entry does not exist).
+    fn apply_to_one_entry(
+        &self,
+        contributions: &[&Contribution],
+        policy: &Policy,
+        now: f64,
+        defer_creating: bool,
+    ) -> Option<Vec<Result<ContributionAck>>> {
         let mut out = Vec::with_capacity(contributions.len());
-        for chunk in contributions.chunks(PER_TRANSACTION) {
-            out.extend(self.commit_chunk(chunk, policy, now));
+        for (n, chunk) in contributions.chunks(PER_TRANSACTION).enumerate() {
+            // After a first commit the entry exists (a chunk that creates
+            // nothing read the width, and was deferred).
+            out.extend(self.commit_chunk(chunk, policy, now, defer_creating && n == 0)?);
         }
-        out
+        Some(out)
     }
 
-    fn commit_chunk(&self, chunk: &[&Contribution], policy: &Policy, now: f64) -> Vec<Result<ContributionAck>> {
-        let all_fail = |why: String| chunk.iter().map(|_| Err(StoreError::Failed(why.clone()))).collect();
-        for _ in 0..MAX_ATTEMPTS {
+    fn commit_chunk(
+        &self,
+        chunk: &[&Contribution],
+        policy: &Policy,
+        now: f64,
+        defer_creating: bool,
+    ) -> Option<Vec<Result<ContributionAck>>> {
+        let all_fail = |why: String| Some(chunk.iter().map(|_| Err(StoreError::Failed(why.clone()))).collect());
+        let mut unanswered_reads = 0;
+        'attempts: for _ in 0..MAX_ATTEMPTS {
             let mut txn = EtcdTxn::new(self);
             let mut results = Vec::with_capacity(chunk.len());
             for c in chunk {
                 match apply_one(&mut txn, c, policy, now) {
-                    // The store itself failed: nothing of the chunk is committed.
+                    // A read failed (nothing is written before the commit):
+                    // again on the next node, once per node at most.
+                    Err(StoreError::Remote { .. }) if unanswered_reads + 1 < self.nodes.len() => {
+                        unanswered_reads += 1;
+                        continue 'attempts;
+                    }
                     Err(e @ StoreError::Remote { .. }) => return all_fail(e.to_string()),
                     other => results.push(other),
                 }
             }
-            let ops = txn.ops();
-            let commit = Txn::new().when(txn.compares).and_then(ops);
-            let mut kv = self.client.kv_client();
-            match self.run(kv.txn(commit)) {
-                Ok(response) if response.succeeded() => return results,
+            if defer_creating && txn.read_width {
+                return None;
+            }
+            let commit = Txn::new().when(std::mem::take(&mut txn.compares)).and_then(txn.ops());
+            // Not tried again on another node when it fails: it may have
+            // been committed (the estimator sends the contribution again,
+            // and its report replaces itself in the entry).
+            match txn.request("committing contributions", |c| async move { c.kv_client().txn(commit).await }) {
+                Ok(response) if response.succeeded() => return Some(results),
                 Ok(_) => continue,
-                Err(e) => return all_fail(etcd("committing contributions", e).to_string()),
+                Err(e) => return all_fail(e.to_string()),
             }
         }
-        chunk.iter().map(|c| Err(StoreError::Contended { key: entry_key(&c.model_id, &c.terrain), attempts: MAX_ATTEMPTS })).collect()
+        Some(chunk.iter().map(|c| Err(StoreError::Contended { key: entry_key(&c.model_id, &c.terrain), attempts: MAX_ATTEMPTS })).collect())
     }
 
     pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
@@ -248,9 +368,8 @@ impl EtcdStore {
 
     /// Number of entries.
     pub fn len(&self) -> Result<u64> {
-        let mut kv = self.client.kv_client();
-        let options = GetOptions::new().with_prefix().with_count_only();
-        let response = self.run(kv.get(self.key("entries", ""), Some(options))).map_err(|e| etcd("counting entries", e))?;
+        let (key, options) = (self.key("entries", ""), GetOptions::new().with_prefix().with_count_only());
+        let response = self.request("counting entries", |c| async move { c.kv_client().get(key, Some(options)).await })?;
         Ok(response.count().max(0) as u64)
     }
 
@@ -269,6 +388,10 @@ fn block<T>(runtime: &Handle, f: impl Future<Output = T>) -> T {
 /// read what the earlier ones wrote.
 struct EtcdTxn<'s> {
     store: &'s EtcdStore,
+    /// The node every request of this transaction goes to (the pinned one
+    /// when it began), and its client.
+    node: usize,
+    client: Client,
     /// The revision every read is at: the first read's.
     revision: Option<i64>,
     compares: Vec<Compare>,
@@ -279,11 +402,36 @@ struct EtcdTxn<'s> {
     written: BTreeMap<String, Option<Vec<u8>>>,
     /// Each entry's history numbers as this transaction leaves them.
     spans: HashMap<String, Option<(u64, u64)>>,
+    /// Whether a decision read the model's width (a terrain new to it).
+    read_width: bool,
 }
 
 impl<'s> EtcdTxn<'s> {
     fn new(store: &'s EtcdStore) -> Self {
-        EtcdTxn { store, revision: None, compares: Vec::new(), seen: HashMap::new(), written: BTreeMap::new(), spans: HashMap::new() }
+        let (node, client) = store.pinned();
+        EtcdTxn {
+            store,
+            node,
+            client: client.clone(),
+            revision: None,
+            compares: Vec::new(),
+            seen: HashMap::new(),
+            written: BTreeMap::new(),
+            spans: HashMap::new(),
+            read_width: false,
+        }
+    }
+
+    /// One request to this transaction's node; on failure the store pins
+    /// the next node.
+    fn request<T, Fut>(&self, what: &str, f: impl FnOnce(Client) -> Fut) -> Result<T>
+    where
+        Fut: Future<Output = std::result::Result<T, etcd_client::Error>>,
+    {
+        self.store.run(f(self.client.clone())).map_err(|e| {
+            self.store.fail_over(self.node);
+            etcd(what, e)
+        })
     }
 
     fn options(&self) -> GetOptions {
@@ -299,8 +447,8 @@ impl<'s> EtcdTxn<'s> {
         if let Some(v) = self.written.get(&key).or_else(|| self.seen.get(&key)) {
             return Ok(v.clone());
         }
-        let mut kv = self.store.client.kv_client();
-        let response = self.store.run(kv.get(key.clone(), Some(self.options()))).map_err(|e| etcd("reading", e))?;
+        let (k, options) = (key.clone(), self.options());
+        let response = self.request("reading", |c| async move { c.kv_client().get(k, Some(options)).await })?;
         if self.revision.is_none() {
             self.revision = response.header().map(|h| h.revision());
         }
@@ -313,9 +461,9 @@ impl<'s> EtcdTxn<'s> {
 
     /// The first or last history number under `prefix`.
     fn history_end(&mut self, prefix: &str, order: SortOrder) -> Result<Option<u64>> {
-        let mut kv = self.store.client.kv_client();
-        let options = self.options().with_prefix().with_keys_only().with_sort(SortTarget::Key, order).with_limit(1);
-        let response = self.store.run(kv.get(prefix.to_owned(), Some(options))).map_err(|e| etcd("reading history", e))?;
+        let (k, options) =
+            (prefix.to_owned(), self.options().with_prefix().with_keys_only().with_sort(SortTarget::Key, order).with_limit(1));
+        let response = self.request("reading history", |c| async move { c.kv_client().get(k, Some(options)).await })?;
         if self.revision.is_none() {
             self.revision = response.header().map(|h| h.revision());
         }
@@ -356,10 +504,9 @@ impl EntryTxn for EtcdTxn<'_> {
         self.read(self.store.key("reports", &format!("{key}/{slot}")))
     }
     fn model_width(&mut self, model: &ModelId) -> Result<Option<usize>> {
-        let mut kv = self.store.client.kv_client();
-        let prefix = self.store.key("entries", &format!("{model}/"));
-        let options = self.options().with_prefix();
-        let response = self.store.run(kv.get(prefix, Some(options))).map_err(|e| etcd("reading the model's entries", e))?;
+        self.read_width = true;
+        let (prefix, options) = (self.store.key("entries", &format!("{model}/")), self.options().with_prefix());
+        let response = self.request("reading the model's entries", |c| async move { c.kv_client().get(prefix, Some(options)).await })?;
         Ok(response.kvs().iter().find_map(|kv| parse::<RegistryEntry>("", kv.value()).ok()).map(|e| e.alpha.len()))
     }
     fn history_span(&mut self, key: &str) -> Result<Option<(u64, u64)>> {

@@ -81,7 +81,12 @@ fn a_robot_is_sent_only_its_own_data_and_the_registrys_replies() {
 #[test]
 fn only_the_registry_answers_registry_keys_and_operators_cannot_command() {
     let acl = fleet_router(&keys(), &robots()).expect("acl");
-    assert_eq!(may(&acl, REGISTRY, "declare_queryable"), vec![keys().registry_all(), "grip/f/health/*/registry".to_owned()]);
+    // Its own health, as the one registry or as each of several sharing etcd.
+    let served = may(&acl, REGISTRY, "declare_queryable");
+    assert_eq!(served[..3], [keys().registry_all(), "grip/f/health/*/registry".to_owned(), "grip/f/health/*/registry-1".to_owned()]);
+    assert_eq!(served.len(), 2 + MAX_REGISTRY_INSTANCES);
+    assert!(served.iter().all(|k| k == &keys().registry_all() || k.starts_with("grip/f/health/*/registry")), "{served:?}");
+    assert!(may(&acl, "robot-1", "declare_queryable").iter().all(|k| !k.contains("/registry")), "a robot serves registry keys");
     assert!(may(&acl, REGISTRY, "put").is_empty());
     assert_eq!(may(&acl, OPERATOR, "put"), vec![keys().any_robot("goal")]);
     let reads = may(&acl, OPERATOR, "query");
