@@ -394,6 +394,13 @@ impl Shared {
             Err(e) => Err(format!("store task failed: {e}")),
         };
         self.counters.set_gauge("store.last_call_ms", started.elapsed().as_secs_f64() * 1e3);
+        #[cfg(feature = "etcd")]
+        if let Backend::Etcd(etcd) = &*self.store {
+            let moved = etcd.take_failovers();
+            if moved > 0 {
+                self.counters.add("etcd.failovers", moved);
+            }
+        }
         let mut fault = self.store_fault.lock().unwrap_or_else(|p| p.into_inner());
         match &result {
             Ok(_) => *fault = None,

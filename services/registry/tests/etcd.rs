@@ -218,6 +218,7 @@ fn a_cluster_keeps_every_acknowledged_contribution(fault: Fault) {
     let mut acknowledged = Vec::new();
     let mut gap = Duration::ZERO;
     let mut killed = None;
+    let mut lost: Option<String> = None;
     let start = Instant::now();
     for i in 0..120u64 {
         if i == 40 {
@@ -225,6 +226,7 @@ fn a_cluster_keeps_every_acknowledged_contribution(fault: Fault) {
             let pinned = store.pinned_endpoint().to_owned();
             let at = endpoints(&nodes).iter().position(|e| *e == pinned).expect("the pinned node is one of the cluster's");
             killed = Some(nodes[at].name.clone());
+            lost = Some(pinned);
             match fault {
                 Fault::Kill => drop(nodes.remove(at)),
                 Fault::Freeze => nodes[at].freeze(),
@@ -256,6 +258,9 @@ fn a_cluster_keeps_every_acknowledged_contribution(fault: Fault) {
         let copies = history.iter().filter(|r| &r.contribution == c).count();
         assert!(copies >= 1, "acknowledged contribution lost after node {killed:?} died: {c:?}");
     }
+    // It moved off the lost node, and says so.
+    assert_ne!(Some(store.pinned_endpoint().to_owned()), lost, "still on the lost node");
+    assert!(store.take_failovers() >= 1, "no failover counted");
     println!(
         "{} contributions acknowledged in {:.1} s with node {killed:?} ({fault:?}) at the 41st; longest wait for one acknowledgement {:.0} ms",
         acknowledged.len(),

@@ -147,12 +147,13 @@ async fn the_compose_registry_over_etcd_loses_no_acknowledged_contribution_to_a_
         gaps.iter().map(|(phase, gap)| format!("{phase} {:.1} s", gap.as_secs_f64())).collect()
     };
     eprintln!(
-        "compose registry over etcd: {serving} and etcd-1 killed, etcd-2 cut off for {:.0} s; {} contributions acknowledged ({start} before the faults), {} accepted records in {survivor}'s history, {unacknowledged} sends timed out and were sent again; longest ack {ack_max_ms:.0} ms; the operator's longest wait for entries: {}; {survivor} received {}",
+        "compose registry over etcd: {serving} and etcd-1 killed, etcd-2 cut off for {:.0} s; {} contributions acknowledged ({start} before the faults), {} accepted records in {survivor}'s history, {unacknowledged} sends timed out and were sent again; longest ack {ack_max_ms:.0} ms; the operator's longest wait for entries: {}; {survivor} received {} and moved to another etcd node {} times",
         cut_s,
         acked.values().sum::<u64>(),
         ROBOTS.iter().map(|r| kept(r)).sum::<u64>(),
         gaps.join(", "),
         counter(&survivor_health, "contributions.received"),
+        counter(&survivor_health, "etcd.failovers"),
     );
     assert!(end > start, "no contribution acknowledged during the faults");
 }

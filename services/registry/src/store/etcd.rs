@@ -35,7 +35,7 @@ use grip_proto::msg::{Contribution, ContributionAck, ContributionRecord, EntryRe
 use grip_proto::ModelId;
 use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::runtime::Handle;
@@ -77,6 +77,8 @@ const PARALLEL_ENTRIES: usize = 8;
 pub struct EtcdStore {
     nodes: Vec<(String, Client)>,
     pinned: Arc<AtomicUsize>,
+    /// Moves to the next node not yet reported ([`EtcdStore::take_failovers`]).
+    failovers: Arc<AtomicU64>,
     prefix: String,
     runtime: Handle,
 }
@@ -122,7 +124,13 @@ impl EtcdStore {
             let client = block(&runtime, connect).map_err(|e| etcd(&format!("connecting to etcd at {endpoint}"), e))?;
             nodes.push((endpoint.clone(), client));
         }
-        let store = EtcdStore { nodes, pinned: Arc::new(AtomicUsize::new(0)), prefix: prefix.to_owned(), runtime };
+        let store = EtcdStore {
+            nodes,
+            pinned: Arc::new(AtomicUsize::new(0)),
+            failovers: Arc::new(AtomicU64::new(0)),
+            prefix: prefix.to_owned(),
+            runtime,
+        };
         // A cluster that accepted the connection but has no quorum answers
         // nothing: find out now, from the first node that answers.
         let mut last = None;
@@ -140,6 +148,12 @@ impl EtcdStore {
         &self.nodes[self.pinned().0].0
     }
 
+    /// How often the store moved to the next node since the last call
+    /// (the registry counts them: `etcd.failovers`).
+    pub fn take_failovers(&self) -> u64 {
+        self.failovers.swap(0, Ordering::Relaxed)
+    }
+
     /// The pinned node: its index and client.
     fn pinned(&self) -> (usize, &Client) {
         let i = self.pinned.load(Ordering::Relaxed) % self.nodes.len();
@@ -151,6 +165,7 @@ impl EtcdStore {
     fn fail_over(&self, i: usize) {
         let next = (i + 1) % self.nodes.len();
         if next != i && self.pinned.compare_exchange(i, next, Ordering::Relaxed, Ordering::Relaxed).is_ok() {
+            self.failovers.fetch_add(1, Ordering::Relaxed);
             tracing::warn!(from = self.nodes[i].0, to = self.nodes[next].0, "etcd node did not answer: moving to the next");
         }
     }
