@@ -121,7 +121,7 @@ impl EtcdStore {
         let mut nodes = Vec::with_capacity(endpoints.len());
         for endpoint in endpoints {
             let connect = Client::connect([endpoint.as_str()], Some(options.clone()));
-            let client = block(&runtime, connect).map_err(|e| etcd(&format!("connecting to etcd at {endpoint}"), e))?;
+            let client = runtime.block_on(connect).map_err(|e| etcd(&format!("connecting to etcd at {endpoint}"), e))?;
             nodes.push((endpoint.clone(), client));
         }
         let store = EtcdStore {
@@ -176,6 +176,14 @@ impl EtcdStore {
         Fut: Future<Output = std::result::Result<T, etcd_client::Error>>,
     {
         let (i, client) = self.pinned();
+        self.request_on(i, client, what, f)
+    }
+
+    /// One request to node `i` (its `client`); on failure the next node is pinned.
+    fn request_on<T, Fut>(&self, i: usize, client: &Client, what: &str, f: impl FnOnce(Client) -> Fut) -> Result<T>
+    where
+        Fut: Future<Output = std::result::Result<T, etcd_client::Error>>,
+    {
         self.run(f(client.clone())).map_err(|e| {
             self.fail_over(i);
             etcd(what, e)
@@ -187,7 +195,8 @@ impl EtcdStore {
     }
 
     fn run<T>(&self, f: impl Future<Output = T>) -> T {
-        block(&self.runtime, f)
+        // From a thread that may block (see the type's comment).
+        self.runtime.block_on(f)
     }
 
     fn range(&self, what: &str, prefix: String, options: GetOptions) -> Result<Vec<KeyValue>> {
@@ -393,11 +402,6 @@ impl EtcdStore {
     }
 }
 
-/// Runs `f` to completion on `runtime` from a thread that may block.
-fn block<T>(runtime: &Handle, f: impl Future<Output = T>) -> T {
-    runtime.block_on(f)
-}
-
 /// Contributions' reads at one revision, and the writes that commit only
 /// if those reads still hold. Later contributions in the same transaction
 /// read what the earlier ones wrote.
@@ -443,10 +447,7 @@ impl<'s> EtcdTxn<'s> {
     where
         Fut: Future<Output = std::result::Result<T, etcd_client::Error>>,
     {
-        self.store.run(f(self.client.clone())).map_err(|e| {
-            self.store.fail_over(self.node);
-            etcd(what, e)
-        })
+        self.store.request_on(self.node, &self.client, what, f)
     }
 
     fn options(&self) -> GetOptions {
