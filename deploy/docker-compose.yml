@@ -1,4 +1,5 @@
-# The grip fleet: a Zenoh router, the registry, and per robot an on-board
+# The grip fleet: a Zenoh router, the HTTP gateway (on the operators'
+# network, which no robot joins), the registry, and per robot an on-board
 # router, the MuJoCo plant, ingest, estimator and planner; with the
 # monitoring profile, a Prometheus with the fleet's alert rules.
 # Rendered by `grip deploy render --robots 3` (deploy/fleet up runs it;
@@ -13,6 +14,7 @@ version: "2.4"
 x-grip: &grip
   image: "grip:local"
   user: "${GRIP_UID:-10001}:${GRIP_GID:-10001}"
+  dns_opt: ["timeout:1", "attempts:1"]
   environment:
     GRIP_FLEET: "demo"
     RUST_LOG: "info"
@@ -21,26 +23,39 @@ x-grip: &grip
 x-plant: &plant
   image: "grip-plant:local"
   user: "${GRIP_UID:-10001}:${GRIP_GID:-10001}"
+  dns_opt: ["timeout:1", "attempts:1"]
   restart: "on-failure"
 
 x-monitoring: &monitoring
   image: "grip-prometheus:local"
   user: "${GRIP_UID:-10001}:${GRIP_GID:-10001}"
+  dns_opt: ["timeout:1", "attempts:1"]
   restart: "on-failure"
 
 services:
   router:
     <<: *grip
     hostname: "router"
-    command: ["grip-router", "--instance", "router", "--rest", "0.0.0.0:8000", "--rest-token-file", "/etc/grip/tls/gateway.token", "--zenoh-config", "/etc/grip/zenoh/router.json5"]
-    networks: ["fleet"]
+    command: ["grip-router", "--instance", "router", "--zenoh-config", "/etc/grip/zenoh/router.json5"]
+    networks: ["fleet", "operator"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
       - "./tls/ca.pem:/etc/grip/tls/ca.pem:ro"
       - "./tls/router.pem:/etc/grip/tls/router.pem:ro"
       - "./tls/router.key:/etc/grip/tls/router.key:ro"
+    ports: ["127.0.0.1:7447:7447"]
+  gateway:
+    <<: *grip
+    hostname: "gateway"
+    command: ["grip-router", "--instance", "gateway", "--rest", "0.0.0.0:8000", "--rest-token-file", "/etc/grip/tls/gateway.token", "--zenoh-config", "/etc/grip/zenoh/gateway.json5"]
+    networks: ["operator"]
+    volumes:
+      - "./zenoh:/etc/grip/zenoh:ro"
+      - "./tls/ca.pem:/etc/grip/tls/ca.pem:ro"
+      - "./tls/gateway.pem:/etc/grip/tls/gateway.pem:ro"
+      - "./tls/gateway.key:/etc/grip/tls/gateway.key:ro"
       - "./tls/gateway.token:/etc/grip/tls/gateway.token:ro"
-    ports: ["127.0.0.1:7447:7447", "127.0.0.1:8000:8000"]
+    ports: ["127.0.0.1:8000:8000"]
   registry:
     <<: *grip
     hostname: "registry"
@@ -218,7 +233,7 @@ services:
     <<: *monitoring
     hostname: "prometheus"
     command: ["prometheus", "--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/tmp/prometheus", "--web.listen-address=0.0.0.0:9090"]
-    networks: ["fleet"]
+    networks: ["operator"]
     volumes:
       - "./prometheus:/etc/prometheus:ro"
       - "./tls/gateway.token:/etc/grip/tls/gateway.token:ro"
@@ -227,6 +242,7 @@ services:
 
 networks:
   fleet: {}
+  operator: {}
   robot-1-net:
     internal: true
   robot-2-net:

@@ -1,5 +1,5 @@
-# Alert rules for a grip fleet, on the metrics of the fleet router's
-# gateway (`GET /metrics`, services/router/src/metrics.rs). The monitoring
+# Alert rules for a grip fleet, on the metrics of the HTTP gateway
+# (`grip-router --rest`: `GET /metrics`, services/router/src/metrics.rs). The monitoring
 # profile's Prometheus evaluates them (MONITORING=1 deploy/fleet up; see
 # deploy/README.md); `grip deploy render` copies this file next to its
 # prometheus.yml. Their unit tests: alerts.test.yml beside this file
@@ -86,5 +86,5 @@ groups:
         labels:
           severity: critical
         annotations:
-          summary: "the fleet router's gateway does not answer scrapes"
-          description: "Prometheus has not read {{ $labels.instance }}/metrics for 15 s: check the router and the gateway token."
+          summary: "the HTTP gateway does not answer scrapes"
+          description: "Prometheus has not read {{ $labels.instance }}/metrics for 15 s: check the gateway, its uplink to the fleet router, and its token."

@@ -1,6 +1,6 @@
 # Rendered by `grip deploy render`; edit the renderer, not this file.
 # The Prometheus of the compose fleet's monitoring profile
-# (MONITORING=1 deploy/fleet up): it scrapes the fleet router's gateway and
+# (MONITORING=1 deploy/fleet up): it scrapes the HTTP gateway and
 # evaluates alerts.yml (a copy of services/grip/prometheus/alerts.yml).
 global:
   scrape_interval: 5s
@@ -16,4 +16,4 @@ scrape_configs:
       type: "Bearer"
       credentials_file: "/etc/grip/tls/gateway.token"
     static_configs:
-      - targets: ["router:8000"]
+      - targets: ["gateway:8000"]

@@ -78,7 +78,7 @@ tests:
       # Two refusal counters of one service: summed, not a collision.
       - series: 'grip_contributions_rejected_stale_total{fleet="demo",service="registry",instance="registry"}'
         values: '0+1x40'
-      - series: 'up{job="grip",instance="router:8000"}'
+      - series: 'up{job="grip",instance="gateway:8000"}'
         values: '1x20 0x20'
     alert_rule_test:
       - eval_time: 1m
@@ -97,7 +97,7 @@ tests:
       - eval_time: 6m
         alertname: GripGatewayUnreachable
         exp_alerts:
-          - exp_labels: {severity: critical, job: grip, instance: "router:8000"}
+          - exp_labels: {severity: critical, job: grip, instance: "gateway:8000"}
             exp_annotations:
-              summary: "the fleet router's gateway does not answer scrapes"
-              description: "Prometheus has not read router:8000/metrics for 15 s: check the router and the gateway token."
+              summary: "the HTTP gateway does not answer scrapes"
+              description: "Prometheus has not read gateway:8000/metrics for 15 s: check the gateway, its uplink to the fleet router, and its token."

@@ -9,7 +9,8 @@
 //! plant, ingest, estimator and planner are clients of, on a network of its
 //! own; the on-board router connects to the fleet router, where the
 //! registry and operators are. Cut a robot off and its control loop keeps
-//! running through its own router. With `--etcd N` the registry is two
+//! running through its own router. The HTTP gateway is a router of its
+//! own on an operators' network that no robot joins. With `--etcd N` the registry is two
 //! stateless instances over an N-node etcd cluster, on a network only they
 //! and the store's nodes are on (etcd runs without TLS or auth here: the
 //! network is its access control).
@@ -17,7 +18,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use grip_proto::{check_name, Keys};
-use grip_router::access::{self, onboard_identity, registry_instance, OnboardService, OPERATOR, REGISTRY, ROUTER};
+use grip_router::access::{self, onboard_identity, registry_instance, OnboardService, GATEWAY, OPERATOR, REGISTRY, ROUTER};
 use grip_router::tls::{self, Credentials};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
@@ -31,7 +32,7 @@ const MODEL: &str = "/opt/grip/model";
 const PORT: u16 = 7447;
 const REST_PORT: u16 = 8000;
 /// The HTTP gateway's bearer token, beside the certificates (deploy/fleet
-/// makes it; only the fleet router's container mounts it).
+/// makes it; only the gateway's and Prometheus' containers mount it).
 pub const GATEWAY_TOKEN: &str = "gateway.token";
 /// Where the registry keeps its database and start-up backup, on the host
 /// (relative to the rendered folder) and in its container.
@@ -75,7 +76,7 @@ pub struct RenderArgs {
     /// Host port (on 127.0.0.1) of the fleet router, for operators.
     #[arg(long, default_value_t = 7447)]
     pub port: u16,
-    /// Host port (on 127.0.0.1) of the router's HTTP gateway.
+    /// Host port (on 127.0.0.1) of the HTTP gateway.
     #[arg(long, default_value_t = 8000)]
     pub rest_port: u16,
     /// Host port (on 127.0.0.1) of the monitoring profile's Prometheus.
@@ -103,7 +104,7 @@ pub fn robot_names(n: usize) -> Vec<String> {
 /// the fleet's roles, then per robot its on-board router's and one for each
 /// service on board.
 pub fn certificate_names(n: usize) -> Result<Vec<String>> {
-    let mut names = vec![format!("{ROUTER}:localhost"), REGISTRY.to_owned(), OPERATOR.to_owned()];
+    let mut names = vec![format!("{ROUTER}:localhost"), REGISTRY.to_owned(), OPERATOR.to_owned(), GATEWAY.to_owned()];
     for r in robot_names(n) {
         names.push(format!("{r}:{r}-router"));
         for service in OnboardService::ALL {
@@ -159,6 +160,8 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     };
     add(format!("{ROUTER}.json5"), tls::router(&listen, &[], &creds(ROUTER), access::fleet_router(&keys, &robots)?))?;
     add(format!("{REGISTRY}.json5"), tls::client(&tls_endpoint(ROUTER), &creds(REGISTRY)))?;
+    // The gateway's router connects to the fleet router and listens on no Zenoh endpoint.
+    add(format!("{GATEWAY}.json5"), tls::router(&[], &tls_endpoint(ROUTER), &creds(GATEWAY), access::gateway_router(&keys)))?;
     for robot in &robots {
         let onboard = format!("{robot}-router");
         add(format!("{onboard}.json5"), tls::router(&listen, &tls_endpoint(ROUTER), &creds(robot), access::onboard_router(&keys, robot)?))?;
@@ -203,13 +206,13 @@ pub fn scenario(robots: &[String]) -> Value {
     })
 }
 
-/// The monitoring profile's Prometheus: the fleet router's gateway scraped
+/// The monitoring profile's Prometheus: the gateway scraped
 /// every 5 s with the gateway's token, the alert rules evaluated as often.
 fn prometheus_config() -> String {
     format!(
         r#"# Rendered by `grip deploy render`; edit the renderer, not this file.
 # The Prometheus of the compose fleet's monitoring profile
-# (MONITORING=1 deploy/fleet up): it scrapes the fleet router's gateway and
+# (MONITORING=1 deploy/fleet up): it scrapes the HTTP gateway and
 # evaluates alerts.yml (a copy of services/grip/prometheus/alerts.yml).
 global:
   scrape_interval: 5s
@@ -225,7 +228,7 @@ scrape_configs:
       type: "Bearer"
       credentials_file: "{TLS_DIR}/{GATEWAY_TOKEN}"
     static_configs:
-      - targets: ["{ROUTER}:{REST_PORT}"]
+      - targets: ["{GATEWAY}:{REST_PORT}"]
 "#
     )
 }
@@ -284,6 +287,13 @@ fn service(out: &mut String, c: Container) -> Result<()> {
     Ok(())
 }
 
+/// Name lookups that fail in 1 s, not glibc's 2 x 5 s. On an internal
+/// network Docker's DNS forwards a name it does not know (a stopped
+/// container's) to servers it cannot reach, so a client retrying its
+/// restarted router waited up to 10 s in one lookup (`getent ahosts` of a
+/// missing name on an internal network: 10,015 ms, with these 1,015 ms).
+const DNS_OPTIONS: &str = "  dns_opt: [\"timeout:1\", \"attempts:1\"]\n";
+
 fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &str, dt: f64) -> Result<String> {
     let fleet = args.fleet.as_str();
     check_name("fleet", fleet)?;
@@ -291,7 +301,8 @@ fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &st
     let zcfg = |name: &str| vec![s("--zenoh-config"), format!("{ZENOH_DIR}/{name}.json5")];
     let mut out = String::new();
     out.push_str(&format!(
-        r#"# The grip fleet: a Zenoh router, the registry, and per robot an on-board
+        r#"# The grip fleet: a Zenoh router, the HTTP gateway (on the operators'
+# network, which no robot joins), the registry, and per robot an on-board
 # router, the MuJoCo plant, ingest, estimator and planner; with the
 # monitoring profile, a Prometheus with the fleet's alert rules.
 # Rendered by `grip deploy render --robots {n}{etcd_flag}` (deploy/fleet up runs it;
@@ -306,7 +317,7 @@ version: "2.4"
 x-grip: &grip
   image: "grip:local"
   user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
-  environment:
+{dns}  environment:
     GRIP_FLEET: {fleet}
     RUST_LOG: "info"
   restart: "on-failure"
@@ -314,34 +325,44 @@ x-grip: &grip
 x-plant: &plant
   image: "grip-plant:local"
   user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
-  restart: "on-failure"
+{dns}  restart: "on-failure"
 
 x-monitoring: &monitoring
   image: "grip-prometheus:local"
   user: "${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}"
-  restart: "on-failure"
+{dns}  restart: "on-failure"
 {etcd_anchor}
 services:
 "#,
         n = robots.len(),
         fleet = q(fleet),
+        dns = DNS_OPTIONS,
         etcd_flag = if args.etcd > 0 { format!(" --etcd {}", args.etcd) } else { String::new() },
         etcd_anchor = if args.etcd > 0 {
-            "\nx-etcd: &etcd\n  image: \"grip-etcd:local\"\n  user: \"${GRIP_UID:-10001}:${GRIP_GID:-10001}\"\n  restart: \"on-failure\"\n"
+            format!("\nx-etcd: &etcd\n  image: \"grip-etcd:local\"\n  user: \"${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}\"\n{DNS_OPTIONS}  restart: \"on-failure\"\n")
         } else {
-            ""
+            String::new()
         },
     ));
     let model = format!("{}:{MODEL}:ro", model_dir.display());
     let scenario = format!("./scenario.json:{SCENARIO}:ro");
     let token = format!("./tls/{GATEWAY_TOKEN}:{TLS_DIR}/{GATEWAY_TOKEN}:ro");
-    let mut router = vec![s("grip-router"), s("--instance"), s(ROUTER), s("--rest"), format!("0.0.0.0:{REST_PORT}")];
-    router.extend([s("--rest-token-file"), format!("{TLS_DIR}/{GATEWAY_TOKEN}")]);
+    let mut router = vec![s("grip-router"), s("--instance"), s(ROUTER)];
     router.extend(zcfg(ROUTER));
-    let ports = format!("    ports: [\"127.0.0.1:{}:{PORT}\", \"127.0.0.1:{}:{REST_PORT}\"]\n", args.port, args.rest_port);
-    let networks = [s("fleet")];
-    let volumes = [tls_mounts(ROUTER), vec![token]].concat();
+    let ports = format!("    ports: [\"127.0.0.1:{}:{PORT}\"]\n", args.port);
+    let volumes = tls_mounts(ROUTER);
+    let networks = [s("fleet"), s("operator")];
     service(&mut out, Container { name: ROUTER, image: "grip", command: &router, networks: &networks, volumes, extra: &ports })?;
+    // The HTTP gateway: a router of its own on the operators' network,
+    // which robots do not join, so no robot can even open its port.
+    let mut gateway = vec![s("grip-router"), s("--instance"), s(GATEWAY), s("--rest"), format!("0.0.0.0:{REST_PORT}")];
+    gateway.extend([s("--rest-token-file"), format!("{TLS_DIR}/{GATEWAY_TOKEN}")]);
+    gateway.extend(zcfg(GATEWAY));
+    let ports = format!("    ports: [\"127.0.0.1:{}:{REST_PORT}\"]\n", args.rest_port);
+    let volumes = [tls_mounts(GATEWAY), vec![token]].concat();
+    let operators = [s("operator")];
+    service(&mut out, Container { name: GATEWAY, image: "grip", command: &gateway, networks: &operators, volumes, extra: &ports })?;
+    let networks = [s("fleet")];
     if args.etcd == 0 {
         let mut registry = vec![s("grip-registry"), s("--instance"), s(REGISTRY), s("--db"), format!("{REGISTRY_DIR}/registry.redb")];
         registry.extend([s("--model"), s(model_id)]);
@@ -403,12 +424,15 @@ services:
     ];
     let extra = format!("    profiles: [\"monitoring\"]\n    ports: [\"127.0.0.1:{}:{PROMETHEUS_PORT}\"]\n", args.prometheus_port);
     writeln!(out, "  prometheus:\n    <<: *monitoring\n    hostname: \"prometheus\"\n    command: {}", list(&prometheus))?;
-    writeln!(out, "    networks: {}\n    volumes:", list(&networks))?;
+    writeln!(out, "    networks: {}\n    volumes:", list(&operators))?;
     for v in [format!("./prometheus:{PROMETHEUS_DIR}:ro"), format!("./tls/{GATEWAY_TOKEN}:{TLS_DIR}/{GATEWAY_TOKEN}:ro")] {
         writeln!(out, "      - {}", q(&v))?;
     }
     out.push_str(&extra);
-    out.push_str("\nnetworks:\n  fleet: {}\n");
+    // The operators' network: the gateway, the fleet router (the gateway's
+    // uplink) and Prometheus; not internal, so the gateway's port can be
+    // published on the host.
+    out.push_str("\nnetworks:\n  fleet: {}\n  operator: {}\n");
     if args.etcd > 0 {
         // The store's network: its nodes and the registry instances only.
         out.push_str("  store:\n    internal: true\n");
@@ -509,6 +533,14 @@ mod tests {
         }
     }
 
+    /// A service's lines in a compose file: its name's, then those indented under it.
+    fn service_block(compose: &str, name: &str) -> String {
+        let mut lines = compose.lines().skip_while(|l| *l != format!("  {name}:"));
+        let head = lines.next().unwrap_or_else(|| panic!("no service {name}"));
+        let body: Vec<&str> = lines.take_while(|l| l.starts_with("    ")).collect();
+        format!("{head}\n{}", body.join("\n"))
+    }
+
     /// deploy/ holds the N = 3 render; GRIP_BLESS=1 rewrites it.
     #[test]
     fn the_committed_deploy_files_are_the_current_render() {
@@ -541,15 +573,40 @@ mod tests {
         }
         let scenario: Value = serde_json::from_str(&file("scenario.json")).expect("scenario");
         assert_eq!(scenario["robots"].as_array().map(Vec::len), Some(5));
-        // Prometheus only with its profile, scraping the fleet router's gateway.
+        // Prometheus only with its profile, scraping the gateway.
         let prometheus = compose.split("  prometheus:\n").nth(1).expect("a prometheus service");
         assert!(prometheus.contains("    profiles: [\"monitoring\"]\n"), "{prometheus}");
-        assert!(file("prometheus/prometheus.yml").contains("targets: [\"router:8000\"]"));
+        assert!(file("prometheus/prometheus.yml").contains("targets: [\"gateway:8000\"]"));
         assert_eq!(file("prometheus/alerts.yml"), ALERT_RULES);
         let names = certificate_names(2).expect("names");
-        assert_eq!(names[..4], ["router:localhost", "registry", "operator", "robot-1:robot-1-router"]);
-        assert_eq!(names[4..9], ["robot-1-plant", "robot-1-ingest", "robot-1-estimator", "robot-1-planner", "robot-2:robot-2-router"]);
-        assert_eq!(names.len(), 3 + 2 * 5);
+        assert_eq!(names[..5], ["router:localhost", "registry", "operator", "gateway", "robot-1:robot-1-router"]);
+        assert_eq!(names[5..10], ["robot-1-plant", "robot-1-ingest", "robot-1-estimator", "robot-1-planner", "robot-2:robot-2-router"]);
+        assert_eq!(names.len(), 4 + 2 * 5);
+    }
+
+    #[test]
+    fn the_gateway_listens_only_on_the_operators_network() {
+        let rendered = render_for(&args(2), "0123456789abcdef0123456789abcdef", 0.1).expect("render");
+        let compose = &rendered.files.iter().find(|(p, _)| p == Path::new("docker-compose.yml")).expect("compose").1;
+        let line = |name: &str, field: &str| {
+            let block = service_block(compose, name);
+            block.lines().find(|l| l.trim_start().starts_with(field)).map(|l| l.trim().to_owned()).unwrap_or_default()
+        };
+        assert_eq!(line("gateway", "networks:"), "networks: [\"operator\"]");
+        assert_eq!(line("gateway", "ports:"), "ports: [\"127.0.0.1:8000:8000\"]");
+        assert!(line("gateway", "command:").contains("\"--rest\", \"0.0.0.0:8000\", \"--rest-token-file\""));
+        assert_eq!(line("router", "networks:"), "networks: [\"fleet\", \"operator\"]");
+        assert_eq!(line("router", "ports:"), "ports: [\"127.0.0.1:7447:7447\"]");
+        assert!(!line("router", "command:").contains("--rest"), "{}", line("router", "command:"));
+        assert_eq!(line("prometheus", "networks:"), "networks: [\"operator\"]");
+        for name in ["registry", "robot-1-router", "robot-2-planner"] {
+            assert!(!line(name, "networks:").contains("operator"), "{name} is on the operators' network");
+        }
+        // The gateway's router listens on no Zenoh endpoint and connects to the fleet router.
+        let config = &rendered.files.iter().find(|(p, _)| p == Path::new("zenoh/gateway.json5")).expect("gateway config").1;
+        let config: Value = serde_json::from_str(config.split_once('\n').map(|(_, j)| j).unwrap_or("")).expect("json");
+        assert_eq!(config["listen"]["endpoints"], json!([]));
+        assert_eq!(config["connect"]["endpoints"], json!(["tls/router:7447"]));
     }
 
     #[test]
@@ -570,7 +627,8 @@ mod tests {
             }
         }
         let keys_of = |name: &str| blocks.iter().find(|(n, _)| n == name).map(|(_, k)| k.clone()).expect(name);
-        assert_eq!(keys_of("router"), ["router.key", GATEWAY_TOKEN]);
+        assert_eq!(keys_of("router"), ["router.key"]);
+        assert_eq!(keys_of("gateway"), ["gateway.key", GATEWAY_TOKEN]);
         assert_eq!(keys_of("registry"), ["registry.key"]);
         assert_eq!(keys_of("robot-1-router"), ["robot-1.key"]);
         // Prometheus reads the gateway with its token, and holds no key.
@@ -581,19 +639,15 @@ mod tests {
             assert!(config.contains(&format!("/etc/grip/tls/robot-2-{service}.key")), "{config}");
         }
         assert!(compose.matches("user: \"${GRIP_UID:-10001}:${GRIP_GID:-10001}\"").count() == 3, "all three images run unprivileged");
+        // Every image fails a lookup of a stopped container's name in 1 s.
+        assert_eq!(compose.matches(DNS_OPTIONS).count(), 3, "every image's DNS options");
     }
 
     #[test]
     fn the_registry_over_etcd_is_two_instances_on_a_network_only_they_and_the_store_reach() {
         let rendered = render_for(&RenderArgs { etcd: 3, ..args(2) }, "0123456789abcdef0123456789abcdef", 0.1).expect("render");
         let compose = &rendered.files.iter().find(|(p, _)| p == Path::new("docker-compose.yml")).expect("compose").1;
-        // A service's lines: its name's, then those indented under it.
-        let block = |name: &str| {
-            let mut lines = compose.lines().skip_while(|l| *l != format!("  {name}:"));
-            let head = lines.next().unwrap_or_else(|| panic!("no service {name}"));
-            let body: Vec<&str> = lines.take_while(|l| l.starts_with("    ")).collect();
-            format!("{head}\n{}", body.join("\n"))
-        };
+        let block = |name: &str| service_block(compose, name);
         assert!(!compose.contains("\n  registry:\n"), "the redb registry is rendered beside etcd's");
         for i in 1..=2 {
             let registry = block(&format!("registry-{i}"));

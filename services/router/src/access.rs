@@ -8,7 +8,9 @@
 //!   of its services may use only the keys of its role ([`onboard_router`]);
 //! - the registry alone answers registry keys;
 //! - operators read state, health and the registry and send goals, but
-//!   cannot publish commands, coefficients or contributions.
+//!   cannot publish commands, coefficients or contributions; so may the
+//!   HTTP gateway, a router of its own on the operators' network
+//!   ([`gateway_router`]), which also serves its own health.
 
 use grip_proto::names::NameError;
 use grip_proto::{check_name, Keys};
@@ -18,6 +20,9 @@ use serde_json::{json, Value};
 pub const REGISTRY: &str = "registry";
 pub const OPERATOR: &str = "operator";
 pub const ROUTER: &str = "router";
+/// The HTTP gateway's process (a `grip-router` instance of its own, on a
+/// network robots do not join); also its health and liveliness instance.
+pub const GATEWAY: &str = "gateway";
 
 /// Registry processes sharing one store (etcd) run as instances
 /// `registry-1` ... `registry-N` of the one `registry` identity, each with
@@ -130,18 +135,35 @@ pub fn fleet_router(keys: &Keys, robots: &[String]) -> Result<Value, NameError> 
         alive.push(keys.alive_of_instance(instance)?);
     }
     acl.subject(REGISTRY, vec![(SERVE, registry_keys), (TOKEN, alive)], vec![]);
-    acl.subject(
-        OPERATOR,
-        vec![
-            (PUT, vec![keys.any_robot("goal")]),
-            (SUBSCRIBE, vec![keys.fleet_all()]),
-            (QUERY, [operator_reads(keys), vec![keys.registry_match()]].concat()),
-            (WATCH_ALIVE, vec![keys.alive_all()]),
-        ],
-        // Operators may see everything of the fleet.
-        vec![(&["put", "reply"], vec![keys.fleet_all()])],
-    );
+    let (ingress, egress) = operator_rights(keys);
+    acl.subject(OPERATOR, ingress, egress);
+    // The gateway acts for operators, and holds its own health and token.
+    let (mut ingress, egress) = operator_rights(keys);
+    ingress.extend([(SERVE, vec![keys.health_of_instance(GATEWAY)?]), (TOKEN, vec![keys.alive_of_instance(GATEWAY)?])]);
+    acl.subject(GATEWAY, ingress, egress);
     Ok(acl.build(keys))
+}
+
+/// An operator's rights at the fleet router: send goals, see everything
+/// of the fleet, ask what [`operator_reads`] names and the registry.
+fn operator_rights(keys: &Keys) -> (Allowances, Allowances) {
+    let ingress: Allowances = vec![
+        (PUT, vec![keys.any_robot("goal")]),
+        (SUBSCRIBE, vec![keys.fleet_all()]),
+        (QUERY, [operator_reads(keys), vec![keys.registry_match()]].concat()),
+        (WATCH_ALIVE, vec![keys.alive_all()]),
+    ];
+    (ingress, vec![(&["put", "reply"], vec![keys.fleet_all()])])
+}
+
+/// Access control of the gateway's own router, which only connects (to the
+/// fleet router) and listens on no Zenoh endpoint: the uplink may do
+/// anything on the fleet's keys; any other certificate, nothing.
+pub fn gateway_router(keys: &Keys) -> Value {
+    let mut acl = Acl::new();
+    let everything = || vec![(ALL, vec![keys.fleet_all()])];
+    acl.subject(ROUTER, everything(), everything());
+    acl.build(keys)
 }
 
 /// A service on a robot; each has a certificate of its own,

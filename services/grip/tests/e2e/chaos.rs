@@ -96,11 +96,11 @@ fn probe(
 }
 
 /// Resident memory of every container, MiB (`docker stats`).
-fn memory(fleet: &Fleet) -> BTreeMap<String, f64> {
+fn memory(project: &str) -> BTreeMap<String, f64> {
     let out = run(Command::new("docker").args(["stats", "--no-stream", "--format", "{{.Name}} {{.MemUsage}}"]));
     String::from_utf8_lossy(&out.stdout)
         .lines()
-        .filter(|l| l.starts_with(&format!("{}_", fleet.project)))
+        .filter(|l| l.starts_with(&format!("{project}_")))
         .filter_map(|l| {
             let (name, usage) = l.split_once(' ')?;
             let used = usage.split('/').next()?.trim();
@@ -178,7 +178,24 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
 
     // Warm-up over: what memory and starts look like before the faults.
     tokio::time::sleep(Duration::from_secs(10)).await;
-    let memory_before = memory(&fleet);
+    let memory_before = memory(&fleet.project);
+    // Every 30 s, to tell a process that grows from one that settles.
+    let sampling = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let samples = std::thread::spawn({
+        let (sampling, fleet_project) = (sampling.clone(), fleet.project.clone());
+        move || {
+            let mut series: Vec<(u64, BTreeMap<String, f64>)> = Vec::new();
+            let start = Instant::now();
+            while sampling.load(std::sync::atomic::Ordering::Relaxed) {
+                let next = start + Duration::from_secs(30 * (series.len() as u64 + 1));
+                while Instant::now() < next && sampling.load(std::sync::atomic::Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(200));
+                }
+                series.push((start.elapsed().as_secs(), memory(&fleet_project)));
+            }
+            series
+        }
+    });
     let starts_before = fleet.starts("");
     let mut killed: Vec<String> = Vec::new();
     let mut replans: Vec<(String, f64)> = Vec::new();
@@ -247,7 +264,9 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let acked = prober.await.expect("probe");
     let _ = probe_session.close().await;
-    let memory_after = memory(&fleet);
+    let memory_after = memory(&fleet.project);
+    sampling.store(false, std::sync::atomic::Ordering::Relaxed);
+    let series = samples.join().expect("memory sampler");
 
     // Every acknowledged contribution is in the history, identical.
     let history_key = format!("grip/{FLEET}/registry/history/{}/{PROBE_TERRAIN}", checkpoint.id());
@@ -314,6 +333,10 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
         grown.len(),
         memory_before.keys().filter(|n| !killed.contains(n)).count(),
     );
+    for (name, _, _) in &grown {
+        let trend: Vec<String> = series.iter().filter_map(|(t, m)| m.get(name).map(|v| format!("{t} s {v:.1}"))).collect();
+        eprintln!("memory of {name} (MiB), every 30 s after warm-up: {}", trend.join(", "));
+    }
     // The limits hold for the 10-minute run (tests/chaos.sh); the
     // short run checks that every robot planned again (within 60 s, above)
     // and prints its figures (docs/reliability.md, "Chaos run").

@@ -473,7 +473,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
 
     // Least privilege, as deployed: no container runs as root, and each
     // sees its own certificate and key and the CA's certificate, nothing else.
-    let mut services = vec!["router".to_owned(), "registry".to_owned(), "prometheus".to_owned()];
+    let mut services = vec!["router".to_owned(), "gateway".to_owned(), "registry".to_owned(), "prometheus".to_owned()];
     for robot in ROBOTS {
         services.extend(["router", "plant", "ingest", "estimator", "planner"].map(|s| format!("{robot}-{s}")));
     }
@@ -485,7 +485,7 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
         assert_ne!(exec(&["id", "-u"]), "0", "{service} runs as root");
         let identity = service.strip_suffix("-router").unwrap_or(service);
         let mut want = vec!["ca.pem".to_owned(), format!("{identity}.key"), format!("{identity}.pem")];
-        if service == "router" {
+        if service == "gateway" {
             want.push("gateway.token".to_owned());
         }
         // Prometheus only reads the gateway, with its token.
@@ -496,6 +496,32 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
         let mut files: Vec<String> = exec(&["ls", "/etc/grip/tls"]).lines().map(str::to_owned).collect();
         files.sort();
         assert_eq!(files, want, "what {service} can read of the fleet's keys");
+    }
+
+    // The gateway is on the operators' network only: a robot's container
+    // cannot open its port, by name or by address; the fleet router's
+    // container (on both networks) can.
+    let gateway_ip = {
+        let network = format!("{}_operator", fleet.project);
+        let format = format!("{{{{(index .NetworkSettings.Networks \"{network}\").IPAddress}}}}");
+        let out = run(Command::new("docker").args(["inspect", "-f", &format, &fleet.container("gateway")]));
+        String::from_utf8_lossy(&out.stdout).trim().to_owned()
+    };
+    assert!(gateway_ip.parse::<std::net::Ipv4Addr>().is_ok(), "the gateway's address on the operators' network: {gateway_ip:?}");
+    let opens = |from: &str, host: &str| {
+        let probe = format!("exec 3<>/dev/tcp/{host}/8000");
+        let status = Command::new("docker")
+            .args(["exec", &fleet.container(from), "timeout", "3", "bash", "-c", &probe])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .expect("docker exec");
+        status.success()
+    };
+    assert!(opens("router", "gateway"), "the fleet router cannot reach the gateway: the check below would prove nothing");
+    for robot_side in ["robot-1-router", "registry"] {
+        for host in ["gateway", gateway_ip.as_str()] {
+            assert!(!opens(robot_side, host), "{robot_side} (on the fleet network) opened the gateway's port at {host}");
+        }
     }
 
     // Three robots drive, and the registry fuses what more than one of them learnt on ice.
