@@ -47,7 +47,7 @@ services:
   gateway:
     <<: *grip
     hostname: "gateway"
-    command: ["grip-router", "--instance", "gateway", "--rest", "0.0.0.0:8000", "--rest-token-file", "/etc/grip/tls/gateway.token", "--zenoh-config", "/etc/grip/zenoh/gateway.json5"]
+    command: ["grip-router", "--gateway-only", "--instance", "gateway", "--rest", "0.0.0.0:8000", "--rest-token-file", "/etc/grip/tls/gateway.token", "--zenoh-config", "/etc/grip/zenoh/gateway.json5"]
     networks: ["operator"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"

@@ -282,7 +282,13 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
             Driver::FeRls => {
                 if spec.registry {
                     tasks.spawn(grip_registry::run(ctx("registry"), registry));
-                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    tokio::select! {
+                        ready = crate::fleet::registry_ready(&session, &keys) => ready?,
+                        Some(done) = tasks.join_next() => match done {
+                            Ok(Err(e)) => return Err(e.context("the registry failed")),
+                            _ => bail!("the registry stopped before it answered"),
+                        },
+                    }
                 }
                 tasks.spawn(grip_estimator::run(ctx("estimator"), estimator));
             }

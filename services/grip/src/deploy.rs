@@ -9,8 +9,9 @@
 //! plant, ingest, estimator and planner are clients of, on a network of its
 //! own; the on-board router connects to the fleet router, where the
 //! registry and operators are. Cut a robot off and its control loop keeps
-//! running through its own router. The HTTP gateway is a router of its
-//! own on an operators' network that no robot joins. With `--etcd N` the registry is two
+//! running through its own router. The HTTP gateway is a process of its
+//! own, a client of the fleet router, on an operators' network that no
+//! robot joins. With `--etcd N` the registry is two
 //! stateless instances over an N-node etcd cluster, on a network only they
 //! and the store's nodes are on (etcd runs without TLS or auth here: the
 //! network is its access control).
@@ -160,8 +161,8 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     };
     add(format!("{ROUTER}.json5"), tls::router(&listen, &[], &creds(ROUTER), access::fleet_router(&keys, &robots)?))?;
     add(format!("{REGISTRY}.json5"), tls::client(&tls_endpoint(ROUTER), &creds(REGISTRY)))?;
-    // The gateway's router connects to the fleet router and listens on no Zenoh endpoint.
-    add(format!("{GATEWAY}.json5"), tls::router(&[], &tls_endpoint(ROUTER), &creds(GATEWAY), access::gateway_router(&keys)))?;
+    // The gateway routes nothing: a client of the fleet router.
+    add(format!("{GATEWAY}.json5"), tls::client(&tls_endpoint(ROUTER), &creds(GATEWAY)))?;
     for robot in &robots {
         let onboard = format!("{robot}-router");
         add(format!("{onboard}.json5"), tls::router(&listen, &tls_endpoint(ROUTER), &creds(robot), access::onboard_router(&keys, robot)?))?;
@@ -353,9 +354,11 @@ services:
     let volumes = tls_mounts(ROUTER);
     let networks = [s("fleet"), s("operator")];
     service(&mut out, Container { name: ROUTER, image: "grip", command: &router, networks: &networks, volumes, extra: &ports })?;
-    // The HTTP gateway: a router of its own on the operators' network,
-    // which robots do not join, so no robot can even open its port.
-    let mut gateway = vec![s("grip-router"), s("--instance"), s(GATEWAY), s("--rest"), format!("0.0.0.0:{REST_PORT}")];
+    // The HTTP gateway: a client of the fleet router on the operators'
+    // network, which robots do not join, so no robot can even open its
+    // port. (Not a router: one more router in Zenoh's routing graph is one
+    // more to rebuild after the fleet router restarts.)
+    let mut gateway = vec![s("grip-router"), s("--gateway-only"), s("--instance"), s(GATEWAY), s("--rest"), format!("0.0.0.0:{REST_PORT}")];
     gateway.extend([s("--rest-token-file"), format!("{TLS_DIR}/{GATEWAY_TOKEN}")]);
     gateway.extend(zcfg(GATEWAY));
     let ports = format!("    ports: [\"127.0.0.1:{}:{REST_PORT}\"]\n", args.rest_port);
@@ -602,11 +605,12 @@ mod tests {
         for name in ["registry", "robot-1-router", "robot-2-planner"] {
             assert!(!line(name, "networks:").contains("operator"), "{name} is on the operators' network");
         }
-        // The gateway's router listens on no Zenoh endpoint and connects to the fleet router.
+        // The gateway routes nothing: a client of the fleet router.
         let config = &rendered.files.iter().find(|(p, _)| p == Path::new("zenoh/gateway.json5")).expect("gateway config").1;
         let config: Value = serde_json::from_str(config.split_once('\n').map(|(_, j)| j).unwrap_or("")).expect("json");
-        assert_eq!(config["listen"]["endpoints"], json!([]));
+        assert_eq!(config["mode"], "client");
         assert_eq!(config["connect"]["endpoints"], json!(["tls/router:7447"]));
+        assert!(line("gateway", "command:").contains("\"--gateway-only\""));
     }
 
     #[test]

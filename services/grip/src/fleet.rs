@@ -162,8 +162,10 @@ fn up(a: UpArgs) -> Result<()> {
         let ctx = |name: &str| ServiceContext::new(session.clone(), keys.clone(), name);
         let mut tasks = tokio::task::JoinSet::new();
         tasks.spawn(named("registry", grip_registry::run(ctx("registry"), registry)));
-        // Let the registry open its database before anyone asks it.
-        tokio::time::sleep(Duration::from_millis(200)).await;
+        tokio::select! {
+            ready = registry_ready(&session, &keys) => ready?,
+            Some(done) = tasks.join_next() => return Err(service_ended(done)),
+        }
         tasks.spawn(named("estimator", grip_estimator::run(ctx("estimator"), estimator)));
         tasks.spawn(named("ingest", grip_ingest::run(ctx("ingest"), ingest)));
         tasks.spawn(named("planner", grip_planner::run(ctx("planner"), planner)));
@@ -193,13 +195,7 @@ fn up(a: UpArgs) -> Result<()> {
                     status_line(&recorder, started.elapsed().as_secs_f64());
                     if deadline.is_some_and(|d| started.elapsed() >= d) { break Ok(()); }
                 }
-                Some(done) = tasks.join_next() => {
-                    break match done {
-                        Ok((name, Ok(()))) => Err(anyhow!("the {name} service stopped")),
-                        Ok((name, Err(e))) => Err(e.context(format!("the {name} service failed"))),
-                        Err(e) => Err(anyhow!("a service panicked: {e}")),
-                    };
-                }
+                Some(done) = tasks.join_next() => break Err(service_ended(done)),
                 _ = grip_node::shutdown_signal() => break Ok(()),
             }
         };
@@ -237,6 +233,37 @@ async fn serve_page(
 
 async fn named(name: &'static str, f: impl std::future::Future<Output = Result<()>>) -> (&'static str, Result<()>) {
     (name, f.await)
+}
+
+/// Why a service of the in-process fleet is no longer running.
+fn service_ended(done: Result<(&'static str, Result<()>), tokio::task::JoinError>) -> anyhow::Error {
+    match done {
+        Ok((name, Ok(()))) => anyhow!("the {name} service stopped"),
+        Ok((name, Err(e))) => e.context(format!("the {name} service failed")),
+        Err(e) => anyhow!("a service panicked: {e}"),
+    }
+}
+
+/// How long the in-process registry may take to open its database.
+const REGISTRY_START: Duration = Duration::from_secs(30);
+
+/// Waits until the in-process registry answers its health query. It
+/// declares its queryables before its health, so from then on nobody who
+/// asks it waits out a timeout (instead of a fixed sleep, which a loaded
+/// machine outlasts).
+pub(crate) async fn registry_ready(session: &grip_node::zenoh::Session, keys: &Keys) -> Result<()> {
+    let key = keys.health("registry", "registry")?;
+    let started = Instant::now();
+    loop {
+        let replies = get_all::<Health>(session, &key, None, Duration::from_millis(250)).await;
+        if replies.is_ok_and(|r| r.iter().any(Result::is_ok)) {
+            return Ok(());
+        }
+        if started.elapsed() >= REGISTRY_START {
+            bail!("the registry did not answer {key} within {REGISTRY_START:?}");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }
 
 fn status_line(recorder: &Recorder, t: f64) {

@@ -9,8 +9,8 @@
 //! - the registry alone answers registry keys;
 //! - operators read state, health and the registry and send goals, but
 //!   cannot publish commands, coefficients or contributions; so may the
-//!   HTTP gateway, a router of its own on the operators' network
-//!   ([`gateway_router`]), which also serves its own health.
+//!   HTTP gateway (`grip-router --gateway-only`, a client of the fleet
+//!   router on the operators' network), which also serves its own health.
 
 use grip_proto::names::NameError;
 use grip_proto::{check_name, Keys};
@@ -20,8 +20,8 @@ use serde_json::{json, Value};
 pub const REGISTRY: &str = "registry";
 pub const OPERATOR: &str = "operator";
 pub const ROUTER: &str = "router";
-/// The HTTP gateway's process (a `grip-router` instance of its own, on a
-/// network robots do not join); also its health and liveliness instance.
+/// The HTTP gateway's process (`grip-router --gateway-only`, on a network
+/// robots do not join); also its health and liveliness instance.
 pub const GATEWAY: &str = "gateway";
 
 /// Registry processes sharing one store (etcd) run as instances
@@ -154,16 +154,6 @@ fn operator_rights(keys: &Keys) -> (Allowances, Allowances) {
         (WATCH_ALIVE, vec![keys.alive_all()]),
     ];
     (ingress, vec![(&["put", "reply"], vec![keys.fleet_all()])])
-}
-
-/// Access control of the gateway's own router, which only connects (to the
-/// fleet router) and listens on no Zenoh endpoint: the uplink may do
-/// anything on the fleet's keys; any other certificate, nothing.
-pub fn gateway_router(keys: &Keys) -> Value {
-    let mut acl = Acl::new();
-    let everything = || vec![(ALL, vec![keys.fleet_all()])];
-    acl.subject(ROUTER, everything(), everything());
-    acl.build(keys)
 }
 
 /// A service on a robot; each has a certificate of its own,

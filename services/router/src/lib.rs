@@ -37,6 +37,11 @@ pub struct RouterOptions {
     /// loopback address.
     #[arg(long, value_name = "FILE", requires = "rest")]
     pub rest_token_file: Option<std::path::PathBuf>,
+    /// Route nothing: serve only the HTTP gateway, as a Zenoh client of
+    /// the router --zenoh-config names (its health as service `gateway`).
+    /// The deployment runs it so on a network robots do not join.
+    #[arg(long, requires = "rest")]
+    pub gateway_only: bool,
 }
 
 /// The gateway's token, or why the gateway may not start: off loopback,
@@ -61,14 +66,19 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
         Some(addr) => gateway_token(addr, opts.rest_token_file.as_deref())?,
         None => None,
     };
-    let mut config = grip_node::net::zenoh_config(&common.net, Role::Listen)?;
-    config.insert_json5("mode", r#""router""#).map_err(|e| anyhow!("setting router mode: {e}"))?;
-    let session = zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh router: {e}"))?;
-    let instance = common.instance.clone().unwrap_or_else(|| "router".to_owned());
+    let service = if opts.gateway_only { "gateway" } else { "router" };
+    let session = if opts.gateway_only {
+        grip_node::net::open_session(&common.net, Role::Connect).await?
+    } else {
+        let mut config = grip_node::net::zenoh_config(&common.net, Role::Listen)?;
+        config.insert_json5("mode", r#""router""#).map_err(|e| anyhow!("setting router mode: {e}"))?;
+        zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh router: {e}"))?
+    };
+    let instance = common.instance.clone().unwrap_or_else(|| service.to_owned());
     grip_proto::check_name("instance", &instance)?;
-    tracing::info!(fleet = common.fleet, instance, zid = %session.zid(), "router started");
+    tracing::info!(fleet = common.fleet, instance, zid = %session.zid(), "{service} started");
     let ctx = ServiceContext::new(session.clone(), keys.clone(), instance);
-    ctx.spawn_health("router", Arc::new(ctx.counters.clone()));
+    ctx.spawn_health(service, Arc::new(ctx.counters.clone()));
     let rest = async {
         match opts.rest {
             Some(addr) => {

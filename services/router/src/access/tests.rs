@@ -46,8 +46,6 @@ fn the_rendered_router_configurations_are_valid_zenoh_configurations() {
     zenoh::Config::from_json5(&onboard.to_string()).expect("on-board router config");
     let client = tls::client(&["tls/router:7447".to_owned()], &creds);
     zenoh::Config::from_json5(&client.to_string()).expect("client config");
-    let gateway = tls::router(&[], &["tls/router:7447".to_owned()], &creds, gateway_router(&keys()));
-    zenoh::Config::from_json5(&gateway.to_string()).expect("gateway router config");
 }
 
 #[test]
@@ -106,11 +104,6 @@ fn the_gateway_may_do_what_operators_may_and_serve_only_its_own_health() {
     assert_eq!(may(&acl, GATEWAY, "declare_queryable"), vec!["grip/f/health/*/gateway".to_owned()]);
     assert_eq!(may(&acl, GATEWAY, "liveliness_token"), vec!["grip/f/alive/*/gateway".to_owned()]);
     assert!(may(&acl, OPERATOR, "liveliness_token").is_empty());
-    // Its own router takes data only from the fleet router's certificate.
-    let own = gateway_router(&keys());
-    let subjects: Vec<&str> = own["subjects"].as_array().into_iter().flatten().filter_map(|s| s["id"].as_str()).collect();
-    assert_eq!(subjects, ["cn-router"]);
-    assert_eq!(own["default_permission"], "deny");
 }
 
 #[test]
