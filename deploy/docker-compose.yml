@@ -18,6 +18,9 @@ x-grip: &grip
   environment:
     GRIP_FLEET: "demo"
     RUST_LOG: "info"
+    # One malloc arena: each reconnection to a restarted router runs new
+    # threads, and glibc gave them arenas of their own that stay resident.
+    MALLOC_ARENA_MAX: "1"
   restart: "on-failure"
 
 x-plant: &plant

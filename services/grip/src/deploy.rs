@@ -321,6 +321,9 @@ x-grip: &grip
 {dns}  environment:
     GRIP_FLEET: {fleet}
     RUST_LOG: "info"
+    # One malloc arena: each reconnection to a restarted router runs new
+    # threads, and glibc gave them arenas of their own that stay resident.
+    MALLOC_ARENA_MAX: "1"
   restart: "on-failure"
 
 x-plant: &plant
