@@ -73,7 +73,7 @@ services:
   robot-1-router:
     <<: *grip
     hostname: "robot-1-router"
-    command: ["grip-router", "--instance", "robot-1", "--zenoh-config", "/etc/grip/zenoh/robot-1-router.json5"]
+    command: ["grip-router", "--instance", "robot-1", "--watch-uplink", "router", "--zenoh-config", "/etc/grip/zenoh/robot-1-router.json5"]
     networks: ["fleet", "robot-1-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
@@ -127,7 +127,7 @@ services:
   robot-2-router:
     <<: *grip
     hostname: "robot-2-router"
-    command: ["grip-router", "--instance", "robot-2", "--zenoh-config", "/etc/grip/zenoh/robot-2-router.json5"]
+    command: ["grip-router", "--instance", "robot-2", "--watch-uplink", "router", "--zenoh-config", "/etc/grip/zenoh/robot-2-router.json5"]
     networks: ["fleet", "robot-2-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
@@ -181,7 +181,7 @@ services:
   robot-3-router:
     <<: *grip
     hostname: "robot-3-router"
-    command: ["grip-router", "--instance", "robot-3", "--zenoh-config", "/etc/grip/zenoh/robot-3-router.json5"]
+    command: ["grip-router", "--instance", "robot-3", "--watch-uplink", "router", "--zenoh-config", "/etc/grip/zenoh/robot-3-router.json5"]
     networks: ["fleet", "robot-3-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"

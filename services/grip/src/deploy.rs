@@ -381,7 +381,8 @@ services:
     for robot in robots {
         let onboard = format!("{robot}-router");
         let net = format!("{robot}-net");
-        let mut r = vec![s("grip-router"), s("--instance"), robot.clone()];
+        // It checks that it still routes to the fleet router (Zenoh 1.10's graph can lose it).
+        let mut r = vec![s("grip-router"), s("--instance"), robot.clone(), s("--watch-uplink"), s(ROUTER)];
         r.extend(zcfg(&onboard));
         let both = [s("fleet"), net.clone()];
         let volumes = tls_mounts(robot);

@@ -107,8 +107,10 @@ fn robot_ingress(keys: &Keys, robot: &str) -> Result<Allowances, NameError> {
         (PUT, vec![own.clone()]),
         (SUBSCRIBE, vec![own.clone()]),
         (SERVE, vec![own, keys.health_of_instance(robot)?]),
-        // Contributions only under its own name: the registry refuses a payload naming another robot.
-        (QUERY, vec![keys.registry_contribute(robot)?, keys.registry_match(), keys.registry_entry_all()]),
+        // Contributions only under its own name: the registry refuses a
+        // payload naming another robot. The fleet router's health: the
+        // on-board router's check that it still routes to it.
+        (QUERY, vec![keys.registry_contribute(robot)?, keys.registry_match(), keys.registry_entry_all(), keys.health(ROUTER, ROUTER)?]),
         (TOKEN, vec![keys.alive_of_instance(robot)?]),
     ])
 }
@@ -117,7 +119,7 @@ fn robot_ingress(keys: &Keys, robot: &str) -> Result<Allowances, NameError> {
 /// and the registry's replies. No other robot's traffic, so N robots do
 /// not cost each of them N streams.
 fn robot_egress(keys: &Keys, robot: &str) -> Result<Allowances, NameError> {
-    Ok(vec![(PUT, vec![keys.robot_all(robot)?]), (REPLY, vec![keys.registry_all()])])
+    Ok(vec![(PUT, vec![keys.robot_all(robot)?]), (REPLY, vec![keys.registry_all(), keys.health(ROUTER, ROUTER)?])])
 }
 
 /// Access control of the fleet router for these robots.

@@ -42,6 +42,12 @@ pub struct RouterOptions {
     /// The deployment runs it so on a network robots do not join.
     #[arg(long, requires = "rest")]
     pub gateway_only: bool,
+    /// An on-board router: ask the health of the uplink router of this
+    /// instance (`router` in deploy/) once a second, and exit (75, to be
+    /// restarted) when a link is open but it has gone unanswered 15 times
+    /// in a row: Zenoh's routing graph lost the uplink.
+    #[arg(long, value_name = "INSTANCE", conflicts_with = "gateway_only")]
+    pub watch_uplink: Option<String>,
 }
 
 /// The gateway's token, or why the gateway may not start: off loopback,
@@ -79,6 +85,9 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
     tracing::info!(fleet = common.fleet, instance, zid = %session.zid(), "{service} started");
     let ctx = ServiceContext::new(session.clone(), keys.clone(), instance);
     ctx.spawn_health(service, Arc::new(ctx.counters.clone()));
+    if let Some(uplink) = &opts.watch_uplink {
+        tokio::spawn(watchdog::watch_uplink(session.clone(), keys.health("router", uplink)?));
+    }
     let rest = async {
         match opts.rest {
             Some(addr) => {

@@ -18,6 +18,12 @@
 //! still logged [`BROKEN_FOR`] after the first, with no quiet gap of
 //! [`QUIET_RESETS`] between (after a rejoin, one router logged them 355
 //! times over the next minute and never routed to the registry again).
+//!
+//! The errors can also stop while the graph stays broken (in CI: a burst
+//! as an on-board router rejoined after 9 s cut off, another 40 s later,
+//! and nothing routed in between). So an on-board router also asks its
+//! uplink's health once a second ([`watch_uplink`]): unanswered
+//! [`UPLINK_MISSES`] times in a row over an open link, it stops too.
 
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -50,6 +56,59 @@ pub const QUIET_RESETS: Duration = Duration::from_secs(10);
 
 /// The exit status of a router that stopped for a broken graph (EX_TEMPFAIL).
 pub const BROKEN_GRAPH_EXIT: i32 = 75;
+
+/// Unanswered uplink health queries in a row (one a second) that stop
+/// the router: more than Zenoh's link lease (10 s), so that a link cut
+/// without a word (a partition) is closed, and no longer counts, first.
+pub const UPLINK_MISSES: u32 = 15;
+
+/// Counts the uplink's unanswered health queries while a link is open.
+#[derive(Debug, Default)]
+struct UplinkProbe {
+    misses: u32,
+}
+
+impl UplinkProbe {
+    /// One probe: whether a link to a router was open, whether the uplink
+    /// answered; whether the routing to it is broken.
+    fn record(&mut self, linked: bool, answered: bool) -> bool {
+        if !linked || answered {
+            self.misses = 0;
+            return false;
+        }
+        self.misses += 1;
+        self.misses >= UPLINK_MISSES
+    }
+}
+
+/// Asks `key` (the uplink router's health) once a second for ever; exits
+/// ([`BROKEN_GRAPH_EXIT`]) when it goes unanswered [`UPLINK_MISSES`] times
+/// in a row while a link to a router is open.
+pub async fn watch_uplink(session: zenoh::Session, key: String) {
+    let mut probe = UplinkProbe::default();
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        tick.tick().await;
+        let linked = session.info().routers_zid().await.next().is_some();
+        let answered = linked && answers(&session, &key).await;
+        if probe.record(linked, answered) {
+            eprintln!(
+                "grip-router: {key} went unanswered {UPLINK_MISSES} s in a row over an open link: the routing graph lost the uplink; exiting ({BROKEN_GRAPH_EXIT}) to be restarted"
+            );
+            std::process::exit(BROKEN_GRAPH_EXIT);
+        }
+    }
+}
+
+async fn answers(session: &zenoh::Session, key: &str) -> bool {
+    let Ok(replies) = session.get(key).timeout(Duration::from_millis(900)).await else { return false };
+    while let Ok(reply) = replies.recv_async().await {
+        if reply.result().is_ok() {
+            return true;
+        }
+    }
+    false
+}
 
 /// What one of Zenoh's errors says about the routing graph.
 #[derive(Debug, PartialEq, Eq)]
@@ -169,6 +228,20 @@ mod tests {
         assert_eq!(verdict(&Level::ERROR, "zenoh::net::protocol::network", "Cannot find link 0"), Verdict::Suspect);
         assert_eq!(verdict(&Level::ERROR, "zenoh::bug", "Unknown source ZID"), Verdict::Suspect);
         assert_eq!(verdict(&Level::WARN, "zenoh::bug", "Unknown source ZID"), Verdict::Fine);
+    }
+
+    #[test]
+    fn an_uplink_unanswered_over_an_open_link_stops_the_router_a_cut_link_does_not() {
+        // Cut off: the link closes (after the lease), nothing counts.
+        let mut cut = UplinkProbe::default();
+        assert!((0..100).all(|i| !cut.record(i < 10, false)));
+        // Answered now and then: the count starts again.
+        let mut flaky = UplinkProbe::default();
+        assert!((0..100).all(|i| !flaky.record(true, i % (UPLINK_MISSES as usize - 1) == 0)));
+        // Linked and never answered: broken at the UPLINK_MISSES-th probe.
+        let mut broken = UplinkProbe::default();
+        assert!((1..UPLINK_MISSES).all(|_| !broken.record(true, false)));
+        assert!(broken.record(true, false));
     }
 
     #[test]

@@ -65,7 +65,8 @@ fn a_robot_may_publish_and_serve_only_its_own_keys() {
         !queries.iter().any(|k| k == &keys().registry_contribute("robot-2").expect("key") || k == &keys().registry_contribute_all()),
         "robot-1 may contribute only as itself: {queries:?}"
     );
-    assert!(queries.iter().all(|k| k.starts_with("grip/f/registry/")), "{queries:?}");
+    // The registry, and the fleet router's health (the on-board router's routing check).
+    assert!(queries.iter().all(|k| k.starts_with("grip/f/registry/") || k == "grip/f/health/router/router"), "{queries:?}");
 }
 
 #[test]
@@ -75,7 +76,7 @@ fn a_robot_is_sent_only_its_own_data_and_the_registrys_replies() {
     let puts: Vec<String> = out.iter().filter(|(m, _)| m.contains(&"put".to_owned())).flat_map(|(_, k)| k.clone()).collect();
     assert_eq!(puts, vec![keys().robot_all("robot-1").expect("key")]);
     let replies: Vec<String> = out.iter().filter(|(m, _)| m.contains(&"reply".to_owned())).flat_map(|(_, k)| k.clone()).collect();
-    assert_eq!(replies, vec![keys().registry_all()]);
+    assert_eq!(replies, vec![keys().registry_all(), "grip/f/health/router/router".to_owned()]);
 }
 
 #[test]
