@@ -12,7 +12,7 @@ pub use counters::{Counters, RejectLog};
 pub use hosting::HostingArgs;
 pub use net::{open_session, NetworkArgs, Role};
 pub use service::{service_main, CommonArgs, ServiceContext};
-pub use wire::{get_all, get_one, get_raw, on_robot_messages, put_json, reply_json, serve_health, HealthSource};
+pub use wire::{get_all, get_one, get_raw, health_answers, on_robot_messages, put_json, reply_json, serve_health, HealthSource};
 pub use zenoh;
 
 use std::time::{SystemTime, UNIX_EPOCH};

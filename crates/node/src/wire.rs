@@ -67,6 +67,12 @@ pub async fn get_raw(
     Ok(out)
 }
 
+/// Whether a health report answers `key` within `timeout` (a service's
+/// readiness, a router's reachability).
+pub async fn health_answers(session: &Session, key: &str, timeout: Duration) -> bool {
+    get_all::<Health>(session, key, None, timeout).await.is_ok_and(|replies| replies.iter().any(Result::is_ok))
+}
+
 /// Sends a query (with an optional JSON payload) and decodes every reply;
 /// replies that fail to decode are returned as errors, not dropped.
 pub async fn get_all<M: Message>(

@@ -255,8 +255,7 @@ pub(crate) async fn registry_ready(session: &grip_node::zenoh::Session, keys: &K
     let key = keys.health("registry", "registry")?;
     let started = Instant::now();
     loop {
-        let replies = get_all::<Health>(session, &key, None, Duration::from_millis(250)).await;
-        if replies.is_ok_and(|r| r.iter().any(Result::is_ok)) {
+        if grip_node::health_answers(session, &key, Duration::from_millis(250)).await {
             return Ok(());
         }
         if started.elapsed() >= REGISTRY_START {

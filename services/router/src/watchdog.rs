@@ -90,7 +90,7 @@ pub async fn watch_uplink(session: zenoh::Session, key: String) {
     loop {
         tick.tick().await;
         let linked = session.info().routers_zid().await.next().is_some();
-        let answered = linked && answers(&session, &key).await;
+        let answered = linked && grip_node::health_answers(&session, &key, Duration::from_millis(900)).await;
         if probe.record(linked, answered) {
             eprintln!(
                 "grip-router: {key} went unanswered {UPLINK_MISSES} s in a row over an open link: the routing graph lost the uplink; exiting ({BROKEN_GRAPH_EXIT}) to be restarted"
@@ -98,16 +98,6 @@ pub async fn watch_uplink(session: zenoh::Session, key: String) {
             std::process::exit(BROKEN_GRAPH_EXIT);
         }
     }
-}
-
-async fn answers(session: &zenoh::Session, key: &str) -> bool {
-    let Ok(replies) = session.get(key).timeout(Duration::from_millis(900)).await else { return false };
-    while let Ok(reply) = replies.recv_async().await {
-        if reply.result().is_ok() {
-            return true;
-        }
-    }
-    false
 }
 
 /// What one of Zenoh's errors says about the routing graph.
