@@ -1,6 +1,8 @@
 # The grip fleet: a Zenoh router, the HTTP gateway (on the operators'
 # network, which no robot joins), the registry, and per robot an on-board
-# router, the MuJoCo plant, ingest, estimator and planner; with the
+# router, the MuJoCo plant, ingest, estimator and planner; the last one
+# a ROS 2 robot (ros2-robots.json: its plant speaks nav_msgs/Odometry and
+# TwistStamped, its ingest and planner those topics); with the
 # monitoring profile, a Prometheus with the fleet's alert rules.
 # Rendered by `grip deploy render --robots 3` (deploy/fleet up runs it;
 # ROBOTS=N deploy/fleet up for another N, ETCD=3 for the registry as two
@@ -191,7 +193,7 @@ services:
   robot-3-plant:
     <<: *plant
     hostname: "robot-3-plant"
-    command: ["python3", "-m", "grip_sim", "run", "--scenario", "/etc/grip/scenario.json", "--robot", "robot-3", "--fleet", "demo", "--instance", "robot-3", "--rate", "10", "--zenoh-config", "/etc/grip/zenoh/robot-3-plant.json5"]
+    command: ["python3", "-m", "grip_sim", "run", "--scenario", "/etc/grip/scenario.json", "--robot", "robot-3", "--fleet", "demo", "--instance", "robot-3", "--rate", "10", "--zenoh-config", "/etc/grip/zenoh/robot-3-plant.json5", "--ros2-robots", "/etc/grip/ros2-robots.json"]
     networks: ["robot-3-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
@@ -199,16 +201,18 @@ services:
       - "./tls/robot-3-plant.pem:/etc/grip/tls/robot-3-plant.pem:ro"
       - "./tls/robot-3-plant.key:/etc/grip/tls/robot-3-plant.key:ro"
       - "./scenario.json:/etc/grip/scenario.json:ro"
+      - "./ros2-robots.json:/etc/grip/ros2-robots.json:ro"
   robot-3-ingest:
     <<: *grip
     hostname: "robot-3-ingest"
-    command: ["grip-ingest", "--instance", "robot-3", "--robot", "robot-3", "--zenoh-config", "/etc/grip/zenoh/robot-3-ingest.json5", "--dt", "0.1"]
+    command: ["grip-ingest", "--instance", "robot-3", "--robot", "robot-3", "--zenoh-config", "/etc/grip/zenoh/robot-3-ingest.json5", "--dt", "0.1", "--ros2-robots", "/etc/grip/ros2-robots.json"]
     networks: ["robot-3-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
       - "./tls/ca.pem:/etc/grip/tls/ca.pem:ro"
       - "./tls/robot-3-ingest.pem:/etc/grip/tls/robot-3-ingest.pem:ro"
       - "./tls/robot-3-ingest.key:/etc/grip/tls/robot-3-ingest.key:ro"
+      - "./ros2-robots.json:/etc/grip/ros2-robots.json:ro"
   robot-3-estimator:
     <<: *grip
     hostname: "robot-3-estimator"
@@ -223,7 +227,7 @@ services:
   robot-3-planner:
     <<: *grip
     hostname: "robot-3-planner"
-    command: ["grip-planner", "--instance", "robot-3", "--robot", "robot-3", "--zenoh-config", "/etc/grip/zenoh/robot-3-planner.json5", "--model", "/opt/grip/model", "--scenario", "/etc/grip/scenario.json"]
+    command: ["grip-planner", "--instance", "robot-3", "--robot", "robot-3", "--zenoh-config", "/etc/grip/zenoh/robot-3-planner.json5", "--model", "/opt/grip/model", "--scenario", "/etc/grip/scenario.json", "--ros2-robots", "/etc/grip/ros2-robots.json"]
     networks: ["robot-3-net"]
     volumes:
       - "./zenoh:/etc/grip/zenoh:ro"
@@ -232,6 +236,7 @@ services:
       - "./tls/robot-3-planner.key:/etc/grip/tls/robot-3-planner.key:ro"
       - "../models/sim-fe:/opt/grip/model:ro"
       - "./scenario.json:/etc/grip/scenario.json:ro"
+      - "./ros2-robots.json:/etc/grip/ros2-robots.json:ro"
   prometheus:
     <<: *monitoring
     hostname: "prometheus"

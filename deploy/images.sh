@@ -42,7 +42,8 @@ fi
 ctx=target/deploy-context
 rm -rf "$ctx" && mkdir -p "$ctx/bin" "$ctx/wheels" "$ctx/proto"
 for b in "${bins[@]}"; do cp "target/$profile/$b" "$ctx/bin/"; done
-cp -r proto/keys.json proto/schemas "$ctx/proto/"
+# keys.json and the schemas for every plant; ros2.json for one that is a ROS 2 robot.
+cp -r proto/keys.json proto/ros2.json proto/schemas "$ctx/proto/"
 # Wheels for the plant and everything it needs, for the image's Python (3.11).
 python3 -m pip wheel -q --wheel-dir "$ctx/wheels" ./simulator
 

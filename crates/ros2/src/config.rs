@@ -148,6 +148,17 @@ impl RobotEntry {
             base_frame: base_frame(),
         }
     }
+
+    /// grip's MuJoCo plant as a ROS 2 robot: in its own namespace
+    /// (`robot-a` -> `/robot_a`, since ROS names take no `-`), publishing
+    /// its terrain label and its command after the plant's limits as a
+    /// driver stack would (`terrain`, `cmd_vel_out`).
+    pub fn simulated(name: &str) -> RobotEntry {
+        let mut r = RobotEntry::new(name, &format!("/{}", name.replace('-', "_")));
+        r.topics.terrain = Some("terrain".into());
+        r.topics.cmd_applied = Some("cmd_vel_out".into());
+        r
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -184,6 +195,21 @@ impl RosRobot {
         match &self.cmd_applied {
             Some(topic) => (topic, crate::convert::command_types(CmdType::TwistStamped)),
             None => (&self.cmd_vel, crate::convert::command_types(self.cmd_type)),
+        }
+    }
+
+    /// The key expressions grip's ROS side uses for these topics (fully
+    /// qualified), any type and hash: what access control allows.
+    pub fn topic_keys(&self, topics: &[&str]) -> Vec<String> {
+        topics.iter().map(|t| self.convention.subscription(t)).collect()
+    }
+
+    /// The key expression of every ROS graph token in this robot's domain
+    /// (rmw_zenoh); none behind a bridge, where grip declares no tokens.
+    pub fn graph_tokens(&self) -> Option<String> {
+        match self.convention {
+            Convention::RmwZenoh { domain, .. } => Some(crate::graph::domain_tokens(domain)),
+            Convention::Bridge { .. } => None,
         }
     }
 }

@@ -62,10 +62,18 @@ pub struct NodeInfo {
     pub name: String,
 }
 
+/// The first chunk of every rmw_zenoh graph token.
+const GRAPH_SPACE: &str = "@ros2_lv";
+
+/// Every graph token of one ROS domain.
+pub fn domain_tokens(domain: u32) -> String {
+    format!("{GRAPH_SPACE}/{domain}/**")
+}
+
 impl NodeInfo {
     fn prefix(&self, entity: u32, kind: &str) -> String {
         let ns = if self.namespace == "/" { "%".to_owned() } else { mangle(&self.namespace) };
-        format!("@ros2_lv/{}/{}/{}/{entity}/{kind}/%/{ns}/{}", self.domain, self.zid, self.id, self.name)
+        format!("{GRAPH_SPACE}/{}/{}/{}/{entity}/{kind}/%/{ns}/{}", self.domain, self.zid, self.id, self.name)
     }
 
     /// The node's own token.

@@ -89,8 +89,10 @@ impl RosNode {
     /// With rmw_zenoh it takes any type and hash, for
     /// [`Convention::check_key`] to judge.
     pub async fn subscriber(&self, topic: &str, ty: &'static RosType, qos: Qos) -> zenoh::Result<RosSubscriber> {
-        let token = self.endpoint_token(next_entity(), EndpointKind::Subscription, topic, ty, qos).await?;
+        // Subscribed before it is announced: whoever sees the subscription
+        // in the graph may publish to it and be heard.
         let subscriber = self.session.declare_subscriber(self.convention.subscription(topic)).await?;
+        let token = self.endpoint_token(next_entity(), EndpointKind::Subscription, topic, ty, qos).await?;
         Ok(RosSubscriber { subscriber, topic: topic.to_owned(), convention: self.convention.clone(), _token: token })
     }
 }

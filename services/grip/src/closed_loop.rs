@@ -76,17 +76,13 @@ pub enum RosKeys {
     Bridge,
 }
 
-/// The robots file of a run whose plant is a ROS 2 robot: each robot in
-/// its own namespace (`robot-a` -> `/robot_a`), publishing its terrain
-/// label and the command after its limits as well (`terrain`,
-/// `cmd_vel_out`).
+/// The robots file of a run whose plant is a ROS 2 robot
+/// ([`RobotEntry::simulated`]).
 fn robots_file(robots: &[String], keys: RosKeys) -> RobotsFile {
     let robots = robots
         .iter()
         .map(|name| {
-            let mut r = RobotEntry::new(name, &format!("/{}", name.replace('-', "_")));
-            r.topics.terrain = Some("terrain".into());
-            r.topics.cmd_applied = Some("cmd_vel_out".into());
+            let mut r = RobotEntry::simulated(name);
             match keys {
                 RosKeys::Jazzy => {}
                 RosKeys::Humble => r.distro = Distro::Humble,
@@ -229,14 +225,15 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     let model_flag = vec![s("--model"), spec.model.display().to_string()];
     let scenario_flag = vec![s("--scenario"), spec.scenario.display().to_string()];
     let ros2_file = spec.dir.join("robots.json");
-    let (ros2_flag, ros2_robots) = match spec.sim.ros2 {
+    let ros2_flag = match spec.sim.ros2 {
         Some(keys) => {
             let file = robots_file(robots, keys);
-            let resolved = file.resolve(&ros2_file.display().to_string())?;
+            // Checked here, so that a bad file fails before any process starts.
+            file.resolve(&ros2_file.display().to_string())?;
             std::fs::write(&ros2_file, serde_json::to_string_pretty(&file)?).context("writing robots.json")?;
-            (vec![s("--ros2-robots"), ros2_file.display().to_string()], resolved)
+            vec![s("--ros2-robots"), ros2_file.display().to_string()]
         }
-        None => (Vec::new(), Vec::new()),
+        None => Vec::new(),
     };
     let ingest: grip_ingest::IngestOptions =
         crate::fleet::options(&[robot_flags.clone(), ros2_flag.clone(), vec![s("--dt"), s(checkpoint.manifest.dt)]].concat())?;
@@ -300,7 +297,8 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
         tasks.spawn(grip_ingest::run(ctx("ingest"), ingest));
         let rec = Arc::new(Mutex::new(LoopRecording::default()));
         let _subs = subscribe(&session, &keys, rec.clone()).await?;
-        let _ros_subs = subscribe_ros2(&session, &ros2_robots, rec.clone()).await?;
+        // A ROS 2 plant's odometry is recorded from grip's key too: ingest
+        // copies what it read from the robot's topic there.
         let planner_ctx = ctx("planner");
         let planner_counters = planner_ctx.counters.clone();
         tasks.spawn(grip_planner::run(planner_ctx, planner));
@@ -417,30 +415,6 @@ impl LoopRecording {
         }
         self.odometry.entry(m.robot.clone()).or_default().push(m)
     }
-}
-
-/// A plant that is a ROS 2 robot: its odometry, read from its ROS topic
-/// as ingest reads it.
-async fn subscribe_ros2(session: &Session, robots: &[grip_ros2::config::RosRobot], rec: Arc<Mutex<LoopRecording>>) -> Result<Subs> {
-    let mut subs = Vec::new();
-    for robot in robots {
-        let key = robot.convention.subscription(&robot.odom);
-        let (robot, rec) = (robot.clone(), rec.clone());
-        // Bridge samples carry no attachment: numbered on arrival.
-        let received = std::sync::atomic::AtomicU64::new(0);
-        let next = move || received.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        let sub = session
-            .declare_subscriber(&key)
-            .callback(move |sample| {
-                if let (Ok((m, _)), Ok(mut r)) = (grip_ros2::link::odometry(&robot, &sample, &next), rec.lock()) {
-                    r.odometry(m);
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("subscribing to {key}: {e}"))?;
-        subs.push(sub);
-    }
-    Ok(subs)
 }
 
 async fn subscribe(session: &Session, keys: &Keys, rec: Arc<Mutex<LoopRecording>>) -> Result<Subs> {

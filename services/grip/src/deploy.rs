@@ -19,6 +19,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use grip_proto::{check_name, Keys};
+use grip_ros2::config::{RobotEntry, RobotsFile, RosRobot};
 use grip_router::access::{self, onboard_identity, registry_instance, OnboardService, GATEWAY, OPERATOR, REGISTRY, ROUTER};
 use grip_router::tls::{self, Credentials};
 use serde_json::{json, Value};
@@ -29,6 +30,8 @@ use std::path::{Path, PathBuf};
 const TLS_DIR: &str = "/etc/grip/tls";
 const ZENOH_DIR: &str = "/etc/grip/zenoh";
 const SCENARIO: &str = "/etc/grip/scenario.json";
+/// The ROS 2 robots' file (docs/ros2.md), mounted into their plant, ingest and planner.
+const ROS2_ROBOTS: &str = "/etc/grip/ros2-robots.json";
 const MODEL: &str = "/opt/grip/model";
 const PORT: u16 = 7447;
 const REST_PORT: u16 = 8000;
@@ -88,6 +91,12 @@ pub struct RenderArgs {
     /// by two registry instances; 0: one registry over its redb file.
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub etcd: usize,
+    /// The last N robots are ROS 2 robots (rmw_zenoh, Jazzy): their plant
+    /// speaks nav_msgs/Odometry and geometry_msgs/TwistStamped in namespace
+    /// `/robot_<i>`, and their ingest and planner read and drive those topics
+    /// (ros2-robots.json); 0: every robot speaks grip's JSON.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub ros2: usize,
 }
 
 /// The rendered files, relative to the output folder.
@@ -98,6 +107,12 @@ pub struct Rendered {
 
 pub fn robot_names(n: usize) -> Vec<String> {
     (1..=n).map(|i| format!("robot-{i}")).collect()
+}
+
+/// The robots file of the fleet's ROS 2 robots: the last `n` of `robots`,
+/// each grip's plant as a ROS 2 robot ([`RobotEntry::simulated`]).
+fn ros2_robots(robots: &[String], n: usize) -> RobotsFile {
+    RobotsFile { robots: robots[robots.len() - n..].iter().map(|r| RobotEntry::simulated(r)).collect() }
 }
 
 /// The certificates `deploy/certs.sh` must make for `n` robots, as
@@ -151,8 +166,13 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     if args.etcd > MAX_ETCD_NODES {
         bail!("--etcd {}: an etcd cluster here has 0 (no etcd: the registry's redb file) to {MAX_ETCD_NODES} nodes", args.etcd);
     }
+    if args.ros2 > args.robots {
+        bail!("--ros2 {}: the fleet has only {} robots", args.ros2, args.robots);
+    }
     let keys = Keys::new(&args.fleet)?;
     let robots = robot_names(args.robots);
+    let ros2_file = ros2_robots(&robots, args.ros2);
+    let ros2 = ros2_file.resolve("ros2-robots.json")?;
     let listen = vec![format!("tls/0.0.0.0:{PORT}")];
     let mut files = Vec::new();
     let mut add = |name: String, v: Value| -> Result<()> {
@@ -165,7 +185,8 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     add(format!("{GATEWAY}.json5"), tls::client(&tls_endpoint(ROUTER), &creds(GATEWAY)))?;
     for robot in &robots {
         let onboard = format!("{robot}-router");
-        add(format!("{onboard}.json5"), tls::router(&listen, &tls_endpoint(ROUTER), &creds(robot), access::onboard_router(&keys, robot)?))?;
+        let acl = access::onboard_router(&keys, robot, ros2.iter().find(|r| &r.name == robot))?;
+        add(format!("{onboard}.json5"), tls::router(&listen, &tls_endpoint(ROUTER), &creds(robot), acl))?;
         // The robot's own identity, for tools run in its router's container.
         add(format!("{robot}.json5"), tls::client(&tls_endpoint(&onboard), &creds(robot)))?;
         for service in OnboardService::ALL {
@@ -177,9 +198,10 @@ pub fn render_for(args: &RenderArgs, model_id: &str, dt: f64) -> Result<Rendered
     let host_creds = Credentials::in_dir(&args.out.join("tls"), OPERATOR);
     add(format!("{OPERATOR}.json5"), tls::client(&[format!("tls/localhost:{}", args.port)], &host_creds))?;
     files.push((PathBuf::from("scenario.json"), serde_json::to_string_pretty(&scenario(&robots))? + "\n"));
+    files.push((PathBuf::from("ros2-robots.json"), serde_json::to_string_pretty(&ros2_file)? + "\n"));
     files.push((PathBuf::from("prometheus/prometheus.yml"), prometheus_config()));
     files.push((PathBuf::from("prometheus/alerts.yml"), ALERT_RULES.to_owned()));
-    files.push((PathBuf::from("docker-compose.yml"), compose(args, &robots, &relative_to(&args.model, &args.out)?, model_id, dt)?));
+    files.push((PathBuf::from("docker-compose.yml"), compose(args, &robots, &ros2, &relative_to(&args.model, &args.out)?, model_id, dt)?));
     Ok(Rendered { files })
 }
 
@@ -295,7 +317,7 @@ fn service(out: &mut String, c: Container) -> Result<()> {
 /// missing name on an internal network: 10,015 ms, with these 1,015 ms).
 const DNS_OPTIONS: &str = "  dns_opt: [\"timeout:1\", \"attempts:1\"]\n";
 
-fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &str, dt: f64) -> Result<String> {
+fn compose(args: &RenderArgs, robots: &[String], ros2: &[RosRobot], model_dir: &Path, model_id: &str, dt: f64) -> Result<String> {
     let fleet = args.fleet.as_str();
     check_name("fleet", fleet)?;
     let s = |v: &str| v.to_owned();
@@ -304,9 +326,11 @@ fn compose(args: &RenderArgs, robots: &[String], model_dir: &Path, model_id: &st
     out.push_str(&format!(
         r#"# The grip fleet: a Zenoh router, the HTTP gateway (on the operators'
 # network, which no robot joins), the registry, and per robot an on-board
-# router, the MuJoCo plant, ingest, estimator and planner; with the
+# router, the MuJoCo plant, ingest, estimator and planner; the last {ros2}
+# a ROS 2 robot (ros2-robots.json: its plant speaks nav_msgs/Odometry and
+# TwistStamped, its ingest and planner those topics); with the
 # monitoring profile, a Prometheus with the fleet's alert rules.
-# Rendered by `grip deploy render --robots {n}{etcd_flag}` (deploy/fleet up runs it;
+# Rendered by `grip deploy render --robots {n}{etcd_flag}{ros2_flag}` (deploy/fleet up runs it;
 # ROBOTS=N deploy/fleet up for another N, ETCD=3 for the registry as two
 # instances over a 3-node etcd cluster);
 # edit the renderer (services/grip/src/deploy.rs), not this file.
@@ -342,6 +366,8 @@ services:
         fleet = q(fleet),
         dns = DNS_OPTIONS,
         etcd_flag = if args.etcd > 0 { format!(" --etcd {}", args.etcd) } else { String::new() },
+        ros2 = match args.ros2 { 0 => "none".to_owned(), 1 => "one".to_owned(), n => n.to_string() },
+        ros2_flag = if args.ros2 != 1 { format!(" --ros2 {}", args.ros2) } else { String::new() },
         etcd_anchor = if args.etcd > 0 {
             format!("\nx-etcd: &etcd\n  image: \"grip-etcd:local\"\n  user: \"${{GRIP_UID:-10001}}:${{GRIP_GID:-10001}}\"\n{DNS_OPTIONS}  restart: \"on-failure\"\n")
         } else {
@@ -350,6 +376,7 @@ services:
     ));
     let model = format!("{}:{MODEL}:ro", model_dir.display());
     let scenario = format!("./scenario.json:{SCENARIO}:ro");
+    let ros2_mount = format!("./ros2-robots.json:{ROS2_ROBOTS}:ro");
     let token = format!("./tls/{GATEWAY_TOKEN}:{TLS_DIR}/{GATEWAY_TOKEN}:ro");
     let mut router = vec![s("grip-router"), s("--instance"), s(ROUTER)];
     router.extend(zcfg(ROUTER));
@@ -388,6 +415,7 @@ services:
         let volumes = tls_mounts(robot);
         service(&mut out, Container { name: &onboard, image: "grip", command: &r, networks: &both, volumes, extra: "" })?;
         let net = std::slice::from_ref(&net);
+        let is_ros = ros2.iter().any(|r| &r.name == robot);
         for role in OnboardService::ALL {
             let id = onboard_identity(robot, role)?;
             let mut command = match role {
@@ -415,6 +443,10 @@ services:
                     command.extend([s("--model"), s(MODEL), s("--scenario"), s(SCENARIO)]);
                     volumes.extend([model.clone(), scenario.clone()]);
                 }
+            }
+            if is_ros && role != OnboardService::Estimator {
+                command.extend([s("--ros2-robots"), s(ROS2_ROBOTS)]);
+                volumes.push(ros2_mount.clone());
             }
             let image = if role == OnboardService::Plant { "plant" } else { "grip" };
             let name = format!("{robot}-{}", role.name());
@@ -537,6 +569,7 @@ mod tests {
             rest_port: 8000,
             prometheus_port: 9090,
             etcd: 0,
+            ros2: 1,
         }
     }
 
@@ -677,6 +710,29 @@ mod tests {
         // Nothing of a robot is on the store's network.
         assert_eq!(compose.matches("\"store\"]").count(), 2 + 3, "{compose}");
         assert!(render_for(&RenderArgs { etcd: 8, ..args(2) }, "0123456789abcdef0123456789abcdef", 0.1).is_err());
+    }
+
+    #[test]
+    fn the_last_robot_is_a_ros2_robot_whose_topics_stay_on_board() {
+        let rendered = render_for(&args(3), "0123456789abcdef0123456789abcdef", 0.1).expect("render");
+        let file = |name: &str| rendered.files.iter().find(|(p, _)| p == Path::new(name)).map(|(_, t)| t.clone()).expect(name);
+        let compose = file("docker-compose.yml");
+        let robots: RobotsFile = serde_json::from_str(&file("ros2-robots.json")).expect("robots file");
+        assert_eq!(robots.robots.iter().map(|r| (r.name.as_str(), r.namespace.as_str())).collect::<Vec<_>>(), [("robot-3", "/robot_3")]);
+        for service in ["plant", "ingest", "planner"] {
+            let ros = service_block(&compose, &format!("robot-3-{service}"));
+            assert!(ros.contains("\"--ros2-robots\", \"/etc/grip/ros2-robots.json\"") && ros.contains("./ros2-robots.json:"), "{ros}");
+            let json = service_block(&compose, &format!("robot-1-{service}"));
+            assert!(!json.contains("ros2"), "{json}");
+        }
+        assert!(!service_block(&compose, "robot-3-estimator").contains("ros2"));
+        let acl = |robot: &str| file(&format!("zenoh/{robot}-router.json5"));
+        assert!(acl("robot-3").contains("0/robot_3/cmd_vel/*/*") && acl("robot-3").contains("@ros2_lv/0/**"));
+        assert!(!acl("robot-1").contains("robot_1") && !acl("robot-1").contains("@ros2_lv"));
+        // Every robot on grip's JSON, or more ROS robots than robots.
+        let none = render_for(&RenderArgs { ros2: 0, ..args(3) }, "0123456789abcdef0123456789abcdef", 0.1).expect("render");
+        assert!(!none.files.iter().any(|(p, t)| p == Path::new("docker-compose.yml") && t.contains("--ros2-robots")));
+        assert!(render_for(&RenderArgs { ros2: 4, ..args(3) }, "0123456789abcdef0123456789abcdef", 0.1).is_err());
     }
 
     #[test]

@@ -296,6 +296,11 @@ impl Ingest {
         if matches!(input, Input::Odom | Input::Cmd) && self.hosting.another_shards(&self.ctx.keys, &key) {
             return c.incr("other_shard");
         }
+        // A ROS robot's inputs come from its topics only; its odometry on
+        // grip's key is ingest's own copy for the fleet (below).
+        if matches!(input, Input::Odom | Input::Cmd) && self.robot_of(&sample).is_some_and(|r| self.ros2_names.contains(&r)) {
+            return;
+        }
         let (robot, odom, cmd) = match input {
             Input::Odom => {
                 c.incr("odom.received");
@@ -312,13 +317,36 @@ impl Ingest {
                 }
             }
             Input::Ros2(robot, topic) => match self.ros2_sample(&robot, topic, &sample) {
-                Ok(Some((odom, cmd))) => (Some(robot.name.clone()), odom, cmd),
+                Ok(Some((odom, cmd))) => {
+                    if let Some(o) = &odom {
+                        self.mirror(o).await;
+                    }
+                    (Some(robot.name.clone()), odom, cmd)
+                }
                 Ok(None) => return,
                 Err(r) => return self.rejects.reject(r.reason, &key, &r.detail),
             },
         };
         let Some(robot) = robot else { return self.rejects.reject("bad_key", &key, &"no robot name in key") };
         self.step(robot, key, odom, cmd).await;
+    }
+
+    /// A ROS robot's checked odometry, on grip's `odom` key too: the fleet
+    /// (the gateway's page and metrics, `grip watch`, the operators' tools)
+    /// sees a ROS robot as it sees any other. A failed put costs learning nothing.
+    async fn mirror(&self, odom: &Odometry) {
+        let c = &self.ctx.counters;
+        let sent = match self.ctx.keys.odom(&odom.robot) {
+            Ok(key) => put_json(&self.ctx.session, &key, odom).await,
+            Err(e) => Err(e.into()),
+        };
+        match sent {
+            Ok(()) => c.incr("ros2.odom_mirrored"),
+            Err(e) => {
+                c.incr("errors.publish");
+                tracing::warn!("mirroring {}'s odometry: {e:#}", odom.robot);
+            }
+        }
     }
 
     /// A ROS sample as grip's odometry or applied command; a terrain label

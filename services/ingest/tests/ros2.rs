@@ -72,16 +72,19 @@ async fn ros2_robots_on_rmw_zenoh_and_bridge_keys_become_transitions() {
     let transitions = session.declare_subscriber(keys.transition("jackal").unwrap()).await.unwrap();
     let old_transitions = session.declare_subscriber(keys.transition("old-bot").unwrap()).await.unwrap();
     let husky_transitions = session.declare_subscriber(keys.transition("husky").unwrap()).await.unwrap();
+    let mirrored = session.declare_subscriber(keys.odom("jackal").unwrap()).await.unwrap();
     let opts = IngestOptions { hosting: Default::default(), ros2_robots: Some(file), dt: 0.1, max_gap: 0.5, max_speed: 10.0, record: None };
     let service = tokio::spawn(grip_ingest::run(ctx, opts));
-    // Ingest is up once its node is in the graph.
+    // Ingest is up once the last subscription it declares (husky's, the
+    // last robot's, applied command) is in the graph: it declares them in
+    // turn, each before its token.
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
     loop {
-        let replies = session.liveliness().get("@ros2_lv/0/**/grip_ingest/%site_a%bot1%platform%odom/**").await.unwrap();
+        let replies = session.liveliness().get("@ros2_lv/0/**/grip_ingest/%husky%ddc%cmd_vel_out/**").await.unwrap();
         if tokio::time::timeout(Duration::from_secs(1), replies.recv_async()).await.is_ok_and(|r| r.is_ok()) {
             break;
         }
-        assert!(tokio::time::Instant::now() < deadline, "ingest's odometry subscription never appeared in the ROS graph");
+        assert!(tokio::time::Instant::now() < deadline, "ingest's last subscription never appeared in the ROS graph");
     }
 
     let robot = RosNode::declare(&session, jackal, "sim_robot").await.unwrap();
@@ -156,7 +159,13 @@ async fn ros2_robots_on_rmw_zenoh_and_bridge_keys_become_transitions() {
     let h = first(&husky_transitions).await.unwrap();
     assert_eq!(h.control.as_slice(), [1.0, 0.2].as_slice(), "ingest learned from the wanted command, not the applied one: {h:?}");
     assert_eq!(counters.get("rejected.bad_cdr"), 2, "no refusal among the good samples");
+    // Exactly what came over ROS: ingest's own copies on grip's key (below) are not read again.
     assert_eq!(counters.get("odom.received"), 3 * 41 + 5);
+    // The fleet sees a ROS robot's odometry on grip's key, with its terrain.
+    let sample = tokio::time::timeout(Duration::from_secs(10), mirrored.recv_async()).await.unwrap().unwrap();
+    let m = decode::<grip_proto::msg::Odometry>(&sample.payload().to_bytes()).unwrap();
+    assert_eq!((m.robot.as_str(), m.terrain.as_deref()), ("jackal", Some("ice")), "{m:?}");
+    assert!(counters.get("ros2.odom_mirrored") >= 3 * 41 - 2, "{}", counters.get("ros2.odom_mirrored"));
 
     // Ingest is still in the robot's ROS graph: its node and both subscriptions.
     let replies = session.liveliness().get("@ros2_lv/0/**/grip_ingest/**").await.unwrap();

@@ -14,6 +14,7 @@
 
 use grip_proto::names::NameError;
 use grip_proto::{check_name, Keys};
+use grip_ros2::config::RosRobot;
 use serde_json::{json, Value};
 
 /// The certificate common names of the fleet's fixed roles.
@@ -91,10 +92,12 @@ impl Acl {
     }
 
     /// Declarations (without them nothing routes) and queries (a health
-    /// query is `health/**`, which no per-robot key includes) always go out.
-    fn build(mut self, keys: &Keys) -> Value {
+    /// query is `health/**`, which no per-robot key includes) always go
+    /// out, on the fleet's keys and on `also_out` (a ROS robot's topics).
+    fn build(mut self, keys: &Keys, also_out: Vec<String>) -> Value {
+        let out: Vec<String> = std::iter::once(keys.fleet_all()).chain(also_out).collect();
         self.rules.push(json!({
-            "id": "always-out", "messages": ALWAYS_OUT, "flows": ["egress"], "permission": "allow", "key_exprs": [keys.fleet_all()],
+            "id": "always-out", "messages": ALWAYS_OUT, "flows": ["egress"], "permission": "allow", "key_exprs": out,
         }));
         json!({ "enabled": true, "default_permission": "deny", "rules": self.rules, "subjects": self.subjects, "policies": self.policies })
     }
@@ -143,7 +146,7 @@ pub fn fleet_router(keys: &Keys, robots: &[String]) -> Result<Value, NameError> 
     let (mut ingress, egress) = operator_rights(keys);
     ingress.extend([(SERVE, vec![keys.health_of_instance(GATEWAY)?]), (TOKEN, vec![keys.alive_of_instance(GATEWAY)?])]);
     acl.subject(GATEWAY, ingress, egress);
-    Ok(acl.build(keys))
+    Ok(acl.build(keys, Vec::new()))
 }
 
 /// An operator's rights at the fleet router: send goals, see everything
@@ -242,12 +245,19 @@ fn onboard_role(keys: &Keys, robot: &str, service: OnboardService) -> Result<(Al
 /// a local tool (`grip fleet status` in the router's container) read
 /// health and state; the uplink (the fleet router, whose access control
 /// decides what reaches this robot) may do anything on the fleet's keys.
-/// No other certificate may do anything.
-pub fn onboard_router(keys: &Keys, robot: &str) -> Result<Value, NameError> {
+/// No other certificate may do anything. For a ROS 2 robot (`ros`, its
+/// robots-file entry) the same roles on its ROS topics (`ros_role`);
+/// those stay on board: the uplink may not carry them.
+pub fn onboard_router(keys: &Keys, robot: &str, ros: Option<&RosRobot>) -> Result<Value, NameError> {
     check_name("robot", robot)?;
     let mut acl = Acl::new();
     for service in OnboardService::ALL {
-        let (ingress, egress) = onboard_role(keys, robot, service)?;
+        let (mut ingress, mut egress) = onboard_role(keys, robot, service)?;
+        if let Some(ros) = ros {
+            let (more_in, more_out) = ros_role(keys, robot, ros, service)?;
+            ingress.extend(more_in);
+            egress.extend(more_out);
+        }
         acl.subject(&onboard_identity(robot, service)?, ingress, egress);
     }
     acl.subject(
@@ -257,7 +267,50 @@ pub fn onboard_router(keys: &Keys, robot: &str) -> Result<Value, NameError> {
     );
     let everything = || vec![(ALL, vec![keys.fleet_all()])];
     acl.subject(ROUTER, everything(), everything());
-    Ok(acl.build(keys))
+    let ros_out = ros.map(|r| [r.topic_keys(&ros_topics(r)), r.graph_tokens().into_iter().collect()].concat()).unwrap_or_default();
+    Ok(acl.build(keys, ros_out))
+}
+
+/// Every ROS topic grip uses on a robot.
+fn ros_topics(r: &RosRobot) -> Vec<&str> {
+    let mut topics = vec![r.odom.as_str(), r.cmd_vel.as_str(), r.goal.as_str(), r.plan.as_str()];
+    topics.extend(r.terrain.as_deref());
+    topics.extend(r.cmd_applied.as_deref());
+    topics
+}
+
+/// What one on-board service of a ROS 2 robot may do on the robot's ROS
+/// topics (see docs/ros2.md): the plant is the robot (odometry, terrain,
+/// applied command out; `cmd_vel` in), ingest reads what the robot
+/// publishes and copies its odometry onto grip's `odom` for the fleet,
+/// the planner reads odometry and goals and drives `cmd_vel` and `plan`.
+/// With rmw_zenoh each may hold graph tokens in the robot's domain.
+fn ros_role(keys: &Keys, robot: &str, ros: &RosRobot, service: OnboardService) -> Result<(Allowances, Allowances), NameError> {
+    let topics = |names: &[&str]| ros.topic_keys(names);
+    let (odom, cmd_vel) = (ros.odom.as_str(), ros.cmd_vel.as_str());
+    let mut robot_out = vec![odom];
+    robot_out.extend(ros.terrain.as_deref());
+    robot_out.extend(ros.cmd_applied.as_deref());
+    let mut ingress: Allowances = ros.graph_tokens().map(|t| (TOKEN, vec![t])).into_iter().collect();
+    let egress: Allowances = match service {
+        OnboardService::Plant => {
+            ingress.extend([(PUT, topics(&robot_out)), (SUBSCRIBE, topics(&[cmd_vel]))]);
+            vec![(PUT, topics(&[cmd_vel]))]
+        }
+        OnboardService::Ingest => {
+            let mut reads = vec![odom, ros.applied().0];
+            reads.extend(ros.terrain.as_deref());
+            ingress.extend([(SUBSCRIBE, topics(&reads)), (PUT, vec![keys.odom(robot)?])]);
+            vec![(PUT, topics(&reads))]
+        }
+        OnboardService::Planner => {
+            let reads = topics(&[odom, &ros.goal]);
+            ingress.extend([(SUBSCRIBE, reads.clone()), (PUT, topics(&[cmd_vel, &ros.plan]))]);
+            vec![(PUT, reads)]
+        }
+        OnboardService::Estimator => return Ok((Vec::new(), Vec::new())),
+    };
+    Ok((ingress, egress))
 }
 
 /// The HTTP gateway's read set: what an operator may query.

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
 use hiroz::context::{KeyExprFormat, ZContext, ZContextBuilder};
-use hiroz::entity::{EndpointKind, Entity};
+use hiroz::entity::{EndpointEntity, EndpointKind, Entity, LivelinessKE, NodeEntity, TopicKE};
 use hiroz::msg::{ZDeserializer, ZMessage};
 use hiroz::node::ZNode;
 use hiroz::pubsub::{ZPub, ZSub};
@@ -25,6 +25,7 @@ use hiroz_msgs::geometry_msgs::{Point, Pose, PoseStamped, Quaternion, Twist, Twi
 use hiroz_msgs::nav_msgs::{Odometry, Path};
 use hiroz_msgs::std_msgs::{Header, String as RosString};
 use hiroz_protocol::format::rmw_zenoh::ros_type_name;
+use hiroz_protocol::format::DynKeyExprFormatter;
 use serde_json::{json, Value};
 use tokio::signal::unix::{signal, SignalKind};
 
@@ -46,6 +47,18 @@ enum CmdType {
     /// geometry_msgs/msg/Twist
     #[value(name = "twist")]
     Twist,
+}
+
+/// How ROS topics map to Zenoh keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Convention {
+    /// rmw_zenoh: `<domain>/<topic>/<type>/<hash>`, attachments, liveliness tokens.
+    #[value(name = "rmw_zenoh")]
+    RmwZenoh,
+    /// zenoh-bridge-ros2dds: the topic without its leading slash (under --bridge-namespace),
+    /// raw CDR without attachments: what a DDS robot behind the bridge puts on Zenoh.
+    #[value(name = "bridge")]
+    Bridge,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -81,6 +94,12 @@ struct Args {
     /// How long a client waits for its --connect endpoint before giving up, in ms (-1: forever).
     #[arg(long, default_value_t = 10_000, allow_negative_numbers = true)]
     connect_timeout_ms: i64,
+    /// How topics map to Zenoh keys.
+    #[arg(long, value_enum, default_value_t = Convention::RmwZenoh)]
+    convention: Convention,
+    /// The bridge's `namespace` setting, a key prefix (with --convention bridge).
+    #[arg(long)]
+    bridge_namespace: Option<String>,
     /// ROS domain id.
     #[arg(long, default_value_t = 0)]
     domain: u32,
@@ -385,8 +404,49 @@ where
     })
 }
 
+/// zenoh-bridge-ros2dds's keys (the topic without its leading slash, under the bridge's
+/// namespace if set; no domain, type or hash), written here from the bridge's documentation so
+/// that grip's bridge keys are checked against a second reading of it. hiroz always declares
+/// liveliness tokens; they stay rmw_zenoh's, which grip ignores on a bridge robot.
+#[derive(Debug)]
+struct BridgeKeys {
+    namespace: Option<String>,
+}
+
+impl DynKeyExprFormatter for BridgeKeys {
+    fn topic_key_expr(&self, entity: &EndpointEntity) -> zenoh::Result<TopicKE> {
+        let topic = entity.topic.trim_matches('/');
+        let key = match self.namespace.as_deref().map(|ns| ns.trim_matches('/')) {
+            Some(ns) if !ns.is_empty() => format!("{ns}/{topic}"),
+            _ => topic.to_string(),
+        };
+        Ok(TopicKE::new(zenoh::key_expr::KeyExpr::try_from(key)?))
+    }
+    fn liveliness_key_expr(&self, entity: &EndpointEntity, zid: &zenoh::session::ZenohId) -> zenoh::Result<LivelinessKE> {
+        KeyExprFormat::RmwZenoh.liveliness_key_expr(entity, zid)
+    }
+    fn node_liveliness_key_expr(&self, entity: &NodeEntity) -> zenoh::Result<LivelinessKE> {
+        KeyExprFormat::RmwZenoh.node_liveliness_key_expr(entity)
+    }
+    fn parse_liveliness(&self, ke: &zenoh::key_expr::KeyExpr) -> zenoh::Result<Entity> {
+        KeyExprFormat::RmwZenoh.parse_liveliness(ke)
+    }
+    fn encode_qos(&self, qos: &hiroz_protocol::qos::QosProfile, keyless: bool) -> String {
+        KeyExprFormat::RmwZenoh.encode_qos(qos, keyless)
+    }
+    fn decode_qos(&self, s: &str) -> zenoh::Result<(bool, hiroz_protocol::qos::QosProfile)> {
+        KeyExprFormat::RmwZenoh.decode_qos(s)
+    }
+    fn liveliness_pattern(&self, domain_id: usize) -> String {
+        KeyExprFormat::RmwZenoh.liveliness_pattern(domain_id)
+    }
+}
+
 fn build_context(args: &Args) -> hiroz::Result<ZContext> {
     let mut b = ZContextBuilder::default().with_domain_id(args.domain as usize).disable_multicast_scouting();
+    if args.convention == Convention::Bridge {
+        b = b.keyexpr_format(KeyExprFormat::Custom(Arc::new(BridgeKeys { namespace: args.bridge_namespace.clone() })));
+    }
     if args.listen.is_empty() {
         let connect = if args.connect.is_empty() { vec!["tcp/127.0.0.1:7447".to_string()] } else { args.connect.clone() };
         b = b
@@ -440,8 +500,13 @@ async fn run(args: Args) -> hiroz::Result<&'static str> {
     let inbox = Arc::new(Mutex::new(Inbox::default()));
     let mut receivers = Vec::new();
 
-    let odom_pub: ZPub<Odometry, <Odometry as ZMessage>::Serdes> =
-        robot.create_pub::<Odometry>(&args.odom_topic).with_qos(qos_profile(args.odom_reliability, Durability::Volatile)).build()?;
+    // The bridge carries raw CDR: no attachments there.
+    let attachments = args.convention == Convention::RmwZenoh;
+    let odom_pub: ZPub<Odometry, <Odometry as ZMessage>::Serdes> = robot
+        .create_pub::<Odometry>(&args.odom_topic)
+        .with_qos(qos_profile(args.odom_reliability, Durability::Volatile))
+        .with_attachment(attachments)
+        .build()?;
 
     // The command subscriber: either message type, both reduced to (linear.x, angular.z).
     let cmd_qos = qos_profile(Reliability::Reliable, Durability::Volatile);
@@ -502,6 +567,7 @@ async fn run(args: Args) -> hiroz::Result<&'static str> {
             let publisher = node
                 .create_pub::<PoseStamped>(&args.goal_topic)
                 .with_qos(qos_profile(Reliability::Reliable, args.goal_durability))
+                .with_attachment(attachments)
                 .build()?;
             Some((node, publisher, g))
         }
@@ -540,6 +606,8 @@ async fn run(args: Args) -> hiroz::Result<&'static str> {
         "event": "ready",
         "zid": zid,
         "mode": mode,
+        "convention": match args.convention { Convention::RmwZenoh => "rmw_zenoh", Convention::Bridge => "bridge" },
+        "type_hashes": hiroz::TypeHash::is_supported(),
         "domain": args.domain,
         "namespace": namespace,
         "node": args.node,
@@ -706,6 +774,24 @@ mod tests {
     fn angles_wrap() {
         assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
         assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bridge_keys_are_the_topic_under_the_bridge_namespace() {
+        let topic = |ns: Option<&str>, t: &str| {
+            let entity = EndpointEntity {
+                id: 0,
+                node: None,
+                kind: EndpointKind::Publisher,
+                topic: t.to_string(),
+                type_info: None,
+                qos: Default::default(),
+            };
+            BridgeKeys { namespace: ns.map(str::to_string) }.topic_key_expr(&entity).unwrap().to_string()
+        };
+        assert_eq!(topic(None, "/site_a/bot1/odom"), "site_a/bot1/odom");
+        assert_eq!(topic(Some("fleet"), "/site_a/bot1/odom"), "fleet/site_a/bot1/odom");
+        assert_eq!(topic(Some("/fleet/"), "/cmd_vel"), "fleet/cmd_vel");
     }
 
     #[test]

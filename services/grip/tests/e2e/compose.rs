@@ -540,6 +540,16 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
 
+    // robot-3 is a ROS 2 robot (deploy's default, ros2-robots.json): what
+    // got it past the ice came over its ROS topics (terrain on its
+    // std_msgs/String topic, which grip's JSON plants do not have), and
+    // ingest's copy of its odometry on grip's key is what the fleet sees.
+    let ros_ingest = health(&session, "ingest", "robot-3").await.expect("robot-3's ingest answers");
+    assert!(counter(&ros_ingest, "terrain.received") > 0 && counter(&ros_ingest, "ros2.odom_mirrored") > 0, "{ros_ingest:?}");
+    assert_eq!(counter(&ros_ingest, "rejected.wrong_type_hash") + counter(&ros_ingest, "rejected.bad_cdr"), 0, "{ros_ingest:?}");
+    let json_ingest = health(&session, "ingest", "robot-1").await.expect("robot-1's ingest answers");
+    assert_eq!(counter(&json_ingest, "terrain.received"), 0, "robot-1 is not a ROS robot: {json_ingest:?}");
+
     // Operators over HTTP, with the gateway's token: the router's gateway
     // reads state, and nothing else; without the token, nothing.
     let token = std::fs::read_to_string(fleet.dir.path().join("tls/gateway.token")).expect("gateway token");

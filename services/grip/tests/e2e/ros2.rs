@@ -1,11 +1,14 @@
 //! A ROS 2 robot written with a ROS 2 client library that is not grip's
 //! (hiroz, rmw_zenoh-compatible: `tests/ros2-robot`) plugs in with a robots
 //! file and nothing else: it publishes nav_msgs/Odometry at 50 Hz and takes
-//! geometry_msgs/TwistStamped on cmd_vel, in a nested namespace; grip's
-//! ingest, estimator and planner (separate processes, clients of a
-//! grip-router) learn its coefficients and drive it to the goal its
-//! goal_sender node publishes on goal_pose. The robot's view of the ROS
-//! graph shows grip's nodes with the right types and QoS.
+//! geometry_msgs/TwistStamped (Twist on Humble) on cmd_vel, in a nested
+//! namespace; grip's ingest, estimator and planner (separate processes,
+//! clients of a grip-router) learn its coefficients and drive it to the goal
+//! its goal_sender node publishes on goal_pose. Three ways onto Zenoh: rmw_zenoh
+//! on Jazzy (the robot's view of the ROS graph shows grip's nodes with the
+//! right types and QoS), rmw_zenoh on Humble (hiroz built for Humble: keys
+//! without type hashes), and zenoh-bridge-ros2dds keys (raw CDR, no
+//! attachments, no graph).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use crate::fleet::{log_tails, Procs};
@@ -29,10 +32,50 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// How the robot of one test meets Zenoh.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Wire {
+    Jazzy,
+    Humble,
+    Bridge,
+}
+
+impl Wire {
+    /// The hiroz robot's package (and binary): hiroz's distro is a build feature.
+    fn package(self) -> &'static str {
+        match self {
+            Wire::Humble => "grip-ros2-robot-humble",
+            Wire::Jazzy | Wire::Bridge => "grip-ros2-robot",
+        }
+    }
+
+    /// The robot's entry in grip's robots file.
+    fn robots_entry(self) -> String {
+        match self {
+            Wire::Jazzy => format!(r#"{{ "name": "{ROBOT}", "namespace": "{NAMESPACE}" }}"#),
+            // Humble's controllers take Twist, the default there.
+            Wire::Humble => format!(r#"{{ "name": "{ROBOT}", "namespace": "{NAMESPACE}", "distro": "humble" }}"#),
+            Wire::Bridge => format!(
+                r#"{{ "name": "{ROBOT}", "namespace": "{NAMESPACE}", "convention": "bridge", "bridge_namespace": "{BRIDGE_NAMESPACE}" }}"#
+            ),
+        }
+    }
+
+    fn robot_args(self) -> Vec<&'static str> {
+        match self {
+            Wire::Jazzy => vec![],
+            Wire::Humble => vec!["--cmd-type", "twist"],
+            Wire::Bridge => vec!["--convention", "bridge", "--bridge-namespace", BRIDGE_NAMESPACE],
+        }
+    }
+}
+
+const BRIDGE_NAMESPACE: &str = "yard";
+
 /// Builds the hiroz robot (its own workspace, so hiroz's Zenoh features
 /// stay out of grip's build) into this build's target directory; a no-op
 /// once built.
-fn ros2_robot() -> PathBuf {
+fn ros2_robot(package: &str) -> PathBuf {
     let profile_dir = Path::new(env!("CARGO_BIN_EXE_grip")).parent().unwrap().to_owned();
     let target = profile_dir.parent().unwrap();
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
@@ -46,14 +89,14 @@ fn ros2_robot() -> PathBuf {
         }
     }
     let out = build
-        .args(["build", "--quiet", "--manifest-path"])
+        .args(["build", "--quiet", "-p", package, "--manifest-path"])
         .arg(repo().join("tests/ros2-robot/Cargo.toml"))
         .arg("--target-dir")
         .arg(target)
         .output()
         .expect("running cargo");
     assert!(out.status.success(), "building tests/ros2-robot failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    profile_dir.join("grip-ros2-robot")
+    profile_dir.join(package)
 }
 
 fn client_config(dir: &Path, port: u16) -> PathBuf {
@@ -76,13 +119,27 @@ fn endpoints<'a>(graph: &'a Value, role: &str) -> Vec<&'a Value> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_ros2_robot_on_rmw_zenoh_is_learned_and_driven_to_its_goal_pose() {
-    let robot_exe = ros2_robot();
+    drive(Wire::Jazzy).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ros2_humble_robot_without_type_hashes_is_learned_and_driven_to_its_goal_pose() {
+    drive(Wire::Humble).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ros2_robot_behind_the_dds_bridge_is_learned_and_driven_to_its_goal_pose() {
+    drive(Wire::Bridge).await;
+}
+
+async fn drive(wire: Wire) {
+    let robot_exe = ros2_robot(wire.package());
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let model = d.join("model");
     grip::fleet::embedded_model().unwrap().save(&model).unwrap();
     let robots_file = d.join("robots.json");
-    std::fs::write(&robots_file, format!(r#"{{ "robots": [ {{ "name": "{ROBOT}", "namespace": "{NAMESPACE}" }} ] }}"#)).unwrap();
+    std::fs::write(&robots_file, format!(r#"{{ "robots": [ {} ] }}"#, wire.robots_entry())).unwrap();
     let reserved = reserve_port();
     let port = reserved.port;
     let client = client_config(d, port).display().to_string();
@@ -119,6 +176,7 @@ async fn a_ros2_robot_on_rmw_zenoh_is_learned_and_driven_to_its_goal_pose() {
     let robot_log = std::fs::File::create(d.join("robot.log")).unwrap();
     let mut robot = Command::new(&robot_exe)
         .args(["--connect", &format!("tcp/127.0.0.1:{port}"), "--namespace", NAMESPACE, "--goal", &goal, "--duration", "120"])
+        .args(wire.robot_args())
         .stdout(Stdio::piped())
         .stderr(robot_log)
         .spawn()
@@ -146,7 +204,9 @@ async fn a_ros2_robot_on_rmw_zenoh_is_learned_and_driven_to_its_goal_pose() {
             match e["event"].as_str() {
                 Some("ready") => ready = Some(e),
                 Some("state") => last_state = Some(e),
-                Some("graph") if !endpoints(&e, "cmd_publisher").is_empty() => last_graph = Some(e),
+                // On rmw_zenoh, the first graph that shows grip's command publisher;
+                // behind the bridge (no graph for grip to join), the latest.
+                Some("graph") if wire == Wire::Bridge || !endpoints(&e, "cmd_publisher").is_empty() => last_graph = Some(e),
                 _ => {}
             }
         }
@@ -161,26 +221,48 @@ async fn a_ros2_robot_on_rmw_zenoh_is_learned_and_driven_to_its_goal_pose() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 
-    // grip's type hashes are the ROS 2 client library's.
-    let ready = ready.expect("the robot's ready line");
-    for ty in grip_ros2::types::ALL {
-        assert_eq!(ready["types"][ty.name].as_str(), Some(ty.hash), "{}", ty.name);
-    }
     // Where the robot is, by its own odometry.
     let state = last_state.unwrap();
     let (x, y) = (state["x"].as_f64().unwrap(), state["y"].as_f64().unwrap());
     let miss = (x - GOAL[0]).hypot(y - GOAL[1]);
     assert!(miss < 1.0, "the robot stopped {miss:.2} m from the goal: {state}");
     assert!(state["cmds"].as_u64().unwrap() > 20 && state["paths"].as_u64().unwrap() > 0, "{state}");
-    // The ROS graph as the robot sees it: grip_planner publishes cmd_vel
-    // (TwistStamped, reliable) and nav_msgs/Path; grip_ingest and
-    // grip_planner subscribe to odom (best effort, which matches any publisher).
+    assert_eq!(state["bad_samples"].as_u64(), Some(0), "{state}");
+
+    let ready = ready.expect("the robot's ready line");
     let graph = last_graph.unwrap();
+    let odom_key = ready["keys"]["odom"].as_str().unwrap();
+    match wire {
+        Wire::Jazzy => {
+            // grip's type hashes are the ROS 2 client library's.
+            for ty in grip_ros2::types::ALL {
+                assert_eq!(ready["types"][ty.name].as_str(), Some(ty.hash), "{}", ty.name);
+            }
+            assert!(odom_key.ends_with(grip_ros2::types::ODOMETRY.hash), "{odom_key}");
+        }
+        Wire::Humble => {
+            assert_eq!(ready["type_hashes"], false, "{ready}");
+            assert!(odom_key.ends_with("/TypeHashNotSupported"), "{odom_key}");
+        }
+        Wire::Bridge => {
+            assert_eq!(odom_key, format!("{BRIDGE_NAMESPACE}{NAMESPACE}/odom"), "{ready}");
+            // No rmw_zenoh graph behind a bridge: grip announces nothing there.
+            assert!(endpoints(&graph, "cmd_publisher").is_empty() && endpoints(&graph, "odom_subscriber").is_empty(), "{graph:#}");
+            drop(procs);
+            session.close().await.unwrap();
+            return;
+        }
+    }
+    // The ROS graph as the robot sees it: grip_planner publishes cmd_vel
+    // (TwistStamped on Jazzy, Twist on Humble; reliable) and nav_msgs/Path;
+    // grip_ingest and grip_planner subscribe to odom (best effort, which
+    // matches any publisher).
+    let cmd_type = if wire == Wire::Humble { "geometry_msgs/msg/Twist" } else { "geometry_msgs/msg/TwistStamped" };
     let cmd = endpoints(&graph, "cmd_publisher");
     assert!(
         cmd.iter().any(|e| e["node_name"] == "grip_planner"
             && e["node_namespace"] == NAMESPACE
-            && e["type"] == "geometry_msgs/msg/TwistStamped"
+            && e["type"] == cmd_type
             && e["qos"]["reliability"] == "reliable"),
         "{graph:#}"
     );

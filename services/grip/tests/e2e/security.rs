@@ -261,7 +261,7 @@ async fn an_operator_cannot_publish_commands_or_contributions() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn on_board_each_service_may_use_only_its_roles_keys() {
-    let acl = grip_router::access::onboard_router(&Keys::new(FLEET).expect("fleet name"), "robot-1").expect("acl");
+    let acl = grip_router::access::onboard_router(&Keys::new(FLEET).expect("fleet name"), "robot-1", None).expect("acl");
     let names = ["robot-1:localhost", "robot-1-plant", "robot-1-ingest", "robot-1-estimator", "robot-1-planner", "robot-2-planner"];
     let router = start_router_as("robot-1", &names, acl);
     let plant = router.as_("robot-1-plant").await;

@@ -41,7 +41,7 @@ fn the_rendered_router_configurations_are_valid_zenoh_configurations() {
         &["tls/0.0.0.0:7447".to_owned()],
         &["tls/router:7447".to_owned()],
         &creds,
-        onboard_router(&keys(), "robot-1").expect("acl"),
+        onboard_router(&keys(), "robot-1", None).expect("acl"),
     );
     zenoh::Config::from_json5(&onboard.to_string()).expect("on-board router config");
     let client = tls::client(&["tls/router:7447".to_owned()], &creds);
@@ -111,12 +111,12 @@ fn the_gateway_may_do_what_operators_may_and_serve_only_its_own_health() {
 fn names_that_would_widen_a_key_are_refused() {
     assert!(fleet_router(&keys(), &["robot-*".to_owned()]).is_err());
     assert!(fleet_router(&keys(), &["a/b".to_owned()]).is_err());
-    assert!(onboard_router(&keys(), "**").is_err());
+    assert!(onboard_router(&keys(), "**", None).is_err());
 }
 
 #[test]
 fn on_board_each_service_may_use_only_its_roles_keys() {
-    let acl = onboard_router(&keys(), "robot-1").expect("acl");
+    let acl = onboard_router(&keys(), "robot-1", None).expect("acl");
     let id = |s: OnboardService| onboard_identity("robot-1", s).expect("identity");
     let k = keys();
     let puts = |s: OnboardService| may(&acl, &id(s), "put");
@@ -150,4 +150,63 @@ fn on_board_each_service_may_use_only_its_roles_keys() {
     let subjects: Vec<&str> = acl["subjects"].as_array().into_iter().flatten().filter_map(|s| s["id"].as_str()).collect();
     assert!(!subjects.iter().any(|s| s.contains("robot-2")), "{subjects:?}");
     assert!(onboard_identity(&"r".repeat(60), OnboardService::Estimator).is_err(), "an identity longer than a name");
+}
+
+/// robot-1 as grip's plant in ROS 2 form (namespace /robot_1, terrain, cmd_vel_out).
+fn ros_robot(convention: grip_ros2::config::ConventionName) -> RosRobot {
+    let mut entry = grip_ros2::config::RobotEntry::simulated("robot-1");
+    entry.convention = convention;
+    let file = grip_ros2::config::RobotsFile { robots: vec![entry] };
+    file.resolve("robots.json").expect("robots file").remove(0)
+}
+
+#[test]
+fn on_board_a_ros2_robots_topics_follow_the_same_roles_and_stay_on_board() {
+    let ros = ros_robot(grip_ros2::config::ConventionName::RmwZenoh);
+    let acl = onboard_router(&keys(), "robot-1", Some(&ros)).expect("acl");
+    let id = |s: OnboardService| onboard_identity("robot-1", s).expect("identity");
+    let ros_key = |topic: &str| ros.topic_keys(&[topic]).remove(0);
+    let (odom, cmd_vel, goal, plan) =
+        (ros_key("/robot_1/odom"), ros_key("/robot_1/cmd_vel"), ros_key("/robot_1/goal_pose"), ros_key("/robot_1/plan"));
+    assert_eq!(odom, "0/robot_1/odom/*/*");
+    let has = |s: OnboardService, message: &str, key: &str| may(&acl, &id(s), message).iter().any(|k| k == key);
+    // Only the plant is the robot; only the planner drives it.
+    for service in OnboardService::ALL {
+        assert_eq!(has(service, "put", &odom), service == OnboardService::Plant, "{} put odom", service.name());
+        assert_eq!(has(service, "put", &cmd_vel), service == OnboardService::Planner, "{} put cmd_vel", service.name());
+        assert_eq!(has(service, "put", &plan), service == OnboardService::Planner, "{} put plan", service.name());
+        assert_eq!(has(service, "declare_subscriber", &goal), service == OnboardService::Planner, "{} goal", service.name());
+        let reads_odom = matches!(service, OnboardService::Ingest | OnboardService::Planner);
+        assert_eq!(has(service, "declare_subscriber", &odom), reads_odom, "{} subscribe odom", service.name());
+        // Graph tokens in the robot's domain for its ROS nodes, none for the estimator.
+        assert_eq!(has(service, "liveliness_token", "@ros2_lv/0/**"), service != OnboardService::Estimator, "{}", service.name());
+    }
+    assert!(has(OnboardService::Ingest, "declare_subscriber", &ros_key("/robot_1/cmd_vel_out")));
+    assert!(has(OnboardService::Ingest, "declare_subscriber", &ros_key("/robot_1/terrain")));
+    // Ingest copies the odometry onto grip's key for the fleet; nobody else but the plant may put it.
+    assert!(has(OnboardService::Ingest, "put", &keys().odom("robot-1").expect("key")));
+    assert!(!has(OnboardService::Estimator, "put", &keys().odom("robot-1").expect("key")));
+    // The uplink may carry the fleet's keys only: the ROS topics stay on board.
+    let uplink: Vec<String> = allowances(&acl, ROUTER, "ingress").into_iter().flat_map(|(_, k)| k).collect();
+    assert_eq!(uplink, [keys().fleet_all()]);
+    // The ROS topics' declarations go out to the services on board.
+    let out: Vec<String> = acl["rules"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|r| r["id"] == "always-out")
+        .flat_map(|r| r["key_exprs"].as_array().cloned().unwrap_or_default())
+        .filter_map(|k| k.as_str().map(str::to_owned))
+        .collect();
+    assert!(out.contains(&odom) && out.contains(&cmd_vel) && out.contains(&"@ros2_lv/0/**".to_owned()), "{out:?}");
+    // The configuration is one Zenoh accepts.
+    let creds = Credentials::in_dir(Path::new("/etc/grip/tls"), "robot-1");
+    let config = tls::router(&["tls/0.0.0.0:7447".to_owned()], &["tls/router:7447".to_owned()], &creds, acl);
+    zenoh::Config::from_json5(&config.to_string()).expect("on-board router config");
+
+    // Behind a bridge: the bare topics, and no graph tokens.
+    let bridge = ros_robot(grip_ros2::config::ConventionName::Bridge);
+    let acl = onboard_router(&keys(), "robot-1", Some(&bridge)).expect("acl");
+    assert!(may(&acl, &id(OnboardService::Planner), "put").contains(&"robot_1/cmd_vel".to_owned()));
+    assert!(!may(&acl, &id(OnboardService::Planner), "liveliness_token").iter().any(|k| k.starts_with("@ros2_lv")));
 }
