@@ -4,7 +4,7 @@
 # 5-60 s and one robot's keys are flooded; then the checks of
 # services/grip/tests/e2e/chaos.rs (acknowledged contributions all in the
 # history, planning within 3 s of each restart, no unexpected restarts,
-# memory within 10 % after warm-up). The test suite runs a 60 s version.
+# memory within 10 % in the second half: the first is warm-up). The test suite runs a 60 s version.
 #
 #   tests/chaos.sh [SECONDS] [SEED]
 set -euo pipefail

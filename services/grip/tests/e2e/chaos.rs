@@ -9,7 +9,8 @@
 //! container restarted but those killed (the short run reports, and does
 //! not fail on, a death by SIGILL/SIGSEGV: Zenoh's TLS link defect,
 //! eclipse-zenoh/zenoh#2557); with a run of 5 minutes or more, no
-//! service's memory grew by more than 10 % after warm-up.
+//! service's memory grew by more than 10 % after warm-up (the run's first
+//! half).
 //!
 //! `GRIP_CHAOS_SECONDS` sets how long faults are made (default 60, the
 //! test suite's short version); `tests/chaos.sh` runs the 10-minute one.
@@ -314,14 +315,24 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
 
     let slow: Vec<&(String, f64)> = replans.iter().filter(|(_, s)| *s > REPLAN_LIMIT.as_secs_f64()).collect();
     let worst = replans.iter().map(|(_, s)| *s).fold(0.0, f64::max);
-    let grown: Vec<(String, f64, f64)> = memory_before
-        .iter()
-        .filter(|(name, _)| !killed.contains(name))
-        .filter_map(|(name, before)| memory_after.get(name).map(|after| (name.clone(), *before, *after)))
-        .filter(|(_, before, after)| *after > 1.10 * before)
-        .collect();
+    // Warm-up is the run's first half. A process's first reconnections
+    // cost it most: an estimator gained ~0.4 MiB over its router's first
+    // 10 restarts, ~0.2 over the next 10 and -0.1 to +0.2 over the 16 after
+    // (docs/reliability.md, "Memory"). The gateway's page buffers fill for
+    // 300 s. What still grows by 10 % in the second half is a leak.
+    let half = seconds / 2;
+    let memory_warm = series.iter().find(|(t, _)| *t >= half).map_or(&memory_before, |(_, m)| m);
+    let grown_from = |base: &BTreeMap<String, f64>| -> Vec<(String, f64, f64)> {
+        base.iter()
+            .filter(|(name, _)| !killed.contains(name))
+            .filter_map(|(name, before)| memory_after.get(name).map(|after| (name.clone(), *before, *after)))
+            .filter(|(_, before, after)| *after > 1.10 * before)
+            .collect()
+    };
+    let grown = grown_from(memory_warm);
+    let grown_since_start = grown_from(&memory_before);
     eprintln!(
-        "chaos run: {seconds} s, seed {seed}, {} faults ({} kills, {} partitions, {} floods); {} contributions acknowledged, {} lost; replanning after a process came back: worst {worst:.1} s over {} restarts; seen again after a partition within {:.1} s at worst; memory grew > 10 % in {} of {} never-killed containers {grown:?}",
+        "chaos run: {seconds} s, seed {seed}, {} faults ({} kills, {} partitions, {} floods); {} contributions acknowledged, {} lost; replanning after a process came back: worst {worst:.1} s over {} restarts; seen again after a partition within {:.1} s at worst; memory grew > 10 % in the second half in {} of {} never-killed containers {grown:?} (since the start: {} of them)",
         faults.len(),
         faults.iter().filter(|f| matches!(f, Fault::Kill { .. })).count(),
         faults.iter().filter(|f| matches!(f, Fault::Partition { .. })).count(),
@@ -332,8 +343,9 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
         rejoins.iter().copied().fold(0.0, f64::max),
         grown.len(),
         memory_before.keys().filter(|n| !killed.contains(n)).count(),
+        grown_since_start.len(),
     );
-    for (name, _, _) in &grown {
+    for (name, _, _) in &grown_since_start {
         let trend: Vec<String> = series.iter().filter_map(|(t, m)| m.get(name).map(|v| format!("{t} s {v:.1}"))).collect();
         eprintln!("memory of {name} (MiB), every 30 s after warm-up: {}", trend.join(", "));
     }
@@ -342,6 +354,6 @@ async fn the_compose_fleet_survives_random_kills_partitions_and_floods() {
     // and prints its figures (docs/reliability.md, "Chaos run").
     if long {
         assert!(slow.is_empty(), "planning resumed later than {REPLAN_LIMIT:?} after: {slow:?}");
-        assert!(grown.is_empty(), "memory grew by more than 10 % after warm-up: {grown:?}");
+        assert!(grown.is_empty(), "memory grew by more than 10 % in the run's second half: {grown:?}");
     }
 }
