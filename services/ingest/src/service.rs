@@ -296,23 +296,25 @@ impl Ingest {
         if matches!(input, Input::Odom | Input::Cmd) && self.hosting.another_shards(&self.ctx.keys, &key) {
             return c.incr("other_shard");
         }
+        // The robot a grip key names (read once: this is every sample's path).
+        let named = if matches!(input, Input::Odom | Input::Cmd) { self.robot_of(&sample) } else { None };
         // A ROS robot's inputs come from its topics only; its odometry on
         // grip's key is ingest's own copy for the fleet (below).
-        if matches!(input, Input::Odom | Input::Cmd) && self.robot_of(&sample).is_some_and(|r| self.ros2_names.contains(&r)) {
+        if named.as_ref().is_some_and(|r| self.ros2_names.contains(r)) {
             return;
         }
         let (robot, odom, cmd) = match input {
             Input::Odom => {
                 c.incr("odom.received");
                 match decode::<Odometry>(&bytes) {
-                    Ok(o) => (self.robot_of(&sample), Some(o), None),
+                    Ok(o) => (named, Some(o), None),
                     Err(e) => return self.rejects.reject(e.reason(), &key, &e),
                 }
             }
             Input::Cmd => {
                 c.incr("cmd.received");
                 match decode::<Twist>(&bytes) {
-                    Ok(t) => (self.robot_of(&sample), None, Some(t)),
+                    Ok(t) => (named, None, Some(t)),
                     Err(e) => return self.rejects.reject(e.reason(), &key, &e),
                 }
             }

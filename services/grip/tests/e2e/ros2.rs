@@ -248,17 +248,22 @@ async fn drive(wire: Wire) {
             assert_eq!(odom_key, format!("{BRIDGE_NAMESPACE}{NAMESPACE}/odom"), "{ready}");
             // No rmw_zenoh graph behind a bridge: grip announces nothing there.
             assert!(endpoints(&graph, "cmd_publisher").is_empty() && endpoints(&graph, "odom_subscriber").is_empty(), "{graph:#}");
-            drop(procs);
-            session.close().await.unwrap();
-            return;
         }
     }
-    // The ROS graph as the robot sees it: grip_planner publishes cmd_vel
-    // (TwistStamped on Jazzy, Twist on Humble; reliable) and nav_msgs/Path;
-    // grip_ingest and grip_planner subscribe to odom (best effort, which
-    // matches any publisher).
+    if wire != Wire::Bridge {
+        grip_is_in_the_graph(&graph, wire);
+    }
+    drop(procs);
+    session.close().await.unwrap();
+}
+
+/// The ROS graph as the robot sees it (rmw_zenoh): grip_planner publishes cmd_vel
+/// (TwistStamped on Jazzy, Twist on Humble; reliable) and nav_msgs/Path;
+/// grip_ingest and grip_planner subscribe to odom (best effort, which
+/// matches any publisher).
+fn grip_is_in_the_graph(graph: &Value, wire: Wire) {
     let cmd_type = if wire == Wire::Humble { "geometry_msgs/msg/Twist" } else { "geometry_msgs/msg/TwistStamped" };
-    let cmd = endpoints(&graph, "cmd_publisher");
+    let cmd = endpoints(graph, "cmd_publisher");
     assert!(
         cmd.iter().any(|e| e["node_name"] == "grip_planner"
             && e["node_namespace"] == NAMESPACE
@@ -266,11 +271,8 @@ async fn drive(wire: Wire) {
             && e["qos"]["reliability"] == "reliable"),
         "{graph:#}"
     );
-    let odom_nodes: Vec<&str> = endpoints(&graph, "odom_subscriber").iter().filter_map(|e| e["node_name"].as_str()).collect();
+    let odom_nodes: Vec<&str> = endpoints(graph, "odom_subscriber").iter().filter_map(|e| e["node_name"].as_str()).collect();
     assert!(odom_nodes.contains(&"grip_ingest") && odom_nodes.contains(&"grip_planner"), "{graph:#}");
-    assert!(endpoints(&graph, "plan_publisher").iter().any(|e| e["type"] == "nav_msgs/msg/Path"), "{graph:#}");
-    assert!(endpoints(&graph, "goal_subscriber").iter().any(|e| e["node_name"] == "grip_planner"), "{graph:#}");
-
-    drop(procs);
-    session.close().await.unwrap();
+    assert!(endpoints(graph, "plan_publisher").iter().any(|e| e["type"] == "nav_msgs/msg/Path"), "{graph:#}");
+    assert!(endpoints(graph, "goal_subscriber").iter().any(|e| e["node_name"] == "grip_planner"), "{graph:#}");
 }
