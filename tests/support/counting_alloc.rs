@@ -1,11 +1,12 @@
 //! A counting global allocator for the no-allocation tests: it counts
 //! only on threads that switched it on, so helper threads and the test
 //! harness do not disturb the count. The no-allocation tests of grip-rls,
-//! grip-mppi and grip-rollout include this file by `#[path]`.
+//! grip-mppi and grip-rollout install it as their global allocator.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
+#[derive(Debug)]
 pub struct Counting;
 
 thread_local! {

@@ -1,16 +1,16 @@
 //! A real etcd cluster on loopback for a test (Debian's `etcd-server`,
 //! which `.ci/run` installs): each node on reserved ports, killed on drop.
-//! The registry's etcd tests and the end-to-end tests include this file by
-//! `#[path]`, beside `ports.rs`.
+//! The registry's etcd tests and the end-to-end tests use it.
 
 // A test that cannot start etcd fails there, loudly.
-#![allow(clippy::unwrap_used, clippy::expect_used, dead_code)]
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use crate::ports::{reserve_port, ReservedPort};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 
 /// One etcd node, killed on drop.
+#[derive(Debug)]
 pub struct Node {
     pub name: String,
     child: Child,

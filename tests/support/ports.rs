@@ -6,8 +6,7 @@
 //! one. A reserved port lies below the ephemeral range and is held by an
 //! exclusive lock on a file named after it for as long as the guard lives,
 //! so no other test process on this machine is given it meanwhile. The
-//! end-to-end tests of grip and the registry's query tests include this
-//! file by `#[path]`.
+//! end-to-end tests of grip and the registry's tests use it.
 
 // A test that cannot get a port fails there, loudly.
 #![allow(clippy::expect_used)]
@@ -18,6 +17,7 @@ use std::path::PathBuf;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 /// A port no other test holds; free again when this is dropped.
+#[derive(Debug)]
 pub struct ReservedPort {
     pub port: u16,
     _lock: File,

@@ -21,23 +21,13 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use grip_fe::{Activation, Architecture, BatchKernel, BatchWorkspace, Integrator, Isa, Model, ModelKind, PhiWorkspace, TanhForm};
+use grip_fe::{Activation, Architecture, BatchKernel, BatchWorkspace, Isa, Model, PhiWorkspace, TanhForm};
 use grip_rls::{Rls, RlsConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn paper_model() -> Model {
-    let arch = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 6,
-        control_dim: 2,
-        num_basis: 8,
-        hidden: vec![128, 128],
-        activation: Activation::Tanh,
-        average_function: false,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    };
+    let arch = Architecture { average_function: false, ..Architecture::function_encoder(6, 2, 8, &[128, 128]) };
     Model::seeded_uniform(arch, 0).unwrap()
 }
 

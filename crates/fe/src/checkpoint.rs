@@ -39,6 +39,24 @@ pub struct Manifest {
     pub data: serde_json::Value,
 }
 
+impl Manifest {
+    /// The manifest of `model` at this schema: its architecture and
+    /// normalisation, the data's step `dt`, the residual variance, and no
+    /// training or data record (set them by struct update where known).
+    pub fn for_model(model: &Model, dt: f64, residual_variance: Vec<f64>) -> Self {
+        Manifest {
+            schema_version: SCHEMA_VERSION,
+            model_id: String::new(),
+            architecture: model.arch.clone(),
+            normalization: model.norm.clone(),
+            dt,
+            residual_variance,
+            training: serde_json::Value::Null,
+            data: serde_json::Value::Null,
+        }
+    }
+}
+
 /// A model with its manifest and identity.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Checkpoint {
@@ -202,12 +220,22 @@ impl Checkpoint {
     }
 }
 
-fn write_atomic(path: &Path, data: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
+/// Writes `data` to `path` so that a reader sees the old file or the whole
+/// new one, never a part: a temporary file beside it (named after the file
+/// and this process, so two files of one folder, or two writers, never
+/// share it), fsync, rename. The temporary file is removed on failure.
+/// grip's one atomic write: checkpoints, and the reports and deploy files
+/// of the `grip` tool.
+pub fn write_atomic(path: &Path, data: &[u8]) -> std::io::Result<()> {
+    let name = path.file_name().map_or_else(|| "file".into(), |n| n.to_string_lossy());
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
         f.write_all(data)?;
-        f.sync_all()?;
+        f.sync_all()
+    });
+    let result = written.and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path)
+    result
 }

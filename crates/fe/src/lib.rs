@@ -41,7 +41,7 @@ pub mod phi;
 
 pub use activation::Activation;
 pub use batch::{BatchKernel, BatchWorkspace};
-pub use checkpoint::{Checkpoint, Manifest};
+pub use checkpoint::{write_atomic, Checkpoint, Manifest};
 pub use error::ModelError;
 pub use grip_proto::ModelId;
 pub use kernel::Isa;

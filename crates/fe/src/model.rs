@@ -99,6 +99,30 @@ fn is_false(b: &bool) -> bool {
 }
 
 impl Architecture {
+    /// A function encoder of `num_basis` bases over `state_dim` states and
+    /// `control_dim` controls: each basis its own MLP with these hidden
+    /// widths, tanh, the RK4 step, and the average function, as the seed
+    /// paper's. Other choices by struct update, e.g. `Architecture {
+    /// integrator: Integrator::Euler, ..Architecture::function_encoder(6, 2, 3, &[16, 16]) }`.
+    pub fn function_encoder(state_dim: usize, control_dim: usize, num_basis: usize, hidden: &[usize]) -> Self {
+        Architecture {
+            kind: ModelKind::FunctionEncoder,
+            state_dim,
+            control_dim,
+            num_basis,
+            hidden: hidden.to_vec(),
+            activation: Activation::Tanh,
+            average_function: true,
+            integrator: Integrator::Rk4,
+            shared_trunk: false,
+        }
+    }
+
+    /// One network of these hidden widths (a baseline: NODE or MAML), tanh, RK4.
+    pub fn single_network(kind: ModelKind, state_dim: usize, control_dim: usize, hidden: &[usize]) -> Self {
+        Architecture { kind, num_basis: 1, average_function: false, ..Self::function_encoder(state_dim, control_dim, 1, hidden) }
+    }
+
     pub fn input_dim(&self) -> usize {
         self.state_dim + self.control_dim
     }
@@ -451,17 +475,7 @@ mod tests {
 
     #[test]
     fn seeded_uniform_is_reproducible_bounded_and_valid() {
-        let arch = Architecture {
-            kind: ModelKind::FunctionEncoder,
-            state_dim: 6,
-            control_dim: 2,
-            num_basis: 3,
-            hidden: vec![16, 16],
-            activation: Activation::Tanh,
-            average_function: true,
-            integrator: Integrator::Rk4,
-            shared_trunk: false,
-        };
+        let arch = Architecture::function_encoder(6, 2, 3, &[16, 16]);
         let a = Model::seeded_uniform(arch.clone(), 7).unwrap();
         assert_eq!(a, Model::seeded_uniform(arch.clone(), 7).unwrap());
         assert_ne!(a, Model::seeded_uniform(arch, 8).unwrap());
@@ -478,17 +492,7 @@ mod tests {
 
     #[test]
     fn params_round_trip_and_bad_params_are_refused() {
-        let arch = Architecture {
-            kind: ModelKind::Maml,
-            state_dim: 6,
-            control_dim: 2,
-            num_basis: 1,
-            hidden: vec![5, 4],
-            activation: Activation::Tanh,
-            average_function: false,
-            integrator: Integrator::Rk4,
-            shared_trunk: false,
-        };
+        let arch = Architecture::single_network(ModelKind::Maml, 6, 2, &[5, 4]);
         let a = Model::seeded_uniform(arch.clone(), 1).unwrap();
         let b = Model::seeded_uniform(arch, 2).unwrap();
         let p = b.params();

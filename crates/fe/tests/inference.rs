@@ -29,17 +29,7 @@ fn random_model(arch: Architecture, seed: u64) -> Model {
 }
 
 fn arch(k: usize, hidden: Vec<usize>, activation: Activation, average: bool) -> Architecture {
-    Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 6,
-        control_dim: 2,
-        num_basis: k,
-        hidden,
-        activation,
-        average_function: average,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    }
+    Architecture { hidden, activation, average_function: average, ..Architecture::function_encoder(6, 2, k, &[]) }
 }
 
 fn euler(a: Architecture) -> Architecture {

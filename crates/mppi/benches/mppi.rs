@@ -8,23 +8,11 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use grip_mppi::examples::{Disc, ReachAvoid, Unicycle};
-use grip_mppi::{Mppi, MppiConfig};
+use grip_mppi::examples::{unicycle_config, Disc, ReachAvoid, Unicycle};
+use grip_mppi::Mppi;
 
 fn bench_unicycle(c: &mut Criterion) {
-    let config = MppiConfig {
-        samples: 1024,
-        horizon: 100,
-        dt: 0.1,
-        lambda: 0.1,
-        noise_sigma: vec![0.5, 1.0],
-        control_min: vec![-1.0, -2.0],
-        control_max: vec![1.5, 2.0],
-        smoothing: true,
-        seed: 0,
-        draws: 1,
-        risk: grip_mppi::Risk::Expected,
-    };
+    let config = unicycle_config(1024, 100);
     let mut cost = ReachAvoid::new([8.0, 2.0]);
     cost.obstacles.push(Disc { center: [4.0, 1.0], radius: 1.0 });
     let mut mppi = Mppi::new(config, 2).unwrap();

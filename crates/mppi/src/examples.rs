@@ -101,6 +101,13 @@ impl Cost for QuadraticGoal {
     }
 }
 
+/// The settings for [`Unicycle`] of this crate's tests and benchmarks:
+/// [`benchmark_config`] with the unicycle's asymmetric speed range
+/// (-1..1.5 m/s, +-2 rad/s).
+pub fn unicycle_config(samples: usize, horizon: usize) -> MppiConfig {
+    MppiConfig { control_min: vec![-1.0, -2.0], control_max: vec![1.5, 2.0], ..benchmark_config(samples, horizon) }
+}
+
 /// The MPPI settings of the benchmarks and of the peer comparison (the
 /// planner's defaults for a 2-control robot): dt 0.1, lambda 0.1, noise
 /// sigma (0.5, 1.0), controls within +-2, smoothing on, seed 0.

@@ -4,19 +4,7 @@ use crate::examples::{Disc, ReachAvoid, Unicycle};
 use crate::{savitzky_golay, BatchDynamics, Cost, Mppi, MppiConfig, MppiError};
 
 fn config(seed: u64) -> MppiConfig {
-    MppiConfig {
-        samples: 256,
-        horizon: 30,
-        dt: 0.1,
-        lambda: 0.1,
-        noise_sigma: vec![0.5, 1.0],
-        control_min: vec![-1.0, -2.0],
-        control_max: vec![1.5, 2.0],
-        smoothing: true,
-        seed,
-        draws: 1,
-        risk: crate::Risk::Expected,
-    }
+    MppiConfig { seed, ..crate::examples::unicycle_config(256, 30) }
 }
 
 /// Closed loop on the unicycle itself; returns the visited states.

@@ -5,12 +5,10 @@
 
 use std::convert::Infallible;
 
-use grip_mppi::examples::{Disc, ReachAvoid, Unicycle};
-use grip_mppi::{BatchDynamics, Mppi, MppiConfig};
+use grip_mppi::examples::{unicycle_config, Disc, ReachAvoid, Unicycle};
+use grip_mppi::{BatchDynamics, Mppi};
 
-#[path = "../../../tests/support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::{allocations_in, Counting};
+use grip_testkit::counting_alloc::{allocations_in, Counting};
 
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
@@ -39,19 +37,7 @@ impl BatchDynamics for Fragile {
 
 #[test]
 fn plan_does_not_allocate_after_the_first_call() {
-    let config = MppiConfig {
-        samples: 128,
-        horizon: 25,
-        dt: 0.1,
-        lambda: 0.1,
-        noise_sigma: vec![0.5, 1.0],
-        control_min: vec![-1.0, -2.0],
-        control_max: vec![1.5, 2.0],
-        smoothing: true,
-        seed: 0,
-        draws: 1,
-        risk: grip_mppi::Risk::Expected,
-    };
+    let config = unicycle_config(128, 25);
     let mut cost = ReachAvoid::new([4.0, 1.0]);
     cost.obstacles.push(Disc { center: [2.0, 0.5], radius: 0.5 });
     let mut mppi = Mppi::new(config, 2).unwrap();

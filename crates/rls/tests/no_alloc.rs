@@ -5,9 +5,7 @@
 
 use grip_rls::{Rls, RlsConfig, Update};
 
-#[path = "../../../tests/support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::{allocations_in, Counting};
+use grip_testkit::counting_alloc::{allocations_in, Counting};
 
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;

@@ -72,16 +72,11 @@ enum Command {
 fn write_models(out: &std::path::Path) -> Result<()> {
     for (name, k, width) in [("robot", 3, 16), ("paper", 8, 128)] {
         let model = benchmark_model(k, width, grip_fe::Integrator::Rk4, false)?;
-        let arch = model.arch.clone();
         let manifest = Manifest {
-            schema_version: grip_proto::SCHEMA_VERSION,
-            model_id: String::new(),
-            normalization: Normalization::identity(&arch),
-            architecture: arch,
-            dt: 0.1,
-            residual_variance: vec![1e-4; 6],
+            normalization: Normalization::identity(&model.arch),
             training: serde_json::json!({ "random": { "seed": 0 } }),
             data: serde_json::json!("none: random weights for the peer comparison"),
+            ..Manifest::for_model(&model, 0.1, vec![1e-4; 6])
         };
         let dir = out.join(name);
         Checkpoint::new(model, manifest)?.save(&dir).with_context(|| format!("writing {}", dir.display()))?;

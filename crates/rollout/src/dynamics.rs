@@ -457,23 +457,13 @@ impl BatchDynamics for FeDynamics {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use grip_fe::{Activation, Architecture, Integrator, ModelKind};
+    use grip_fe::Architecture;
 
     /// A linear model (no hidden layer) whose RK4 step is exact, since the
     /// ODE is nilpotent: average g_0 = [vx, vy + yaw, wz, u_lin, -0.5, u_ang];
     /// basis 1 adds 1 to dx/dt, basis 2 is zero.
     fn linear_model() -> Model {
-        let arch = Architecture {
-            kind: ModelKind::FunctionEncoder,
-            state_dim: 6,
-            control_dim: 2,
-            num_basis: 2,
-            hidden: vec![],
-            activation: Activation::Tanh,
-            average_function: true,
-            integrator: Integrator::Rk4,
-            shared_trunk: false,
-        };
+        let arch = Architecture::function_encoder(6, 2, 2, &[]);
         let mut model = Model::zeros(arch).unwrap();
         let avg = &mut model.average.as_mut().unwrap().layers[0];
         // weight[input * outputs + output]; inputs [x, y, yaw, vx, vy, wz, u_lin, u_ang].
@@ -551,17 +541,7 @@ mod tests {
 
     #[test]
     fn two_threads_step_as_one_does() {
-        let arch = Architecture {
-            kind: ModelKind::FunctionEncoder,
-            state_dim: 6,
-            control_dim: 2,
-            num_basis: 8,
-            hidden: vec![64, 64],
-            activation: Activation::Tanh,
-            average_function: true,
-            integrator: Integrator::Rk4,
-            shared_trunk: false,
-        };
+        let arch = Architecture::function_encoder(6, 2, 8, &[64, 64]);
         let model = Arc::new(Model::seeded_uniform(arch, 4).unwrap());
         let rows = 301;
         let states: Vec<f32> = (0..rows * 6).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();

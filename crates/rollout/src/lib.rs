@@ -13,7 +13,7 @@ pub mod dynamics;
 pub use draws::{DrawError, SigmaDraws};
 pub use dynamics::FeDynamics;
 
-use grip_fe::{Activation, Architecture, Integrator, Model, ModelError, ModelKind};
+use grip_fe::{Architecture, Integrator, Model, ModelError};
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 
 /// The random models the MPPI benchmarks and the peer comparison run: k
@@ -23,16 +23,6 @@ use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 /// paper's model, Euler the discrete-step variant, `shared_trunk` the
 /// shared-trunk one.
 pub fn benchmark_model(k: usize, width: usize, integrator: Integrator, shared_trunk: bool) -> Result<Model, ModelError> {
-    let arch = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: STATE_DIM,
-        control_dim: CONTROL_DIM,
-        num_basis: k,
-        hidden: vec![width, width],
-        activation: Activation::Tanh,
-        average_function: true,
-        integrator,
-        shared_trunk,
-    };
+    let arch = Architecture { integrator, shared_trunk, ..Architecture::function_encoder(STATE_DIM, CONTROL_DIM, k, &[width, width]) };
     Model::seeded_uniform(arch, 0)
 }

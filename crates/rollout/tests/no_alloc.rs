@@ -5,15 +5,13 @@
 //! an AVX-512 machine tests the AVX2 and portable paths too.
 #![allow(clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, Integrator, Isa, Model, ModelKind};
+use grip_fe::{Architecture, Integrator, Isa, Model};
 use grip_mppi::examples::{benchmark_config, QuadraticGoal};
 use grip_mppi::{Mppi, MppiConfig};
 use grip_rollout::FeDynamics;
 use std::sync::Arc;
 
-#[path = "../../../tests/support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::{allocations_in, Counting};
+use grip_testkit::counting_alloc::{allocations_in, Counting};
 
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
@@ -43,17 +41,7 @@ fn an_mppi_iteration_does_not_allocate_on(isa: Isa) {
         (16, 100, 1, rk4, false, 5),
         (64, 100, 2, rk4, false, 5),
     ] {
-        let arch = Architecture {
-            kind: ModelKind::FunctionEncoder,
-            state_dim: 6,
-            control_dim: 2,
-            num_basis: 3,
-            hidden: vec![width, width],
-            activation: Activation::Tanh,
-            average_function: true,
-            integrator,
-            shared_trunk,
-        };
+        let arch = Architecture { integrator, shared_trunk, ..Architecture::function_encoder(6, 2, 3, &[width, width]) };
         let model = Arc::new(Model::seeded_uniform(arch, 1).unwrap());
         let mut dynamics = FeDynamics::with_threads(model, samples * draws, threads).unwrap();
         assert_eq!(dynamics.threads(), threads);

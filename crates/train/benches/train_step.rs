@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use grip_fe::{Activation, Architecture, Integrator, ModelKind};
+use grip_fe::Architecture;
 use grip_train::fe::{sample_fe_batch, FeNet};
 use grip_train::samples::{normalization, Batch, FunctionData};
 use grip_train::stacked::Stacked;
@@ -45,17 +45,7 @@ fn fe_step(c: &mut Criterion, name: &str, arch: Architecture, b: usize, ne: usiz
 }
 
 fn benches(c: &mut Criterion) {
-    let paper = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 6,
-        control_dim: 2,
-        num_basis: 8,
-        hidden: vec![128, 128],
-        activation: Activation::Tanh,
-        average_function: false,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    };
+    let paper = Architecture { average_function: false, ..Architecture::function_encoder(6, 2, 8, &[128, 128]) };
     let quick = Architecture { state_dim: 2, control_dim: 0, num_basis: 4, hidden: vec![32, 32], ..paper.clone() };
     fe_step(c, "fe_loss_backward/vdp_quick_k4_w32_b8x300", quick, 8, 100, 200);
     let mut g = c.benchmark_group("paper");

@@ -2,7 +2,7 @@
 //! inference path of grip-fe (1e-5 relative).
 #![allow(clippy::unwrap_used)]
 
-use grip_fe::{Activation, Architecture, Integrator, ModelKind, PhiWorkspace};
+use grip_fe::{Activation, Architecture, Integrator, PhiWorkspace};
 use grip_train::fe::FeNet;
 use grip_train::samples::{normalization, Batch, FunctionData};
 use grip_train::stacked::{to_model, Rows};
@@ -10,17 +10,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn arch(activation: Activation, average: bool) -> Architecture {
-    Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 2,
-        control_dim: 1,
-        num_basis: 3,
-        hidden: vec![6, 5],
-        activation,
-        average_function: average,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    }
+    Architecture { activation, average_function: average, ..Architecture::function_encoder(2, 1, 3, &[6, 5]) }
 }
 
 fn data(rng: &mut ChaCha8Rng, functions: usize, rows: usize) -> Vec<FunctionData> {

@@ -8,7 +8,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use grip_estimator::{EstimatorConfig, RobotEstimator};
-use grip_fe::{Activation, Architecture, Checkpoint, Integrator, Manifest, Model, ModelKind};
+use grip_fe::{Architecture, Checkpoint, Manifest, Model};
 use grip_proto::msg::Transition;
 use grip_proto::{decode, encode, SCHEMA_VERSION};
 use rand::{Rng, SeedableRng};
@@ -16,28 +16,9 @@ use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
 fn paper_checkpoint() -> Checkpoint {
-    let arch = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 6,
-        control_dim: 2,
-        num_basis: 8,
-        hidden: vec![128, 128],
-        activation: Activation::Tanh,
-        average_function: false,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    };
-    let model = Model::seeded_uniform(arch.clone(), 0).unwrap();
-    let manifest = Manifest {
-        schema_version: SCHEMA_VERSION,
-        model_id: String::new(),
-        architecture: arch,
-        normalization: model.norm.clone(),
-        dt: 0.1,
-        residual_variance: vec![1e-4; 6],
-        training: serde_json::Value::Null,
-        data: serde_json::Value::Null,
-    };
+    let arch = Architecture { average_function: false, ..Architecture::function_encoder(6, 2, 8, &[128, 128]) };
+    let model = Model::seeded_uniform(arch, 0).unwrap();
+    let manifest = Manifest::for_model(&model, 0.1, vec![1e-4; 6]);
     Checkpoint::new(model, manifest).unwrap()
 }
 

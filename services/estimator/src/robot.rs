@@ -467,22 +467,11 @@ impl RobotEstimator {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use grip_fe::{Activation, Architecture, Integrator, Manifest, Model, ModelKind};
+    use grip_fe::{Architecture, Manifest, Model};
 
     /// A tiny model whose bases are fixed non-zero functions.
     fn checkpoint() -> Arc<Checkpoint> {
-        let arch = Architecture {
-            kind: ModelKind::FunctionEncoder,
-            state_dim: 6,
-            control_dim: 2,
-            num_basis: 2,
-            hidden: vec![8],
-            activation: Activation::Tanh,
-            average_function: true,
-            integrator: Integrator::Rk4,
-            shared_trunk: false,
-        };
-        let mut model = Model::zeros(arch.clone()).unwrap();
+        let mut model = Model::zeros(Architecture::function_encoder(6, 2, 2, &[8])).unwrap();
         for (m, mlp) in model.mlps_mut().enumerate() {
             for layer in &mut mlp.layers {
                 for (i, w) in layer.weight.iter_mut().enumerate() {
@@ -490,16 +479,7 @@ mod tests {
                 }
             }
         }
-        let manifest = Manifest {
-            schema_version: SCHEMA_VERSION,
-            model_id: String::new(),
-            architecture: arch,
-            normalization: model.norm.clone(),
-            dt: 0.1,
-            residual_variance: vec![1e-4; 6],
-            training: serde_json::Value::Null,
-            data: serde_json::Value::Null,
-        };
+        let manifest = Manifest::for_model(&model, 0.1, vec![1e-4; 6]);
         Arc::new(Checkpoint::new(model, manifest).unwrap())
     }
 

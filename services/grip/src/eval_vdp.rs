@@ -9,7 +9,7 @@ use crate::online::{self, Online, OnlineConfig};
 use crate::stats::mean;
 use crate::vdp;
 use anyhow::{ensure, Context, Result};
-use grip_fe::{Architecture, Integrator, ModelKind};
+use grip_fe::Architecture;
 use grip_train::{Progress, TrainConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -91,17 +91,7 @@ pub fn sizes(quick: bool, seed: u64) -> (Architecture, TrainConfig, usize, usize
     } else {
         (8, 128, 400, 1200)
     };
-    let arch = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 2,
-        control_dim: 0,
-        num_basis: k,
-        hidden: vec![width, width],
-        activation: grip_fe::Activation::Tanh,
-        average_function: false,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    };
+    let arch = Architecture { average_function: false, ..Architecture::function_encoder(2, 0, k, &[width, width]) };
     (arch, config, functions, points)
 }
 

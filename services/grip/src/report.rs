@@ -7,7 +7,6 @@ use crate::plot::{line_chart_png, LineChart, Series};
 use crate::stats::{mean, median};
 use anyhow::{Context, Result};
 use serde::Serialize;
-use std::io::Write;
 use std::path::Path;
 
 /// Samples after a switch within which FE-RLS must reach 1.5x the oracle.
@@ -83,12 +82,9 @@ pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'
     Summary { options: opts, window: WINDOW, oracle_factor: ORACLE_FACTOR, adapt_budget: ADAPT_BUDGET, checks, aggregate, seeds }
 }
 
+/// [`grip_fe::write_atomic`], its error naming the file.
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+    grip_fe::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Writes the three result files into `opts.out`.

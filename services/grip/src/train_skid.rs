@@ -5,7 +5,7 @@
 
 use crate::models::checkpoint;
 use anyhow::{Context, Result};
-use grip_fe::{Activation, Architecture, Checkpoint, Integrator, ModelKind};
+use grip_fe::{Architecture, Checkpoint};
 use grip_proto::msg::{CONTROL_DIM, STATE_DIM};
 use grip_train::{FunctionData, Progress, TrainConfig};
 use grip_world::{SkidParams, SkidSteer, VehicleState};
@@ -61,17 +61,7 @@ fn frictions(count: usize, range: (f64, f64), rng: &mut impl Rng) -> Vec<f64> {
 /// The ground-vehicle function encoder: k bases of two tanh layers over
 /// the body-frame state and (v, w), plus an average function.
 pub fn vehicle_architecture(num_basis: usize, width: usize) -> Architecture {
-    Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: STATE_DIM,
-        control_dim: CONTROL_DIM,
-        num_basis,
-        hidden: vec![width, width],
-        activation: Activation::Tanh,
-        average_function: true,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    }
+    Architecture::function_encoder(STATE_DIM, CONTROL_DIM, num_basis, &[width, width])
 }
 
 pub fn train(opts: &SkidOptions, progress: &mut dyn FnMut(&Progress)) -> Result<Checkpoint> {

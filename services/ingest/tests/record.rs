@@ -84,11 +84,7 @@ async fn feed(session: &Session, keys: &Keys, robots: &[&str]) -> HashMap<String
 /// Waits until `name` reaches `want`, then a little longer: the transition
 /// a sample ends is published after the sample is recorded.
 async fn wait_for(counters: &Counters, name: &str, want: u64) {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    while counters.get(name) < want {
-        assert!(tokio::time::Instant::now() < deadline, "{name} = {} after 10 s, want {want}", counters.get(name));
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    grip_testkit::wait::until(|| async { counters.get(name) >= want }, Duration::from_secs(10), &format!("{name} to reach {want}")).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
 }
 

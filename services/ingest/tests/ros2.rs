@@ -43,11 +43,7 @@ fn odometry(t: f64, frame: &str) -> Vec<u8> {
 }
 
 async fn wait_for(counters: &Counters, name: &str, want: u64) {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    while counters.get(name) < want {
-        assert!(tokio::time::Instant::now() < deadline, "{name} = {} after 10 s, want {want}", counters.get(name));
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    grip_testkit::wait::until(|| async { counters.get(name) >= want }, Duration::from_secs(10), &format!("{name} to reach {want}")).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -10,23 +10,13 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use grip_fe::{Activation, Architecture, Integrator, Model, ModelKind};
+use grip_fe::{Architecture, Model};
 use grip_mppi::{BatchDynamics, Mppi};
 use grip_planner::{FeDynamics, GoalCost, PlannerOptions};
 use grip_world::Scenario;
 
 fn random_model() -> Model {
-    let arch = Architecture {
-        kind: ModelKind::FunctionEncoder,
-        state_dim: 6,
-        control_dim: 2,
-        num_basis: 4,
-        hidden: vec![32, 32],
-        activation: Activation::Tanh,
-        average_function: true,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    };
+    let arch = Architecture::function_encoder(6, 2, 4, &[32, 32]);
     Model::seeded_uniform(arch, 0).unwrap()
 }
 

@@ -7,12 +7,12 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
+use common::{session, wait_for_sample, wait_status};
 
-use grip_node::zenoh::{self, Session};
 use grip_node::ServiceContext;
 use grip_planner::PlannerOptions;
-use grip_proto::msg::{PlanStatus, PlanSummary};
-use grip_proto::{decode, Keys};
+use grip_proto::msg::PlanStatus;
+use grip_proto::Keys;
 use grip_ros2::attachment::Attachment;
 use grip_ros2::cdr::{self, Ros2Odometry, Ros2PoseStamped, Stamp};
 use grip_ros2::config::RosRobot;
@@ -23,16 +23,6 @@ use grip_ros2::types::{ODOMETRY, PATH, POSE_STAMPED, TWIST_STAMPED};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
-
-type Sub = zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
-
-async fn session() -> Session {
-    let config = zenoh::Config::from_json5(
-        r#"{ mode: "peer", listen: { endpoints: ["tcp/127.0.0.1:0"] }, scouting: { multicast: { enabled: false } } }"#,
-    )
-    .unwrap();
-    zenoh::open(config).await.unwrap()
-}
 
 fn ros_odometry(x: f64, t: f64) -> Vec<u8> {
     cdr::encode_odometry(&Ros2Odometry {
@@ -55,21 +45,6 @@ fn pose(frame: &str, x: f64) -> Vec<u8> {
         position: [x, 0.0, 0.0],
         orientation: [0.0, 0.0, 0.0, 1.0],
     })
-}
-
-/// The next sample on `sub` that `pick` takes, within 10 s.
-async fn wait_for<T>(sub: &Sub, what: &str, mut pick: impl FnMut(&zenoh::sample::Sample) -> Option<T>) -> T {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    loop {
-        let sample = tokio::time::timeout_at(deadline, sub.recv_async()).await.unwrap_or_else(|_| panic!("timed out waiting for {what}"));
-        if let Some(t) = pick(&sample.unwrap()) {
-            return t;
-        }
-    }
-}
-
-async fn wait_status(plans: &Sub, want: PlanStatus) -> PlanSummary {
-    wait_for(plans, &format!("{want:?}"), |s| decode::<PlanSummary>(&s.payload().to_bytes()).ok().filter(|p| p.status == want)).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -103,13 +78,13 @@ async fn a_ros2_robot_is_stopped_refused_and_driven() {
     let service = tokio::spawn(grip_planner::run(ctx, opts));
 
     // No odometry: a zero TwistStamped, with rmw_zenoh's attachment, numbered from 1.
-    let (first, stamped) = wait_for(&cmds, "a zero command", |s| {
+    let (first, stamped) = wait_for_sample(&cmds, "a zero command", |s| {
         let a = Attachment::decode(&s.attachment()?.to_bytes()).ok()?;
         Some((a, cdr::decode_twist_stamped(&s.payload().to_bytes()).ok()?))
     })
     .await;
     assert_eq!((stamped.twist.linear[0], stamped.twist.angular[2], stamped.frame_id.as_str()), (0.0, 0.0, "base_link"));
-    let next = wait_for(&cmds, "the next command", |s| Attachment::decode(&s.attachment()?.to_bytes()).ok()).await;
+    let next = wait_for_sample(&cmds, "the next command", |s| Attachment::decode(&s.attachment()?.to_bytes()).ok()).await;
     assert!(next.sequence_number > first.sequence_number && next.gid == first.gid, "{first:?} then {next:?}");
     wait_status(&plans, PlanStatus::Stopped("no odometry yet".into())).await;
 
@@ -135,7 +110,7 @@ async fn a_ros2_robot_is_stopped_refused_and_driven() {
     let humble = Convention::RmwZenoh { domain: 0, distro: Distro::Humble };
     session.put(humble.topic_key(&robot.odom, &ODOMETRY), ros_odometry(0.0, 1.0)).await.unwrap();
     odom.put(ros_odometry(f64::NAN, 1.0)).await.unwrap();
-    wait_for(&plans, "the refusals", |_| {
+    wait_for_sample(&plans, "the refusals", |_| {
         (counters.get("rejected.bad_cdr") == 1
             && counters.get("rejected.wrong_type_hash") == 1
             && counters.get("rejected.invalid_field") == 1)
@@ -162,17 +137,18 @@ async fn a_ros2_robot_is_stopped_refused_and_driven() {
 
     // A goal in the map frame is refused (no tf here); one in odom drives the robot.
     goal.put(pose("map", 3.0)).await.unwrap();
-    wait_for(&plans, "the map goal's refusal", |_| (counters.get("rejected.wrong_frame") == 1).then_some(())).await;
+    wait_for_sample(&plans, "the map goal's refusal", |_| (counters.get("rejected.wrong_frame") == 1).then_some(())).await;
     wait_status(&plans, PlanStatus::Stopped("no goal".into())).await;
     goal.put(pose("odom", 3.0)).await.unwrap();
     let driving = wait_status(&plans, PlanStatus::Driving).await;
     assert!(driving.command[0] > 0.0, "{driving:?}");
-    wait_for(&cmds, "a forward TwistStamped", |s| {
+    wait_for_sample(&cmds, "a forward TwistStamped", |s| {
         cdr::decode_twist_stamped(&s.payload().to_bytes()).ok().filter(|t| t.twist.linear[0] > 0.0)
     })
     .await;
     let path =
-        wait_for(&paths, "a nav_msgs/Path", |s| cdr::decode_path(&s.payload().to_bytes()).ok().filter(|p| !p.poses.is_empty())).await;
+        wait_for_sample(&paths, "a nav_msgs/Path", |s| cdr::decode_path(&s.payload().to_bytes()).ok().filter(|p| !p.poses.is_empty()))
+            .await;
     assert_eq!((path.poses.len(), path.frame_id.as_str()), (driving.nominal.len(), "odom"));
     assert!(path.poses.last().unwrap().position[0] > 0.1, "the path goes nowhere: {path:?}");
 
@@ -180,8 +156,10 @@ async fn a_ros2_robot_is_stopped_refused_and_driven() {
     feeding.store(false, Ordering::Relaxed);
     feed.await.unwrap();
     wait_status(&plans, PlanStatus::Stopped("stale odometry".into())).await;
-    wait_for(&cmds, "a zero command", |s| cdr::decode_twist_stamped(&s.payload().to_bytes()).ok().filter(|t| t.twist.linear[0] == 0.0))
-        .await;
+    wait_for_sample(&cmds, "a zero command", |s| {
+        cdr::decode_twist_stamped(&s.payload().to_bytes()).ok().filter(|t| t.twist.linear[0] == 0.0)
+    })
+    .await;
     assert!(counters.get("stopped.stale_odometry") > 0 && counters.get("goal.received") == 1);
 
     service.abort();

@@ -6,8 +6,9 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
+use common::{session, wait_for, wait_status};
 
-use grip_node::zenoh::{self, Session};
+use grip_node::zenoh::Session;
 use grip_node::{get_one, put_json, ServiceContext};
 use grip_planner::{PlannerOptions, StaleCoeffs, Uncertainty};
 use grip_proto::msg::{
@@ -19,14 +20,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 const ROBOT: &str = "r1";
-
-async fn session() -> Session {
-    let config = zenoh::Config::from_json5(
-        r#"{ mode: "peer", listen: { endpoints: ["tcp/127.0.0.1:0"] }, scouting: { multicast: { enabled: false } } }"#,
-    )
-    .unwrap();
-    zenoh::open(config).await.unwrap()
-}
 
 fn odometry(x: f64) -> Odometry {
     Odometry {
@@ -77,27 +70,6 @@ fn odometry_feed_from(session: Session, key: String, x: f64, on: Arc<AtomicBool>
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     });
-}
-
-async fn wait_for<T>(
-    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    what: &str,
-    mut pick: impl FnMut(&[u8]) -> Option<T>,
-) -> T {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    loop {
-        let sample = tokio::time::timeout_at(deadline, sub.recv_async()).await.unwrap_or_else(|_| panic!("timed out waiting for {what}"));
-        if let Some(t) = pick(&sample.unwrap().payload().to_bytes()) {
-            return t;
-        }
-    }
-}
-
-async fn wait_status(
-    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    want: PlanStatus,
-) -> PlanSummary {
-    wait_for(sub, &format!("{want:?}"), |b| decode::<PlanSummary>(b).ok().filter(|s| s.status == want)).await
 }
 
 fn stopped(why: &str) -> PlanStatus {

@@ -8,10 +8,7 @@
 // The workspace's test build enables it (grip's dev-dependencies).
 #![cfg(feature = "etcd")]
 
-#[path = "../../../tests/support/etcd.rs"]
-mod etcd;
-#[path = "../../../tests/support/ports.rs"]
-mod ports;
+use grip_testkit::etcd;
 
 use etcd::{cluster, endpoints, Node};
 use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome};

@@ -12,30 +12,14 @@ use grip_proto::msg::{
 };
 use grip_proto::{encode, Keys, ModelId, SCHEMA_VERSION};
 use grip_registry::{run, RegistryOptions};
+use grip_testkit::{ports, wait::until as wait_until};
 use std::collections::BTreeMap;
-use std::future::Future;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const TIMEOUT: Duration = Duration::from_secs(5);
 
-#[path = "../../../tests/support/ports.rs"]
-mod ports;
-
 async fn open(args: NetworkArgs, role: Role) -> Session {
     zenoh::open(zenoh_config(&args, role).unwrap()).await.unwrap()
-}
-
-/// Polls `condition` until it holds or `timeout` passes.
-async fn wait_until<F, Fut>(mut condition: F, timeout: Duration, what: &str)
-where
-    F: FnMut() -> Fut,
-    Fut: Future<Output = bool>,
-{
-    let deadline = Instant::now() + timeout;
-    while !condition().await {
-        assert!(Instant::now() < deadline, "timed out after {timeout:?} waiting for {what}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
 }
 
 fn model() -> ModelId {

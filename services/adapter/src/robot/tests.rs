@@ -1,34 +1,16 @@
 #![allow(clippy::unwrap_used)]
 use super::*;
-use grip_fe::{Activation, Architecture, Integrator, Manifest};
+use grip_fe::{Architecture, Manifest};
 use grip_train::TrainConfig;
 
 /// A small meta model and its checkpoint, with inner steps and rate chosen
 /// so five steps visibly fit a constant offset (y_scale normalises the loss).
 fn checkpoint(inner_learning_rate: f64) -> Arc<Checkpoint> {
-    let arch = Architecture {
-        kind: ModelKind::Maml,
-        state_dim: 6,
-        control_dim: 2,
-        num_basis: 1,
-        hidden: vec![16],
-        activation: Activation::Tanh,
-        average_function: false,
-        integrator: Integrator::Rk4,
-        shared_trunk: false,
-    };
-    let model = Model::seeded_uniform(arch.clone(), 3).unwrap();
+    let arch = Architecture::single_network(ModelKind::Maml, 6, 2, &[16]);
+    let model = Model::seeded_uniform(arch, 3).unwrap();
     let config = TrainConfig { inner_steps: 5, inner_learning_rate, ..TrainConfig::default() };
-    let manifest = Manifest {
-        schema_version: 0,
-        model_id: String::new(),
-        architecture: arch,
-        normalization: model.norm.clone(),
-        dt: 0.1,
-        residual_variance: vec![0.0; 6],
-        training: serde_json::json!({ "config": config, "y_scale": 1e-3 }),
-        data: serde_json::Value::Null,
-    };
+    let training = serde_json::json!({ "config": config, "y_scale": 1e-3 });
+    let manifest = Manifest { training, ..Manifest::for_model(&model, 0.1, vec![0.0; 6]) };
     Arc::new(Checkpoint::new(model, manifest).unwrap())
 }
 

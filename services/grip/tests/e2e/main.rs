@@ -2,10 +2,7 @@
 //! own would be another link of zenoh, candle and MuJoCo's driver code,
 //! the slowest step of a CI build.
 
-#[path = "../../../../tests/support/etcd.rs"]
-mod etcd;
-#[path = "../../../../tests/support/ports.rs"]
-mod ports;
+use grip_testkit::{etcd, ports};
 
 mod chaos;
 mod cli;
