@@ -596,6 +596,12 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     }
     assert_eq!(snapshot["services"]["router/router"]["status"], "ok", "the router's health is not on the page's stream: {snapshot}");
 
+    // robot-2's own rates before the cut, the yardstick for its rates
+    // during it: how often a robot plans and learns depends on the CPU
+    // (three robots on two cores: ~5 Hz on a Zen 1, 10 Hz on faster ones),
+    // not on the network, which is what the cut tests.
+    let (b0, base0) = (Instant::now(), fleet.inside("robot-2"));
+
     // The registry SIGKILLed mid-run: every acknowledged entry is back.
     let before = entries(&session).await;
     run(fleet.compose().args(["kill", "-s", "SIGKILL", "registry"]));
@@ -615,6 +621,15 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
 
     // robot-2 cut off the fleet network for 30 s: it goes on alone (seen from
     // inside the robot, over its own router), then catches up.
+    tokio::time::sleep(Duration::from_secs(10).saturating_sub(b0.elapsed())).await;
+    let (b1, base1) = (Instant::now(), fleet.inside("robot-2"));
+    let base_s = b1.duration_since(b0).as_secs_f64();
+    let rate_before = |service: &str, name: &str| (counter(&base1[service], name) as f64 - counter(&base0[service], name) as f64) / base_s;
+    let (plan_rate, update_rate) = (rate_before("planner", "iterations"), rate_before("estimator", "updates"));
+    assert!(
+        plan_rate > 0.0 && update_rate > 0.0,
+        "before the cut robot-2 planned {plan_rate:.1} and adapted {update_rate:.1} times a second"
+    );
     let network = format!("{}_fleet", fleet.project);
     let onboard = fleet.container("robot-2-router");
     run(Command::new("docker").args(["network", "disconnect", &network, &onboard]));
@@ -629,8 +644,12 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     let apart = t1.duration_since(t0).as_secs_f64();
     let grew = |service: &str, name: &str| counter(&inside1[service], name) - counter(&inside0[service], name);
     let (iterations, updates) = (grew("planner", "iterations"), grew("estimator", "updates"));
-    assert!(iterations as f64 >= 0.6 * 10.0 * apart, "cut off, robot-2 planned {iterations} times in {apart:.0} s");
-    assert!(updates as f64 >= 0.6 * 10.0 * apart, "cut off, robot-2 adapted on {updates} transitions in {apart:.0} s");
+    let (plan_cut, update_cut) = (iterations as f64 / apart, updates as f64 / apart);
+    assert!(plan_cut >= 0.6 * plan_rate, "cut off, robot-2 planned {plan_cut:.1} times a second, {plan_rate:.1} before the cut");
+    assert!(
+        update_cut >= 0.6 * update_rate,
+        "cut off, robot-2 adapted on {update_cut:.1} transitions a second, {update_rate:.1} before the cut"
+    );
     assert!(grew("estimator", "contributions.unacknowledged") > 0, "cut off, robot-2 never tried the registry");
     let pending = |h: &Health| h.gauges.get("contributions.pending").copied().unwrap_or(0.0);
     assert!(pending(&inside1["estimator"]) > 0.0, "cut off, robot-2 kept no contribution to hand over");
