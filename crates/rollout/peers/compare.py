@@ -269,9 +269,15 @@ def main():
 
 
 def cpu_model() -> dict:
-    """The CPU as lscpu names it, and whether it has the vector paths grip picks from."""
+    """The CPU as lscpu names it, with its family and model numbers (a VM's
+    "AMD EPYC" alone does not tell Zen 1 from Zen 5), and whether it has the
+    vector paths grip picks from."""
     info = pathlib.Path("/proc/cpuinfo").read_text() if pathlib.Path("/proc/cpuinfo").exists() else ""
-    model = next((l.split(":", 1)[1].strip() for l in info.splitlines() if l.startswith("model name")), "unknown")
+
+    def field(name: str) -> str:
+        return next((l.split(":", 1)[1].strip() for l in info.splitlines() if l.split(":", 1)[0].strip() == name), "?")
+
+    model = f"{field('model name')} (family {field('cpu family')} model {field('model')})"
     flags = set(next((l.split(":", 1)[1].split() for l in info.splitlines() if l.startswith("flags")), []))
     return {
         "model": model,
