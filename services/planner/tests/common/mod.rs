@@ -1,4 +1,6 @@
-//! A function-encoder model whose prediction is known: a linear vehicle.
+//! What the planner tests share: a loopback Zenoh session, waits on the
+//! samples a test subscribed to, and a function-encoder model whose
+//! prediction is known (a linear vehicle).
 #![allow(dead_code, clippy::unwrap_used)]
 
 use grip_fe::{Architecture, Checkpoint, Manifest, Model, Normalization};
