@@ -28,7 +28,7 @@ flag=(); [ "$profile" = release ] && flag=(--release)
 missing=0; for b in "${bins[@]}"; do [ -x "target/$profile/$b" ] || missing=1; done
 features=()
 if [ "${ETCD:-0}" != 0 ]; then
-  features=(--features grip/etcd)
+  features=(--features grip-registry/etcd)
   # A grip-registry built without etcd does not list --etcd in its help.
   if [ $missing = 0 ] && ! "target/$profile/grip-registry" --help | grep -q -- '--etcd '; then missing=1; fi
 fi
@@ -36,14 +36,15 @@ if [ $missing = 1 ]; then
   if [ ${#features[@]} -gt 0 ] && ! command -v protoc >/dev/null 2>&1; then
     echo "error: protoc not found: the registry's etcd backend needs it to build (apt-get install protobuf-compiler)" >&2; exit 1
   fi
-  cargo build -q -p grip --bins "${features[@]}" "${flag[@]}"
+  # Each binary is its package's (the services' own crates, and grip's CLI).
+  cargo build -q "${bins[@]/#/-p}" --bins "${features[@]}" "${flag[@]}"
 fi
 
 ctx=target/deploy-context
 rm -rf "$ctx" && mkdir -p "$ctx/bin" "$ctx/wheels" "$ctx/proto"
 for b in "${bins[@]}"; do cp "target/$profile/$b" "$ctx/bin/"; done
-# keys.json and the schemas for every plant; ros2.json for one that is a ROS 2 robot.
-cp -r proto/keys.json proto/ros2.json proto/schemas "$ctx/proto/"
+# keys.json and the message and scenario schemas for every plant; ros2.json for one that is a ROS 2 robot.
+cp -r proto/keys.json proto/ros2.json proto/scenario.schema.json proto/schemas "$ctx/proto/"
 # Wheels for the plant and everything it needs, for the image's Python (3.11).
 python3 -m pip wheel -q --wheel-dir "$ctx/wheels" ./simulator
 

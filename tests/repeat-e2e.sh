@@ -29,7 +29,7 @@ passed=0
 started=$(date +%s)
 for i in $(seq "$n"); do
   t0=$(date +%s)
-  if cargo nextest run --workspace -E "package(grip) & binary(e2e) & ($filter)" --no-fail-fast >"$out/$i.log" 2>&1; then
+  if cargo nextest run --workspace -E "package(grip-tests) & binary(e2e) & ($filter)" --no-fail-fast >"$out/$i.log" 2>&1; then
     passed=$((passed + 1))
     verdict=pass
   else

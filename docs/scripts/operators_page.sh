@@ -5,5 +5,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 GRIP_PAGE_SCREENSHOT="$PWD/docs/img/operators_page.png" \
-  cargo nextest run --workspace -E 'package(grip) & binary(e2e) & test(page::the_live_page)' --no-capture
+  cargo nextest run --workspace -E 'package(grip-tests) & binary(e2e) & test(page::the_live_page)' --no-capture
 echo "wrote docs/img/operators_page.png"

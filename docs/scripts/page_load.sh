@@ -7,7 +7,7 @@
 #   docs/scripts/page_load.sh [ROBOTS ...]      # default: 3 50
 #
 # Uses the built binaries in $BIN (default target/debug; build them first,
-# e.g. `cargo build --bin grip --bin grip-router`). Per size: $SECS seconds
+# e.g. `cargo build -p grip -p grip-router`). Per size: $SECS seconds
 # (default 30) with no page open, then $SECS with one page's event stream
 # open (curl, counting bytes), from the router's /proc utime + stime.
 set -euo pipefail

@@ -63,7 +63,7 @@ pub fn catalog() -> serde_json::Value {
         .collect();
     serde_json::json!({
         "schema_version": crate::SCHEMA_VERSION,
-        "name": { "pattern": "^[a-z0-9_-]+$", "max_len": crate::names::MAX_NAME_LEN },
+        "name": { "pattern": crate::names::NAME_PATTERN, "max_len": crate::names::MAX_NAME_LEN },
         "limits": { "max_payload": crate::wire::MAX_PAYLOAD, "link_rx_limit": crate::wire::LINK_RX_LIMIT },
         "robot": robot,
         "health": { "key": "grip/{fleet}/health/{service}/{instance}", "message": "Health" },

@@ -7,6 +7,10 @@ use thiserror::Error;
 /// Longest name accepted; keys stay short and logs stay readable.
 pub const MAX_NAME_LEN: usize = 64;
 
+/// What [`check_name`] accepts, as a regular expression (for keys.json and
+/// the JSON Schemas; the check itself does not use a regex engine).
+pub const NAME_PATTERN: &str = "^[a-z0-9_-]+$";
+
 #[derive(Debug, Error, PartialEq, Eq)]
 #[error("{what} name {got:?} is invalid: use 1..={MAX_NAME_LEN} characters from [a-z0-9_-]")]
 pub struct NameError {

@@ -27,4 +27,4 @@ def flat(mu: float, robots=("r",), obstacles=(), terrain="ground") -> Scenario:
 
 
 def parse(doc: dict, source: str = "test.json") -> Scenario:
-    return parse_scenario(doc, PROTO.name_error, source)
+    return parse_scenario(doc, PROTO, source)

@@ -56,7 +56,7 @@ class OnlyRobotsTest(unittest.TestCase):
         from grip_sim.cli import only_robots
         from grip_sim.scenario import load_scenario
 
-        scenario = load_scenario(str(support.SCENARIOS / "fleet-ice.json"), support.PROTO.name_error)
+        scenario = load_scenario(str(support.SCENARIOS / "fleet-ice.json"), support.PROTO)
         one = only_robots(scenario, ["robot-b"])
         self.assertEqual([r.name for r in one.robots], ["robot-b"])
         self.assertEqual(one.regions, scenario.regions)

@@ -1,10 +1,13 @@
 import copy
+import json
+import shutil
 import tempfile
 import unittest
 from pathlib import Path
 
 import support
-from grip_sim.scenario import ScenarioError, load_scenario
+from grip_sim.proto import Proto
+from grip_sim.scenario import ScenarioError, load_scenario, parse_scenario
 from grip_sim.world import TerrainMap
 
 BASE = {
@@ -84,7 +87,7 @@ class ValidationTest(unittest.TestCase):
                 p = Path(d) / "bad.json"
                 p.write_text(text)
                 with self.subTest(text=text), self.assertRaises(ScenarioError) as ctx:
-                    load_scenario(p, support.PROTO.name_error)
+                    load_scenario(p, support.PROTO)
                 self.assertIn(expected, str(ctx.exception))
                 self.assertIn("bad.json", str(ctx.exception))
 
@@ -92,12 +95,59 @@ class ValidationTest(unittest.TestCase):
         files = sorted(support.SCENARIOS.glob("*.json"))
         self.assertEqual({f.name for f in files}, {"obstacle-course.json", "ice-rink.json", "fleet-ice.json", "ice-gate.json"})
         for f in files:
-            s = load_scenario(f, support.PROTO.name_error)
+            s = load_scenario(f, support.PROTO)
             self.assertTrue(s.robots)
-        fleet = load_scenario(support.SCENARIOS / "fleet-ice.json", support.PROTO.name_error)
+        fleet = load_scenario(support.SCENARIOS / "fleet-ice.json", support.PROTO)
         self.assertEqual([r.name for r in fleet.robots], ["robot-a", "robot-b"])
         self.assertGreater(fleet.robots[1].start_delay, 5.0)
 
+
+class SchemaTest(unittest.TestCase):
+    """proto/scenario.schema.json is generated from grip_world::Scenario; the
+    plant checks every scenario against it after its own parse."""
+
+    def test_the_schema_alone_refuses_what_the_rust_type_refuses(self):
+        self.assertIsNone(support.PROTO.scenario_error(BASE))
+        for f in sorted(support.SCENARIOS.glob("*.json")):
+            with self.subTest(scenario=f.name):
+                self.assertIsNone(support.PROTO.scenario_error(json.loads(f.read_text())))
+        cases = [
+            (lambda d: d["regions"][1].__setitem__("friction", -1), "regions/1/friction"),
+            (lambda d: d["ground"].__setitem__("friction", 2.5), "ground/friction"),
+            (lambda d: d["robots"][0].__setitem__("start", [0, 0]), "robots/0/start"),
+            (lambda d: d["robots"][0].__setitem__("speed", 2), "robots/0"),
+            (lambda d: d["robots"][0].__setitem__("payload", 51), "robots/0/payload"),
+            (lambda d: d["robots"][0].__setitem__("start_delay", -1), "robots/0/start_delay"),
+            (lambda d: d.__setitem__("extra", 1), "(root)"),
+            (lambda d: d["regions"][0].pop("max"), "regions/0"),
+            (lambda d: d["regions"][1].__setitem__("polygon", [[0, 0], [1, 1]]), "regions/1/polygon"),
+            (lambda d: d["regions"][0].__setitem__("terrain", "Ice!"), "regions/0/terrain"),
+            (lambda d: d["obstacles"][0].__setitem__("radius", 0), "obstacles/0/radius"),
+            (lambda d: d.__setitem__("robots", []), "robots"),
+            (lambda d: d["robots"][0].__setitem__("name", "a" * 65), "robots/0/name"),
+            (lambda d: d["friction_changes"][0].__setitem__("at", -1), "friction_changes/0/at"),
+            (lambda d: d.pop("ground"), "(root)"),
+        ]
+        for change, where in cases:
+            doc = copy.deepcopy(BASE)
+            change(doc)
+            with self.subTest(where=where):
+                why = support.PROTO.scenario_error(doc)
+                self.assertIsNotNone(why)
+                self.assertTrue(why.startswith(where + ":"), why)
+
+    def test_a_scenario_the_schema_refuses_is_refused_even_if_the_parser_takes_it(self):
+        with tempfile.TemporaryDirectory() as d:
+            proto = Path(d) / "proto"
+            shutil.copytree(support.PROTO.dir, proto)
+            schema = json.loads((proto / "scenario.schema.json").read_text())
+            schema["properties"]["obstacles"]["maxItems"] = 0  # stricter than the parser
+            (proto / "scenario.schema.json").write_text(json.dumps(schema))
+            with self.assertRaises(ScenarioError) as ctx:
+                parse_scenario(copy.deepcopy(BASE), Proto(proto), "course.json")
+            message = str(ctx.exception)
+            self.assertIn("scenario course.json: obstacles:", message)
+            self.assertIn("scenario.schema.json", message)
 
 class TerrainLookupTest(unittest.TestCase):
     def setUp(self):

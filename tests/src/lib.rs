@@ -1,2 +1,4 @@
-//! End-to-end tests across grip crates (and, once the fleet exists, across
-//! processes). The tests live in `tests/tests/`; this library is empty.
+//! End-to-end tests across grip crates and processes: the suite in
+//! `tests/e2e/` (one binary) and the Van der Pol headline in
+//! `tests/tests/vdp_quick.rs` (a binary of its own: it sets the process's
+//! environment). This library is empty.

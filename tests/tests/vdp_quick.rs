@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 use grip::eval_vdp::{self, VdpOptions};
+use grip::online::Method;
 use grip::report;
 use grip_fe::Checkpoint;
 
@@ -19,7 +20,7 @@ fn quick_van_der_pol_reproduces_the_paper() {
     report::write_all(&opts, &results).unwrap();
     let summary = report::summarize(&opts, &results);
 
-    let fe = &results[0].methods[0];
+    let fe = &results[0].methods[Method::FeRls];
     for seg in &fe.segments {
         let reach = seg.samples_to_oracle;
         assert!(reach.is_some_and(|t| t <= report::ADAPT_BUDGET), "FE-RLS on mu = {} reached the oracle after {reach:?} samples", seg.mu);

@@ -7,10 +7,16 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 #[error("mppi config: {field}: {why}")]
 pub struct ConfigError {
+    /// The `MppiConfig` field at fault.
     pub field: &'static str,
+    /// What is wrong with it.
     pub why: String,
 }
 
+/// Settings of one `Mppi` planner.
+///
+/// In serialised form `draws` and `risk` may be omitted and take their
+/// defaults; unknown (e.g. misspelled) fields are an error.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MppiConfig {
@@ -24,10 +30,14 @@ pub struct MppiConfig {
     pub lambda: f32,
     /// Standard deviation of the exploration noise, one per control dimension.
     pub noise_sigma: Vec<f32>,
+    /// Lower bound of each control dimension: samples and the nominal are
+    /// clamped to it.
     pub control_min: Vec<f32>,
+    /// Upper bound of each control dimension, likewise.
     pub control_max: Vec<f32>,
     /// Savitzky-Golay smoothing of the update along the horizon.
     pub smoothing: bool,
+    /// Seed of the ChaCha8 stream the perturbations are drawn from.
     pub seed: u64,
     /// Dynamics draws each control sequence is rolled out under (d >= 1):
     /// K d rows a step, sample-major (row `k d + i` is sample k under
@@ -53,7 +63,10 @@ pub enum Risk {
     Expected,
     /// Conditional value at risk: the mean of the worst `tail` fraction
     /// of the draws (at least one draw; 1 is the mean, near 0 the worst).
-    Cvar { tail: f32 },
+    Cvar {
+        /// Fraction of the draws whose costs are averaged, in (0, 1].
+        tail: f32,
+    },
 }
 
 impl Risk {

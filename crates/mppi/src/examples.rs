@@ -33,7 +33,9 @@ impl BatchDynamics for Unicycle {
 /// A disc to keep out of.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Disc {
+    /// Centre, in the state's position coordinates.
     pub center: [f32; 2],
+    /// Radius; a position strictly inside it collides.
     pub radius: f32,
 }
 
@@ -42,15 +44,22 @@ pub struct Disc {
 /// The state's first two entries are the position.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReachAvoid {
+    /// Position to reach.
     pub goal: [f32; 2],
+    /// Discs to keep out of.
     pub obstacles: Vec<Disc>,
+    /// Weight of the distance to the goal in each stage cost (1 from `new`).
     pub goal_weight: f32,
+    /// Weight of the distance to the goal at the end (10 from `new`).
     pub terminal_weight: f32,
+    /// Added to a stage's cost inside a disc (1000 from `new`).
     pub collision_cost: f32,
+    /// Weight of the control's squared norm in each stage cost (0.01 from `new`).
     pub control_weight: f32,
 }
 
 impl ReachAvoid {
+    /// Reach `goal`, no obstacles, the weights above.
     pub fn new(goal: [f32; 2]) -> Self {
         ReachAvoid { goal, obstacles: Vec::new(), goal_weight: 1.0, terminal_weight: 10.0, collision_cost: 1000.0, control_weight: 0.01 }
     }
@@ -80,6 +89,7 @@ impl Cost for ReachAvoid {
 /// PyTorch and pytorch_mppi, simple enough to write the same in both.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct QuadraticGoal {
+    /// Position to reach.
     pub goal: [f32; 2],
 }
 

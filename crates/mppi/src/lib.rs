@@ -37,6 +37,8 @@
 //! give the same plans. All buffers live in [`Mppi`]; after the first call
 //! `plan` does not allocate. No I/O, no clock, no logging.
 
+#![warn(missing_docs)]
+
 mod config;
 pub mod examples;
 mod planner;
@@ -57,9 +59,12 @@ pub use smoothing::savitzky_golay;
 /// draw `r % d` (draw 0 its best guess, which the nominal's path shows).
 /// A model that ignores the rows' index rolls out d copies.
 pub trait BatchDynamics {
+    /// Why a step failed; the planner returns it as `MppiError::Dynamics`.
     type Error: std::error::Error + Send + Sync + 'static;
 
+    /// Values in one state row (n).
     fn state_dim(&self) -> usize;
+    /// Values in one control row (m).
     fn control_dim(&self) -> usize;
 
     /// Advances `rows = states.len() / state_dim` states by `dt` with each

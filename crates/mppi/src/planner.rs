@@ -8,16 +8,31 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use thiserror::Error;
 
+/// Why a planner could not be built or an iteration failed.
 #[derive(Debug, Error)]
 pub enum MppiError {
+    /// The configuration is invalid, or has another number of controls
+    /// than the dynamics.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The dynamics' control count or the initial state's length is not
+    /// what the planner expects.
     #[error("wrong size for {what}: expected {expected}, got {got}")]
-    Shape { what: &'static str, expected: usize, got: usize },
+    Shape {
+        /// What was mis-sized.
+        what: &'static str,
+        /// The size it must have.
+        expected: usize,
+        /// The size it has.
+        got: usize,
+    },
+    /// The initial state contains a NaN or infinity.
     #[error("initial state contains NaN or infinity")]
     NonFiniteState,
+    /// The dynamics' `step` failed; its error is the source.
     #[error("dynamics step failed")]
     Dynamics(#[source] Box<dyn std::error::Error + Send + Sync>),
+    /// No rollout had a finite cost; holds the number of rollouts (K).
     #[error("none of the {0} rollouts had a finite cost")]
     NoFiniteRollout(usize),
 }
@@ -83,6 +98,9 @@ pub struct Mppi {
 }
 
 impl Mppi {
+    /// A planner for dynamics with `control_dim` controls, its nominal at
+    /// zero (clamped into the bounds); refused if the configuration is
+    /// invalid or describes another number of controls.
     pub fn new(config: MppiConfig, control_dim: usize) -> Result<Self, MppiError> {
         config.validate()?;
         if config.control_dim() != control_dim {
@@ -120,6 +138,7 @@ impl Mppi {
         Ok(mppi)
     }
 
+    /// The settings it was built with.
     pub fn config(&self) -> &MppiConfig {
         &self.cfg
     }

@@ -17,14 +17,23 @@ const SEED_SYMMETRY_TOLERANCE: f64 = 1e-9;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Update {
     /// The sample passed the gate (or the gate is off) and was applied.
-    Accepted { nis: f64 },
+    Accepted {
+        /// The sample's normalised innovation squared.
+        nis: f64,
+    },
     /// The gate rejected the sample; nothing changed.
-    Gated { nis: f64 },
+    Gated {
+        /// The sample's normalised innovation squared.
+        nis: f64,
+    },
     /// The gate would have rejected it, but it came after
     /// `max_consecutive_rejections` gated samples in a row (a regime change,
     /// not an outlier), so it was applied. The gate stays open, and further
     /// samples over it are applied too, until one passes it again.
-    GateOverridden { nis: f64 },
+    GateOverridden {
+        /// The sample's normalised innovation squared.
+        nis: f64,
+    },
 }
 
 impl Update {
@@ -136,10 +145,12 @@ impl Rls {
         Ok(rls)
     }
 
+    /// k, the number of coefficients.
     pub fn num_coefficients(&self) -> usize {
         self.k
     }
 
+    /// n, the length of each measurement `y`.
     pub fn measurement_dim(&self) -> usize {
         self.n
     }
@@ -154,10 +165,12 @@ impl Rls {
         &self.p
     }
 
+    /// The settings it was built with.
     pub fn config(&self) -> &RlsConfig {
         &self.config
     }
 
+    /// Counters since construction.
     pub fn stats(&self) -> &RlsStats {
         &self.stats
     }

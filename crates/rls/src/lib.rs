@@ -49,6 +49,8 @@
 //!
 //! This crate does no I/O, logging or async: plain structs and functions.
 
+#![warn(missing_docs)]
+
 mod chi2;
 mod config;
 mod error;

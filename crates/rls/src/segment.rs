@@ -97,6 +97,7 @@ fn mat_vec(m: &[f64], v: &[f64], k: usize) -> Vec<f64> {
 /// A segment's estimate for the registry.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SegmentEstimate {
+    /// The fitted coefficients `A^-1 b`, length `k`.
     pub alpha: Vec<f64>,
     /// Row-major `k x k`: `inflation * A^-1`.
     pub covariance: Vec<f64>,
@@ -160,6 +161,7 @@ impl SegmentFit {
         self.samples = 0;
     }
 
+    /// Transitions pushed since construction or the last `reset`.
     pub fn samples(&self) -> u64 {
         self.samples
     }

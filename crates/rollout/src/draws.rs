@@ -19,12 +19,25 @@
 use nalgebra::{DMatrix, SymmetricEigen};
 use thiserror::Error;
 
+/// Why `SigmaDraws::new` or `SigmaDraws::draw` refused its arguments.
 #[derive(Debug, Error, PartialEq)]
 pub enum DrawError {
+    /// An input, or the number of draws, has the wrong size.
     #[error("{what} has {got} values, expected {expected}")]
-    Shape { what: &'static str, expected: usize, got: usize },
+    Shape {
+        /// What was mis-sized.
+        what: &'static str,
+        /// The size it must have (for the number of draws, the most it may be).
+        expected: usize,
+        /// The size it has.
+        got: usize,
+    },
+    /// The named input cannot be drawn from: a NaN or infinity in alpha or
+    /// the covariance, a negative or non-finite scale, a covariance too
+    /// large to draw from, or one with no eigen-decomposition.
     #[error("{0} is not finite")]
     NonFinite(&'static str),
+    /// An even number of draws was asked for.
     #[error("draws: {0} must be odd (the estimate and pairs around it)")]
     EvenDraws(usize),
 }
@@ -49,6 +62,7 @@ impl SigmaDraws {
         Ok(SigmaDraws { k, draws, out: vec![0.0; draws * k] })
     }
 
+    /// d, the number of draws each `draw` gives.
     pub fn draws(&self) -> usize {
         self.draws
     }

@@ -297,6 +297,7 @@ impl FeDynamics {
         1 + usize::from(self.helper.is_some())
     }
 
+    /// The model the rollouts run (the last one `set_model` took, if any).
     pub fn model(&self) -> &Model {
         &self.model
     }

@@ -7,6 +7,8 @@
 //! [`SigmaDraws`] gives those coefficients from the estimator's belief
 //! (alpha, P). No I/O; the planner service and the benchmarks share it.
 
+#![warn(missing_docs)]
+
 pub mod draws;
 pub mod dynamics;
 

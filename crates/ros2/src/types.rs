@@ -3,7 +3,7 @@
 //! Humble has none). rmw_zenoh puts both into every topic key, so a wrong
 //! hash is a topic nobody else is on. The values are those of the standard
 //! interface packages (unchanged from Jazzy to Rolling); the ROS 2 test
-//! (`services/grip/tests/e2e/ros2.rs`) checks them against a ROS 2 client
+//! (`tests/e2e/ros2.rs`) checks them against a ROS 2 client
 //! library's own.
 
 /// One message type.

@@ -1,6 +1,11 @@
-//! Scenario files: terrain regions, obstacles and robots.
+//! Scenario files: terrain regions, obstacles and robots. Their JSON
+//! Schema is generated from these types ([`schema_json`]); the checked-in
+//! copy, `proto/scenario.schema.json`, is what the Python plant validates
+//! its scenarios against, so the format is written once.
 
 use grip_proto::check_name;
+use grip_proto::names::{MAX_NAME_LEN, NAME_PATTERN};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use thiserror::Error;
@@ -19,17 +24,21 @@ pub enum ScenarioError {
 /// simple polygon (`polygon`, any orientation), or, for the ground only,
 /// neither (everywhere; a shape given to the ground is checked and
 /// ignored). Later regions win where they overlap.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
+#[schemars(extend("dependentRequired" = { "min": ["max"], "max": ["min"] }))]
 pub struct Region {
+    #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub terrain: String,
     /// Coulomb friction coefficient of wheel on ground.
+    #[schemars(extend("exclusiveMinimum" = 0.0), range(max = 2.0))]
     pub friction: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min: Option<[f64; 2]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max: Option<[f64; 2]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(length(min = 3))]
     pub polygon: Option<Vec<[f64; 2]>>,
 }
 
@@ -101,36 +110,44 @@ fn inside_polygon(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
 
 /// From sim time `at` on, every region of `terrain` has this friction (the
 /// paper's simulator changed friction in place mid-run).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FrictionChange {
+    /// Sim time (s) from which the change holds.
+    #[schemars(range(min = 0.0))]
     pub at: f64,
+    #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub terrain: String,
+    #[schemars(extend("exclusiveMinimum" = 0.0), range(max = 2.0))]
     pub friction: f64,
 }
 
 /// A disc the planner must keep out of.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Obstacle {
     pub center: [f64; 2],
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub radius: f64,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSpec {
+    #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub name: String,
     /// x, y, yaw.
     pub start: [f64; 3],
     pub waypoints: Vec<[f64; 2]>,
     /// Seconds after start-up before the robot's goal is given.
     #[serde(default)]
+    #[schemars(range(min = 0.0))]
     pub start_delay: f64,
     /// Extra mass carried on the chassis, kg (>= 0; a robot unlike the
     /// others). The MuJoCo plant adds it; `grip_world::SkidSteer` is
     /// kinematic and friction-limited, so mass does not enter it.
     #[serde(default)]
+    #[schemars(range(min = 0.0, max = MAX_PAYLOAD))]
     pub payload: f64,
 }
 
@@ -138,9 +155,10 @@ pub struct RobotSpec {
 /// weighs 18 kg; its payload limit is 20 kg).
 pub const MAX_PAYLOAD: f64 = 50.0;
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub name: String,
     /// Terrain where no region applies.
     pub ground: Region,
@@ -148,6 +166,7 @@ pub struct Scenario {
     pub regions: Vec<Region>,
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    #[schemars(length(min = 1))]
     pub robots: Vec<RobotSpec>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub friction_changes: Vec<FrictionChange>,
@@ -250,10 +269,53 @@ impl Scenario {
     }
 }
 
+/// The JSON Schema of a scenario file (draft 2020-12), as checked in at
+/// `proto/scenario.schema.json`. It says what a schema can (fields, types,
+/// ranges, name pattern); [`Scenario::validate`] and the Python plant check
+/// the rest (min below max, simple polygons, known terrains, unique robots).
+pub fn schema_json() -> String {
+    let mut text = serde_json::to_string_pretty(&schemars::schema_for!(Scenario)).unwrap_or_default();
+    text.push('\n');
+    text
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use std::path::Path;
+
+    fn repo() -> &'static Path {
+        Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+    }
+
+    #[test]
+    fn the_checked_in_schema_is_fresh() {
+        let path = repo().join("proto/scenario.schema.json");
+        if std::env::var_os("GRIP_BLESS").is_some() {
+            std::fs::write(&path, schema_json()).unwrap();
+        }
+        let checked_in = std::fs::read_to_string(&path).unwrap_or_default();
+        assert!(
+            checked_in == schema_json(),
+            "{} is stale: run GRIP_BLESS=1 cargo nextest run --workspace -E 'package(grip-world)'",
+            path.display()
+        );
+    }
+
+    #[test]
+    fn every_shipped_scenario_loads() {
+        let dir = repo().join("simulator/scenarios");
+        let mut loaded = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "json") {
+                Scenario::load(&path).unwrap();
+                loaded += 1;
+            }
+        }
+        assert!(loaded >= 4, "{loaded} scenarios in {}", dir.display());
+    }
 
     #[test]
     fn demo_round_trips_and_regions_resolve() {

@@ -8,6 +8,8 @@
 //! [`robot`] is the per-robot logic without I/O; [`service`] hosts any
 //! number of robots on one Zenoh session.
 
+#![warn(missing_docs)]
+
 pub mod robot;
 pub mod service;
 

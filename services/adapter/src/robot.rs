@@ -9,6 +9,7 @@ use grip_train::maml::MamlAdapter;
 use std::sync::Arc;
 use thiserror::Error;
 
+/// How a robot's adapter adapts: on how many transitions, and how often.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AdapterConfig {
     /// Most recent transitions the inner steps fit (the offline evaluation's default).
@@ -26,15 +27,31 @@ impl Default for AdapterConfig {
 /// Why a transition was not used. Nothing changes when one is refused.
 #[derive(Debug, Error)]
 pub enum TransitionReject {
+    /// The transition names another robot than this adapter's.
     #[error("transition for robot {got:?} sent to the adapter of {want:?}")]
-    WrongRobot { got: String, want: String },
+    WrongRobot {
+        /// The robot the transition names.
+        got: String,
+        /// The robot this adapter serves.
+        want: String,
+    },
+    /// The transition's number is not after the last one taken: a
+    /// duplicate, a reordered one, or a restart not yet confirmed.
     #[error("transition seq {got} is not after the last one, {last}")]
-    StaleSeq { got: u64, last: u64 },
+    StaleSeq {
+        /// The refused transition's number.
+        got: u64,
+        /// The number of the last transition taken.
+        last: u64,
+    },
+    /// The current weights could not predict the transition; the model's error.
     #[error("the model cannot take this transition: {0}")]
     Model(String),
 }
 
 impl TransitionReject {
+    /// The refusal's short name, counted as `rejected.<reason>`:
+    /// `wrong_robot`, `stale_seq` or `model_error`.
     pub fn reason(&self) -> &'static str {
         match self {
             TransitionReject::WrongRobot { .. } => "wrong_robot",
@@ -47,16 +64,23 @@ impl TransitionReject {
 /// What one transition did.
 #[derive(Debug)]
 pub struct Step {
+    /// The weights to publish for the planner: the current ones, with the
+    /// error of predicting this transition before adapting on it.
     pub weights: AdaptedWeights,
     /// False when the weights are the previous ones: not an adapting
     /// transition (`every`), or the inner steps produced non-finite weights.
     pub adapted: bool,
+    /// The inner steps gave weights that are not valid (non-finite, say),
+    /// so the previous weights were kept.
     pub diverged: bool,
     /// The transition numbering restarted (ingest restarted) and is followed
     /// from this transition on ([`grip_proto::order`]).
     pub numbering_restarted: bool,
 }
 
+/// One robot's online MAML, without I/O: each transition is predicted with
+/// the current weights and kept, then the inner steps start again from the
+/// meta weights on the most recent transitions.
 #[derive(Debug)]
 pub struct RobotAdapter {
     robot: String,
@@ -73,6 +97,10 @@ pub struct RobotAdapter {
 }
 
 impl RobotAdapter {
+    /// An adapter for `robot` driving with the checkpoint's meta weights.
+    /// Refused when the checkpoint is not a MAML model, `config.every` is 0,
+    /// or MAML cannot be set up from the manifest's training settings and
+    /// `config.buffer`.
     pub fn new(robot: &str, checkpoint: Arc<Checkpoint>, config: AdapterConfig) -> Result<Self, String> {
         let arch = &checkpoint.model.arch;
         if arch.kind != ModelKind::Maml {
@@ -97,6 +125,7 @@ impl RobotAdapter {
         })
     }
 
+    /// The robot this adapter serves.
     pub fn robot(&self) -> &str {
         &self.robot
     }

@@ -5,13 +5,14 @@ use crate::robot::{AdapterConfig, RobotAdapter};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use grip_fe::Checkpoint;
-use grip_node::{put_json, RejectLog, ServiceContext};
 use grip_proto::msg::Transition;
 use grip_proto::{check_name, decode};
+use grip_runtime::{put_json, RejectLog, ServiceContext};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+/// Command-line options of the adapter service.
 #[derive(Clone, Debug, Args)]
 pub struct AdapterOptions {
     /// Meta-trained MAML checkpoint (directory; `grip train` writes it as `seed-<s>/maml`).
@@ -20,6 +21,7 @@ pub struct AdapterOptions {
     /// Robots to adapt for (repeatable); none = every robot that sends transitions, up to --max-robots.
     #[arg(long = "robot", value_name = "NAME")]
     pub robots: Vec<String>,
+    /// With no --robot list: most robots adapted at once (names beyond are refused).
     #[arg(long, default_value_t = 100)]
     pub max_robots: usize,
     /// Most recent transitions the inner gradient steps fit.
@@ -28,6 +30,13 @@ pub struct AdapterOptions {
     /// Adapt after every this many transitions.
     #[arg(long, default_value_t = 1)]
     pub every: u64,
+}
+
+impl AdapterOptions {
+    /// `grip-adapter --model MODEL`'s options: the rest at their defaults.
+    pub fn new(model: impl Into<PathBuf>) -> Self {
+        AdapterOptions { model: model.into(), ..grip_runtime::options::defaults() }
+    }
 }
 
 struct Adapter {
@@ -155,4 +164,16 @@ pub async fn run(ctx: ServiceContext, opts: AdapterOptions) -> Result<()> {
         adapter.on_transition(s.key_expr().as_str(), &s.payload().to_bytes()).await?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod options_tests {
+    use super::*;
+
+    #[test]
+    fn the_typed_options_are_the_binarys_with_the_model_set() {
+        let o = AdapterOptions::new("models/m");
+        assert_eq!(o.model, PathBuf::from("models/m"));
+        assert_eq!((o.max_robots, o.buffer, o.every), (100, 50, 1));
+    }
 }

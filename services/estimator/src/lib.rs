@@ -7,6 +7,8 @@
 //! `state` queries and talks to the registry; [`outbox`] keeps what the
 //! registry did not answer, to send again.
 
+#![warn(missing_docs)]
+
 pub mod outbox;
 pub mod robot;
 pub mod service;

@@ -16,6 +16,8 @@ pub struct Ticket {
     id: u64,
 }
 
+/// Contributions waiting to be sent again: per (robot, terrain, segment)
+/// the newest unanswered one, at most `capacity` in all.
 #[derive(Debug)]
 pub struct Outbox {
     pending: BTreeMap<Key, (u64, Contribution)>,
@@ -27,6 +29,7 @@ pub struct Outbox {
 pub type Resend = (u64, Contribution);
 
 impl Outbox {
+    /// An empty outbox that keeps at most `capacity` contributions (at least 1).
     pub fn new(capacity: usize) -> Self {
         Outbox { pending: BTreeMap::new(), next: 0, capacity: capacity.max(1) }
     }
@@ -74,10 +77,12 @@ impl Outbox {
         all.into_iter().map(|(_, k, c)| (k.2, c)).collect()
     }
 
+    /// How many contributions are kept to send again.
     pub fn len(&self) -> usize {
         self.pending.len()
     }
 
+    /// Whether no contribution is kept to send again.
     pub fn is_empty(&self) -> bool {
         self.pending.is_empty()
     }

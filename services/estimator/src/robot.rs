@@ -14,8 +14,12 @@ use thiserror::Error;
 /// Weight of a new sample in the exponential innovation averages.
 const EMA_WEIGHT: f64 = 0.05;
 
+/// How a robot's estimator runs: RLS's settings, what it reports to the
+/// registry and when, and what a terrain change does to the covariance.
 #[derive(Clone, Debug)]
 pub struct EstimatorConfig {
+    /// RLS on alpha: forgetting factor, P_0, measurement noise R and the
+    /// innovation gate.
     pub rls: RlsConfig,
     /// Send the segment's estimate to the registry every this many transitions.
     pub contribute_every: u64,
@@ -58,19 +62,38 @@ impl EstimatorConfig {
     }
 }
 
+/// Why a transition was not used. Nothing changes when one is refused.
 #[derive(Debug, Error, PartialEq)]
 pub enum TransitionReject {
+    /// The transition's number is not after the last one taken: a
+    /// duplicate, a reordered one, or a restart not yet confirmed.
     #[error("transition seq {got} is not after {last} (duplicate, reordered, or a restart not yet confirmed)")]
-    StaleSeq { got: u64, last: u64 },
+    StaleSeq {
+        /// The refused transition's number.
+        got: u64,
+        /// The number of the last transition taken.
+        last: u64,
+    },
+    /// The transition names another robot than this estimator's.
     #[error("transition is for robot {got:?}, this estimator is {want:?}")]
-    WrongRobot { got: String, want: String },
+    WrongRobot {
+        /// The robot the transition names.
+        got: String,
+        /// The robot this estimator serves.
+        want: String,
+    },
+    /// The model could not evaluate Phi or the average increment for the
+    /// transition; the model's error.
     #[error("model rejected the transition: {0}")]
     Model(String),
+    /// The RLS update refused the measurement; RLS's error.
     #[error("RLS rejected the transition: {0}")]
     Rls(String),
 }
 
 impl TransitionReject {
+    /// The refusal's short name, counted as `rejected.<reason>`:
+    /// `stale_seq`, `wrong_robot`, `model_error` or `rls_error`.
     pub fn reason(&self) -> &'static str {
         match self {
             TransitionReject::StaleSeq { .. } => "stale_seq",
@@ -84,6 +107,7 @@ impl TransitionReject {
 /// What one transition produced.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Observation {
+    /// The coefficient estimate after this transition, to publish.
     pub estimate: CoeffEstimate,
     /// Contributions to send (a segment that ended, or a periodic report).
     pub contributions: Vec<Contribution>,
@@ -96,6 +120,9 @@ pub struct Observation {
     pub numbering_restarted: bool,
 }
 
+/// One robot's estimator, without I/O: RLS on the function encoder's
+/// coefficients alpha, the robot's terrain segments, its reports to the
+/// registry and the seeds it takes from it.
 #[derive(Clone)]
 pub struct RobotEstimator {
     robot: String,
@@ -135,6 +162,9 @@ impl std::fmt::Debug for RobotEstimator {
 }
 
 impl RobotEstimator {
+    /// An estimator for `robot` starting from alpha = 0 and P_0. Refused
+    /// when the model's state or control dimensions are not the fleet's, or
+    /// RLS or the segment fit cannot start with `config`.
     pub fn new(robot: &str, checkpoint: Arc<Checkpoint>, config: EstimatorConfig) -> Result<Self, String> {
         let m = &checkpoint.model;
         let (n, k) = (m.state_dim(), m.num_basis());
@@ -168,12 +198,16 @@ impl RobotEstimator {
         })
     }
 
+    /// The id of the model this estimator runs.
     pub fn model_id(&self) -> &ModelId {
         self.checkpoint.id()
     }
+    /// The current coefficient estimate.
     pub fn alpha(&self) -> &[f64] {
         self.rls.coefficients()
     }
+    /// The current segment's terrain: from the robot's labels, a registry
+    /// match or a handed-over state; `None` when unknown.
     pub fn terrain(&self) -> Option<&str> {
         self.terrain.as_deref()
     }
@@ -405,6 +439,10 @@ impl RobotEstimator {
         })
     }
 
+    /// The robot's state, as a `state` query and a handover see it: the
+    /// estimate with the published covariance, terrain segment, innovation
+    /// statistics and the last transition number taken, with `counters`
+    /// and RLS's own counts (`rls.*`); degraded after RLS numeric failures.
     pub fn state(&self, counters: std::collections::BTreeMap<String, u64>) -> EstimatorState {
         let s = self.rls.stats();
         let mut counters = counters;
@@ -458,6 +496,8 @@ impl RobotEstimator {
         sum / count as f64
     }
 
+    /// The current terrain segment's number: 0 before the first, one more
+    /// with each new segment.
     pub fn segment(&self) -> u64 {
         self.segment
     }

@@ -5,9 +5,9 @@ use crate::robot::{EstimatorConfig, Observation, RobotEstimator};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use grip_fe::Checkpoint;
-use grip_node::{get_one, put_json, reply_json, unix_now, HostingArgs, RejectLog, ServiceContext};
 use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, EstimatorState, MatchReply, RegistryEntry, Transition};
 use grip_proto::{decode, encode};
+use grip_runtime::{get_one, put_json, reply_json, unix_now, HostingArgs, RejectLog, ServiceContext};
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -16,11 +16,14 @@ use tokio::sync::mpsc;
 use zenoh::key_expr::KeyExpr;
 use zenoh::sample::Locality;
 
+/// Command-line options of the estimator service.
 #[derive(Clone, Debug, Args)]
 pub struct EstimatorOptions {
     /// Trained function encoder (checkpoint directory).
     #[arg(long, value_name = "DIR")]
     pub model: PathBuf,
+    /// Which robots this process estimates: named robots, one shard of the
+    /// fleet, or any robot up to a bound.
     #[command(flatten)]
     pub hosting: HostingArgs,
     /// RLS forgetting factor (paper: 0.95).
@@ -58,6 +61,13 @@ pub struct EstimatorOptions {
     /// meanwhile. 0: do not ask.
     #[arg(long, default_value_t = 500)]
     pub handover_timeout_ms: u64,
+}
+
+impl EstimatorOptions {
+    /// `grip-estimator --model MODEL`'s options: the rest at their defaults.
+    pub fn new(model: impl Into<PathBuf>) -> Self {
+        EstimatorOptions { model: model.into(), ..grip_runtime::options::defaults() }
+    }
 }
 
 /// A registry answer on its way back to the loop that owns the estimators.
@@ -467,4 +477,17 @@ pub async fn run(ctx: ServiceContext, opts: EstimatorOptions) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod options_tests {
+    use super::*;
+
+    #[test]
+    fn the_typed_options_are_the_binarys_with_the_model_set() {
+        let o = EstimatorOptions::new("models/m");
+        assert_eq!(o.model, PathBuf::from("models/m"));
+        assert_eq!((o.forgetting, o.contribute_every, o.handover_timeout_ms), (0.95, 30, 500));
+        assert!(!o.no_registry && o.hosting.robots.is_empty());
+    }
 }

@@ -644,7 +644,7 @@ fn stream_table(rows: &[crate::eval_stream::TableRow], whole: bool) -> String {
                 c.push(format!("{:.1}", r.starts_at));
             }
             c.push(format!("{:.1}", r.seconds));
-            c.extend(r.mse.iter().chain([&r.mse_alpha_zero]).map(|m| format!("{m:.3e}")));
+            c.extend(r.mse.values().chain([&r.mse_alpha_zero]).map(|m| format!("{m:.3e}")));
             c.extend([seconds(r.fe_rls_seconds_to_oracle), format!("{:.3}", r.fe_rls_over_node), seconds(r.maml_seconds_to_oracle)]);
             c
         })
@@ -818,7 +818,7 @@ mod tests {
             terrain: terrain.map(str::to_owned),
             starts_at: 12.5,
             seconds: 30.0,
-            mse: [1e-3, 5e-4, 2e-3, 3e-3],
+            mse: crate::online::PerMethod([1e-3, 5e-4, 2e-3, 3e-3]),
             mse_alpha_zero: 4e-3,
             fe_rls_seconds_to_oracle: reach,
             maml_seconds_to_oracle: None,

@@ -4,14 +4,14 @@
 //! recorded from the bus: odometry, transitions, estimates, plans,
 //! collisions.
 
+use crate::local_fleet::LocalFleet;
 use anyhow::{anyhow, bail, Context, Result};
-use grip_node::net::{open_session, NetworkArgs, Role};
-use grip_node::zenoh::Session;
-use grip_node::ServiceContext;
 use grip_proto::msg::{AdaptedWeights, CoeffEstimate, Collision, Odometry, PlanStatus, PlanSummary, Transition};
 use grip_proto::{decode, Keys, Message};
 use grip_ros2::config::{ConventionName, RobotEntry, RobotsFile};
 use grip_ros2::convention::Distro;
+use grip_runtime::net::open_on_loopback;
+use grip_runtime::zenoh::Session;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -168,29 +168,6 @@ fn s(v: impl ToString) -> String {
     v.to_string()
 }
 
-/// A port the OS says is free now (it could be taken before we bind it; the
-/// listen would then fail loudly).
-fn free_port() -> Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
-    Ok(l.local_addr()?.port())
-}
-
-/// Opens the run's session on a free loopback port. Another process may
-/// take the port between the probe and Zenoh's bind (parallel tests,
-/// outgoing connections); the bind then fails and a fresh port is tried.
-async fn open_on_a_free_port() -> Result<(Session, String)> {
-    let mut last = None;
-    for _ in 0..5 {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-        let net = NetworkArgs { listen: vec![endpoint.clone()], ..NetworkArgs::default() };
-        match open_session(&net, Role::Listen).await {
-            Ok(session) => return Ok((session, endpoint)),
-            Err(e) => last = Some(e),
-        }
-    }
-    Err(last.unwrap_or_else(|| anyhow!("no free port")).context("listening on a free loopback port (5 tries)"))
-}
-
 /// Stops the plant when dropped, whatever path the run takes.
 struct PlantProcess(Child);
 
@@ -221,87 +198,68 @@ impl PlantProcess {
 pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     std::fs::create_dir_all(&spec.dir).with_context(|| format!("creating {}", spec.dir.display()))?;
     let checkpoint = grip_fe::Checkpoint::load(&spec.model).with_context(|| format!("loading model {}", spec.model.display()))?;
-    let robot_flags: Vec<String> = robots.iter().flat_map(|r| [s("--robot"), r.clone()]).collect();
-    let model_flag = vec![s("--model"), spec.model.display().to_string()];
-    let scenario_flag = vec![s("--scenario"), spec.scenario.display().to_string()];
     let ros2_file = spec.dir.join("robots.json");
-    let ros2_flag = match spec.sim.ros2 {
+    let ros2_robots = match spec.sim.ros2 {
         Some(keys) => {
             let file = robots_file(robots, keys);
             // Checked here, so that a bad file fails before any process starts.
             file.resolve(&ros2_file.display().to_string())?;
             std::fs::write(&ros2_file, serde_json::to_string_pretty(&file)?).context("writing robots.json")?;
-            vec![s("--ros2-robots"), ros2_file.display().to_string()]
+            Some(ros2_file)
         }
-        None => Vec::new(),
+        None => None,
     };
-    let ingest: grip_ingest::IngestOptions =
-        crate::fleet::options(&[robot_flags.clone(), ros2_flag.clone(), vec![s("--dt"), s(checkpoint.manifest.dt)]].concat())?;
+    let hosting = grip_runtime::HostingArgs { robots: robots.to_vec(), ..Default::default() };
+    let ingest = grip_ingest::IngestOptions { hosting, ros2_robots: ros2_robots.clone(), dt: checkpoint.manifest.dt, ..Default::default() };
+    // The extra estimator and planner options a person passed through, then
+    // what this run sets itself (which they may not name).
+    let mut estimator: grip_estimator::EstimatorOptions =
+        grip_runtime::options::parse_flags(&spec.estimator_args, &["model", "robot", "handover-timeout-ms", "no-registry"])?;
+    estimator.model.clone_from(&spec.model);
+    estimator.hosting.robots = robots.to_vec();
     // The run's only estimator: no other to hand a robot over from.
-    let mut est_argv = [model_flag.clone(), robot_flags.clone(), vec![s("--handover-timeout-ms"), s("0")]].concat();
-    if !spec.registry {
-        est_argv.push(s("--no-registry"));
-    }
-    est_argv.extend(spec.estimator_args.iter().cloned());
-    let estimator: grip_estimator::EstimatorOptions = crate::fleet::options(&est_argv)?;
-    let adapter: grip_adapter::AdapterOptions = crate::fleet::options(&[model_flag.clone(), robot_flags.clone()].concat())?;
+    estimator.handover_timeout_ms = 0;
+    estimator.no_registry = !spec.registry;
+    let adapter = grip_adapter::AdapterOptions { robots: robots.to_vec(), ..grip_adapter::AdapterOptions::new(&spec.model) };
     let db = spec.dir.join("registry.redb");
     let _ = std::fs::remove_file(&db);
-    let registry: grip_registry::RegistryOptions =
-        crate::fleet::options(&[s("--db"), db.display().to_string(), s("--model"), checkpoint.id().to_string()])?;
-    let planner_argv = [
-        model_flag,
-        robot_flags,
-        scenario_flag,
-        ros2_flag.clone(),
-        vec![
-            s("--lockstep"),
-            s("--seed"),
-            s(spec.seed),
-            s("--samples"),
-            s(spec.sim.samples),
-            s("--rollout-threads"),
-            s(spec.sim.rollout_threads),
-        ],
-        if spec.sim.fast_tanh { vec![s("--fast-tanh")] } else { vec![] },
-        spec.planner_args.clone(),
-    ]
-    .concat();
-    let planner: grip_planner::PlannerOptions = crate::fleet::options(&planner_argv)?;
+    let registry = grip_registry::RegistryOptions { db, models: vec![checkpoint.id().clone()], ..Default::default() };
+    let mut planner: grip_planner::PlannerOptions = grip_runtime::options::parse_flags(
+        &spec.planner_args,
+        &["model", "robot", "scenario", "ros2-robots", "lockstep", "seed", "samples", "rollout-threads"],
+    )?;
+    planner.model.clone_from(&spec.model);
+    planner.robots = robots.to_vec();
+    planner.scenario = Some(spec.scenario.clone());
+    planner.ros2_robots = ros2_robots.clone();
+    planner.lockstep = true;
+    planner.seed = spec.seed;
+    planner.samples = spec.sim.samples;
+    planner.rollout_threads = spec.sim.rollout_threads;
+    // --fast-tanh may come from the run's settings or from the flags.
+    planner.fast_tanh |= spec.sim.fast_tanh;
 
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {
         let keys = Keys::new("eval")?;
-        let (session, endpoint) = open_on_a_free_port().await?;
-        let ctx = |name: &str| ServiceContext::new(session.clone(), keys.clone(), name);
-        let mut tasks = tokio::task::JoinSet::new();
+        let (session, endpoint) = open_on_loopback().await?;
+        let mut fleet = LocalFleet::new(session.clone(), keys.clone());
         match spec.driver {
             Driver::FeRls => {
                 if spec.registry {
-                    tasks.spawn(grip_registry::run(ctx("registry"), registry));
-                    tokio::select! {
-                        ready = crate::fleet::registry_ready(&session, &keys) => ready?,
-                        Some(done) = tasks.join_next() => match done {
-                            Ok(Err(e)) => return Err(e.context("the registry failed")),
-                            _ => bail!("the registry stopped before it answered"),
-                        },
-                    }
+                    fleet.registry(registry).await?;
                 }
-                tasks.spawn(grip_estimator::run(ctx("estimator"), estimator));
+                fleet.estimator(estimator);
             }
-            Driver::Maml => {
-                tasks.spawn(grip_adapter::run(ctx("adapter"), adapter));
-            }
+            Driver::Maml => fleet.adapter(adapter),
             Driver::Node => {}
         }
-        tasks.spawn(grip_ingest::run(ctx("ingest"), ingest));
+        fleet.ingest(ingest);
         let rec = Arc::new(Mutex::new(LoopRecording::default()));
         let _subs = subscribe(&session, &keys, rec.clone()).await?;
         // A ROS 2 plant's odometry is recorded from grip's key too: ingest
         // copies what it read from the robot's topic there.
-        let planner_ctx = ctx("planner");
-        let planner_counters = planner_ctx.counters.clone();
-        tasks.spawn(grip_planner::run(planner_ctx, planner));
+        let planner_counters = fleet.planner(planner);
 
         let trace = spec.dir.join("trace.csv");
         let log = std::fs::File::create(spec.dir.join("plant.log")).context("creating plant.log")?;
@@ -313,7 +271,7 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
             .args(["--rate", &s(1.0 / checkpoint.manifest.dt)])
             .args(["--duration", &s(spec.sim.max_time), "--trace"])
             .arg(&trace)
-            .args(&ros2_flag)
+            .args(ros2_robots.iter().flat_map(|file| [std::ffi::OsStr::new("--ros2-robots"), file.as_os_str()]))
             .stdin(Stdio::null())
             .stdout(log.try_clone()?)
             .stderr(log)
@@ -343,19 +301,15 @@ pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
                     Err(anyhow!("the plant exited with {status}:\n{tail}"))
                 };
             }
-            if let Some(done) = tasks.try_join_next() {
-                break match done {
-                    Ok(Ok(())) => Err(anyhow!("a service stopped")),
-                    Ok(Err(e)) => Err(e.context("a service failed")),
-                    Err(e) => Err(anyhow!("a service panicked: {e}")),
-                };
+            if let Some(ended) = fleet.try_ended() {
+                break Err(ended);
             }
             if started.elapsed() > wall_limit {
                 break Err(anyhow!("the run took longer than {:.0} s of wall time", wall_limit.as_secs_f64()));
             }
         };
         drop(plant);
-        tasks.abort_all();
+        fleet.abort_all();
         // Let late samples land before the session closes.
         tokio::time::sleep(Duration::from_millis(100)).await;
         let _ = session.close().await;
@@ -384,7 +338,7 @@ fn answer_latency(summary: &str) -> Option<[f64; 2]> {
     Some([p50, p99])
 }
 
-type Subs = Vec<grip_node::zenoh::pubsub::Subscriber<()>>;
+type Subs = Vec<grip_runtime::zenoh::pubsub::Subscriber<()>>;
 
 /// Subscribes `grip/<fleet>/*/<leaf>`; every sample that decodes as `M`
 /// is filed into the recording by `file` (others are not this run's).
@@ -394,7 +348,7 @@ async fn on<M: Message + 'static>(
     rec: &Arc<Mutex<LoopRecording>>,
     leaf: &str,
     file: impl Fn(&mut LoopRecording, M) + Send + Sync + 'static,
-) -> Result<grip_node::zenoh::pubsub::Subscriber<()>> {
+) -> Result<grip_runtime::zenoh::pubsub::Subscriber<()>> {
     let rec = rec.clone();
     let key = keys.any_robot(leaf);
     session
@@ -411,7 +365,7 @@ async fn on<M: Message + 'static>(
 impl LoopRecording {
     fn odometry(&mut self, m: Odometry) {
         if self.clock.last().is_none_or(|last| m.stamp > last.0) {
-            self.clock.push((m.stamp, grip_node::unix_now()));
+            self.clock.push((m.stamp, grip_runtime::unix_now()));
         }
         self.odometry.entry(m.robot.clone()).or_default().push(m)
     }

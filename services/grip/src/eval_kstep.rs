@@ -13,7 +13,7 @@
 
 use crate::eval_stream::{oracle_per_run, runs_of, seed_dirs, spread};
 use crate::models::ModelSet;
-use crate::online::{Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
+use crate::online::{Method, Online, OnlineConfig, PerMethod, METHODS};
 use crate::report::write_atomic;
 use crate::train_data::{by_terrain, row, test_start, Split};
 use anyhow::{ensure, Context, Result};
@@ -53,9 +53,9 @@ pub struct Start {
     pub function: String,
     pub at: f64,
     /// Sum over the horizon of the mean squared state error, per method.
-    pub accumulated: [f64; 4],
+    pub accumulated: PerMethod<f64>,
     /// Position error (m) at the end of the horizon, per method.
-    pub final_position: [f64; 4],
+    pub final_position: PerMethod<f64>,
 }
 
 /// Rolls `model` (coefficients `alpha`) over `window` from its first state;
@@ -151,12 +151,12 @@ fn starts_for(
                 next.next();
                 let window = &ts[i..i + h];
                 let maml = methods.maml_model()?;
-                let p = [
+                let p = PerMethod([
                     rollout(&set.fe.model, &methods.alpha(), window, opts.fast_tanh)?,
                     rollout(&set.fe.model, oracle, window, opts.fast_tanh)?,
                     rollout(&set.node.model, &[1.0], window, opts.fast_tanh)?,
                     rollout(&maml, &[1.0], window, opts.fast_tanh)?,
-                ];
+                ]);
                 out.push(Start {
                     seed,
                     function: names[r].clone(),
@@ -176,8 +176,8 @@ pub struct KstepRow {
     pub function: String,
     pub starts: usize,
     /// [p10, median, p90] over starts and seeds, per method.
-    pub accumulated: [[f64; 3]; 4],
-    pub final_position: [[f64; 3]; 4],
+    pub accumulated: PerMethod<[f64; 3]>,
+    pub final_position: PerMethod<[f64; 3]>,
 }
 
 #[derive(Debug, Serialize)]
@@ -233,12 +233,12 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
         .iter()
         .map(|f| {
             let mine: Vec<&Start> = starts.iter().filter(|s| &s.function == f).collect();
-            let col = |m: usize, pick: fn(&Start) -> [f64; 4]| spread(&mine.iter().map(|s| pick(s)[m]).collect::<Vec<_>>());
+            let col = |m: Method, pick: fn(&Start) -> PerMethod<f64>| spread(&mine.iter().map(|s| pick(s)[m]).collect::<Vec<_>>());
             KstepRow {
                 function: f.clone(),
                 starts: mine.len(),
-                accumulated: [FE_RLS, ORACLE, NODE, MAML].map(|m| col(m, |s| s.accumulated)),
-                final_position: [FE_RLS, ORACLE, NODE, MAML].map(|m| col(m, |s| s.final_position)),
+                accumulated: PerMethod::from_fn(|m| col(m, |s| s.accumulated)),
+                final_position: PerMethod::from_fn(|m| col(m, |s| s.final_position)),
             }
         })
         .collect();
@@ -248,7 +248,7 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
         METHODS.iter().map(|m| format!("{m}_accumulated,{m}_final_position_m")).collect::<Vec<_>>().join(",")
     );
     for s in &summary.starts {
-        let cells: Vec<String> = (0..4).map(|m| format!("{:.6e},{:.4}", s.accumulated[m], s.final_position[m])).collect();
+        let cells: Vec<String> = Method::ALL.map(|m| format!("{:.6e},{:.4}", s.accumulated[m], s.final_position[m])).to_vec();
         csv.push_str(&format!("{},{},{:.2},{}\n", s.seed, s.function, s.at, cells.join(",")));
     }
     write_atomic(&opts.out.join("kstep.csv"), csv.as_bytes())?;
@@ -262,7 +262,7 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
             _ => r.function.clone(),
         })
         .collect();
-    let values: Vec<Vec<[f64; 3]>> = summary.table.iter().map(|r| r.accumulated.to_vec()).collect();
+    let values: Vec<Vec<[f64; 3]>> = summary.table.iter().map(|r| r.accumulated.0.to_vec()).collect();
     let title =
         format!("{}-step error from {} random starts per terrain (dot: median, bar: 10th-90th percentile)", opts.horizon, opts.starts);
     crate::plot_intervals::interval_chart_png(

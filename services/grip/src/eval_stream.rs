@@ -10,7 +10,7 @@
 use crate::eval_vdp::samples_to_reach;
 use crate::fleet_log::quantile;
 use crate::models::ModelSet;
-use crate::online::{self, Online, OnlineConfig, FE_RLS, MAML, METHODS, NODE, ORACLE};
+use crate::online::{self, Method, Online, OnlineConfig, PerMethod, METHODS};
 use crate::plot::{line_chart_png, LineChart, Series};
 use crate::report::write_atomic;
 use crate::stats::{mean, median};
@@ -58,13 +58,13 @@ pub struct Segment {
     pub starts_at: f64,
     pub samples: usize,
     pub seconds: f64,
-    /// Mean squared one-step error per method (METHODS order).
-    pub mse: [f64; 4],
+    /// Mean squared one-step error per method.
+    pub mse: PerMethod<f64>,
     /// The FE with alpha = 0 (average function only): what adaptation starts from.
     pub mse_alpha_zero: f64,
     /// Seconds of data until the method is within `factor` of the oracle
     /// (over the next window and the rest of the stretch); None: never.
-    pub seconds_to_oracle: [Option<f64>; 4],
+    pub seconds_to_oracle: PerMethod<Option<f64>>,
     /// Whether this stretch follows a terrain switch (whole-file mode).
     pub after_switch: bool,
 }
@@ -76,7 +76,7 @@ pub struct Trace {
     pub name: String,
     pub time: Vec<f64>,
     pub terrain: Vec<Option<String>>,
-    pub errors: [Vec<f64>; 4],
+    pub errors: PerMethod<Vec<f64>>,
     pub alpha_zero: Vec<f64>,
 }
 
@@ -98,8 +98,8 @@ fn stream(
         for t in &ts[a..b] {
             let (x, u, dt, _, next) = row(t);
             let e = methods.step(&x, &u, dt, &next, &oracle[r])?;
-            for m in 0..4 {
-                trace.errors[m].push(e[m]);
+            for (m, v) in e.iter() {
+                trace.errors[m].push(*v);
             }
             trace.alpha_zero.push(methods.average_only_error);
             trace.time.push(t.stamp - t0);
@@ -111,9 +111,9 @@ fn stream(
         let dts: Vec<f64> = ts[a..b].iter().map(|t| t.dt).collect();
         let seconds: f64 = dts.iter().sum();
         let window = ((opts.window_seconds / (seconds / dts.len() as f64)).round() as usize).max(1);
-        let reference = &trace.errors[ORACLE][a..b];
+        let reference = &trace.errors[Method::Oracle][a..b];
         // A fold from +0: `sum` of no values is -0.0, which printed as "-0.0 s".
-        let reach = |m: usize| {
+        let reach = |m: Method| {
             samples_to_reach(&trace.errors[m][a..b], reference, opts.factor, window).map(|i| dts[..i].iter().fold(0.0, |s, d| s + d))
         };
         segments.push(Segment {
@@ -123,9 +123,9 @@ fn stream(
             starts_at: ts[a].stamp - t0,
             samples: b - a,
             seconds,
-            mse: [0, 1, 2, 3].map(|m| mean(&trace.errors[m][a..b])),
+            mse: PerMethod::from_fn(|m| mean(&trace.errors[m][a..b])),
             mse_alpha_zero: mean(&trace.alpha_zero[a..b]),
-            seconds_to_oracle: [reach(FE_RLS), Some(0.0), reach(NODE), reach(MAML)],
+            seconds_to_oracle: PerMethod::from_fn(|m| if m == Method::Oracle { Some(0.0) } else { reach(m) }),
             after_switch: r > 0,
         });
     }
@@ -169,7 +169,7 @@ pub struct TableRow {
     pub terrain: Option<String>,
     pub starts_at: f64,
     pub seconds: f64,
-    pub mse: [f64; 4],
+    pub mse: PerMethod<f64>,
     pub mse_alpha_zero: f64,
     /// Median over seeds; None when a seed never reached the oracle.
     pub fe_rls_seconds_to_oracle: Option<f64>,
@@ -190,11 +190,11 @@ fn table(segments: &[Segment]) -> Vec<TableRow> {
     for (file, terrain, at) in keys {
         let group: Vec<&Segment> =
             segments.iter().filter(|s| s.file == file && s.terrain == terrain && (s.starts_at * 1000.0) as u64 == at).collect();
-        let reach = |m: usize| -> Option<f64> {
+        let reach = |m: Method| -> Option<f64> {
             let v: Option<Vec<f64>> = group.iter().map(|s| s.seconds_to_oracle[m]).collect();
             v.map(median)
         };
-        let mse = [0, 1, 2, 3].map(|m| median(group.iter().map(|s| s.mse[m]).collect()));
+        let mse = PerMethod::from_fn(|m| median(group.iter().map(|s| s.mse[m]).collect()));
         rows.push(TableRow {
             file,
             terrain,
@@ -202,9 +202,9 @@ fn table(segments: &[Segment]) -> Vec<TableRow> {
             seconds: group[0].seconds,
             mse,
             mse_alpha_zero: median(group.iter().map(|s| s.mse_alpha_zero).collect()),
-            fe_rls_seconds_to_oracle: reach(FE_RLS),
-            maml_seconds_to_oracle: reach(MAML),
-            fe_rls_over_node: mse[FE_RLS] / mse[NODE],
+            fe_rls_seconds_to_oracle: reach(Method::FeRls),
+            maml_seconds_to_oracle: reach(Method::Maml),
+            fe_rls_over_node: mse[Method::FeRls] / mse[Method::Node],
             seeds: group.len(),
         });
     }
@@ -269,7 +269,7 @@ fn write_outputs(opts: &LogEvalOptions, traces: &[Trace]) -> Result<()> {
     let mut csv = format!("seed,stream,time_s,terrain,{}\n", METHODS.join(","));
     for tr in traces {
         for i in 0..tr.time.len() {
-            let e = [0, 1, 2, 3].map(|m| format!("{:.6e}", tr.errors[m][i]));
+            let e = tr.errors.iter().map(|(_, e)| format!("{:.6e}", e[i])).collect::<Vec<_>>();
             csv.push_str(&format!(
                 "{},{},{:.3},{},{}\n",
                 tr.seed,
@@ -293,10 +293,16 @@ fn write_outputs(opts: &LogEvalOptions, traces: &[Trace]) -> Result<()> {
         let first = group[0];
         let len = first.time.len();
         let w = 10;
-        let series: Vec<Series> = [FE_RLS, ORACLE, NODE, MAML]
-            .iter()
-            .map(|&m| Series {
-                label: ["FE + RLS (from zero)", "batch FE oracle", "static neural ODE", "MAML (online)"][m].into(),
+        let series: Vec<Series> = Method::ALL
+            .into_iter()
+            .map(|m| Series {
+                label: match m {
+                    Method::FeRls => "FE + RLS (from zero)",
+                    Method::Oracle => "batch FE oracle",
+                    Method::Node => "static neural ODE",
+                    Method::Maml => "MAML (online)",
+                }
+                .into(),
                 points: (0..len)
                     .map(|i| {
                         let lo = i.saturating_sub(w - 1);

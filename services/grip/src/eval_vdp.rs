@@ -5,7 +5,7 @@
 //! before it sees it, then updates.
 
 use crate::models::ModelSet;
-use crate::online::{self, Online, OnlineConfig};
+use crate::online::{self, Method, Online, OnlineConfig, PerMethod};
 use crate::stats::mean;
 use crate::vdp;
 use anyhow::{ensure, Context, Result};
@@ -120,12 +120,12 @@ pub struct MethodResult {
 pub struct SeedResult {
     pub seed: u64,
     pub fe_model_id: String,
-    pub methods: Vec<MethodResult>,
+    pub methods: PerMethod<MethodResult>,
     /// The FE-RLS estimator's counters at the end of the stream.
     pub rls_stats: grip_rls::RlsStats,
     /// `errors[method][t]`: squared prediction error (mean over state dims).
     #[serde(skip)]
-    pub errors: Vec<Vec<f64>>,
+    pub errors: PerMethod<Vec<f64>>,
     #[serde(skip)]
     pub stream: Vec<vdp::StreamSample>,
 }
@@ -181,40 +181,36 @@ fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(E
         maml_buffer: opts.maml_buffer,
     };
     let mut methods = Online::new(set, &config)?;
-    let mut errors = vec![Vec::with_capacity(traj.len()); METHODS.len()];
+    let mut errors = PerMethod::from_fn(|_| Vec::with_capacity(traj.len()));
     for (t, s) in traj.iter().enumerate() {
         let e = methods.step(&s.x, &[], dt, &s.next, &oracle_alpha[s.segment])?;
-        for (m, v) in e.iter().enumerate() {
+        for (m, v) in e.iter() {
             errors[m].push(*v);
         }
         report(Event::Streaming { seed, step: t + 1, total: traj.len() });
     }
     let micros = methods.micros;
     let seg_len = opts.segment_steps;
-    let results = METHODS
-        .iter()
-        .enumerate()
-        .map(|(mi, name)| MethodResult {
-            method: name.to_string(),
-            mean_step_micros: micros[mi] / traj.len() as f64,
-            segments: opts
-                .mus
-                .iter()
-                .enumerate()
-                .map(|(s, &mu)| {
-                    let range = s * seg_len..(s + 1) * seg_len;
-                    let e = &errors[mi][range.clone()];
-                    SegmentResult {
-                        segment: s,
-                        mu,
-                        in_training_range: (TRAINING_RANGE.0..=TRAINING_RANGE.1).contains(&mu),
-                        mse: mean(e),
-                        samples_to_oracle: samples_to_reach(e, &errors[1][range], ORACLE_FACTOR, WINDOW),
-                    }
-                })
-                .collect(),
-        })
-        .collect();
+    let results = PerMethod::from_fn(|m| MethodResult {
+        method: m.key().to_string(),
+        mean_step_micros: micros[m] / traj.len() as f64,
+        segments: opts
+            .mus
+            .iter()
+            .enumerate()
+            .map(|(s, &mu)| {
+                let range = s * seg_len..(s + 1) * seg_len;
+                let e = &errors[m][range.clone()];
+                SegmentResult {
+                    segment: s,
+                    mu,
+                    in_training_range: (TRAINING_RANGE.0..=TRAINING_RANGE.1).contains(&mu),
+                    mse: mean(e),
+                    samples_to_oracle: samples_to_reach(e, &errors[Method::Oracle][range], ORACLE_FACTOR, WINDOW),
+                }
+            })
+            .collect(),
+    });
     Ok(SeedResult { seed, fe_model_id: set.fe.id().to_string(), methods: results, rls_stats: *methods.rls().stats(), errors, stream: traj })
 }
 

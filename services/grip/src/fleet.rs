@@ -5,14 +5,15 @@
 //! `grip fleet status`: who is alive (liveliness tokens) and their health.
 
 use crate::fleet_log::{quantile, segments, CommandLatency, Recorder, Segment};
+use crate::local_fleet::LocalFleet;
 use crate::plot::{line_chart_png, LineChart, Series};
-use anyhow::{anyhow, bail, Context, Result};
-use clap::{Args, FromArgMatches, Parser, Subcommand};
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
 use grip_fe::Checkpoint;
-use grip_node::net::{open_session, Role};
-use grip_node::{get_all, CommonArgs, ServiceContext};
 use grip_proto::msg::Health;
 use grip_proto::Keys;
+use grip_runtime::net::{open_session, Role};
+use grip_runtime::{get_all, CommonArgs};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -82,22 +83,6 @@ pub fn embedded_model() -> Result<Checkpoint> {
     Checkpoint::decode(EMBEDDED_WEIGHTS, EMBEDDED_MANIFEST).context("decoding the embedded skid-steer model")
 }
 
-/// Parses a service's clap options from flags, as its own binary would.
-pub(crate) fn options<T: Args>(argv: &[String]) -> Result<T> {
-    #[derive(Parser)]
-    struct Wrap<T: Args> {
-        #[command(flatten)]
-        inner: T,
-    }
-    let mut cmd = <Wrap<T> as clap::CommandFactory>::command().no_binary_name(true);
-    let matches = cmd.try_get_matches_from_mut(argv).map_err(|e| anyhow!("service options {argv:?}: {e}"))?;
-    Ok(Wrap::<T>::from_arg_matches(&matches).map_err(|e| anyhow!("{e}"))?.inner)
-}
-
-fn s(v: impl ToString) -> String {
-    v.to_string()
-}
-
 pub fn run(c: FleetCommand) -> Result<()> {
     match c {
         FleetCommand::Up(a) => up(a),
@@ -133,46 +118,38 @@ fn up(a: UpArgs) -> Result<()> {
     if !a.keep_registry && db.exists() {
         std::fs::remove_file(&db).with_context(|| format!("removing the previous registry {}", db.display()))?;
     }
-    let scenario_flag: Vec<String> = a.config.iter().flat_map(|p| [s("--scenario"), p.display().to_string()]).collect();
-    let model_flag = vec![s("--model"), model_dir.display().to_string()];
-    let robots: Vec<String> = scenario.robots.iter().flat_map(|r| [s("--robot"), r.name.clone()]).collect();
+    let robots: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
+    let hosting = grip_runtime::HostingArgs { robots: robots.clone(), ..Default::default() };
+    let plant = grip_plant::PlantOptions { scenario: a.config.clone(), no_terrain_labels: a.no_terrain_labels, ..Default::default() };
+    let ingest = grip_ingest::IngestOptions { hosting: hosting.clone(), dt: checkpoint.manifest.dt, ..Default::default() };
+    let estimator = grip_estimator::EstimatorOptions {
+        hosting,
+        // The only estimator of this fleet: no other to hand a robot over from.
+        handover_timeout_ms: 0,
+        no_registry: a.no_registry,
+        ..grip_estimator::EstimatorOptions::new(&model_dir)
+    };
+    let registry = grip_registry::RegistryOptions { db, models: vec![checkpoint.id().clone()], ..Default::default() };
+    let planner = grip_planner::PlannerOptions {
+        robots: robots.clone(),
+        scenario: a.config.clone(),
+        on_timer: a.planner_on_timer,
+        ..grip_planner::PlannerOptions::new(&model_dir)
+    };
 
-    let mut plant_argv = scenario_flag.clone();
-    if a.no_terrain_labels {
-        plant_argv.push(s("--no-terrain-labels"));
-    }
-    let plant: grip_plant::PlantOptions = options(&plant_argv)?;
-    let ingest: grip_ingest::IngestOptions = options(&[robots.clone(), vec![s("--dt"), s(checkpoint.manifest.dt)]].concat())?;
-    // The only estimator of this fleet: no other to hand a robot over from.
-    let mut est_argv = [model_flag.clone(), robots.clone(), vec![s("--handover-timeout-ms"), s("0")]].concat();
-    if a.no_registry {
-        est_argv.push(s("--no-registry"));
-    }
-    let estimator: grip_estimator::EstimatorOptions = options(&est_argv)?;
-    let registry: grip_registry::RegistryOptions =
-        options(&[s("--db"), db.display().to_string(), s("--model"), checkpoint.id().to_string()])?;
-    let on_timer = if a.planner_on_timer { vec![s("--on-timer")] } else { vec![] };
-    let planner: grip_planner::PlannerOptions = options(&[model_flag, robots, scenario_flag, on_timer].concat())?;
-
-    grip_node::init_tracing();
+    grip_runtime::init_tracing();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {
         let keys = Keys::new(&a.common.fleet)?;
         let session = open_session(&a.common.net, Role::Listen).await?;
-        let ctx = |name: &str| ServiceContext::new(session.clone(), keys.clone(), name);
-        let mut tasks = tokio::task::JoinSet::new();
-        tasks.spawn(named("registry", grip_registry::run(ctx("registry"), registry)));
-        tokio::select! {
-            ready = registry_ready(&session, &keys) => ready?,
-            Some(done) = tasks.join_next() => return Err(service_ended(done)),
-        }
-        tasks.spawn(named("estimator", grip_estimator::run(ctx("estimator"), estimator)));
-        tasks.spawn(named("ingest", grip_ingest::run(ctx("ingest"), ingest)));
-        tasks.spawn(named("planner", grip_planner::run(ctx("planner"), planner)));
-        tasks.spawn(named("plant", grip_plant::run(ctx("plant"), plant)));
-        let page = if a.no_page { None } else { serve_page(&mut tasks, &session, &keys, a.page).await };
-        let names: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
-        let recorder = Recorder::start(&session, &keys, &names).await?;
+        let mut fleet = LocalFleet::new(session.clone(), keys.clone());
+        fleet.registry(registry).await?;
+        fleet.estimator(estimator);
+        fleet.ingest(ingest);
+        fleet.planner(planner);
+        fleet.plant(plant);
+        let page = if a.no_page { None } else { serve_page(&mut fleet, &session, &keys, a.page).await };
+        let recorder = Recorder::start(&session, &keys, &robots).await?;
         println!(
             "fleet {:?} up: scenario {:?}, {} robots, model {} (k = {}); operators connect to {}",
             keys.fleet(),
@@ -180,7 +157,7 @@ fn up(a: UpArgs) -> Result<()> {
             scenario.robots.len(),
             checkpoint.id(),
             checkpoint.model.num_basis(),
-            grip_node::net::DEFAULT_ENDPOINT
+            grip_runtime::net::DEFAULT_ENDPOINT
         );
         if let Some(addr) = page {
             println!("the fleet's live page: http://{addr}/");
@@ -195,8 +172,8 @@ fn up(a: UpArgs) -> Result<()> {
                     status_line(&recorder, started.elapsed().as_secs_f64());
                     if deadline.is_some_and(|d| started.elapsed() >= d) { break Ok(()); }
                 }
-                Some(done) = tasks.join_next() => break Err(service_ended(done)),
-                _ = grip_node::shutdown_signal() => break Ok(()),
+                ended = fleet.ended() => break Err(ended),
+                _ = grip_runtime::shutdown_signal() => break Ok(()),
             }
         };
         println!();
@@ -204,7 +181,7 @@ fn up(a: UpArgs) -> Result<()> {
         let lat = recorder.latencies_ms();
         let cmd_lat = recorder.command_latencies();
         write_report(&a.out, &records, &segments(&records), &lat, &cmd_lat)?;
-        tasks.abort_all();
+        fleet.abort_all();
         let _ = session.close().await;
         outcome
     })
@@ -213,55 +190,21 @@ fn up(a: UpArgs) -> Result<()> {
 /// The gateway with the live page on `addr`, beside the fleet; where the
 /// port is taken the fleet runs without it (and says so).
 async fn serve_page(
-    tasks: &mut tokio::task::JoinSet<(&'static str, Result<()>)>,
-    session: &grip_node::zenoh::Session,
+    fleet: &mut LocalFleet,
+    session: &grip_runtime::zenoh::Session,
     keys: &Keys,
     addr: std::net::SocketAddr,
 ) -> Option<std::net::SocketAddr> {
     match tokio::net::TcpListener::bind(addr).await {
         Ok(listener) => {
-            let gateway = grip_router::rest::Gateway::new(session.clone(), keys, grip_node::Counters::default(), Duration::from_secs(2));
-            tasks.spawn(named("page", gateway.serve(listener)));
+            let gateway = grip_router::rest::Gateway::new(session.clone(), keys, grip_runtime::Counters::default(), Duration::from_secs(2));
+            fleet.spawn("page", gateway.serve(listener));
             Some(addr)
         }
         Err(e) => {
             eprintln!("no live page: --page {addr}: {e} (choose another address with --page, or --no-page)");
             None
         }
-    }
-}
-
-async fn named(name: &'static str, f: impl std::future::Future<Output = Result<()>>) -> (&'static str, Result<()>) {
-    (name, f.await)
-}
-
-/// Why a service of the in-process fleet is no longer running.
-fn service_ended(done: Result<(&'static str, Result<()>), tokio::task::JoinError>) -> anyhow::Error {
-    match done {
-        Ok((name, Ok(()))) => anyhow!("the {name} service stopped"),
-        Ok((name, Err(e))) => e.context(format!("the {name} service failed")),
-        Err(e) => anyhow!("a service panicked: {e}"),
-    }
-}
-
-/// How long the in-process registry may take to open its database.
-const REGISTRY_START: Duration = Duration::from_secs(30);
-
-/// Waits until the in-process registry answers its health query. It
-/// declares its queryables before its health, so from then on nobody who
-/// asks it waits out a timeout (instead of a fixed sleep, which a loaded
-/// machine outlasts).
-pub(crate) async fn registry_ready(session: &grip_node::zenoh::Session, keys: &Keys) -> Result<()> {
-    let key = keys.health("registry", "registry")?;
-    let started = Instant::now();
-    loop {
-        if grip_node::health_answers(session, &key, Duration::from_millis(250)).await {
-            return Ok(());
-        }
-        if started.elapsed() >= REGISTRY_START {
-            bail!("the registry did not answer {key} within {REGISTRY_START:?}");
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
 

@@ -5,10 +5,10 @@
 
 use crate::stats::mean;
 use anyhow::{anyhow, Result};
-use grip_node::zenoh::sample::Sample;
-use grip_node::zenoh::Session;
 use grip_proto::msg::{CoeffEstimate, Odometry, PlanSummary, Twist};
 use grip_proto::{decode, Keys};
+use grip_runtime::zenoh::sample::Sample;
+use grip_runtime::zenoh::Session;
 use serde::Serialize;
 use std::collections::HashMap;
 use std::collections::HashSet;

@@ -12,6 +12,7 @@ pub mod eval_stream;
 pub mod eval_vdp;
 pub mod fleet;
 pub mod fleet_log;
+pub mod local_fleet;
 pub mod models;
 pub mod online;
 pub mod operator;

@@ -11,11 +11,81 @@ use grip_train::maml::MamlAdapter;
 use grip_train::TrainConfig;
 use std::time::Instant;
 
+/// The four predictors, in the order of every table, CSV column and
+/// per-method array of the evaluations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The function encoder's coefficients by RLS, from zero.
+    FeRls,
+    /// The function encoder with the best fixed coefficients for the data.
+    Oracle,
+    /// The static neural ODE.
+    Node,
+    /// First-order MAML, adapted online.
+    Maml,
+}
+
+impl Method {
+    /// Every method, in order.
+    pub const ALL: [Method; 4] = [Method::FeRls, Method::Oracle, Method::Node, Method::Maml];
+
+    /// Its key in JSON and CSV headers (`fe_rls`, ...).
+    pub const fn key(self) -> &'static str {
+        METHODS[self as usize]
+    }
+}
+
+/// The methods' keys, in [`Method::ALL`]'s order (what summaries list).
 pub const METHODS: [&str; 4] = ["fe_rls", "oracle", "node", "maml"];
-pub const FE_RLS: usize = 0;
-pub const ORACLE: usize = 1;
-pub const NODE: usize = 2;
-pub const MAML: usize = 3;
+
+/// One value per method, indexed by [`Method`]; serialised as the array
+/// of the four, in [`Method::ALL`]'s order.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[serde(transparent)]
+pub struct PerMethod<T>(pub [T; 4]);
+
+impl<T> PerMethod<T> {
+    /// `f` of each method.
+    pub fn from_fn(mut f: impl FnMut(Method) -> T) -> Self {
+        PerMethod(Method::ALL.map(&mut f))
+    }
+
+    /// Each method with its value, in order.
+    pub fn iter(&self) -> impl Iterator<Item = (Method, &T)> {
+        Method::ALL.into_iter().zip(&self.0)
+    }
+
+    /// The values alone, in order (a table's columns).
+    pub fn values(&self) -> std::slice::Iter<'_, T> {
+        self.0.iter()
+    }
+
+    /// `f` of each value.
+    pub fn map<U>(self, f: impl FnMut(T) -> U) -> PerMethod<U> {
+        PerMethod(self.0.map(f))
+    }
+}
+
+impl<T> IntoIterator for PerMethod<T> {
+    type Item = T;
+    type IntoIter = std::array::IntoIter<T, 4>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.0.into_iter()
+    }
+}
+
+impl<T> std::ops::Index<Method> for PerMethod<T> {
+    type Output = T;
+    fn index(&self, m: Method) -> &T {
+        &self.0[m as usize]
+    }
+}
+
+impl<T> std::ops::IndexMut<Method> for PerMethod<T> {
+    fn index_mut(&mut self, m: Method) -> &mut T {
+        &mut self.0[m as usize]
+    }
+}
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct OnlineConfig {
@@ -68,7 +138,7 @@ pub struct Online<'m> {
     y64: Vec<f64>,
     alpha: Vec<f32>,
     /// Wall time spent per method (us).
-    pub micros: [f64; 4],
+    pub micros: PerMethod<f64>,
     /// The last step's error of the FE with alpha = 0 (its average function
     /// alone): the reference for what the coefficients add.
     pub average_only_error: f64,
@@ -100,7 +170,7 @@ impl<'m> Online<'m> {
             phi64: vec![0f64; n * k],
             y64: vec![0f64; n],
             alpha: vec![0f32; k],
-            micros: [0.0; 4],
+            micros: PerMethod::default(),
             average_only_error: f64::NAN,
         })
     }
@@ -121,10 +191,10 @@ impl<'m> Online<'m> {
 
     /// Squared one-step errors (mean over state dimensions) of every
     /// method on `(x, u, dt) -> next`, then the adaptive methods learn it.
-    pub fn step(&mut self, x: &[f32], u: &[f32], dt: f32, next: &[f32], oracle: &[f32]) -> Result<[f64; 4]> {
+    pub fn step(&mut self, x: &[f32], u: &[f32], dt: f32, next: &[f32], oracle: &[f32]) -> Result<PerMethod<f64>> {
         let fe = &self.set.fe.model;
         let n = x.len();
-        let mut errors = [0f64; 4];
+        let mut errors = PerMethod::<f64>::default();
 
         let clock = Instant::now();
         for (a, c) in self.alpha.iter_mut().zip(self.rls.coefficients()) {
@@ -138,7 +208,7 @@ impl<'m> Online<'m> {
         for i in 0..n {
             self.pred[i] = self.avg[i] + self.phi[i * k..(i + 1) * k].iter().zip(&self.alpha).map(|(p, a)| p * a).sum::<f32>();
         }
-        errors[FE_RLS] = squared_error(x, &self.pred, next);
+        errors[Method::FeRls] = squared_error(x, &self.pred, next);
         self.average_only_error = squared_error(x, &self.avg, next);
         for (d, p) in self.phi64.iter_mut().zip(&self.phi) {
             *d = f64::from(*p);
@@ -151,27 +221,27 @@ impl<'m> Online<'m> {
             Ok(_) | Err(grip_rls::RlsError::NumericFailure(_)) => {}
             Err(e) => return Err(e).context("RLS update"),
         }
-        self.micros[FE_RLS] += clock.elapsed().as_secs_f64() * 1e6;
+        self.micros[Method::FeRls] += clock.elapsed().as_secs_f64() * 1e6;
 
         let clock = Instant::now();
         fe.predict_increment(oracle, x, u, dt, &mut self.ws, &mut self.phi, &mut self.pred)?;
-        errors[ORACLE] = squared_error(x, &self.pred, next);
-        self.micros[ORACLE] += clock.elapsed().as_secs_f64() * 1e6;
+        errors[Method::Oracle] = squared_error(x, &self.pred, next);
+        self.micros[Method::Oracle] += clock.elapsed().as_secs_f64() * 1e6;
 
         let clock = Instant::now();
         let node = &self.set.node.model;
         node.predict_increment(&[1.0], x, u, dt, &mut self.node_ws, &mut self.one, &mut self.pred)?;
-        errors[NODE] = squared_error(x, &self.pred, next);
-        self.micros[NODE] += clock.elapsed().as_secs_f64() * 1e6;
+        errors[Method::Node] = squared_error(x, &self.pred, next);
+        self.micros[Method::Node] += clock.elapsed().as_secs_f64() * 1e6;
 
         let clock = Instant::now();
         let adapted = self.maml.adapted()?;
         let mut aws = PhiWorkspace::new(&adapted);
         adapted.predict_increment(&[1.0], x, u, dt, &mut aws, &mut self.one, &mut self.pred)?;
-        errors[MAML] = squared_error(x, &self.pred, next);
+        errors[Method::Maml] = squared_error(x, &self.pred, next);
         let y: Vec<f32> = (0..n).map(|i| next[i] - x[i]).collect();
         self.maml.observe(x, u, dt, &y);
-        self.micros[MAML] += clock.elapsed().as_secs_f64() * 1e6;
+        self.micros[Method::Maml] += clock.elapsed().as_secs_f64() * 1e6;
         Ok(errors)
     }
 }

@@ -4,13 +4,13 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
-use grip_node::net::{open_session, Role};
-use grip_node::zenoh::Session;
-use grip_node::{get_all, get_one, put_json, CommonArgs};
 use grip_proto::msg::{
     CoeffEstimate, ContributionOutcome, ContributionRecord, EstimatorState, Goal, PlanStatus, PlanSummary, RegistryEntry,
 };
 use grip_proto::{decode, Keys, Message, ModelId, SCHEMA_VERSION};
+use grip_runtime::net::{open_session, Role};
+use grip_runtime::zenoh::Session;
+use grip_runtime::{get_all, get_one, put_json, CommonArgs};
 use std::collections::VecDeque;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
@@ -204,7 +204,7 @@ pub fn watch(a: WatchArgs) -> Result<()> {
                     plan = Some(p);
                     continue;
                 }
-                _ = grip_node::shutdown_signal() => return Ok(()),
+                _ = grip_runtime::shutdown_signal() => return Ok(()),
             };
             let Ok(c) = decode::<CoeffEstimate>(&sample.payload().to_bytes()) else { continue };
             if a.json {
@@ -390,7 +390,7 @@ pub fn registry(c: RegistryCommand) -> Result<()> {
                 e.contributions,
                 e.contributors.join(",")
             );
-            let age = (grip_node::unix_now() - e.updated).max(0.0);
+            let age = (grip_runtime::unix_now() - e.updated).max(0.0);
             println!("drift {:.3e} per coefficient per s; last confirmed {age:.1} s ago", e.drift);
             println!("alpha {}", vector(&e.alpha));
             println!("P (trace {:.4e})\n{}", trace(&e), matrix(&e.covariance, e.alpha.len()));

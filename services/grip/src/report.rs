@@ -3,6 +3,7 @@
 //! error_over_time.csv, and error_over_time.png.
 
 use crate::eval_vdp::{SeedResult, VdpOptions, METHODS, ORACLE_FACTOR, WINDOW};
+use crate::online::Method;
 use crate::plot::{line_chart_png, LineChart, Series};
 use crate::stats::{mean, median};
 use anyhow::{Context, Result};
@@ -51,13 +52,13 @@ pub struct Summary<'a> {
 
 pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'a> {
     let mut aggregate = Vec::new();
-    for (mi, name) in METHODS.iter().enumerate() {
+    for m in Method::ALL {
         for (s, &mu) in opts.mus.iter().enumerate() {
-            let segs: Vec<_> = seeds.iter().map(|r| &r.methods[mi].segments[s]).collect();
+            let segs: Vec<_> = seeds.iter().map(|r| &r.methods[m].segments[s]).collect();
             let mses: Vec<f64> = segs.iter().map(|g| g.mse).collect();
             let reach: Option<Vec<usize>> = segs.iter().map(|g| g.samples_to_oracle).collect();
             aggregate.push(Aggregate {
-                method: name.to_string(),
+                method: m.key().to_string(),
                 segment: s,
                 mu,
                 mse_median: median(mses.clone()),
@@ -69,10 +70,10 @@ pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'
         }
     }
     let fe_rls_reaches_oracle =
-        seeds.iter().all(|r| r.methods[0].segments.iter().all(|g| g.samples_to_oracle.is_some_and(|t| t <= ADAPT_BUDGET)));
+        seeds.iter().all(|r| r.methods[Method::FeRls].segments.iter().all(|g| g.samples_to_oracle.is_some_and(|t| t <= ADAPT_BUDGET)));
     let mut worst = 0f64;
     for r in seeds {
-        for (fe, node) in r.methods[0].segments.iter().zip(&r.methods[2].segments) {
+        for (fe, node) in r.methods[Method::FeRls].segments.iter().zip(&r.methods[Method::Node].segments) {
             if !fe.in_training_range {
                 worst = worst.max(fe.mse / node.mse);
             }
@@ -102,7 +103,7 @@ pub fn write_all(opts: &VdpOptions, seeds: &[SeedResult]) -> Result<()> {
     for r in seeds {
         for (t, s) in r.stream.iter().enumerate() {
             csv.push_str(&format!("{},{},{:.3},{},{}", r.seed, t, t as f64 * opts.dt, s.mu, s.segment));
-            for e in &r.errors {
+            for (_, e) in r.errors.iter() {
                 csv.push_str(&format!(",{:.6e}", e[t]));
             }
             csv.push('\n');
@@ -113,20 +114,19 @@ pub fn write_all(opts: &VdpOptions, seeds: &[SeedResult]) -> Result<()> {
     // Median over seeds of the trailing-window MSE, so the lines read as
     // trends rather than per-sample noise.
     let steps = seeds.first().map_or(0, |r| r.stream.len());
-    let series: Vec<Series> = METHODS
-        .iter()
-        .enumerate()
-        .map(|(mi, name)| Series {
-            label: match *name {
-                "fe_rls" => "FE + RLS (from zero)".into(),
-                "oracle" => "batch FE oracle (100 points)".into(),
-                "node" => "static neural ODE".into(),
-                _ => format!("MAML (online, {} samples)", opts.maml_buffer),
+    let series: Vec<Series> = Method::ALL
+        .into_iter()
+        .map(|m| Series {
+            label: match m {
+                Method::FeRls => "FE + RLS (from zero)".into(),
+                Method::Oracle => "batch FE oracle (100 points)".into(),
+                Method::Node => "static neural ODE".into(),
+                Method::Maml => format!("MAML (online, {} samples)", opts.maml_buffer),
             },
             points: (0..steps)
                 .map(|t| {
                     let lo = t.saturating_sub(WINDOW - 1);
-                    let v = median(seeds.iter().map(|r| mean(&r.errors[mi][lo..=t])).collect());
+                    let v = median(seeds.iter().map(|r| mean(&r.errors[m][lo..=t])).collect());
                     (t as f64 * opts.dt, v)
                 })
                 .collect(),

@@ -14,10 +14,10 @@
 
 use anyhow::{bail, Result};
 use clap::Args;
-use grip_node::net::{open_session, Role};
-use grip_node::{put_json, CommonArgs};
 use grip_proto::msg::{BodyTwist, CoeffEstimate, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome};
 use grip_proto::{Keys, ModelId, SCHEMA_VERSION};
+use grip_runtime::net::{open_session, Role};
+use grip_runtime::{put_json, CommonArgs};
 use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -88,7 +88,7 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
         if a.as_plants {
             println!("synthetic fleet {:?}: {} robots as plants (applied command and odometry {} Hz)", keys.fleet(), a.robots, a.rate);
             let latency = latency.clone();
-            grip_node::on_robot_messages(
+            grip_runtime::on_robot_messages(
                 &session,
                 &keys,
                 "coeffs",
@@ -118,7 +118,7 @@ pub fn run(a: SyntheticArgs) -> Result<()> {
         loop {
             let tick = tokio::select! {
                 tick = every.tick() => tick,
-                _ = grip_node::shutdown_signal() => break,
+                _ = grip_runtime::shutdown_signal() => break,
             };
             let t = started.elapsed().as_secs_f64();
             if a.duration.is_some_and(|d| t >= d) {

@@ -22,9 +22,9 @@ use anyhow::{Context, Result};
 use clap::Args;
 use foxglove::messages::{FrameTransform, Pose, PoseInFrame, PosesInFrame, Quaternion, Timestamp, Vector3};
 use foxglove::{Channel, ChannelBuilder, RawChannel, Schema};
-use grip_node::CommonArgs;
 use grip_proto::msg::{CoeffEstimate, Odometry, PlanSummary};
 use grip_proto::Keys;
+use grip_runtime::CommonArgs;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -135,7 +135,7 @@ struct RobotChannels {
 struct Channels {
     tf: Channel<FrameTransform>,
     robots: BTreeMap<String, RobotChannels>,
-    counters: grip_node::Counters,
+    counters: grip_runtime::Counters,
 }
 
 impl Channels {
@@ -175,7 +175,7 @@ fn lock(channels: &Mutex<Channels>) -> std::sync::MutexGuard<'_, Channels> {
 /// Subscribes to `leaf` of every robot; each decoded message whose robot
 /// is its key's goes to `log`.
 async fn forward<M: grip_proto::Message + 'static>(
-    session: &grip_node::zenoh::Session,
+    session: &grip_runtime::zenoh::Session,
     keys: &Keys,
     leaf: &str,
     channels: &Arc<Mutex<Channels>>,
@@ -183,7 +183,7 @@ async fn forward<M: grip_proto::Message + 'static>(
     log: fn(&mut Channels, &M, Timestamp),
 ) -> Result<()> {
     let channels = channels.clone();
-    grip_node::on_robot_messages(session, keys, leaf, robot_of, move |msg: Option<M>| {
+    grip_runtime::on_robot_messages(session, keys, leaf, robot_of, move |msg: Option<M>| {
         let mut channels = lock(&channels);
         match msg {
             Some(msg) => log(&mut channels, &msg, Timestamp::now()),
@@ -194,7 +194,7 @@ async fn forward<M: grip_proto::Message + 'static>(
 }
 
 pub fn run(a: ViewArgs) -> Result<()> {
-    grip_node::init_tracing();
+    grip_runtime::init_tracing();
     crate::operator::with_session(&a.common, async |session, keys| {
         let server = foxglove::WebSocketServer::new()
             .name(format!("grip fleet {}", keys.fleet()))
@@ -205,7 +205,7 @@ pub fn run(a: ViewArgs) -> Result<()> {
         let channels = Arc::new(Mutex::new(Channels {
             tf: ChannelBuilder::new("/tf").build(),
             robots: BTreeMap::new(),
-            counters: grip_node::Counters::default(),
+            counters: grip_runtime::Counters::default(),
         }));
         forward(
             session,
@@ -249,7 +249,7 @@ pub fn run(a: ViewArgs) -> Result<()> {
         )
         .await?;
         println!("Foxglove live view of fleet {:?} on ws://{}:{} (Ctrl-C to stop)", keys.fleet(), a.ws.ip(), server.port());
-        grip_node::shutdown_signal().await;
+        grip_runtime::shutdown_signal().await;
         server.stop().wait().await;
         Ok(())
     })

@@ -6,6 +6,8 @@
 //! [`grip_data::transitions`], shared with dataset import; [`service`] is
 //! the Zenoh loop around it.
 
+#![warn(missing_docs)]
+
 pub mod service;
 
 pub use grip_data::transitions::{BuilderConfig, Reject, TransitionBuilder};

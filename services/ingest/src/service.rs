@@ -5,20 +5,24 @@ use clap::Args;
 use grip_data::record::Recorder;
 use grip_data::transitions::{Accepted, BuilderConfig, TransitionBuilder};
 use grip_data::{BuildReport, DataError, DatasetMeta};
-use grip_node::{put_json, Counters, HostingArgs, RejectLog, ServiceContext};
 use grip_proto::msg::{Odometry, TerrainLabel, Transition, Twist};
 use grip_proto::{decode, Keys, SCHEMA_VERSION};
 use grip_ros2::config::RosRobot;
 use grip_ros2::graph::Qos;
 use grip_ros2::link::{self, RosNode};
 use grip_ros2::{convert, types, Refusal};
+use grip_runtime::{put_json, Counters, HostingArgs, RejectLog, ServiceContext};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use zenoh::sample::Sample;
 
+/// Command-line options of the ingest service.
 #[derive(Clone, Debug, Args)]
 pub struct IngestOptions {
+    /// Which robots on grip's keys this process ingests: named robots, one
+    /// shard of the fleet, or any robot up to a bound. The robots of
+    /// `ros2_robots` are ingested whatever it says.
     #[command(flatten)]
     pub hosting: HostingArgs,
     /// ROS 2 robots to ingest too, from a robots file (JSON; `docs/ros2.md`):
@@ -50,6 +54,13 @@ pub struct IngestOptions {
     /// counted (`errors.record`) and ingest carries on.
     #[arg(long, value_name = "PATH")]
     pub record: Option<PathBuf>,
+}
+
+impl Default for IngestOptions {
+    /// A bare `grip-ingest`'s options: every robot that publishes, dt 0.1 s.
+    fn default() -> Self {
+        grip_runtime::options::defaults()
+    }
 }
 
 impl IngestOptions {
@@ -542,4 +553,16 @@ pub async fn run(ctx: ServiceContext, opts: IngestOptions) -> Result<()> {
     }
     drop(ros2_nodes);
     Ok(())
+}
+
+#[cfg(test)]
+mod options_tests {
+    use super::*;
+
+    #[test]
+    fn the_typed_options_are_the_bare_binarys() {
+        let o = IngestOptions::default();
+        assert_eq!((o.dt, o.max_gap, o.max_speed), (0.1, 0.5, 10.0));
+        assert!(o.hosting.robots.is_empty() && o.ros2_robots.is_none() && o.record.is_none());
+    }
 }

@@ -7,10 +7,10 @@
 use grip_data::{build_transitions, read_dataset, BuilderConfig};
 use grip_ingest::service::recording_path;
 use grip_ingest::IngestOptions;
-use grip_node::zenoh::{self, Session};
-use grip_node::{put_json, Counters, ServiceContext};
 use grip_proto::msg::{BodyTwist, Odometry, Pose2, TerrainLabel, Transition, Twist};
 use grip_proto::{decode, Keys, SCHEMA_VERSION};
+use grip_runtime::zenoh::{self, Session};
+use grip_runtime::{put_json, Counters, ServiceContext};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -26,7 +26,7 @@ async fn session() -> Session {
 }
 
 fn options(record: Option<PathBuf>) -> IngestOptions {
-    IngestOptions { hosting: Default::default(), ros2_robots: None, dt: 0.1, max_gap: 0.5, max_speed: 10.0, record }
+    IngestOptions { record, ..Default::default() }
 }
 
 fn odometry(robot: &str, seq: u64, t: f64) -> Odometry {

@@ -9,8 +9,6 @@
 #![allow(clippy::unwrap_used)]
 
 use grip_ingest::IngestOptions;
-use grip_node::zenoh::{self, Session};
-use grip_node::{Counters, ServiceContext};
 use grip_proto::msg::Transition;
 use grip_proto::{decode, Keys};
 use grip_ros2::cdr::{self, Ros2Odometry, Ros2Twist, Ros2TwistStamped, Stamp};
@@ -18,6 +16,8 @@ use grip_ros2::convention::{Convention, Distro};
 use grip_ros2::graph::Qos;
 use grip_ros2::link::RosNode;
 use grip_ros2::types::{ODOMETRY, STRING, TWIST, TWIST_STAMPED};
+use grip_runtime::zenoh::{self, Session};
+use grip_runtime::{Counters, ServiceContext};
 use std::time::Duration;
 
 async fn session() -> Session {
@@ -69,7 +69,7 @@ async fn ros2_robots_on_rmw_zenoh_and_bridge_keys_become_transitions() {
     let old_transitions = session.declare_subscriber(keys.transition("old-bot").unwrap()).await.unwrap();
     let husky_transitions = session.declare_subscriber(keys.transition("husky").unwrap()).await.unwrap();
     let mirrored = session.declare_subscriber(keys.odom("jackal").unwrap()).await.unwrap();
-    let opts = IngestOptions { hosting: Default::default(), ros2_robots: Some(file), dt: 0.1, max_gap: 0.5, max_speed: 10.0, record: None };
+    let opts = IngestOptions { ros2_robots: Some(file), ..Default::default() };
     let service = tokio::spawn(grip_ingest::run(ctx, opts));
     // Ingest is up once the last subscription it declares (husky's, the
     // last robot's, applied command) is in the graph: it declares them in

@@ -188,40 +188,7 @@ pub struct PlannerOptions {
 impl PlannerOptions {
     /// Options with every default, for `model`.
     pub fn new(model: impl Into<PathBuf>) -> Self {
-        PlannerOptions {
-            model: model.into(),
-            robots: Vec::new(),
-            scenario: None,
-            ros2_robots: None,
-            rate: 10.0,
-            on_timer: false,
-            samples: 256,
-            horizon: 20,
-            dt: None,
-            stale_after: 0.5,
-            coeffs_max_age: 2.0,
-            stale_coeffs: StaleCoeffs::Average,
-            lambda: 0.1,
-            noise: vec![0.5, 1.0],
-            max_speed: 2.0,
-            max_yaw_rate: 2.0,
-            speed_limit: 1.5,
-            obstacle_margin: 0.3,
-            tolerance: 0.5,
-            no_smoothing: false,
-            seed: 0,
-            lockstep: false,
-            lockstep_wait: 0.5,
-            rollout_threads: 1,
-            fast_tanh: false,
-            isa: None,
-            uncertainty: Uncertainty::Ignore,
-            draws: 5,
-            cvar_tail: 0.4,
-            covariance_scale: 1.0,
-            prior_variance: 1.0,
-            speed_gain: 1.0,
-        }
+        PlannerOptions { model: model.into(), ..grip_runtime::options::defaults() }
     }
 
     /// Checks every option; errors name the flag.
@@ -267,6 +234,10 @@ impl PlannerOptions {
             }
         }
         positive("--prior-variance", self.prior_variance)?;
+        // clap's range checks this from a command line; options built in code come here.
+        if !(1..=2).contains(&self.rollout_threads) {
+            bail!("--rollout-threads: {} must be 1 or 2", self.rollout_threads);
+        }
         self.mppi_config(0).map(|_| ())
     }
 
@@ -375,7 +346,7 @@ mod tests {
     #[test]
     fn bad_values_name_the_flag() {
         type Breaker = fn(&mut PlannerOptions);
-        let cases: [(&str, Breaker); 15] = [
+        let cases: [(&str, Breaker); 16] = [
             ("--rate", |o| o.rate = 0.0),
             ("--stale-after", |o| o.stale_after = -1.0),
             ("--coeffs-max-age", |o| o.coeffs_max_age = 0.0),
@@ -390,6 +361,7 @@ mod tests {
             ("--covariance-scale", |o| o.covariance_scale = -1.0),
             ("--speed-gain", |o| o.speed_gain = f64::INFINITY),
             ("--prior-variance", |o| o.prior_variance = 0.0),
+            ("--rollout-threads", |o| o.rollout_threads = 3),
             ("--cvar-tail", |o| {
                 o.uncertainty = Uncertainty::Cvar;
                 o.cvar_tail = 0.0;

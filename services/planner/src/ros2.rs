@@ -4,13 +4,13 @@
 //! `grip_ros2`'s; this only wires it to a robot's loop.
 
 use anyhow::{anyhow, Result};
-use grip_node::zenoh::sample::Sample;
-use grip_node::zenoh::Session;
 use grip_proto::msg::{Goal, Odometry};
 use grip_ros2::config::RosRobot;
 use grip_ros2::graph::Qos;
 use grip_ros2::link::{self, RosNode, RosPublisher, RosSubscriber};
 use grip_ros2::{convert, types, Refusal};
+use grip_runtime::zenoh::sample::Sample;
+use grip_runtime::zenoh::Session;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 #[derive(Debug)]
@@ -27,7 +27,7 @@ impl RosIo {
     /// Joins the robot's ROS graph as node `grip_planner`, publishing its
     /// commands (reliable, as ROS publishes commands) and plans.
     pub async fn new(session: &Session, robot: RosRobot) -> Result<RosIo> {
-        let fail = |e: grip_node::zenoh::Error| anyhow!("ROS 2 robot {}: {e}", robot.name);
+        let fail = |e: grip_runtime::zenoh::Error| anyhow!("ROS 2 robot {}: {e}", robot.name);
         let node = RosNode::declare(session, &robot, "grip_planner").await.map_err(fail)?;
         let cmd = node.publisher(&robot.cmd_vel, robot.cmd_type.ros_type(), Qos::DEFAULT).await.map_err(fail)?;
         let plan = node.publisher(&robot.plan, &types::PATH, Qos::DEFAULT).await.map_err(fail)?;

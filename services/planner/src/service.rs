@@ -19,13 +19,13 @@ use crate::ros2::RosIo;
 use anyhow::{anyhow, bail, Context, Result};
 use grip_fe::{Checkpoint, Model, ModelId, ModelKind};
 use grip_mppi::Mppi;
-use grip_node::zenoh::sample::Sample;
-use grip_node::{put_json, unix_now, Counters, HealthSource, RejectLog, ServiceContext};
 use grip_proto::msg::{
     AdaptedWeights, CoeffEstimate, Goal, HealthStatus, Odometry, PlanStatus, PlanSummary, PlanUncertainty, Twist, CONTROL_DIM,
 };
 use grip_proto::{decode, Message, SCHEMA_VERSION};
 use grip_rollout::{FeDynamics, SigmaDraws};
+use grip_runtime::zenoh::sample::Sample;
+use grip_runtime::{put_json, unix_now, Counters, HealthSource, RejectLog, ServiceContext};
 use grip_world::Scenario;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -508,7 +508,7 @@ impl Robot {
     /// waiting until one is heard.
     async fn await_adaptation(
         &mut self,
-        adaptations: &grip_node::zenoh::pubsub::Subscriber<grip_node::zenoh::handlers::FifoChannelHandler<Sample>>,
+        adaptations: &grip_runtime::zenoh::pubsub::Subscriber<grip_runtime::zenoh::handlers::FifoChannelHandler<Sample>>,
     ) {
         let Some((odom, _)) = &self.odom else { return };
         let stamp = odom.stamp;

@@ -1,7 +1,7 @@
 //! The planner driving a ROS 2 robot (rmw_zenoh keys): the robot here is
 //! played with grip_ros2's own node, on a loopback Zenoh session; the
 //! interoperation with a ROS 2 client library written by others is
-//! `services/grip/tests/e2e/ros2.rs`. The stop rules hold on the ROS path,
+//! `tests/e2e/ros2.rs`. The stop rules hold on the ROS path,
 //! every bad sample is refused by name and changes nothing, and grip's
 //! endpoints are in the robot's ROS graph.
 #![allow(clippy::unwrap_used)]
@@ -9,7 +9,6 @@
 mod common;
 use common::{session, wait_for_sample, wait_status};
 
-use grip_node::ServiceContext;
 use grip_planner::PlannerOptions;
 use grip_proto::msg::PlanStatus;
 use grip_proto::Keys;
@@ -20,6 +19,7 @@ use grip_ros2::convention::{Convention, Distro};
 use grip_ros2::graph::Qos;
 use grip_ros2::link::RosNode;
 use grip_ros2::types::{ODOMETRY, PATH, POSE_STAMPED, TWIST_STAMPED};
+use grip_runtime::ServiceContext;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;

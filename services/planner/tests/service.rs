@@ -8,13 +8,13 @@
 mod common;
 use common::{session, wait_for, wait_status};
 
-use grip_node::zenoh::Session;
-use grip_node::{get_one, put_json, ServiceContext};
 use grip_planner::{PlannerOptions, StaleCoeffs, Uncertainty};
 use grip_proto::msg::{
     AdaptedWeights, BodyTwist, CoeffEstimate, Goal, Health, Odometry, PlanStatus, PlanSummary, Pose2, Twist, UpdateOutcome,
 };
 use grip_proto::{decode, Keys, ModelId, SCHEMA_VERSION};
+use grip_runtime::zenoh::Session;
+use grip_runtime::{get_one, put_json, ServiceContext};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;

@@ -4,11 +4,13 @@
 //! with a terrain classifier would) and the command the wheels applied.
 //! Commands older than the watchdog time stop the motors.
 
+#![warn(missing_docs)]
+
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use grip_node::{put_json, RejectLog, ServiceContext};
 use grip_proto::msg::{BodyTwist, Odometry, Pose2, Twist};
 use grip_proto::{decode, SCHEMA_VERSION};
+use grip_runtime::{put_json, RejectLog, ServiceContext};
 use grip_world::{Scenario, SkidParams, SkidSteer, VehicleState};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -17,6 +19,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// Command-line options of the plant service.
 #[derive(Clone, Debug, Args)]
 pub struct PlantOptions {
     /// Scenario file (JSON); default: the built-in grass-ice-grass demo.
@@ -35,8 +38,16 @@ pub struct PlantOptions {
     /// Standard deviation of velocity noise added to odometry (m/s, rad/s).
     #[arg(long, default_value_t = 0.0)]
     pub noise: f64,
+    /// Seed of the odometry noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+impl Default for PlantOptions {
+    /// A bare `grip-plant`'s options: the built-in scenario at 20 Hz.
+    fn default() -> Self {
+        grip_runtime::options::defaults()
+    }
 }
 
 struct Robot {
@@ -50,6 +61,9 @@ struct Robot {
     applied_key: String,
 }
 
+/// The scenario in the file at `path` (JSON), or the built-in
+/// grass-ice-grass demo when there is none; a file that does not load is
+/// an error naming it.
 pub fn load_scenario(path: Option<&PathBuf>) -> Result<Scenario> {
     match path {
         Some(p) => Scenario::load(p).with_context(|| format!("scenario {}", p.display())),
@@ -151,5 +165,17 @@ pub async fn run(ctx: ServiceContext, opts: PlantOptions) -> Result<()> {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod options_tests {
+    use super::*;
+
+    #[test]
+    fn the_typed_options_are_the_bare_binarys() {
+        let o = PlantOptions::default();
+        assert_eq!((o.rate, o.watchdog, o.noise, o.seed), (20.0, 0.5, 0.0, 0));
+        assert!(o.scenario.is_none() && !o.no_terrain_labels);
     }
 }

@@ -36,7 +36,7 @@
 //! ```
 //!
 //! History queries must switch Zenoh's consolidation off (as
-//! [`grip_node::get_all`] does): its default keeps one reply per key.
+//! [`grip_runtime::get_all`] does): its default keeps one reply per key.
 //! Refused queries are answered with an error reply `"<reason>: <detail>"`.
 //! Health counters: `contributions.{received,created,fused}`,
 //! `contributions.rejected.<reason>` (decode reasons such as `bad_json`,

@@ -21,13 +21,13 @@ use crate::policy::{Policy, Rejection};
 use crate::store::EtcdStore;
 use crate::store::{default_backup_path, Backend, Readable, Store, StoreError};
 use anyhow::{anyhow, Context, Result};
-use grip_node::zenoh::bytes::Encoding;
-use grip_node::zenoh::handlers::FifoChannelHandler;
-use grip_node::zenoh::key_expr::KeyExpr;
-use grip_node::zenoh::query::{Query, Queryable};
-use grip_node::{reply_json, Counters, HealthSource, RejectLog, ServiceContext};
 use grip_proto::msg::{Contribution, ContributionAck, ContributionOutcome, HealthStatus, MatchReply, MatchRequest, MatchScore};
 use grip_proto::{check_name, decode, Keys, Message, ModelId, SCHEMA_VERSION};
+use grip_runtime::zenoh::bytes::Encoding;
+use grip_runtime::zenoh::handlers::FifoChannelHandler;
+use grip_runtime::zenoh::key_expr::KeyExpr;
+use grip_runtime::zenoh::query::{Query, Queryable};
+use grip_runtime::{reply_json, Counters, HealthSource, RejectLog, ServiceContext};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -101,6 +101,13 @@ pub struct RegistryOptions {
     #[arg(long, value_name = "MS", default_value_t = 2000)]
     #[cfg_attr(not(feature = "etcd"), arg(hide = true))]
     pub etcd_timeout_ms: u64,
+}
+
+impl Default for RegistryOptions {
+    /// A bare `grip-registry`'s options (its database `grip-registry.redb`).
+    fn default() -> Self {
+        grip_runtime::options::defaults()
+    }
 }
 
 fn parse_seconds(s: &str) -> Result<f64, String> {
@@ -236,7 +243,9 @@ async fn open_etcd(opts: &RegistryOptions, keys: &Keys) -> Result<Backend> {
 
 #[cfg(not(feature = "etcd"))]
 async fn open_etcd(_: &RegistryOptions, _: &Keys) -> Result<Backend> {
-    anyhow::bail!("--etcd: this grip-registry was built without etcd (cargo build --release --features etcd; needs protoc)")
+    anyhow::bail!(
+        "--etcd: this grip-registry was built without etcd (cargo build --release -p grip-registry --features etcd; needs protoc)"
+    )
 }
 
 #[cfg(feature = "etcd")]
@@ -492,7 +501,7 @@ async fn answer_entries(shared: &Shared, query: &Query) {
 /// Each intersecting (model, terrain)'s history, one reply per
 /// [`ContributionRecord`](grip_proto::msg::ContributionRecord) on the
 /// history key, oldest first. Zenoh's default consolidation keeps only the
-/// last reply per key: clients query without it ([`grip_node::get_all`] does).
+/// last reply per key: clients query without it ([`grip_runtime::get_all`] does).
 async fn answer_history(shared: &Shared, query: &Query) {
     shared.counters.incr("queries.history");
     let exact = match exact_parts(&shared.keys, query) {
@@ -630,6 +639,13 @@ mod tests {
     struct Cli {
         #[command(flatten)]
         opts: RegistryOptions,
+    }
+
+    #[test]
+    fn the_typed_options_are_the_bare_binarys() {
+        let typed = RegistryOptions::default();
+        assert_eq!(format!("{typed:?}"), format!("{:?}", Cli::try_parse_from(["grip-registry"]).unwrap().opts));
+        assert_eq!((typed.db, typed.gate_probability, typed.min_samples), (PathBuf::from("grip-registry.redb"), 0.999, 10));
     }
 
     /// `grip fleet up` spawns services on a multi-threaded runtime.

@@ -184,7 +184,7 @@ impl Store {
     /// Decides about `c` and records the outcome durably, stamping it with
     /// the current time. See [`Store::apply_at`].
     pub fn apply(&self, c: &Contribution, policy: &Policy) -> Result<ContributionAck> {
-        self.apply_at(c, policy, grip_node::unix_now())
+        self.apply_at(c, policy, grip_runtime::unix_now())
     }
 
     /// Reads the entry, decides (created / fused / new version / rejected),
@@ -197,7 +197,7 @@ impl Store {
 
     /// [`Store::apply_batch_at`] at the current time.
     pub fn apply_batch(&self, batch: &[Contribution], policy: &Policy) -> Result<Vec<Result<ContributionAck>>> {
-        self.apply_batch_at(batch, policy, grip_node::unix_now())
+        self.apply_batch_at(batch, policy, grip_runtime::unix_now())
     }
 
     /// Group commit: applies the contributions in order, each as
@@ -364,7 +364,7 @@ impl Backend {
     /// Group commit on redb ([`Store::apply_batch_at`]); on etcd each
     /// entry's contributions share one transaction (`EtcdStore::apply_batch_at`).
     pub fn apply_batch(&self, batch: &[Contribution], policy: &Policy) -> Result<Vec<Result<ContributionAck>>> {
-        let now = grip_node::unix_now();
+        let now = grip_runtime::unix_now();
         match self {
             Backend::Redb(s) => s.apply_batch_at(batch, policy, now),
             #[cfg(feature = "etcd")]

@@ -3,15 +3,15 @@
 
 #![allow(clippy::unwrap_used)]
 
-use grip_node::net::zenoh_config;
-use grip_node::zenoh::query::ConsolidationMode;
-use grip_node::zenoh::{self, Session};
-use grip_node::{get_all, get_one, Counters, NetworkArgs, Role, ServiceContext};
 use grip_proto::msg::{
     Contribution, ContributionAck, ContributionOutcome, ContributionRecord, Health, MatchReply, MatchRequest, RegistryEntry,
 };
 use grip_proto::{encode, Keys, ModelId, SCHEMA_VERSION};
 use grip_registry::{run, RegistryOptions};
+use grip_runtime::net::zenoh_config;
+use grip_runtime::zenoh::query::ConsolidationMode;
+use grip_runtime::zenoh::{self, Session};
+use grip_runtime::{get_all, get_one, Counters, NetworkArgs, Role, ServiceContext};
 use grip_testkit::{ports, wait::until as wait_until};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -70,19 +70,8 @@ impl Fleet {
         let mut opts = RegistryOptions {
             db: dir.path().join("registry.redb"),
             models: vec![model()],
-            gate_probability: 0.999,
-            min_samples: 10,
-            version_after: 3,
-            version_window: 60.0,
-            drift_prior_seconds: 120.0,
-            history_keep: 20_000,
-            rate_limit: 2.0,
-            rate_burst: 300.0,
-            backup: None,
-            no_backup: false,
-            etcd: Vec::new(),
-            etcd_prefix: None,
             etcd_timeout_ms: 5000,
+            ..RegistryOptions::default()
         };
         adjust(&mut opts);
         let ctx = ServiceContext::new(a, keys.clone(), "registry-test");

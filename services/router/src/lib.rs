@@ -17,8 +17,8 @@ pub use watchdog::BROKEN_GRAPH_EXIT;
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
-use grip_node::{CommonArgs, Role, ServiceContext};
 use grip_proto::Keys;
+use grip_runtime::{CommonArgs, Role, ServiceContext};
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -50,6 +50,13 @@ pub struct RouterOptions {
     pub watch_uplink: Option<String>,
 }
 
+impl Default for RouterOptions {
+    /// A bare `grip-router`'s options: no HTTP gateway.
+    fn default() -> Self {
+        grip_runtime::options::defaults()
+    }
+}
+
 /// The gateway's token, or why the gateway may not start: off loopback,
 /// a gateway without one would answer anyone on the network.
 fn gateway_token(addr: SocketAddr, file: Option<&std::path::Path>) -> Result<Option<String>> {
@@ -66,7 +73,7 @@ fn gateway_token(addr: SocketAddr, file: Option<&std::path::Path>) -> Result<Opt
 /// it listens on the loopback default, like `grip fleet up`.
 pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> {
     watchdog::init_tracing();
-    grip_node::exit_on_panic("grip-router", grip_node::PanicExit::Any);
+    grip_runtime::exit_on_panic("grip-router", grip_runtime::PanicExit::Any);
     let keys = Keys::new(&common.fleet)?;
     let token = match opts.rest {
         Some(addr) => gateway_token(addr, opts.rest_token_file.as_deref())?,
@@ -74,9 +81,9 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
     };
     let service = if opts.gateway_only { "gateway" } else { "router" };
     let session = if opts.gateway_only {
-        grip_node::net::open_session(&common.net, Role::Connect).await?
+        grip_runtime::net::open_session(&common.net, Role::Connect).await?
     } else {
-        let mut config = grip_node::net::zenoh_config(&common.net, Role::Listen)?;
+        let mut config = grip_runtime::net::zenoh_config(&common.net, Role::Listen)?;
         config.insert_json5("mode", r#""router""#).map_err(|e| anyhow!("setting router mode: {e}"))?;
         zenoh::open(config).await.map_err(|e| anyhow!("opening the zenoh router: {e}"))?
     };
@@ -105,7 +112,7 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
     };
     let result = tokio::select! {
         r = rest => r,
-        _ = grip_node::shutdown_signal() => { tracing::info!("router shutting down"); Ok(()) }
+        _ = grip_runtime::shutdown_signal() => { tracing::info!("router shutting down"); Ok(()) }
     };
     session.close().await.map_err(|e| anyhow!("closing the router: {e}"))?;
     result
@@ -115,6 +122,13 @@ pub async fn run_process(common: CommonArgs, opts: RouterOptions) -> Result<()> 
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn the_typed_options_are_the_bare_binarys() {
+        let o = RouterOptions::default();
+        assert!(o.rest.is_none() && o.rest_token_file.is_none() && !o.gateway_only && o.watch_uplink.is_none());
+        assert_eq!(o.rest_timeout_ms, 2000);
+    }
 
     #[test]
     fn a_gateway_off_loopback_needs_a_token() {

@@ -14,9 +14,9 @@
 //! with the last value of each, so what a browser receives grows with the
 //! number of robots, not with their rates (docs/operators.md measures it).
 
-use grip_node::Counters;
 use grip_proto::msg::{CoeffEstimate, Collision, Health, HealthStatus, Odometry, PlanStatus, PlanSummary, RegistryEntry, UpdateOutcome};
 use grip_proto::Keys;
+use grip_runtime::Counters;
 use serde_json::{json, Map, Value};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -419,9 +419,9 @@ impl Live {
     ) -> anyhow::Result<()> {
         let (view, counters) = (self.view.clone(), counters.clone());
         // A message about another robot than its key says is not shown.
-        grip_node::on_robot_messages(session, keys, leaf, robot_of, move |msg: Option<M>| match msg {
+        grip_runtime::on_robot_messages(session, keys, leaf, robot_of, move |msg: Option<M>| match msg {
             Some(msg) => {
-                if !apply(&mut lock(&view), msg, grip_node::unix_now()) {
+                if !apply(&mut lock(&view), msg, grip_runtime::unix_now()) {
                     counters.incr("live.rejected.too_many_robots");
                 }
             }
@@ -436,10 +436,10 @@ impl Live {
             every.tick().await;
             let (entry_keys, health_keys) = (keys.registry_entry_all(), keys.health_all());
             let (entries, health) = tokio::join!(
-                grip_node::get_all::<RegistryEntry>(&session, &entry_keys, None, timeout),
-                grip_node::get_all::<Health>(&session, &health_keys, None, timeout),
+                grip_runtime::get_all::<RegistryEntry>(&session, &entry_keys, None, timeout),
+                grip_runtime::get_all::<Health>(&session, &health_keys, None, timeout),
             );
-            let now = grip_node::unix_now();
+            let now = grip_runtime::unix_now();
             let mut view = lock(&self.view);
             if let Ok(replies) = entries {
                 view.entries(replies.into_iter().filter_map(|r| r.map_err(|_| counters.incr("live.rejected")).ok()).collect(), now);
@@ -463,7 +463,7 @@ impl Live {
         let mut every = tokio::time::interval(TICK);
         while !session.is_closed() {
             every.tick().await;
-            let now = grip_node::unix_now();
+            let now = grip_runtime::unix_now();
             let update = {
                 let mut view = lock(&self.view);
                 view.tick(now);
@@ -484,11 +484,11 @@ impl Live {
     }
 
     pub fn snapshot(&self) -> String {
-        lock(&self.view).snapshot(grip_node::unix_now()).to_string()
+        lock(&self.view).snapshot(grip_runtime::unix_now()).to_string()
     }
 
     pub fn robot_metrics(&self) -> Vec<RobotMetrics> {
-        lock(&self.view).robot_metrics(grip_node::unix_now())
+        lock(&self.view).robot_metrics(grip_runtime::unix_now())
     }
 }
 

@@ -32,9 +32,9 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
-use grip_node::{get_raw, Counters};
 use grip_proto::msg::{Goal, Health};
 use grip_proto::Keys;
+use grip_runtime::{get_raw, Counters};
 use serde_json::{json, Value};
 use std::convert::Infallible;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -215,7 +215,7 @@ async fn metrics(State(gw): State<Gateway>, headers: HeaderMap) -> Response {
     if let Some(refused) = refuse_unauthorized(&gw, &headers) {
         return refused;
     }
-    let replies = match grip_node::get_all::<Health>(&gw.session, &gw.keys.health_all(), None, gw.timeout).await {
+    let replies = match grip_runtime::get_all::<Health>(&gw.session, &gw.keys.health_all(), None, gw.timeout).await {
         Ok(replies) => replies,
         Err(e) => {
             gw.counters.incr("rest.failed");
@@ -277,7 +277,7 @@ async fn send_goal(State(gw): State<Gateway>, headers: HeaderMap, Path(key): Pat
         gw.counters.incr("rest.rejected.goal_wrong_robot");
         return (StatusCode::BAD_REQUEST, format!("the goal names robot {:?}, its key {robot:?}", goal.robot)).into_response();
     }
-    match grip_node::put_json(&gw.session, &key, &goal).await {
+    match grip_runtime::put_json(&gw.session, &key, &goal).await {
         Ok(()) => {
             gw.counters.incr("rest.goals");
             tracing::info!(robot, waypoints = ?goal.waypoints, "goal sent from the gateway");
@@ -363,7 +363,7 @@ mod tests {
         let session = lone_session().await;
         let keys = Keys::new("gw").unwrap();
         // A planner of robot-1 on the same session, with a counter and a gauge.
-        let planner = grip_node::ServiceContext::new(session.clone(), keys.clone(), "robot-1");
+        let planner = grip_runtime::ServiceContext::new(session.clone(), keys.clone(), "robot-1");
         planner.counters.add("rejected.bad_json", 3);
         planner.counters.set_gauge("iteration_ms.last", 6.5);
         planner.spawn_health("planner", Arc::new(planner.counters.clone()));
@@ -493,7 +493,7 @@ mod tests {
         while !(seen.contains("event: update") && seen.contains(r#""alpha":[0.25,-1.5]"#)) {
             assert!(std::time::Instant::now() < deadline, "no update with the estimate:\n{seen}");
             if seen.contains("event: snapshot") {
-                grip_node::put_json(&session, &key, &estimate).await.unwrap();
+                grip_runtime::put_json(&session, &key, &estimate).await.unwrap();
             }
             if let Ok(Ok(n)) = tokio::time::timeout(Duration::from_millis(300), stream.read(&mut buf)).await {
                 assert!(n > 0, "the stream ended:\n{seen}");

@@ -90,7 +90,7 @@ pub async fn watch_uplink(session: zenoh::Session, key: String) {
     loop {
         tick.tick().await;
         let linked = session.info().routers_zid().await.next().is_some();
-        let answered = linked && grip_node::health_answers(&session, &key, Duration::from_millis(900)).await;
+        let answered = linked && grip_runtime::health_answers(&session, &key, Duration::from_millis(900)).await;
         if probe.record(linked, answered) {
             eprintln!(
                 "grip-router: {key} went unanswered {UPLINK_MISSES} s in a row over an open link: the routing graph lost the uplink; exiting ({BROKEN_GRAPH_EXIT}) to be restarted"
@@ -183,7 +183,7 @@ impl<S: Subscriber> Layer<S> for BrokenGraphExit {
     }
 }
 
-/// The services' log format and filter (`grip_node::init_tracing`), plus
+/// The services' log format and filter (`grip_runtime::init_tracing`), plus
 /// the broken-graph exit, which sees Zenoh's errors whatever RUST_LOG says.
 pub fn init_tracing() {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));

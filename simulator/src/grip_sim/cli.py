@@ -93,7 +93,7 @@ def cmd_check(args) -> int:
     bad = 0
     for f in args.files:
         try:
-            print(f"ok {f}: {load_scenario(f, proto.name_error).summary()}")
+            print(f"ok {f}: {load_scenario(f, proto).summary()}")
         except ScenarioError as e:
             print(f"error {e}")
             bad += 1
@@ -120,7 +120,7 @@ def cmd_run(args) -> int:
     proto = Proto(args.proto)
     for what, name in (("--fleet", args.fleet), ("--instance", args.instance)):
         proto.check_name(what, name)
-    scenario = load_scenario(args.scenario, proto.name_error)
+    scenario = load_scenario(args.scenario, proto)
     if args.robot:
         scenario = only_robots(scenario, args.robot)
     plant = Plant(scenario, rate=args.rate)

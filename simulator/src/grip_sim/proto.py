@@ -8,7 +8,7 @@ import math
 import os
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jsonschema
 import jsonschema.validators
@@ -100,8 +100,16 @@ def loads_strict(text: str | bytes, **json_kw: Any) -> Any:
     return value
 
 
+def _first_error(validator, value: Any) -> str | None:
+    err = jsonschema.exceptions.best_match(validator.iter_errors(value))
+    if err is None:
+        return None
+    where = "/".join(str(p) for p in err.absolute_path) or "(root)"
+    return f"{where}: {err.message}"
+
+
 class Proto:
-    """keys.json plus one compiled validator per message schema."""
+    """keys.json plus one compiled validator per message schema (and one for scenario files)."""
 
     def __init__(self, directory: str | os.PathLike | None = None):
         self.dir = find_proto_dir(directory)
@@ -195,24 +203,40 @@ class Proto:
                 raise ProtoError(f"schema {path}: {e.strerror}") from None
         return self._schema_text[message]
 
-    def validator(self, message: str):
-        v = self._validators.get(message)
+    def _compile(self, key: str, text: Callable[[], str]):
+        v = self._validators.get(key)
         if v is None:
-            schema = json.loads(self.schema_text(message))
+            schema = json.loads(text())
             cls = jsonschema.validators.validator_for(schema, default=jsonschema.Draft202012Validator)
             cls.check_schema(schema)
-            v = self._validators[message] = cls(schema)
+            v = self._validators[key] = cls(schema)
         return v
+
+    def validator(self, message: str):
+        return self._compile(message, lambda: self.schema_text(message))
 
     def schema_error(self, message: str, value: Any) -> str | None:
         """The first way `value` breaks `message`'s schema, or None."""
-        err = jsonschema.exceptions.best_match(self.validator(message).iter_errors(value))
-        if err is None:
-            if isinstance(value, dict) and value.get("schema_version", self.schema_version) != self.schema_version:
-                return f"schema_version {value['schema_version']} is not {self.schema_version}"
-            return None
-        where = "/".join(str(p) for p in err.absolute_path) or "(root)"
-        return f"{where}: {err.message}"
+        why = _first_error(self.validator(message), value)
+        if why is None and isinstance(value, dict) and value.get("schema_version", self.schema_version) != self.schema_version:
+            return f"schema_version {value['schema_version']} is not {self.schema_version}"
+        return why
+
+    @property
+    def scenario_schema_path(self) -> Path:
+        return self.dir / "scenario.schema.json"
+
+    def scenario_error(self, doc: Any) -> str | None:
+        """The first way a scenario document breaks scenario.schema.json (generated
+        from grip_world::Scenario, as the message schemas are), or None."""
+
+        def text() -> str:
+            try:
+                return self.scenario_schema_path.read_text()
+            except OSError as e:
+                raise ProtoError(f"schema {self.scenario_schema_path}: {e.strerror}") from None
+
+        return _first_error(self._compile("scenario", text), doc)
 
     def encode(self, message: str, value: dict) -> bytes:
         """Validated JSON bytes of an outgoing message."""

@@ -1,6 +1,9 @@
 """Scenario files (the Rust side parses the same JSON): terrain regions,
 obstacles, robots, scheduled friction changes. Errors name the file and the
-field path, and unknown fields are errors, as with serde's deny_unknown_fields."""
+field path, and unknown fields are errors, as with serde's deny_unknown_fields.
+A scenario this parser accepts must also satisfy proto/scenario.schema.json,
+the schema generated from grip_world::Scenario, so the two sides cannot drift
+apart unnoticed."""
 
 from __future__ import annotations
 
@@ -8,9 +11,12 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from grip_sim.proto import DecodeError, loads_strict
+
+if TYPE_CHECKING:
+    from grip_sim.proto import Proto
 
 NameCheck = Callable[[Any], "str | None"]
 
@@ -261,8 +267,9 @@ def _robot(v: Any, where: str, check: NameCheck) -> RobotSpec:
     return RobotSpec(name, start, wps, delay, payload)
 
 
-def parse_scenario(doc: Any, check: NameCheck, source: str = "<memory>") -> Scenario:
+def parse_scenario(doc: Any, proto: Proto, source: str = "<memory>") -> Scenario:
     """A validated Scenario from decoded JSON; ScenarioError names `source` and the field."""
+    check = proto.name_error
     try:
         top = _obj(doc, "", {"name", "ground", "robots"}, {"regions", "obstacles", "friction_changes"})
         name = _name(top["name"], "name", check)
@@ -301,6 +308,9 @@ def parse_scenario(doc: Any, check: NameCheck, source: str = "<memory>") -> Scen
         changes.sort(key=lambda c: c.at)  # stable: same-time changes keep file order
     except _Bad as e:
         raise ScenarioError(f"scenario {source}: {e.where or '(top level)'}: {e.why}") from None
+    why = proto.scenario_error(doc)
+    if why:
+        raise ScenarioError(f"scenario {source}: {why} (by {proto.scenario_schema_path})")
     return Scenario(name, ground, regions, obstacles, robots, changes, source)
 
 
@@ -313,7 +323,7 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
     return out
 
 
-def load_scenario(path: str | Path, check: NameCheck) -> Scenario:
+def load_scenario(path: str | Path, proto: Proto) -> Scenario:
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -323,4 +333,4 @@ def load_scenario(path: str | Path, check: NameCheck) -> Scenario:
         doc = loads_strict(text, object_pairs_hook=_no_duplicates)  # serde rejects duplicate fields too
     except DecodeError as e:
         raise ScenarioError(f"scenario {source}: {e.detail}") from None
-    return parse_scenario(doc, check, source)
+    return parse_scenario(doc, proto, source)

@@ -4,9 +4,9 @@
 #![allow(dead_code, clippy::unwrap_used)]
 
 use grip_fe::{Architecture, Checkpoint, Manifest, Model, Normalization};
-use grip_node::zenoh::{self, sample::Sample, Session};
 use grip_proto::decode;
 use grip_proto::msg::{PlanStatus, PlanSummary};
+use grip_runtime::zenoh::{self, sample::Sample, Session};
 use std::path::Path;
 use std::time::Duration;
 
