@@ -73,11 +73,15 @@ pub fn catalog() -> serde_json::Value {
 }
 
 impl Keys {
+    /// A builder for the fleet `fleet`; refused unless the name passes
+    /// [`check_name`].
     pub fn new(fleet: &str) -> Result<Self, NameError> {
         check_name("fleet", fleet)?;
         Ok(Keys { fleet: fleet.to_owned() })
     }
 
+    /// The fleet name every key of this builder starts with
+    /// (`grip/<fleet>/...`).
     pub fn fleet(&self) -> &str {
         &self.fleet
     }
@@ -87,33 +91,51 @@ impl Keys {
         Ok(format!("grip/{}/{robot}/{leaf}", self.fleet))
     }
 
+    /// `grip/<fleet>/<robot>/odom`: `Odometry` from the plant; refused for an
+    /// unsafe robot name, as is every per-robot key.
     pub fn odom(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "odom")
     }
+    /// `grip/<fleet>/<robot>/cmd`: the planner's `Twist` command to the plant.
     pub fn cmd(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "cmd")
     }
+    /// `grip/<fleet>/<robot>/cmd_applied`: the `Twist` the plant applied to the
+    /// wheels (after its limits).
     pub fn cmd_applied(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "cmd_applied")
     }
+    /// `grip/<fleet>/<robot>/transition`: ingest's `Transition`s, for the
+    /// estimator.
     pub fn transition(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "transition")
     }
+    /// `grip/<fleet>/<robot>/coeffs`: the estimator's `CoeffEstimate` after
+    /// each transition.
     pub fn coeffs(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "coeffs")
     }
+    /// `grip/<fleet>/<robot>/weights`: the adapter's `AdaptedWeights` (the MAML
+    /// baseline).
     pub fn weights(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "weights")
     }
+    /// `grip/<fleet>/<robot>/plan`: the planner's `PlanSummary`, one per
+    /// iteration.
     pub fn plan(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "plan")
     }
+    /// `grip/<fleet>/<robot>/goal`: the `Goal` operators send to the planner.
     pub fn goal(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "goal")
     }
+    /// `grip/<fleet>/<robot>/state`: the estimator's queryable answering
+    /// `EstimatorState`.
     pub fn state(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "state")
     }
+    /// `grip/<fleet>/<robot>/collision`: `Collision`s reported by a plant that
+    /// sees contacts.
     pub fn collision(&self, robot: &str) -> Result<String, NameError> {
         self.robot_key(robot, "collision")
     }
@@ -152,11 +174,14 @@ impl Keys {
         check_name("robot", robot).ok().map(|_| robot)
     }
 
+    /// `grip/<fleet>/health/<service>/<instance>`: the queryable answering that
+    /// instance's `Health`.
     pub fn health(&self, service: &str, instance: &str) -> Result<String, NameError> {
         check_name("service", service)?;
         check_name("instance", instance)?;
         Ok(format!("grip/{}/health/{service}/{instance}", self.fleet))
     }
+    /// Every health queryable of the fleet, `grip/<fleet>/health/**`.
     pub fn health_all(&self) -> String {
         format!("grip/{}/health/**", self.fleet)
     }
@@ -167,11 +192,14 @@ impl Keys {
         Ok(format!("grip/{}/health/*/{instance}", self.fleet))
     }
 
+    /// `grip/<fleet>/alive/<service>/<instance>`: the instance's liveliness
+    /// token.
     pub fn alive(&self, service: &str, instance: &str) -> Result<String, NameError> {
         check_name("service", service)?;
         check_name("instance", instance)?;
         Ok(format!("grip/{}/alive/{service}/{instance}", self.fleet))
     }
+    /// Every liveliness token of the fleet, `grip/<fleet>/alive/**`.
     pub fn alive_all(&self) -> String {
         format!("grip/{}/alive/**", self.fleet)
     }
@@ -195,6 +223,8 @@ impl Keys {
         format!("grip/{}/registry/history/**", self.fleet)
     }
 
+    /// `grip/<fleet>/registry/entry/<model>/<terrain>`: the queryable answering
+    /// that `RegistryEntry`.
     pub fn registry_entry(&self, model: &ModelId, terrain: &str) -> Result<String, NameError> {
         check_name("terrain", terrain)?;
         Ok(format!("grip/{}/registry/entry/{model}/{terrain}", self.fleet))
@@ -206,10 +236,13 @@ impl Keys {
             None => format!("grip/{}/registry/entry/*/*", self.fleet),
         }
     }
+    /// `grip/<fleet>/registry/history/<model>/<terrain>`: that entry's
+    /// `ContributionRecord`s, one reply per record.
     pub fn registry_history(&self, model: &ModelId, terrain: &str) -> Result<String, NameError> {
         check_name("terrain", terrain)?;
         Ok(format!("grip/{}/registry/history/{model}/{terrain}", self.fleet))
     }
+    /// Every entry's history, `grip/<fleet>/registry/history/*/*`.
     pub fn registry_history_all(&self) -> String {
         format!("grip/{}/registry/history/*/*", self.fleet)
     }
@@ -220,6 +253,7 @@ impl Keys {
         check_name("robot", robot)?;
         Ok(format!("grip/{}/registry/contribute/{robot}", self.fleet))
     }
+    /// Every robot's contribute key, `grip/<fleet>/registry/contribute/*`.
     pub fn registry_contribute_all(&self) -> String {
         format!("grip/{}/registry/contribute/*", self.fleet)
     }
@@ -230,6 +264,8 @@ impl Keys {
         let robot = key.strip_prefix(prefix.as_str())?;
         check_name("robot", robot).ok().map(|_| robot)
     }
+    /// `grip/<fleet>/registry/match`: query with a `MatchRequest` payload,
+    /// answered by a `MatchReply`.
     pub fn registry_match(&self) -> String {
         format!("grip/{}/registry/match", self.fleet)
     }

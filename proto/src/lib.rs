@@ -3,6 +3,8 @@
 //! wire messages with validation, key expressions and JSON Schemas. One
 //! definition of each; no I/O. ROS 2 (CDR, rmw_zenoh keys) is `grip-ros2`.
 
+#![warn(missing_docs)]
+
 #[doc(hidden)]
 pub mod fuzzing;
 pub mod keys;
@@ -31,6 +33,8 @@ pub const SCHEMA_VERSION: u32 = 1;
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(try_from = "String", into = "String")]
 pub struct ModelId(String);
+/// Why a string is not a [`ModelId`]: an id is exactly [`ModelId::HEX_LEN`]
+/// lowercase hex digits.
 #[derive(Debug, Error, PartialEq, Eq)]
 #[error("model id must be {len} lowercase hex digits, got {got:?}")]
 pub struct ModelIdError {
@@ -39,13 +43,19 @@ pub struct ModelIdError {
 }
 
 impl ModelId {
+    /// Length of an id in hex digits: the first 16 bytes of the digest.
     pub const HEX_LEN: usize = 32;
 
+    /// The id of `digest` (the SHA-256 over the model's weights and manifest):
+    /// its first 16 bytes as lowercase hex. A digest shorter than 16 bytes
+    /// gives a shorter id, which deserialising would refuse.
     pub fn from_digest(digest: &[u8]) -> Self {
         let hex: String = digest.iter().take(Self::HEX_LEN / 2).map(|b| format!("{b:02x}")).collect();
         ModelId(hex)
     }
 
+    /// The id's lowercase hex digits, as they appear in keys, manifests and
+    /// messages.
     pub fn as_str(&self) -> &str {
         &self.0
     }

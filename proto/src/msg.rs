@@ -7,6 +7,11 @@
 //! vehicle state is `[x, y, yaw, vx, vy, wz]` with the pose in the frame of
 //! the state's own start (zero at the start of a transition) and the
 //! velocities in the body frame, as in the seed paper.
+//!
+//! One file: "one definition of each message" is the rule, and the
+//! messages nest (an `Odometry` holds a `Pose2` and a `BodyTwist`, a
+//! `CoeffEstimate` a `SeedInfo`), so their schemas are read in one place;
+//! most of the lines are the field docs that become the schemas' descriptions.
 
 use crate::ModelId;
 use schemars::JsonSchema;
@@ -22,7 +27,9 @@ pub const CONTROL_DIM: usize = 2;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Pose2 {
+    /// Position along the world x axis (m).
     pub x: f64,
+    /// Position along the world y axis (m).
     pub y: f64,
     /// Heading (rad), counter-clockwise from the world x axis.
     pub yaw: f64,
@@ -32,8 +39,11 @@ pub struct Pose2 {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BodyTwist {
+    /// Forward velocity (m/s) along the body x axis.
     pub vx: f64,
+    /// Lateral velocity (m/s) along the body y axis (to the left).
     pub vy: f64,
+    /// Yaw rate (rad/s), counter-clockwise positive.
     pub wz: f64,
 }
 
@@ -41,11 +51,17 @@ pub struct BodyTwist {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Odometry {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// Sample number from the plant, increasing.
     pub seq: u64,
+    /// Sample time (s) on the plant's clock.
     pub stamp: f64,
+    /// Pose of the robot in the world frame.
     pub pose: Pose2,
+    /// Velocity of the robot in its body frame.
     pub twist: BodyTwist,
     /// Terrain label, when the robot knows what it drives on.
     #[serde(default)]
@@ -56,8 +72,12 @@ pub struct Odometry {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Twist {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// Send time (s) on the sender's clock; in lockstep the planner stamps a
+    /// command with the stamp of the odometry sample it answers.
     pub stamp: f64,
     /// Forward speed (m/s).
     pub linear: f64,
@@ -70,9 +90,13 @@ pub struct Twist {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TerrainLabel {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// Time (s) from which the label holds, on the sender's clock.
     pub stamp: f64,
+    /// Terrain name (key-safe), e.g. `grass` or `ice`.
     pub terrain: String,
 }
 
@@ -81,8 +105,11 @@ pub struct TerrainLabel {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Collision {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// Time (s) the contact began, on the plant's clock.
     pub stamp: f64,
     /// Index of the obstacle in the scenario's `obstacles` list.
     pub obstacle: u32,
@@ -97,10 +124,16 @@ pub struct Collision {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Transition {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// Transition number of this robot, increasing (ingest counts from 1).
     pub seq: u64,
+    /// Stamp (s) of the odometry sample the transition starts at (the plant's
+    /// clock).
     pub stamp: f64,
+    /// Duration of the step (s), in (0, 10].
     pub dt: f64,
     /// `[0, 0, 0, vx, vy, wz]` at the start.
     pub state: Vec<f64>,
@@ -108,6 +141,7 @@ pub struct Transition {
     pub control: Vec<f64>,
     /// `[dx, dy, dyaw, vx, vy, wz]` at the end, pose in the start's body frame.
     pub next: Vec<f64>,
+    /// Terrain label at the start of the transition, when one is known.
     #[serde(default)]
     pub terrain: Option<String>,
 }
@@ -116,7 +150,10 @@ pub struct Transition {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum UpdateOutcome {
+    /// The sample passed the innovation gate and updated the estimate.
     Accepted,
+    /// The sample's NIS exceeded the chi-square gate: the estimate was left
+    /// unchanged.
     Gated,
     /// A run of gated samples was taken as a regime change and replayed.
     RegimeChange,
@@ -126,9 +163,11 @@ pub enum UpdateOutcome {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SeedInfo {
+    /// Terrain of the registry entry the segment was seeded from.
     pub terrain: String,
     /// `label` (asked by terrain label) or `match` (best entry for recent data).
     pub how: String,
+    /// That entry's revision when it was applied.
     pub revision: u64,
 }
 
@@ -136,13 +175,20 @@ pub struct SeedInfo {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CoeffEstimate {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// The model whose basis `alpha` is in (alpha means nothing under another).
     pub model_id: ModelId,
     /// Sequence number of the transition this estimate has seen last.
     pub seq: u64,
+    /// End of that transition (its `stamp + dt`, the plant's clock).
     pub stamp: f64,
+    /// Terrain the estimator takes the robot to be on (from a label or a
+    /// registry match); `None` when unknown.
     pub terrain: Option<String>,
+    /// Coefficient estimate, `k` values in the order of the model's basis.
     pub alpha: Vec<f64>,
     /// `k x k`, row-major.
     pub covariance: Vec<f64>,
@@ -151,9 +197,12 @@ pub struct CoeffEstimate {
     pub prediction_error: f64,
     /// Normalised innovation squared of this transition.
     pub nis: f64,
+    /// What the RLS update did with this transition.
     pub outcome: UpdateOutcome,
     /// Transitions since the current segment started.
     pub segment_samples: u64,
+    /// The registry entry the current segment was seeded from; `None` when it
+    /// was not seeded.
     pub seeded: Option<SeedInfo>,
 }
 
@@ -197,7 +246,9 @@ pub fn plus_diagonal(mut matrix: Vec<f64>, k: usize, value: f64) -> Vec<f64> {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AdaptedWeights {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
     /// The meta-trained checkpoint these weights were adapted from.
     pub model_id: ModelId,
@@ -212,6 +263,8 @@ pub struct AdaptedWeights {
     pub samples: u32,
     /// Gradient steps taken from the meta weights.
     pub steps: u32,
+    /// The adapted weights, in the order given above (1 to `MAX_PARAMS` finite
+    /// values).
     pub params: Vec<f32>,
 }
 
@@ -219,8 +272,12 @@ pub struct AdaptedWeights {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InnovationStats {
+    /// Normalised innovation squared of the latest transition.
     pub last_nis: f64,
+    /// Exponential average of the NIS; about `dof` while the model and R fit
+    /// the data.
     pub mean_nis: f64,
+    /// Exponential average of the squared one-step prediction error.
     pub mean_prediction_error: f64,
     /// Degrees of freedom of the NIS (the state dimension).
     pub dof: u32,
@@ -230,7 +287,9 @@ pub struct InnovationStats {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case", tag = "status", content = "reason")]
 pub enum HealthStatus {
+    /// The service runs and answers.
     Ok,
+    /// The service runs but something is wrong; the string says what.
     Degraded(String),
 }
 
@@ -238,10 +297,15 @@ pub enum HealthStatus {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Health {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Service name, one of [`crate::keys::SERVICES`].
     pub service: String,
+    /// Instance name: the robot the instance serves, or another key-safe name.
     pub instance: String,
+    /// Seconds since the instance started answering health queries.
     pub uptime_s: f64,
+    /// Whether the instance is healthy.
     pub status: HealthStatus,
     /// Counters: received, rejected by reason, updates...
     pub counters: BTreeMap<String, u64>,
@@ -253,19 +317,35 @@ pub struct Health {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorState {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// The model whose basis `alpha` is in.
     pub model_id: ModelId,
+    /// Terrain the estimator takes the robot to be on; `None` when unknown.
     pub terrain: Option<String>,
+    /// Current coefficient estimate (`k` values).
     pub alpha: Vec<f64>,
+    /// Covariance of `alpha` as published in `coeffs` (`k x k`, row-major).
     pub covariance: Vec<f64>,
+    /// trace of `covariance`.
     pub covariance_trace: f64,
+    /// Innovation statistics over recent transitions.
     pub innovation: InnovationStats,
+    /// Number of the last transition taken; `None` before the first.
     pub last_seq: Option<u64>,
+    /// Segments (a new terrain, or an unlabelled regime change) this
+    /// estimator has started for the robot; 0 before the first.
     pub segment: u64,
+    /// Transitions since the current segment started.
     pub segment_samples: u64,
+    /// The registry entry the current segment was seeded from, if any.
     pub seeded: Option<SeedInfo>,
+    /// The estimator service's counters (query counts left out) and this
+    /// robot's RLS counts (`rls.accepted`, `rls.gated`...).
     pub counters: BTreeMap<String, u64>,
+    /// Degraded after RLS numeric failures, else ok.
     pub status: HealthStatus,
 }
 
@@ -273,14 +353,22 @@ pub struct EstimatorState {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Contribution {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// The model whose basis `alpha` is in.
     pub model_id: ModelId,
+    /// Terrain the segment was driven on.
     pub terrain: String,
+    /// The sending robot; it must be the one the contribute key names.
     pub robot: String,
+    /// The segment's least-squares coefficients (`k` values).
     pub alpha: Vec<f64>,
+    /// Covariance of `alpha`, calibrated on the robot's own driving (`k x k`,
+    /// row-major).
     pub covariance: Vec<f64>,
     /// Transitions behind this estimate.
     pub samples: u64,
+    /// Unix time (s) at which the estimator first sent it (resends keep it).
     pub stamp: f64,
     /// Which of the robot's segment fits this reports, numbered by the
     /// robot: a later report with the same number (and at least as many
@@ -295,10 +383,16 @@ pub struct Contribution {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RegistryEntry {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// The model whose basis `alpha` is in.
     pub model_id: ModelId,
+    /// The terrain this entry describes.
     pub terrain: String,
+    /// Fused coefficients: the random-effects mean of this version's reports.
     pub alpha: Vec<f64>,
+    /// Uncertainty of that mean at `updated` (`k x k`, row-major); see
+    /// [`RegistryEntry::covariance_at`].
     pub covariance: Vec<f64>,
     /// Bumped by every change of the entry (a fused contribution, a new
     /// version): increases for the (model, terrain) across versions.
@@ -330,6 +424,7 @@ pub struct RegistryEntry {
     pub contributors: Vec<String>,
     /// Unix seconds.
     pub created: f64,
+    /// Unix seconds of the last change: the time `drift` counts from.
     pub updated: f64,
 }
 
@@ -371,7 +466,9 @@ impl RegistryEntry {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FusedReport {
+    /// The robot that sent the report.
     pub robot: String,
+    /// The robot's coefficients, as it sent them.
     pub alpha: Vec<f64>,
     /// The robot's own covariance, as it sent it (row-major k x k).
     pub covariance: Vec<f64>,
@@ -391,10 +488,16 @@ pub struct FusedReport {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EntryReports {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// The model of the entry.
     pub model_id: ModelId,
+    /// The terrain of the entry.
     pub terrain: String,
+    /// The version these reports make up (from 1).
     pub version: u32,
+    /// Whether these are the forming version's reports (evidence of a new
+    /// regime) rather than the current version's.
     pub forming: bool,
     /// At most [`crate::MAX_CONTRIBUTORS`], oldest received first.
     pub reports: Vec<FusedReport>,
@@ -404,12 +507,16 @@ pub struct EntryReports {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case", tag = "outcome", content = "reason")]
 pub enum ContributionOutcome {
+    /// The (model, terrain) had no entry: this contribution opened one.
     Created,
+    /// Fused into the entry's current version (it agreed with the other
+    /// reports, or continued the robot's own).
     Fused,
     /// The contribution completed the evidence that the terrain changed:
     /// a new version of the entry was opened from the disagreeing
     /// contributions (this one included); the old version is kept.
     NewVersion,
+    /// Refused, and why; nothing was fused.
     Rejected(String),
 }
 
@@ -417,8 +524,13 @@ pub enum ContributionOutcome {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ContributionAck {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// What the registry did with the contribution.
     pub outcome: ContributionOutcome,
+    /// The entry after the contribution (unchanged when it was refused); `None`
+    /// when there is no entry yet or the contribution was refused before it was
+    /// read.
     pub entry: Option<RegistryEntry>,
 }
 
@@ -427,11 +539,15 @@ pub struct ContributionAck {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ContributionRecord {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// The contribution as it was received.
     pub contribution: Contribution,
     /// Unix seconds at the registry.
     pub received: f64,
+    /// What the registry did with it.
     pub outcome: ContributionOutcome,
+    /// The entry's revision after this record (0: no entry yet).
     pub revision_after: u64,
     /// The entry's version after this record (0: no entry yet).
     #[serde(default)]
@@ -443,8 +559,11 @@ pub struct ContributionRecord {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MatchRequest {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// The model whose basis `phi` is in; only its entries are ranked.
     pub model_id: ModelId,
+    /// The asking robot.
     pub robot: String,
     /// Number of coefficients.
     pub k: u32,
@@ -454,20 +573,27 @@ pub struct MatchRequest {
     pub y: Vec<f64>,
 }
 
+/// How well one registry entry explains a match request's data.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MatchScore {
+    /// Terrain of the entry.
     pub terrain: String,
+    /// The entry's revision when it was scored.
     pub revision: u64,
+    /// The entry's version (the terrain's current one).
     #[serde(default = "first_version")]
     pub version: u32,
     /// Mean squared residual of the entry's alpha on the request's data.
     pub mse: f64,
 }
 
+/// The registry's answer to a [`MatchRequest`]: the model's entries, ranked by
+/// `mse`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MatchReply {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
     /// Best first.
     pub scores: Vec<MatchScore>,
@@ -477,8 +603,11 @@ pub struct MatchReply {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Goal {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// Points (x, y) in m, driven to in order; 1 to 1000 of them.
     pub waypoints: Vec<[f64; 2]>,
     /// Distance (m) at which a waypoint counts as reached.
     pub tolerance: f64,
@@ -488,7 +617,9 @@ pub struct Goal {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case", tag = "status", content = "reason")]
 pub enum PlanStatus {
+    /// Planning and sending commands towards the current waypoint.
     Driving,
+    /// The goal's last waypoint is reached; the command sent is zero.
     Reached,
     /// Stopped, and why (stale odometry, no model, no goal).
     Stopped(String),
@@ -498,20 +629,32 @@ pub enum PlanStatus {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlanSummary {
+    /// Format version: `decode` refuses any but `grip_proto::SCHEMA_VERSION`.
     pub schema_version: u32,
+    /// Robot name (key-safe: lowercase letters, digits, `_` and `-`).
     pub robot: String,
+    /// Iteration number, counted by the planner per robot from 1.
     pub seq: u64,
+    /// Time (s) the command was sent: unix time, or in lockstep the stamp of
+    /// the odometry sample it answers.
     pub stamp: f64,
+    /// What the planner is doing.
     pub status: PlanStatus,
     /// `[linear, angular]` sent this iteration.
     pub command: [f64; 2],
+    /// MPPI cost of the updated nominal (stage + terminal); 0 without a plan.
     pub cost: f64,
+    /// Wall time (ms) the MPPI iteration took; 0 without a plan.
     pub iteration_ms: f64,
+    /// MPPI rollouts per iteration (the planner's `--samples`).
     pub samples: u32,
+    /// MPPI steps per rollout (the planner's `--horizon`).
     pub horizon: u32,
     /// Nominal path (world x, y) of the chosen control sequence.
     pub nominal: Vec<[f64; 2]>,
+    /// Index (from 0) of the goal's waypoint being driven to.
     pub waypoint: u32,
+    /// The model the planner drives with.
     pub model_id: Option<ModelId>,
     /// Stamp of the odometry sample the plan started from (the plant's
     /// clock, as in `Odometry.stamp`), so the command can be traced back

@@ -11,10 +11,15 @@ pub const MAX_NAME_LEN: usize = 64;
 /// the JSON Schemas; the check itself does not use a regex engine).
 pub const NAME_PATTERN: &str = "^[a-z0-9_-]+$";
 
+/// A name that [`check_name`] refused.
 #[derive(Debug, Error, PartialEq, Eq)]
 #[error("{what} name {got:?} is invalid: use 1..={MAX_NAME_LEN} characters from [a-z0-9_-]")]
 pub struct NameError {
+    /// What the name was for (`fleet`, `robot`, `terrain`, `service`,
+    /// `instance`...).
     pub what: &'static str,
+    /// The refused name, cut to `MAX_NAME_LEN + 8` characters to keep messages
+    /// short.
     pub got: String,
 }
 

@@ -18,7 +18,9 @@ pub const RESTART_CONFIRM_STEP: u64 = 16;
 /// A number at or below the last one taken, not confirming a restart.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Stale {
+    /// The refused number.
     pub got: u64,
+    /// The last number taken.
     pub last: u64,
 }
 
@@ -28,7 +30,10 @@ pub enum InOrder {
     /// Above the last one (or the first).
     Next,
     /// Continues a refused number: the publisher restarted its numbering.
-    Restarted { last: u64 },
+    Restarted {
+        /// The last number taken under the old numbering.
+        last: u64,
+    },
 }
 
 /// The order of one stream's numbers.

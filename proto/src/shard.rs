@@ -20,11 +20,15 @@ pub struct Shard {
     count: u32,
 }
 
+/// A shard that is not `INDEX/COUNT` with `0 <= INDEX < COUNT`; holds the text
+/// refused.
 #[derive(Debug, Error, PartialEq, Eq)]
 #[error("shard must be INDEX/COUNT with 0 <= INDEX < COUNT (e.g. 0/2), got {0:?}")]
 pub struct ShardError(String);
 
 impl Shard {
+    /// Shard `index` of `count`; refused unless `index < count` (so `count` is
+    /// at least 1).
     pub fn new(index: u32, count: u32) -> Result<Shard, ShardError> {
         if count == 0 || index >= count {
             return Err(ShardError(format!("{index}/{count}")));
@@ -32,9 +36,11 @@ impl Shard {
         Ok(Shard { index, count })
     }
 
+    /// This shard's index, in `0..count`.
     pub fn index(&self) -> u32 {
         self.index
     }
+    /// How many shards the fleet's robots are split over.
     pub fn count(&self) -> u32 {
         self.count
     }

@@ -32,17 +32,44 @@ pub const MAX_PARAMS: usize = 65_536;
 /// Why a sample was refused. [`DecodeError::reason`] is a stable label for counters.
 #[derive(Debug, Error, PartialEq)]
 pub enum DecodeError {
+    /// The payload (of this many bytes) exceeds [`MAX_PAYLOAD`]; reason
+    /// `too_large`.
     #[error("payload of {0} bytes exceeds the {MAX_PAYLOAD}-byte limit")]
     TooLarge(usize),
+    /// Not valid JSON, or not this message type's (a missing, unknown or
+    /// mistyped field, `null` for a number); reason `bad_json`.
     #[error("not valid JSON for {message}: {detail}")]
-    Json { message: &'static str, detail: String },
+    Json {
+        /// The message type expected ([`Message::NAME`]).
+        message: &'static str,
+        /// serde_json's account of what is wrong, with line and column.
+        detail: String,
+    },
+    /// Parsed, but with a `schema_version` this build does not speak
+    /// ([`crate::SCHEMA_VERSION`]); reason `schema_version`.
     #[error("{message} has schema_version {got}, this build speaks {SCHEMA_VERSION}")]
-    SchemaVersion { message: &'static str, got: u32 },
+    SchemaVersion {
+        /// The message type ([`Message::NAME`]).
+        message: &'static str,
+        /// The `schema_version` the message carried.
+        got: u32,
+    },
+    /// Parsed, but a field failed the message's [`Message::validate`] check;
+    /// reason `invalid_field`.
     #[error("{message}.{field}: {why}")]
-    Invalid { message: &'static str, field: &'static str, why: String },
+    Invalid {
+        /// The message type ([`Message::NAME`]).
+        message: &'static str,
+        /// The field that failed (`state`, `covariance`, `reports.robot`...).
+        field: &'static str,
+        /// What is wrong with it.
+        why: String,
+    },
 }
 
 impl DecodeError {
+    /// A stable snake_case label for counters and logs: `too_large`,
+    /// `bad_json`, `schema_version` or `invalid_field`.
     pub fn reason(&self) -> &'static str {
         match self {
             DecodeError::TooLarge(_) => "too_large",
@@ -57,6 +84,8 @@ impl DecodeError {
 pub trait Message: Serialize + DeserializeOwned + JsonSchema {
     /// Name of the message and of its schema file.
     const NAME: &'static str;
+    /// The message's `schema_version` field, which [`check`] compares with
+    /// [`crate::SCHEMA_VERSION`].
     fn schema_version(&self) -> u32;
     /// Field-level checks beyond what the types say (finite numbers, sizes, names).
     fn validate(&self) -> Result<(), (&'static str, String)>;

@@ -13,8 +13,13 @@ use grip_proto::msg::{BodyTwist, Odometry, Pose2, TerrainLabel, Twist};
 use grip_proto::SCHEMA_VERSION;
 use std::path::Path;
 
+/// Odometry of a log folder: `Time,time,xPos,yPos,yaw,xVel,yVel,zAngVel`;
+/// `Time` is the stamp (s) and the velocities are read as the body-frame twist.
 pub const ODOMETRY_FILE: &str = "odom.csv";
+/// Commands of a log folder: `Time,linear.x,...,angular.z`; only `Time`,
+/// `linear.x` (m/s) and `angular.z` (rad/s) are read.
 pub const COMMAND_FILE: &str = "cmd_vel.csv";
+/// Optional terrain switches of a log folder: `Time,Scene`.
 pub const TRIGGER_FILE: &str = "triggers.csv";
 
 /// How to label a CSV log's terrain.

@@ -10,22 +10,35 @@
 //! Schemas written beside them are this crate's, naming those fields.
 //! The grip channels stay as they are: these are views of the same
 //! odometry, derived on writing and never read back.
+//!
+//! One file: the four views share `Time`, `Pose` and `Quaternion`, and
+//! `schema` must name exactly the fields the structs above it serialise;
+//! most of the lines are field docs, and about 90 are tests.
 
 use crate::log::RobotLog;
 use grip_proto::msg::Odometry;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
+/// Schema name of the pose view ([`PoseInFrame`] on [`topic::POSE`]).
 pub const POSE_IN_FRAME: &str = "foxglove.PoseInFrame";
+/// Schema name of the transform view ([`FrameTransform`] on [`topic::TRANSFORM`]).
 pub const FRAME_TRANSFORM: &str = "foxglove.FrameTransform";
+/// Schema name of the driven-path view ([`PosesInFrame`] on [`topic::PATH`]).
 pub const POSES_IN_FRAME: &str = "foxglove.PosesInFrame";
+/// Schema name of the terrain patches ([`SceneUpdate`] on [`topic::TERRAIN`]).
 pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
 
 /// Channel topics of the Foxglove views.
 pub mod topic {
+    /// The robot's pose at up to 20 Hz ([`super::POSE_IN_FRAME`]).
     pub const POSE: &str = "/foxglove/pose";
+    /// World frame to the robot's frame at the same samples ([`super::FRAME_TRANSFORM`]).
     pub const TRANSFORM: &str = "/tf";
+    /// The whole driven path, one message at the log's start ([`super::POSES_IN_FRAME`]).
     pub const PATH: &str = "/foxglove/path";
+    /// Terrain patches along the path, one message at the log's start
+    /// ([`super::SCENE_UPDATE`]).
     pub const TERRAIN: &str = "/foxglove/terrain";
 }
 
@@ -50,53 +63,84 @@ pub fn view_samples(odometry: &[Odometry]) -> impl Iterator<Item = &Odometry> {
     })
 }
 
+/// Foxglove's `time`: a stamp (s, on the log's clock) as whole seconds and
+/// nanoseconds; see [`time`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Time {
+    /// Whole seconds.
     pub sec: u64,
+    /// Nanoseconds past `sec`, 0 to 999,999,999.
     pub nsec: u32,
 }
 
+/// `foxglove.Vector3`: here a position or translation (m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Vector3 {
+    /// x (m).
     pub x: f64,
+    /// y (m).
     pub y: f64,
+    /// z (m); 0 for a ground robot's poses.
     pub z: f64,
 }
 
+/// `foxglove.Quaternion`: a rotation as a unit quaternion, `w` the scalar part.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Quaternion {
+    /// x of the vector part.
     pub x: f64,
+    /// y of the vector part.
     pub y: f64,
+    /// z of the vector part (`sin(yaw / 2)` for a planar heading).
     pub z: f64,
+    /// The scalar part (`cos(yaw / 2)` for a planar heading).
     pub w: f64,
 }
 
+/// `foxglove.Pose`: a position and orientation in the message's frame.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
+    /// Position (m).
     pub position: Vector3,
+    /// Orientation.
     pub orientation: Quaternion,
 }
 
+/// `foxglove.PoseInFrame`: the robot's pose at one odometry sample ([`topic::POSE`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PoseInFrame {
+    /// The odometry sample's stamp.
     pub timestamp: Time,
+    /// Frame the pose is in ([`WORLD_FRAME`]).
     pub frame_id: String,
+    /// The robot's pose, on the ground plane.
     pub pose: Pose,
 }
 
+/// `foxglove.FrameTransform`: world frame to the robot's frame at one
+/// odometry sample ([`topic::TRANSFORM`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrameTransform {
+    /// The odometry sample's stamp.
     pub timestamp: Time,
+    /// The world frame ([`WORLD_FRAME`]).
     pub parent_frame_id: String,
+    /// The robot's frame, named after the robot.
     pub child_frame_id: String,
+    /// The robot's position in the parent frame (m).
     pub translation: Vector3,
+    /// The robot's orientation in the parent frame.
     pub rotation: Quaternion,
 }
 
+/// `foxglove.PosesInFrame`: the driven path ([`topic::PATH`]); see [`path`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PosesInFrame {
+    /// Stamp of the log's first odometry sample.
     pub timestamp: Time,
+    /// Frame the poses are in ([`WORLD_FRAME`]).
     pub frame_id: String,
+    /// A pose every [`PATH_STEP_M`] along the path, in driving order.
     pub poses: Vec<Pose>,
 }
 
@@ -116,6 +160,7 @@ pub fn pose(o: &Odometry) -> Pose {
     }
 }
 
+/// The pose view of one odometry sample, in [`WORLD_FRAME`].
 pub fn pose_in_frame(o: &Odometry) -> PoseInFrame {
     PoseInFrame { timestamp: time(o.stamp), frame_id: WORLD_FRAME.to_owned(), pose: pose(o) }
 }
@@ -147,68 +192,108 @@ pub fn path(odometry: &[Odometry]) -> Option<PosesInFrame> {
     Some(PosesInFrame { timestamp: time(first.stamp), frame_id: WORLD_FRAME.to_owned(), poses })
 }
 
+/// `foxglove.Color`: RGBA, every channel in [0, 1].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Color {
+    /// Red, 0 to 1.
     pub r: f64,
+    /// Green, 0 to 1.
     pub g: f64,
+    /// Blue, 0 to 1.
     pub b: f64,
+    /// Opacity, 0 (transparent) to 1 (opaque).
     pub a: f64,
 }
 
+/// `foxglove.KeyValuePair`: one metadata entry of a [`SceneEntity`].
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct KeyValuePair {
+    /// The key.
     pub key: String,
+    /// Its value, as text.
     pub value: String,
 }
 
 /// `foxglove.LinePrimitive`; `type` 0 is a line strip.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LinePrimitive {
+    /// Foxglove's `type`: 0 line strip, 1 line loop, 2 line list.
     #[serde(rename = "type")]
     pub kind: u8,
+    /// Origin of `points` in the entity's frame.
     pub pose: Pose,
     /// Metres (not pixels: `scale_invariant` is false), so a strip is a patch of ground.
     pub thickness: f64,
+    /// Whether `thickness` is in screen pixels (true) or metres (false).
     pub scale_invariant: bool,
+    /// The vertices (m), relative to `pose`.
     pub points: Vec<Vector3>,
+    /// Colour of the whole line, used when `colors` is empty.
     pub color: Color,
+    /// One colour per point; empty for the single `color`.
     pub colors: Vec<Color>,
+    /// Indices into `points` (and `colors`) to draw; empty for all, in order.
     pub indices: Vec<u32>,
 }
 
+/// `foxglove.TextPrimitive`: a text in the scene (a terrain patch's name).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TextPrimitive {
+    /// Where the text is, in the entity's frame.
     pub pose: Pose,
+    /// Whether the text always faces the camera.
     pub billboard: bool,
+    /// Height of one line of text.
     pub font_size: f64,
+    /// Whether the text keeps its on-screen size at any camera distance.
     pub scale_invariant: bool,
+    /// Text colour.
     pub color: Color,
+    /// The text.
     pub text: String,
 }
 
 /// `foxglove.SceneEntity` with lines and texts; its other primitive lists are empty.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SceneEntity {
+    /// Stamp of the log's first odometry sample.
     pub timestamp: Time,
+    /// Frame the entity is in ([`WORLD_FRAME`]).
     pub frame_id: String,
+    /// Identifier, unique in the scene (`terrain-<span index>`).
     pub id: String,
     /// Zero: shown until replaced or deleted.
     pub lifetime: Time,
+    /// Whether the entity follows `frame_id` as it moves (false: stays where drawn).
     pub frame_locked: bool,
+    /// Shown with the entity: `terrain`, and the span's first and last stamp
+    /// (`from_s`, `to_s`, s).
     pub metadata: Vec<KeyValuePair>,
+    /// Arrow primitives; always empty here.
     pub arrows: Vec<Value>,
+    /// Cube primitives; always empty here.
     pub cubes: Vec<Value>,
+    /// Sphere primitives; always empty here.
     pub spheres: Vec<Value>,
+    /// Cylinder primitives; always empty here.
     pub cylinders: Vec<Value>,
+    /// Line primitives: the terrain strip.
     pub lines: Vec<LinePrimitive>,
+    /// Triangle primitives; always empty here.
     pub triangles: Vec<Value>,
+    /// Text primitives: the terrain's name at the strip's start.
     pub texts: Vec<TextPrimitive>,
+    /// Model primitives; always empty here.
     pub models: Vec<Value>,
 }
 
+/// `foxglove.SceneUpdate`: the terrain patches ([`topic::TERRAIN`]); see
+/// [`terrain_patches`].
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SceneUpdate {
+    /// Entities to delete first; always empty here.
     pub deletions: Vec<Value>,
+    /// Entities to add or replace: one per labelled terrain span.
     pub entities: Vec<SceneEntity>,
 }
 

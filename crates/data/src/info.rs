@@ -10,6 +10,7 @@ use std::fmt;
 /// Timing of one recorded stream.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct StreamStats {
+    /// Messages on the stream, as recorded.
     pub messages: usize,
     /// Messages over the stream's duration (Hz).
     pub mean_rate_hz: f64,
@@ -18,40 +19,66 @@ pub struct StreamStats {
     pub median_interval_s: f64,
     /// Intervals longer than the gap threshold.
     pub gaps: usize,
+    /// The longest forward interval between consecutive messages (s), a gap or not.
     pub longest_gap_s: f64,
+    /// Messages stamped the same as the one before them.
     pub duplicate_stamps: usize,
+    /// Messages stamped earlier than the one before them.
     pub backwards_stamps: usize,
 }
 
 /// Ranges over the odometry samples under one terrain label.
 #[derive(Clone, Debug, Serialize)]
 pub struct TerrainStats {
+    /// The label; `(unlabelled)` for samples under none.
     pub terrain: String,
+    /// Time on it (s): the intervals ending at its odometry samples, gaps
+    /// and backwards stamps left out.
     pub seconds: f64,
+    /// Odometry samples on it.
     pub odometry: usize,
+    /// Transitions labelled with it.
     pub transitions: usize,
+    /// (min, max) of the reported forward speed (m/s); `(inf, -inf)` without samples.
     pub vx: (f64, f64),
+    /// (min, max) of the reported yaw rate (rad/s).
     pub wz: (f64, f64),
+    /// (min, max) of the commanded speed (m/s) of the commands under this label.
     pub command_v: (f64, f64),
+    /// (min, max) of the commanded yaw rate (rad/s).
     pub command_w: (f64, f64),
     /// Samples whose reported |vx| exceeds 1.5x the largest |commanded v|
     /// on this terrain plus 0.5 m/s: wheel slip, not motion.
     pub speed_spikes: usize,
+    /// The spike with the largest |vx|: (stamp in s, vx in m/s).
     pub largest_spike: Option<(f64, f64)>,
 }
 
+/// What `grip data info` shows of a dataset (as text by `Display`, or as
+/// JSON): made by [`info`].
 #[derive(Clone, Debug, Serialize)]
 pub struct Info {
+    /// The imported path, from the dataset's metadata.
     pub source: String,
+    /// The import format (`csv`, `ros2` or `recording`).
     pub format: String,
+    /// The robot's name.
     pub robot: String,
+    /// First to last odometry stamp (s).
     pub duration_s: f64,
+    /// Intervals longer than this (s) count as gaps.
     pub gap_threshold_s: f64,
+    /// Timing of the odometry stream.
     pub odometry: StreamStats,
+    /// Timing of the command stream.
     pub commands: StreamStats,
+    /// Number of terrain labels.
     pub labels: usize,
+    /// What building the transitions dropped and cut, from the metadata.
     pub report: crate::log::BuildReport,
+    /// The transitions' time step (s), from the metadata.
     pub dt: f64,
+    /// One entry per terrain label (and unlabelled samples), by name.
     pub terrains: Vec<TerrainStats>,
 }
 

@@ -13,6 +13,8 @@
 //! No process, no logging: functions from bytes and files to values, and
 //! errors that name the file, line or message, and field.
 
+#![warn(missing_docs)]
+
 pub mod csv_log;
 pub mod error;
 pub mod foxglove;

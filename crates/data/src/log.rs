@@ -9,9 +9,13 @@ use std::collections::BTreeMap;
 /// terrain labels (each holds from its stamp until the next).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RobotLog {
+    /// Name of the robot the log is of.
     pub robot: String,
+    /// Odometry samples in recorded order (stamps may repeat or go backwards).
     pub odometry: Vec<Odometry>,
+    /// Applied velocity commands in recorded order.
     pub commands: Vec<Twist>,
+    /// Terrain labels in stamp order.
     pub labels: Vec<TerrainLabel>,
 }
 
@@ -33,8 +37,11 @@ impl RobotLog {
 /// What building transitions from a log did with each sample.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct BuildReport {
+    /// Odometry samples in the log.
     pub odometry: u64,
+    /// Commands in the log.
     pub commands: u64,
+    /// Transitions built.
     pub transitions: u64,
     /// Odometry samples dropped, by reason (duplicate_stamp, time_backwards,
     /// implausible_jump: a reported velocity over the limits).

@@ -16,14 +16,20 @@ use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
+/// MCAP profile of a dataset file (and of a plant's recording).
 pub const PROFILE: &str = "grip";
+/// Name of the metadata record holding the [`DatasetMeta`], as JSON under key `json`.
 pub const METADATA_NAME: &str = "grip.dataset";
 
 /// Channel topics of a dataset.
 pub mod topic {
+    /// Odometry as recorded (`grip.Odometry`).
     pub const ODOMETRY: &str = "/odom";
+    /// Applied commands as recorded (`grip.Twist`).
     pub const COMMAND: &str = "/cmd_applied";
+    /// Terrain labels (`grip.TerrainLabel`).
     pub const TERRAIN: &str = "/terrain";
+    /// Transitions built at the model's dt (`grip.Transition`).
     pub const TRANSITION: &str = "/transition";
 }
 
@@ -36,8 +42,11 @@ pub struct DatasetMeta {
     pub format: String,
     /// The imported path, as given.
     pub source: String,
+    /// The robot the dataset is of.
     pub robot: String,
+    /// How the transitions were built.
     pub builder: BuilderConfig,
+    /// What building the transitions dropped and cut.
     pub report: BuildReport,
     /// `grip <version>`.
     pub created_by: String,
@@ -46,8 +55,11 @@ pub struct DatasetMeta {
 /// Everything a dataset file holds.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dataset {
+    /// Where it came from and how its transitions were built.
     pub meta: DatasetMeta,
+    /// The recorded streams, labels included.
     pub log: RobotLog,
+    /// Transitions built from `log`.
     pub transitions: Vec<Transition>,
 }
 

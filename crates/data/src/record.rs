@@ -27,9 +27,13 @@ use std::path::{Path, PathBuf};
 /// How many messages a recorder has written, per channel.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RecordCounts {
+    /// Odometry samples.
     pub odometry: u64,
+    /// Applied commands.
     pub commands: u64,
+    /// Terrain labels.
     pub labels: u64,
+    /// Transitions.
     pub transitions: u64,
 }
 
@@ -111,10 +115,12 @@ impl Recorder {
         &self.part
     }
 
+    /// The robot being recorded; messages naming another are refused.
     pub fn robot(&self) -> &str {
         &self.robot
     }
 
+    /// Messages written so far, per channel.
     pub fn counts(&self) -> RecordCounts {
         self.counts
     }

@@ -18,6 +18,11 @@
 //! Stamps, poses and velocities are kept as recorded, warts included; a
 //! message that does not decode, or whose used fields are not finite, is an
 //! error naming the file, topic, message index and field.
+//!
+//! One file: the import (`read_bag`) and the copy of a bag's channels into
+//! a dataset (`copy_channels`) share the streaming MCAP reader and the
+//! rosbag2 folder lookup; about 340 of the lines are tests, on bags the
+//! tests write themselves.
 
 use crate::error::DataError;
 use crate::log::RobotLog;
@@ -30,8 +35,11 @@ use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
+/// Schema of the odometry topic read from a bag.
 pub const ODOMETRY_SCHEMA: &str = "nav_msgs/msg/Odometry";
+/// Schema of an unstamped command topic (stamped by each message's MCAP log time).
 pub const TWIST_SCHEMA: &str = "geometry_msgs/msg/Twist";
+/// Schema of a stamped command topic (stamped by its header).
 pub const TWIST_STAMPED_SCHEMA: &str = "geometry_msgs/msg/TwistStamped";
 /// The message encoding of ROS 2 topics in a bag.
 pub const MESSAGE_ENCODING: &str = "cdr";
@@ -223,6 +231,7 @@ pub struct KeptChannels {
     /// unless one of grip's own channels has it (`/odom`, `/tf`, ...); then
     /// it is kept under `/bag` (`/bag/odom`).
     pub topics: BTreeMap<String, String>,
+    /// Messages copied, over all kept topics.
     pub messages: u64,
 }
 

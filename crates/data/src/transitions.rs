@@ -31,12 +31,20 @@
 //!   recorded commands) is kept:
 //!   the limits are physical ones, not tied to the commands (docs/data.md
 //!   has the measurements on the seed authors' logs that set them).
+//!
+//! One file: one state machine, `TransitionBuilder`, with its settings and
+//! its two outcome types; the rules above document it, and about 200 of the
+//! lines are tests, one or more for each rule.
 
 use crate::se2;
 use grip_proto::msg::{Odometry, Transition, Twist, CONTROL_DIM, STATE_DIM};
 use grip_proto::SCHEMA_VERSION;
 use serde::{Deserialize, Serialize};
 
+/// How a [`TransitionBuilder`] cuts the streams into transitions; kept in
+/// each dataset's metadata. `Default` is the online setting (dt 0.1 s, a
+/// command change restarts the transition); imports of recorded logs turn
+/// `restart_on_command_change` off.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BuilderConfig {
     /// The model's time step (s).
@@ -94,13 +102,28 @@ impl Default for BuilderConfig {
 /// Why a sample produced nothing. `reason()` labels the counter.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Reject {
+    /// The stamp equals the last accepted sample's.
     DuplicateStamp,
-    TimeBackwards { by: f64 },
-    ImplausibleJump { speed: f64 },
-    WrongRobot { got: String },
+    /// The stamp is earlier than the last accepted sample's.
+    TimeBackwards {
+        /// How far back (s, positive).
+        by: f64,
+    },
+    /// The reported velocity is over `max_speed` or `max_yaw_rate`.
+    ImplausibleJump {
+        /// The reported speed (m/s) or |yaw rate| (rad/s) over the limit.
+        speed: f64,
+    },
+    /// The message names another robot than the builder's.
+    WrongRobot {
+        /// The robot it names.
+        got: String,
+    },
 }
 
 impl Reject {
+    /// The counter label: `duplicate_stamp`, `time_backwards`,
+    /// `implausible_jump` or `wrong_robot`.
     pub fn reason(&self) -> &'static str {
         match self {
             Reject::DuplicateStamp => "duplicate_stamp",
@@ -139,7 +162,10 @@ pub enum Accepted {
     /// disagrees with its reported velocities: dropped, the next one starts
     /// here (counted). `speed`: the pose-derived speed (m/s) or yaw rate
     /// (rad/s) that failed.
-    PoseJump { speed: f64 },
+    PoseJump {
+        /// The pose-derived speed (m/s) or yaw rate (rad/s) that failed.
+        speed: f64,
+    },
     /// The publisher's clock restarted (a restarted plant stamping from 0),
     /// or the last stamp was an outlier far ahead: this sample continues the
     /// one refused just before it as `time_backwards`, so the stream is
@@ -173,6 +199,7 @@ pub struct TransitionBuilder {
 }
 
 impl TransitionBuilder {
+    /// A builder for `robot`'s streams that has seen nothing yet.
     pub fn new(robot: &str, config: BuilderConfig) -> Self {
         TransitionBuilder { robot: robot.to_owned(), config, last: None, start: None, command: None, seq: 0, refused_stamp: None }
     }
@@ -182,6 +209,7 @@ impl TransitionBuilder {
         self.last.as_ref().map(|o| o.stamp)
     }
 
+    /// The settings it was made with.
     pub fn config(&self) -> &BuilderConfig {
         &self.config
     }

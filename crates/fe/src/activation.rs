@@ -11,11 +11,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Activation {
+    /// `max(x, 0)`.
     Relu,
+    /// tanh, as the rational approximation [`fast_tanh`].
     Tanh,
 }
 
 impl Activation {
+    /// The activation of one value.
     #[inline(always)]
     pub fn apply(self, x: f32) -> f32 {
         match self {

@@ -41,10 +41,13 @@ pub struct BatchWorkspace {
 }
 
 impl BatchWorkspace {
+    /// Scratch for up to `capacity` rows of `model`'s architecture: the
+    /// [`BatchKernel::Fastest`] kernel on the CPU's best path.
     pub fn new(model: &Model, capacity: usize) -> Self {
         Self::with_kernel(model, capacity, BatchKernel::Fastest)
     }
 
+    /// As [`BatchWorkspace::new`], with the kernel chosen.
     pub fn with_kernel(model: &Model, capacity: usize, kernel: BatchKernel) -> Self {
         let a = &model.arch;
         let n = a.state_dim;
@@ -61,6 +64,7 @@ impl BatchWorkspace {
         }
     }
 
+    /// The most rows one call may pass.
     pub fn capacity(&self) -> usize {
         self.capacity
     }
@@ -72,10 +76,12 @@ impl BatchWorkspace {
         self
     }
 
+    /// Sets the tanh in place, as [`BatchWorkspace::with_tanh`].
     pub fn set_tanh(&mut self, tanh: TanhForm) {
         self.tanh = tanh;
     }
 
+    /// The tanh of predictions that take the lanes kernel.
     pub fn tanh(&self) -> TanhForm {
         self.tanh
     }
@@ -88,6 +94,7 @@ impl BatchWorkspace {
         self
     }
 
+    /// Sets the path in place, as [`BatchWorkspace::with_isa`].
     pub fn set_isa(&mut self, isa: Isa) {
         self.isa = isa.or_supported();
     }

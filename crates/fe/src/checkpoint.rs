@@ -17,16 +17,23 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// The weights' file in a checkpoint directory (safetensors, f32).
 pub const WEIGHTS_FILE: &str = "weights.safetensors";
+/// The manifest's file in a checkpoint directory (JSON).
 pub const MANIFEST_FILE: &str = "manifest.json";
 
+/// A checkpoint's manifest: everything about the weights but the weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
+    /// grip's schema version (`grip_proto::SCHEMA_VERSION`); a checkpoint of
+    /// another is refused on load.
     pub schema_version: u32,
     /// Empty while hashing; filled by [`Checkpoint::new`].
     pub model_id: String,
+    /// The model's architecture ([`Checkpoint::new`] takes it from the model).
     pub architecture: Architecture,
+    /// The model's normalisation (taken from the model likewise).
     pub normalization: Normalization,
     /// Nominal step of the training data (s); predictions accept any dt.
     pub dt: f64,
@@ -60,7 +67,9 @@ impl Manifest {
 /// A model with its manifest and identity.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Checkpoint {
+    /// The manifest, `model_id` filled in.
     pub manifest: Manifest,
+    /// The model the weights file holds.
     pub model: Model,
     id: ModelId,
 }
@@ -165,6 +174,7 @@ impl Checkpoint {
         Ok(Checkpoint { manifest, model, id })
     }
 
+    /// The model id: SHA-256 over the weights and the manifest with its id empty.
     pub fn id(&self) -> &ModelId {
         &self.id
     }
@@ -209,6 +219,8 @@ impl Checkpoint {
         write_atomic(&dir.join(MANIFEST_FILE), manifest.as_bytes()).map_err(io(&dir.join(MANIFEST_FILE)))
     }
 
+    /// Reads `dir/weights.safetensors` and `dir/manifest.json` and checks them
+    /// as [`Checkpoint::decode`] does.
     pub fn load(dir: &Path) -> Result<Self, ModelError> {
         let read = |name: &str| {
             let path: PathBuf = dir.join(name);

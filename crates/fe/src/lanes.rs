@@ -21,6 +21,11 @@
 //! outputs reads consecutive weights) and `Q R` independent accumulators:
 //! `Q` outputs x `R` row vectors. A 6-output layer fills every lane, which
 //! the row-major tiles of [`crate::dense512`] cannot (6 of 16 lanes).
+//!
+//! One file: the kernel is generic over the private `Simd` trait and
+//! inlined (`#[inline(always)]`) into each path's `#[target_feature]` entry
+//! point, so the trait, its three implementations (about 320 lines) and the
+//! kernel are one unit; the tests call each implementation's fast tanh.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;

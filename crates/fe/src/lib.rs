@@ -28,6 +28,8 @@
 //! - [`lstsq`]: `(G + lambda I)^-1 F`.
 //! - [`checkpoint`]: safetensors + manifest, model id.
 
+#![warn(missing_docs)]
+
 pub mod activation;
 pub mod batch;
 pub mod checkpoint;

@@ -22,6 +22,7 @@ pub struct NormalEquations {
 }
 
 impl NormalEquations {
+    /// Empty sums for `k` basis functions and `n` state dimensions.
     pub fn new(k: usize, n: usize) -> Self {
         NormalEquations { k, n, gram: DMatrix::zeros(k, k), rhs: DVector::zeros(k), count: 0 }
     }
@@ -52,6 +53,7 @@ impl NormalEquations {
         Ok(())
     }
 
+    /// Example points added so far.
     pub fn count(&self) -> usize {
         self.count
     }

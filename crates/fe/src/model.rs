@@ -14,6 +14,11 @@
 //! The discrete-step variant ([`Integrator::Euler`]) replaces each RK4 with
 //! one evaluation, `dt g_j(x_t, u_t)`: the basis predicts the increment
 //! (per second, so a jittered dt is honoured), at a quarter of the cost.
+//!
+//! One file: the model's types (`Architecture`, `Normalization`, `Layer`,
+//! `Mlp`, `Model`) are checked against one another by `validate`, and the
+//! scalar reference forward pass and step that every fast kernel is tested
+//! against belong with them; most of the lines are field and method docs.
 
 use crate::activation::Activation;
 use crate::error::ModelError;
@@ -49,12 +54,17 @@ pub enum Integrator {
 /// [`Model::increment_reference`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tableau {
+    /// Per stage, the fraction of dt the previous stage's derivative moves the
+    /// state by (0 for the first).
     pub frac: &'static [f32],
+    /// Per stage, the weight of its derivative in the increment.
     pub weight: &'static [f32],
+    /// What the weighted sum of the stages is divided by (6 for RK4).
     pub divisor: f32,
 }
 
 impl Integrator {
+    /// This method as a [`Tableau`].
     pub fn tableau(self) -> Tableau {
         match self {
             Integrator::Rk4 => Tableau { frac: &[0.0, 0.5, 0.5, 1.0], weight: &[1.0, 2.0, 2.0, 1.0], divisor: 6.0 },
@@ -74,16 +84,26 @@ impl Integrator {
     }
 }
 
+/// The shape of a model: what it is, its dimensions, hidden widths, activation
+/// and integrator; recorded in the manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Architecture {
+    /// What the weights mean: a function encoder or a baseline.
     pub kind: ModelKind,
+    /// n, the state dimension: the length of x and of every MLP's output dx/dt.
     pub state_dim: usize,
+    /// m, the control dimension: the length of u.
     pub control_dim: usize,
+    /// k, the number of basis functions (1 for the baselines).
     pub num_basis: usize,
+    /// Hidden layer widths, input side first; each layer is followed by the activation.
     pub hidden: Vec<usize>,
+    /// The activation after every hidden layer.
     pub activation: Activation,
+    /// Whether the model has the average function g_0, added with coefficient 1.
     pub average_function: bool,
+    /// How a step integrates each MLP's dx/dt; left out of manifests when RK4.
     #[serde(default, skip_serializing_if = "Integrator::is_rk4")]
     pub integrator: Integrator,
     /// The shared-trunk basis: the hidden layers are one trunk that every
@@ -123,6 +143,7 @@ impl Architecture {
         Architecture { kind, num_basis: 1, average_function: false, ..Self::function_encoder(state_dim, control_dim, 1, hidden) }
     }
 
+    /// Width of every network's input, `state_dim + control_dim` (x, then u).
     pub fn input_dim(&self) -> usize {
         self.state_dim + self.control_dim
     }
@@ -158,10 +179,12 @@ impl Architecture {
         dims
     }
 
+    /// Weights and biases in one MLP's own layers ([`Architecture::layer_dims`]).
     pub fn params_per_mlp(&self) -> usize {
         self.layer_dims().iter().map(|(i, o)| i * o + o).sum()
     }
 
+    /// Weights and biases in the shared trunk (0 without one).
     pub fn trunk_params(&self) -> usize {
         self.trunk_dims().iter().map(|(i, o)| i * o + o).sum()
     }
@@ -171,14 +194,18 @@ impl Architecture {
         self.num_basis + usize::from(self.average_function)
     }
 
+    /// Every weight and bias of the model, trunk included: the length of [`Model::params`].
     pub fn num_params(&self) -> usize {
         self.trunk_params() + self.num_mlps() * self.params_per_mlp()
     }
 
+    /// The widest vector a layer reads or writes (input, hidden or state): scratch per row.
     pub fn max_width(&self) -> usize {
         self.hidden.iter().copied().chain([self.input_dim(), self.state_dim]).max().unwrap_or(1)
     }
 
+    /// Checks the architecture: at least one state and one basis, no zero
+    /// width, one MLP for a baseline, hidden layers under a shared trunk.
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |what: &str| Err(ModelError::InvalidArchitecture(what.to_string()));
         if self.state_dim == 0 {
@@ -206,12 +233,17 @@ impl Architecture {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Normalization {
+    /// Subtracted from `concat(x, u)`; length `state_dim + control_dim`.
     pub input_mean: Vec<f32>,
+    /// Divides the centred input; same length, every value positive.
     pub input_std: Vec<f32>,
+    /// Multiplies each network output to give dx/dt in physical units; length
+    /// `state_dim`, every value positive.
     pub output_scale: Vec<f32>,
 }
 
 impl Normalization {
+    /// The normalisation that changes nothing: zero mean, unit std, unit scale.
     pub fn identity(arch: &Architecture) -> Self {
         Normalization {
             input_mean: vec![0.0; arch.input_dim()],
@@ -220,6 +252,8 @@ impl Normalization {
         }
     }
 
+    /// Checks the lengths against `arch`, that every value is finite and that
+    /// stds and scales are positive.
     pub fn validate(&self, arch: &Architecture) -> Result<(), ModelError> {
         let check = |name: &'static str, v: &[f32], len: usize, positive: bool| {
             if v.len() != len {
@@ -243,20 +277,27 @@ impl Normalization {
 /// `outputs x inputs` (PyTorch `nn.Linear`) and transpose on the way.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layer {
+    /// Input width.
     pub inputs: usize,
+    /// Output width.
     pub outputs: usize,
+    /// `inputs x outputs` row-major: `weight[i * outputs + o]`.
     pub weight: Vec<f32>,
+    /// One bias per output.
     pub bias: Vec<f32>,
 }
 
 impl Layer {
+    /// A layer of this size, every weight and bias zero.
     pub fn zeros(inputs: usize, outputs: usize) -> Self {
         Layer { inputs, outputs, weight: vec![0.0; inputs * outputs], bias: vec![0.0; outputs] }
     }
 }
 
+/// One network's own layers, input side first; with a shared trunk, only its output head.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
+    /// The layers in evaluation order.
     pub layers: Vec<Layer>,
 }
 
@@ -296,10 +337,15 @@ pub fn forward_reference<'a>(layers: impl Iterator<Item = &'a Layer>, activation
 /// architecture has a shared trunk (each MLP then holds only its head).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
+    /// The architecture every tensor is checked against.
     pub arch: Architecture,
+    /// Input and output normalisation, shared by every network.
     pub norm: Normalization,
+    /// The shared hidden layers, when `arch.shared_trunk`.
     pub trunk: Option<Mlp>,
+    /// The basis networks g_1..g_k, in coefficient order.
     pub bases: Vec<Mlp>,
+    /// The average function g_0, when `arch.average_function`.
     pub average: Option<Mlp>,
 }
 
@@ -410,6 +456,7 @@ impl Model {
         self.bases.iter().chain(self.average.iter())
     }
 
+    /// [`Model::mlps`], mutable.
     pub fn mlps_mut(&mut self) -> impl Iterator<Item = &mut Mlp> {
         self.bases.iter_mut().chain(self.average.iter_mut())
     }
@@ -420,6 +467,7 @@ impl Model {
         self.trunk.iter().chain(self.mlps())
     }
 
+    /// [`Model::weights`], mutable: the trunk, the bases, the average function.
     pub fn weights_mut(&mut self) -> impl Iterator<Item = &mut Mlp> {
         self.trunk.iter_mut().chain(self.bases.iter_mut()).chain(self.average.iter_mut())
     }
@@ -431,14 +479,17 @@ impl Model {
         self.trunk.iter().flat_map(|t| &t.layers).chain(&mlp.layers)
     }
 
+    /// k, the number of basis functions.
     pub fn num_basis(&self) -> usize {
         self.arch.num_basis
     }
 
+    /// n, the state dimension.
     pub fn state_dim(&self) -> usize {
         self.arch.state_dim
     }
 
+    /// m, the control dimension.
     pub fn control_dim(&self) -> usize {
         self.arch.control_dim
     }

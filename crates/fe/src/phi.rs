@@ -19,6 +19,7 @@ pub struct PhiWorkspace {
 }
 
 impl PhiWorkspace {
+    /// Scratch for `model`'s architecture, on the CPU's best path.
     pub fn new(model: &Model) -> Self {
         Self::with_isa(model, Isa::detect())
     }
@@ -38,6 +39,7 @@ impl PhiWorkspace {
         }
     }
 
+    /// The path the kernels run on.
     pub fn isa(&self) -> Isa {
         self.isa
     }

@@ -22,6 +22,11 @@
 //! dynamics and has its own buffers, so a step allocates nothing and
 //! spawns nothing. Steps too small to pay for the hand-over stay on the
 //! caller's thread.
+//!
+//! One file: the helper's `Job` carries raw pointers into the caller's
+//! slices, sound only because `FeDynamics::step_split` waits for the reply,
+//! so the mailbox, the helper and the step that hands over stay together;
+//! about 180 of the lines are tests, two threads against one among them.
 
 use grip_fe::{BatchWorkspace, Isa, Model, ModelError, TanhForm};
 use grip_mppi::BatchDynamics;

@@ -7,18 +7,25 @@
 
 use crate::Refusal;
 
+/// Length in bytes of a publisher's GID (its globally unique id).
 pub const GID_LEN: usize = 16;
 /// The encoded size.
 pub const LEN: usize = 8 + 8 + 1 + GID_LEN;
 
+/// rmw_zenoh's attachment of one sample (layout in the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Attachment {
+    /// The publisher's sequence number of this sample; grip's publishers count from 1.
     pub sequence_number: i64,
+    /// When the publisher sent the sample, in ns since the Unix epoch.
     pub source_timestamp_ns: i64,
+    /// The publisher's GID. grip's are the first 16 bytes of SHA-256 over
+    /// `<Zenoh session id>/<entity id>`.
     pub gid: [u8; GID_LEN],
 }
 
 impl Attachment {
+    /// The [`LEN`] bytes rmw_zenoh puts on the sample.
     pub fn encode(&self) -> [u8; LEN] {
         let mut out = [0u8; LEN];
         out[..8].copy_from_slice(&self.sequence_number.to_le_bytes());
@@ -28,6 +35,8 @@ impl Attachment {
         out
     }
 
+    /// Reads an attachment; refused as `bad_attachment` unless it is [`LEN`]
+    /// bytes with a GID length of 16.
     pub fn decode(bytes: &[u8]) -> Result<Attachment, Refusal> {
         if bytes.len() != LEN || usize::from(bytes[16]) != GID_LEN {
             return Err(Refusal::new(

@@ -8,6 +8,11 @@
 //! `00 00 ..` = big endian), then the fields; each primitive is aligned to
 //! its size relative to the byte after the header; a string is a u32 length
 //! counting its NUL, the bytes, and the NUL.
+//!
+//! One file: one wire format; the six messages' decoders and encoders share
+//! the private bounded `Reader`, the `Writer` and one error type, and about
+//! 110 of the lines are tests: round trips, hand-computed offsets and bad
+//! input.
 
 use thiserror::Error;
 
@@ -15,55 +20,115 @@ use thiserror::Error;
 /// of a megabyte is an attack or a bug, not a frame.
 pub const MAX_STRING_LEN: usize = 1024;
 
+/// Why a CDR payload was not decoded, naming the message type and, where
+/// known, the field (the conversions count it as `bad_cdr`).
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum CdrError {
+    /// The payload ended before a field was complete.
     #[error("{message}: payload ends at byte {len} while reading {field} (needs {need} more bytes)")]
-    Truncated { message: &'static str, field: &'static str, len: usize, need: usize },
+    Truncated {
+        /// The ROS type being decoded (`package/msg/Name`).
+        message: &'static str,
+        /// The field being read (e.g. `header.frame_id`).
+        field: &'static str,
+        /// Length of the payload in bytes, encapsulation header included.
+        len: usize,
+        /// Bytes missing for the field.
+        need: usize,
+    },
+    /// The encapsulation header is neither CDR little endian (`00 01`) nor big endian (`00 00`).
     #[error("{message}: unsupported encapsulation {0:02x}{1:02x} (expected CDR_LE 0001 or CDR_BE 0000)", .kind[0], .kind[1])]
-    Encapsulation { message: &'static str, kind: [u8; 2] },
+    Encapsulation {
+        /// The ROS type being decoded (`package/msg/Name`).
+        message: &'static str,
+        /// The header's first two bytes as received.
+        kind: [u8; 2],
+    },
+    /// A field was read but its value is refused: a string of length 0, without
+    /// its NUL, not UTF-8 or over [`MAX_STRING_LEN`]; `nanosec` >= 1e9; a pose
+    /// count the payload cannot hold.
     #[error("{message}.{field}: {why}")]
-    Invalid { message: &'static str, field: &'static str, why: String },
+    Invalid {
+        /// The ROS type being decoded (`package/msg/Name`).
+        message: &'static str,
+        /// The field whose value is refused.
+        field: &'static str,
+        /// What is wrong with the value.
+        why: String,
+    },
+    /// Four or more bytes remain after the last field (more than alignment
+    /// padding): the sender's type is not the one expected.
     #[error("{message}: {extra} bytes left after the last field")]
-    Trailing { message: &'static str, extra: usize },
+    Trailing {
+        /// The ROS type being decoded (`package/msg/Name`).
+        message: &'static str,
+        /// Bytes left over.
+        extra: usize,
+    },
+    /// The payload is over grip's wire limit (`grip_proto::wire::MAX_PAYLOAD`);
+    /// nothing of it was read.
     #[error("{message}: payload of {len} bytes exceeds the {}-byte limit", grip_proto::wire::MAX_PAYLOAD)]
-    TooLarge { message: &'static str, len: usize },
+    TooLarge {
+        /// The ROS type being decoded (`package/msg/Name`).
+        message: &'static str,
+        /// Length of the payload in bytes.
+        len: usize,
+    },
 }
 
 /// `builtin_interfaces/Time` as seconds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stamp {
+    /// Whole seconds.
     pub sec: i32,
+    /// Nanoseconds past `sec`, in [0, 1e9) (the decoder refuses more).
     pub nanosec: u32,
 }
 
 impl Stamp {
+    /// The time in seconds, `sec + nanosec * 1e-9`.
     pub fn seconds(&self) -> f64 {
         self.sec as f64 + self.nanosec as f64 * 1e-9
     }
+    /// The stamp of `t` seconds: `sec` its floor, the rest rounded to whole
+    /// nanoseconds (at most 999 999 999).
     pub fn from_seconds(t: f64) -> Stamp {
         let sec = t.floor();
         Stamp { sec: sec as i32, nanosec: (((t - sec) * 1e9).round() as u32).min(999_999_999) }
     }
 }
 
+/// `geometry_msgs/msg/Twist`: a velocity in free space, for `cmd_vel` in the
+/// robot's body frame (REP 103: x forward, y left, z up).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ros2Twist {
+    /// Linear velocity (x, y, z) in m/s; grip commands set x only.
     pub linear: [f64; 3],
+    /// Angular velocity about (x, y, z) in rad/s; grip commands set z (yaw rate) only.
     pub angular: [f64; 3],
 }
 
+/// `geometry_msgs/msg/TwistStamped`: a [`Ros2Twist`] with a header.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ros2TwistStamped {
+    /// Header stamp: when the command was issued.
     pub stamp: Stamp,
+    /// Header frame the twist is in (grip writes the robot's `base_frame`, by
+    /// default `base_link`).
     pub frame_id: String,
+    /// The velocities.
     pub twist: Ros2Twist,
 }
 
 /// `geometry_msgs/msg/PoseStamped`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ros2PoseStamped {
+    /// Header stamp: the time of the pose.
     pub stamp: Stamp,
+    /// Header frame the pose is in (for goals and plans, the robot's odometry
+    /// frame, by default `odom`).
     pub frame_id: String,
+    /// Position (x, y, z) in `frame_id`, in m.
     pub position: [f64; 3],
     /// x, y, z, w.
     pub orientation: [f64; 4],
@@ -79,8 +144,11 @@ impl Ros2PoseStamped {
 /// `nav_msgs/msg/Path`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ros2Path {
+    /// Header stamp of the path.
     pub stamp: Stamp,
+    /// Header frame of the path; each pose carries its own header too.
     pub frame_id: String,
+    /// The poses in path order.
     pub poses: Vec<Ros2PoseStamped>,
 }
 
@@ -93,18 +161,30 @@ fn yaw_of([x, y, z, w]: [f64; 4]) -> f64 {
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
 }
 
+/// `nav_msgs/msg/Odometry`: the pose of `child_frame_id` in `frame_id` and its
+/// twist in `child_frame_id`, with covariances.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ros2Odometry {
+    /// Header stamp: the time of the estimate.
     pub stamp: Stamp,
+    /// Header frame of the pose (REP 105: usually `odom`).
     pub frame_id: String,
+    /// The body frame the twist is in (usually `base_link`).
     pub child_frame_id: String,
+    /// Position (x, y, z) of the body in `frame_id`, in m.
     pub position: [f64; 3],
     /// x, y, z, w.
     pub orientation: [f64; 4],
+    /// Row-major 6 x 6 covariance of (x, y, z, roll, pitch, yaw), in m and
+    /// rad; carried through, unused by grip's conversion.
     pub pose_covariance: [f64; 36],
     /// In `child_frame_id` (the body frame), as REP 105 says.
     pub linear: [f64; 3],
+    /// Angular velocity about (x, y, z) in `child_frame_id`, in rad/s; grip
+    /// uses z (the yaw rate).
     pub angular: [f64; 3],
+    /// Row-major 6 x 6 covariance of the twist (linear then angular), in m/s
+    /// and rad/s; carried through, unused by grip's conversion.
     pub twist_covariance: [f64; 36],
 }
 
@@ -260,6 +340,7 @@ impl Writer {
     }
 }
 
+/// Decodes a `geometry_msgs/msg/Twist` payload (encapsulation header included).
 pub fn decode_twist(bytes: &[u8]) -> Result<Ros2Twist, CdrError> {
     let mut r = Reader::new("geometry_msgs/msg/Twist", bytes)?;
     let t = r.twist()?;
@@ -267,12 +348,14 @@ pub fn decode_twist(bytes: &[u8]) -> Result<Ros2Twist, CdrError> {
     Ok(t)
 }
 
+/// Encodes a `geometry_msgs/msg/Twist` payload, CDR little endian, header included.
 pub fn encode_twist(t: &Ros2Twist) -> Vec<u8> {
     let mut w = Writer::default();
     w.twist(t);
     w.finish()
 }
 
+/// Decodes a `geometry_msgs/msg/TwistStamped` payload.
 pub fn decode_twist_stamped(bytes: &[u8]) -> Result<Ros2TwistStamped, CdrError> {
     let mut r = Reader::new("geometry_msgs/msg/TwistStamped", bytes)?;
     let stamp = r.stamp()?;
@@ -282,6 +365,7 @@ pub fn decode_twist_stamped(bytes: &[u8]) -> Result<Ros2TwistStamped, CdrError> 
     Ok(Ros2TwistStamped { stamp, frame_id, twist })
 }
 
+/// Encodes a `geometry_msgs/msg/TwistStamped` payload, CDR little endian.
 pub fn encode_twist_stamped(t: &Ros2TwistStamped) -> Vec<u8> {
     let mut w = Writer::default();
     w.stamp(t.stamp);
@@ -290,6 +374,7 @@ pub fn encode_twist_stamped(t: &Ros2TwistStamped) -> Vec<u8> {
     w.finish()
 }
 
+/// Decodes a `nav_msgs/msg/Odometry` payload.
 pub fn decode_odometry(bytes: &[u8]) -> Result<Ros2Odometry, CdrError> {
     let mut r = Reader::new("nav_msgs/msg/Odometry", bytes)?;
     let stamp = r.stamp()?;
@@ -305,6 +390,7 @@ pub fn decode_odometry(bytes: &[u8]) -> Result<Ros2Odometry, CdrError> {
     Ok(Ros2Odometry { stamp, frame_id, child_frame_id, position, orientation, pose_covariance, linear, angular, twist_covariance })
 }
 
+/// Encodes a `nav_msgs/msg/Odometry` payload, CDR little endian.
 pub fn encode_odometry(o: &Ros2Odometry) -> Vec<u8> {
     let mut w = Writer::default();
     w.stamp(o.stamp);
@@ -319,6 +405,7 @@ pub fn encode_odometry(o: &Ros2Odometry) -> Vec<u8> {
     w.finish()
 }
 
+/// Decodes a `geometry_msgs/msg/PoseStamped` payload.
 pub fn decode_pose_stamped(bytes: &[u8]) -> Result<Ros2PoseStamped, CdrError> {
     let mut r = Reader::new("geometry_msgs/msg/PoseStamped", bytes)?;
     let p = r.pose_stamped()?;
@@ -326,6 +413,7 @@ pub fn decode_pose_stamped(bytes: &[u8]) -> Result<Ros2PoseStamped, CdrError> {
     Ok(p)
 }
 
+/// Encodes a `geometry_msgs/msg/PoseStamped` payload, CDR little endian.
 pub fn encode_pose_stamped(p: &Ros2PoseStamped) -> Vec<u8> {
     let mut w = Writer::default();
     w.pose_stamped(p);
@@ -335,6 +423,8 @@ pub fn encode_pose_stamped(p: &Ros2PoseStamped) -> Vec<u8> {
 /// The smallest PoseStamped in a sequence: stamp, an empty frame id, 7 doubles.
 const MIN_POSE_STAMPED: usize = 8 + 5 + 56;
 
+/// Decodes a `nav_msgs/msg/Path` payload; a pose count the payload cannot
+/// hold is refused before anything is allocated.
 pub fn decode_path(bytes: &[u8]) -> Result<Ros2Path, CdrError> {
     let mut r = Reader::new("nav_msgs/msg/Path", bytes)?;
     let stamp = r.stamp()?;
@@ -353,6 +443,7 @@ pub fn decode_path(bytes: &[u8]) -> Result<Ros2Path, CdrError> {
     Ok(Ros2Path { stamp, frame_id, poses })
 }
 
+/// Encodes a `nav_msgs/msg/Path` payload, CDR little endian.
 pub fn encode_path(p: &Ros2Path) -> Vec<u8> {
     let mut w = Writer::default();
     w.stamp(p.stamp);
@@ -372,6 +463,7 @@ pub fn decode_string(bytes: &[u8]) -> Result<String, CdrError> {
     Ok(s)
 }
 
+/// Encodes `s` as a `std_msgs/msg/String` payload, CDR little endian.
 pub fn encode_string(s: &str) -> Vec<u8> {
     let mut w = Writer::default();
     w.string(s);

@@ -26,11 +26,14 @@ use crate::types::{RosType, TWIST, TWIST_STAMPED};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// A robot's key convention as the robots file writes it (`"convention"`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ConventionName {
+    /// `rmw_zenoh`: the robot runs ROS 2's Zenoh middleware (the default).
     #[default]
     RmwZenoh,
+    /// `bridge`: a DDS robot behind zenoh-bridge-ros2dds (or zenoh-plugin-ros2dds).
     Bridge,
 }
 
@@ -38,11 +41,14 @@ pub enum ConventionName {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CmdType {
+    /// `twist`: `geometry_msgs/msg/Twist`, the default on Humble.
     Twist,
+    /// `twist_stamped`: `geometry_msgs/msg/TwistStamped`, the default from Jazzy on.
     TwistStamped,
 }
 
 impl CmdType {
+    /// The ROS message type of this command.
     pub fn ros_type(self) -> &'static RosType {
         match self {
             CmdType::Twist => &TWIST,
@@ -55,15 +61,23 @@ fn default_topic(name: &str) -> String {
     name.to_owned()
 }
 
+/// A robot's topic names (`"topics"`): relative names resolve in the
+/// robot's namespace, absolute ones (`/odom`) are taken as they are.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TopicNames {
+    /// Odometry in (`nav_msgs/msg/Odometry`); default `odom`.
     #[serde(default = "odom_topic")]
     pub odom: String,
+    /// Velocity commands: the planner publishes here, and ingest reads them
+    /// unless `cmd_applied` is set; default `cmd_vel`.
     #[serde(default = "cmd_topic")]
     pub cmd_vel: String,
+    /// Goal poses in (`geometry_msgs/msg/PoseStamped`, RViz's "2D Goal Pose");
+    /// default `goal_pose`.
     #[serde(default = "goal_topic")]
     pub goal: String,
+    /// The planner's nominal path out (`nav_msgs/msg/Path`); default `plan`.
     #[serde(default = "plan_topic")]
     pub plan: String,
     /// A `std_msgs/String` with the terrain under the robot, if it has one.
@@ -107,7 +121,10 @@ impl Default for TopicNames {
 pub struct RobotEntry {
     /// The grip robot name (`grip/<fleet>/<name>/...`).
     pub name: String,
+    /// The robot's ROS namespace, nested allowed (`/site_a/bot1`); a missing
+    /// leading `/` is added.
     pub namespace: String,
+    /// How its topics become Zenoh keys; default `rmw_zenoh`.
     #[serde(default)]
     pub convention: ConventionName,
     /// rmw_zenoh only.
@@ -119,8 +136,11 @@ pub struct RobotEntry {
     /// bridge only: the bridge's `namespace` setting.
     #[serde(default)]
     pub bridge_namespace: Option<String>,
+    /// Topic names (remapping); the standard names by default.
     #[serde(default)]
     pub topics: TopicNames,
+    /// The command message its controller takes; unset means `TwistStamped`,
+    /// or `Twist` on Humble.
     #[serde(default)]
     pub cmd_type: Option<CmdType>,
     /// The frame of odometry, goals and plans.
@@ -161,29 +181,45 @@ impl RobotEntry {
     }
 }
 
+/// The whole robots file, `{ "robots": [...] }`, as parsed and before any check.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotsFile {
+    /// Every robot; [`RobotsFile::resolve`] refuses a name given twice, and two
+    /// robots of one convention on one odometry topic.
     pub robots: Vec<RobotEntry>,
 }
 
 /// One robot, checked and resolved: every topic fully qualified.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RosRobot {
+    /// The grip robot name (`grip/<fleet>/<name>/...`).
     pub name: String,
+    /// The normalised ROS namespace (`/` for the root).
     pub namespace: String,
+    /// How its topics become Zenoh keys (with domain and distro for rmw_zenoh).
     pub convention: Convention,
+    /// The ROS 2 release it runs, as configured (keys depend on it with rmw_zenoh).
     pub distro: Distro,
+    /// Its `ROS_DOMAIN_ID` (rmw_zenoh), 0 to [`MAX_DOMAIN`].
     pub domain: u32,
+    /// Fully qualified odometry topic.
     pub odom: String,
+    /// Fully qualified command topic, where the planner publishes.
     pub cmd_vel: String,
+    /// Fully qualified goal topic.
     pub goal: String,
+    /// Fully qualified topic of the planner's nominal path.
     pub plan: String,
+    /// Fully qualified terrain label topic (`std_msgs/msg/String`), if any.
     pub terrain: Option<String>,
     /// The controller's applied command (`TwistStamped`), where the robot publishes one.
     pub cmd_applied: Option<String>,
+    /// The command type published on `cmd_vel` (the file's, else the distro's default).
     pub cmd_type: CmdType,
+    /// The frame of odometry, goals and plans (default `odom`).
     pub odom_frame: String,
+    /// The frame of stamped commands (default `base_link`).
     pub base_frame: String,
 }
 
@@ -217,14 +253,36 @@ impl RosRobot {
 /// The largest `ROS_DOMAIN_ID` ROS 2 allows.
 pub const MAX_DOMAIN: u32 = 232;
 
+/// Why a robots file was not used; every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The file could not be read.
     #[error("ROS 2 robots file {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        /// The file, as given.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a robots file: bad JSON, an unknown field or variant, a wrong type.
     #[error("ROS 2 robots file {path}: {source}")]
-    Parse { path: String, source: serde_json::Error },
+    Parse {
+        /// The file, as given.
+        path: String,
+        /// The JSON error, with its line and column.
+        source: serde_json::Error,
+    },
+    /// One robot is wrong: its name, namespace, domain, a topic or frame, or a
+    /// clash with another robot.
     #[error("ROS 2 robots file {path}: robot {robot:?}: {why}")]
-    Robot { path: String, robot: String, why: String },
+    Robot {
+        /// The file, as given.
+        path: String,
+        /// The robot's `name` as written.
+        robot: String,
+        /// What is wrong, naming the field.
+        why: String,
+    },
 }
 
 impl RobotEntry {

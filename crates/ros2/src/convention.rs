@@ -16,10 +16,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Distro {
+    /// Humble: rmw_zenoh keys carry no type hash (`TypeHashNotSupported`).
     Humble,
+    /// Jazzy, the default: RIHS01 type hashes, as on every later release.
     #[default]
     Jazzy,
+    /// Kilted.
     Kilted,
+    /// Rolling.
     Rolling,
 }
 
@@ -46,12 +50,16 @@ impl Distro {
 /// A robot's key convention.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Convention {
+    /// rmw_zenoh: keys `<domain>/<topic>/<dds type>/<type hash>`.
     RmwZenoh {
+        /// The `ROS_DOMAIN_ID`, the first chunk of every key.
         domain: u32,
+        /// The ROS 2 release, which decides the type hash in keys.
         distro: Distro,
     },
     /// `prefix` is the bridge's `namespace` setting, if any (no slashes at either end).
     Bridge {
+        /// The bridge's namespace, `None` when it has none.
         prefix: Option<String>,
     },
 }

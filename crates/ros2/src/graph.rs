@@ -17,7 +17,9 @@ use crate::types::RosType;
 /// (deadline, lifespan, liveliness) stay the ROS defaults.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Qos {
+    /// Reliable delivery; `false` is best effort.
     pub reliable: bool,
+    /// Transient local durability (late joiners get the kept samples); `false` is volatile.
     pub transient_local: bool,
     /// Keep-last depth.
     pub depth: u32,
@@ -45,20 +47,26 @@ impl Qos {
 /// A publisher (`MP`) or a subscription (`MS`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EndpointKind {
+    /// A publisher: `MP` in the token.
     Publisher,
+    /// A subscription: `MS` in the token.
     Subscription,
 }
 
 /// A node as the graph knows it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct NodeInfo {
+    /// The node's `ROS_DOMAIN_ID`.
     pub domain: u32,
+    /// The robot's ROS 2 release, which decides the type hashes in endpoint tokens.
     pub distro: Distro,
     /// The Zenoh session's id, as Zenoh prints it.
     pub zid: String,
+    /// The node's id in its Zenoh session: the `<node id>` of every token it holds.
     pub id: u32,
     /// Normalised (`/` for the root).
     pub namespace: String,
+    /// The node name, one token (e.g. `grip_planner`).
     pub name: String,
 }
 

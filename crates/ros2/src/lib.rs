@@ -24,6 +24,8 @@
 //!
 //! Everything but `link` (the default feature of that name) is pure: no I/O.
 
+#![warn(missing_docs)]
+
 pub mod attachment;
 pub mod cdr;
 pub mod config;
@@ -43,11 +45,15 @@ pub mod types;
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("{detail}")]
 pub struct Refusal {
+    /// Short cause, the suffix of the `rejected.<reason>` counter (`bad_cdr`,
+    /// `wrong_type`, `wrong_type_hash`, `invalid_field`, `wrong_frame`, ...).
     pub reason: &'static str,
+    /// Human-readable explanation naming the topic and the field; the error's `Display`.
     pub detail: String,
 }
 
 impl Refusal {
+    /// A refusal counted as `reason`, explained by `detail`.
     pub fn new(reason: &'static str, detail: impl Into<String>) -> Self {
         Refusal { reason, detail: detail.into() }
     }

@@ -110,9 +110,11 @@ pub struct RosPublisher {
 }
 
 impl RosPublisher {
+    /// The Zenoh key every sample is put on.
     pub fn key(&self) -> &str {
         &self.key
     }
+    /// The fully qualified ROS topic.
     pub fn topic(&self) -> &str {
         &self.topic
     }
@@ -145,6 +147,7 @@ pub struct RosSubscriber {
 }
 
 impl RosSubscriber {
+    /// The Zenoh subscriber itself, borrowed: its graph token lives as long as this value does.
     pub fn subscriber(&self) -> &Subscriber<FifoChannelHandler<Sample>> {
         &self.subscriber
     }
@@ -154,6 +157,7 @@ impl RosSubscriber {
         self.subscriber.recv_async().await.ok()
     }
 
+    /// The fully qualified ROS topic.
     pub fn topic(&self) -> &str {
         &self.topic
     }

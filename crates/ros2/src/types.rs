@@ -18,16 +18,23 @@ pub struct RosType {
 /// What Humble's rmw_zenoh writes where the hash goes.
 pub const NO_TYPE_HASH: &str = "TypeHashNotSupported";
 
+/// `nav_msgs/msg/Odometry`: the robot's pose and twist, read by ingest and the planner.
 pub const ODOMETRY: RosType =
     RosType { name: "nav_msgs/msg/Odometry", hash: "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0" };
+/// `geometry_msgs/msg/Twist`: an unstamped velocity command (`cmd_vel` on Humble).
 pub const TWIST: RosType =
     RosType { name: "geometry_msgs/msg/Twist", hash: "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a" };
+/// `geometry_msgs/msg/TwistStamped`: a velocity command with a header
+/// (`cmd_vel` from Jazzy on, and a controller's applied command).
 pub const TWIST_STAMPED: RosType =
     RosType { name: "geometry_msgs/msg/TwistStamped", hash: "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64" };
+/// `geometry_msgs/msg/PoseStamped`: a goal pose (RViz's "2D Goal Pose").
 pub const POSE_STAMPED: RosType =
     RosType { name: "geometry_msgs/msg/PoseStamped", hash: "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8" };
+/// `nav_msgs/msg/Path`: the planner's nominal path, published on `plan`.
 pub const PATH: RosType =
     RosType { name: "nav_msgs/msg/Path", hash: "RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b" };
+/// `std_msgs/msg/String`: a robot's terrain label.
 pub const STRING: RosType =
     RosType { name: "std_msgs/msg/String", hash: "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18" };
 

@@ -4,9 +4,13 @@
 use crate::TrainError;
 use serde::{Deserialize, Serialize};
 
+/// Settings shared by the three trainers; `Default` is the paper's. In serde,
+/// missing fields take their default and unknown ones are refused.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
+    /// Seed of all randomness: initial weights and drawn batches (each
+    /// trainer derives its own stream from it).
     pub seed: u64,
     /// Gradient steps (paper: 10,000).
     pub steps: usize,
@@ -52,6 +56,7 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// Checks every field's range; the [`TrainError::Config`] names the field.
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |field: &str, why: &str| Err(TrainError::Config(format!("{field} {why}")));
         if self.steps == 0 {
@@ -85,9 +90,14 @@ impl TrainConfig {
 /// What the trainer reports while it runs (the CLI draws a progress bar).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Progress {
+    /// Which trainer: `fe`, `node` or `maml`.
     pub model: &'static str,
+    /// Steps done, from 1.
     pub step: usize,
+    /// Steps in all ([`TrainConfig::steps`]).
     pub total: usize,
+    /// This step's training loss: MSE relative to the mean squared target.
     pub loss: f64,
+    /// The validation loss (same unit) when this step validated, else `None`.
     pub validation: Option<f64>,
 }

@@ -17,6 +17,8 @@ use rand_chacha::ChaCha8Rng;
 /// Loss terms of one batch.
 #[derive(Debug)]
 pub struct FeLoss {
+    /// The scalar to backpropagate: query MSE, basis-norm regulariser and
+    /// (with one) the average function's MSE, all relative to the mean squared target.
     pub total: Tensor,
     /// Query MSE relative to the mean squared target.
     pub relative_mse: f64,
@@ -25,10 +27,16 @@ pub struct FeLoss {
 /// Everything the FE loss needs besides the data.
 #[derive(Debug)]
 pub struct FeNet {
+    /// The k basis MLPs.
     pub bases: Stacked,
+    /// The average function (one MLP), if the architecture has one; the
+    /// bases then fit what it leaves.
     pub average: Option<Stacked>,
+    /// Mean squared target: every loss is divided by it.
     pub y_scale: f64,
+    /// Ridge on the Gram matrix: coefficients solve `(G + lambda I) alpha = F`.
     pub lambda: f64,
+    /// Weight of the basis-norm regulariser ([`TrainConfig::basis_norm_weight`]).
     pub basis_norm_weight: f64,
 }
 

@@ -13,6 +13,8 @@
 //! Randomness comes from the seed in [`TrainConfig`]; progress is reported
 //! through a callback so the caller decides how to show it.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod fe;
 pub mod maml;
@@ -28,14 +30,22 @@ pub use samples::FunctionData;
 
 use thiserror::Error;
 
+/// Why training, or building a MAML adapter, failed.
 #[derive(Debug, Error)]
 pub enum TrainError {
+    /// A setting is out of range or does not fit the trainer (a
+    /// [`TrainConfig`] field, the architecture's kind, a MAML manifest or
+    /// buffer); the message names it.
     #[error("invalid training configuration: {0}")]
     Config(String),
+    /// The data cannot be trained on: no functions or samples, arrays of the
+    /// wrong length, non-finite values or dims that disagree with the architecture.
     #[error("invalid training data: {0}")]
     Data(String),
+    /// The architecture or model was refused by `grip_fe`, or evaluating it failed.
     #[error(transparent)]
     Model(#[from] grip_fe::ModelError),
+    /// A candle operation failed, or training diverged (a non-finite gradient norm).
     #[error("tensor computation failed: {0}")]
     Tensor(#[from] candle_core::Error),
 }
@@ -43,7 +53,10 @@ pub enum TrainError {
 /// A trained model with what the trainer learned about it.
 #[derive(Debug, Clone)]
 pub struct Trained {
+    /// The weights at the best validation.
     pub model: grip_fe::Model,
+    /// Their validation loss: MSE relative to [`Trained::y_scale`], on the
+    /// validation functions (the training ones when there are none).
     pub best_validation: f64,
     /// (step, training loss, validation loss) at each validation.
     pub history: Vec<(usize, f64, f64)>,

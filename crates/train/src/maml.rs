@@ -73,6 +73,10 @@ impl Tasks<'_> {
     }
 }
 
+/// Trains the MAML baseline: one MLP (`arch` of kind `Maml`, e.g. from
+/// [`matched_architecture`](crate::node::matched_architecture)) meta-trained by
+/// first-order MAML on batches of tasks; keeps the weights with the best
+/// validation loss after adaptation (on `train` when `validation` is empty).
 pub fn train_maml(
     arch: &Architecture,
     config: &TrainConfig,
@@ -129,6 +133,9 @@ pub struct MamlAdapter {
 }
 
 impl MamlAdapter {
+    /// An adapter from the meta-trained `meta` (with its training's `y_scale`):
+    /// `inner_steps` SGD steps at `inner_learning_rate` on a buffer of the
+    /// `capacity` most recent transitions (at least 1).
     pub fn new(meta: Model, y_scale: f64, inner_steps: usize, inner_learning_rate: f64, capacity: usize) -> Result<Self, TrainError> {
         meta.validate()?;
         if capacity == 0 {
@@ -148,6 +155,7 @@ impl MamlAdapter {
         Self::new(checkpoint.model.clone(), y_scale, config.inner_steps, config.inner_learning_rate, capacity)
     }
 
+    /// SGD steps from the meta weights in each [`adapted`](Self::adapted).
     pub fn inner_steps(&self) -> usize {
         self.inner_steps
     }
@@ -172,6 +180,7 @@ impl MamlAdapter {
         self.buffer.y.extend_from_slice(y);
     }
 
+    /// Forgets the buffered transitions: [`adapted`](Self::adapted) gives the meta model again.
     pub fn reset(&mut self) {
         self.buffer.clear();
     }

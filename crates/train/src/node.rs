@@ -52,6 +52,10 @@ pub(crate) fn single_model(arch: &Architecture, norm: &grip_fe::Normalization, n
     Ok(model)
 }
 
+/// Trains the static neural-ODE baseline: one MLP (`arch` of kind
+/// `NeuralOde`, e.g. from [`matched_architecture`]) on rows pooled over all
+/// functions, as many per step as the FE sees; keeps the weights with the
+/// best validation loss (on `train` when `validation` is empty).
 pub fn train_neural_ode(
     arch: &Architecture,
     config: &TrainConfig,

@@ -4,6 +4,8 @@ use candle_core::backprop::GradStore;
 use candle_core::{Result, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 
+/// Adam (candle's AdamW without weight decay) that first scales the
+/// gradients down to a global norm of at most `clip`.
 #[derive(Debug)]
 pub struct ClippedAdam {
     adam: AdamW,
@@ -12,6 +14,7 @@ pub struct ClippedAdam {
 }
 
 impl ClippedAdam {
+    /// Adam over `vars` at `learning_rate`, clipping the gradient norm to `clip`.
     pub fn new(vars: Vec<Var>, learning_rate: f64, clip: f64) -> Result<Self> {
         // weight_decay 0 makes AdamW plain Adam.
         let params = ParamsAdamW { lr: learning_rate, weight_decay: 0.0, ..Default::default() };

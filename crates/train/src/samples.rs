@@ -9,28 +9,40 @@ use rand::Rng;
 /// `x[r * n..(r + 1) * n]`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct FunctionData {
+    /// The function's name (a terrain, or one mu of Van der Pol); errors cite it.
     pub name: String,
+    /// State dimension n: values per row of `x` and `y`.
     pub state_dim: usize,
+    /// Control dimension m: values per row of `u`.
     pub control_dim: usize,
+    /// Start states, `len() * n` values.
     pub x: Vec<f32>,
+    /// Controls held over each transition, `len() * m` values.
     pub u: Vec<f32>,
+    /// Duration of each transition (s), one per row.
     pub dt: Vec<f32>,
+    /// Targets `x_{t+1} - x_t`, `len() * n` values.
     pub y: Vec<f32>,
 }
 
 impl FunctionData {
+    /// An empty function of these dimensions.
     pub fn new(name: impl Into<String>, state_dim: usize, control_dim: usize) -> Self {
         FunctionData { name: name.into(), state_dim, control_dim, x: vec![], u: vec![], dt: vec![], y: vec![] }
     }
 
+    /// Number of transitions (rows).
     pub fn len(&self) -> usize {
         self.dt.len()
     }
 
+    /// Whether it has no transitions.
     pub fn is_empty(&self) -> bool {
         self.dt.is_empty()
     }
 
+    /// Appends a transition: `x` and `y` of n values, `u` of m (lengths are
+    /// not checked here; [`validate`](Self::validate) does).
     pub fn push(&mut self, x: &[f32], u: &[f32], dt: f32, y: &[f32]) {
         self.x.extend_from_slice(x);
         self.u.extend_from_slice(u);
@@ -38,6 +50,7 @@ impl FunctionData {
         self.y.extend_from_slice(y);
     }
 
+    /// Row `r` as `(x, u, dt, y)`; panics when `r >= len()`.
     pub fn row(&self, r: usize) -> (&[f32], &[f32], f32, &[f32]) {
         let (n, m) = (self.state_dim, self.control_dim);
         (&self.x[r * n..(r + 1) * n], &self.u[r * m..(r + 1) * m], self.dt[r], &self.y[r * n..(r + 1) * n])
@@ -63,13 +76,18 @@ impl FunctionData {
 /// A batch of rows drawn from several functions, laid out function-major.
 #[derive(Debug, Default, Clone)]
 pub struct Batch {
+    /// Start states, n values per row.
     pub x: Vec<f32>,
+    /// Controls, m values per row.
     pub u: Vec<f32>,
+    /// Durations (s), one per row.
     pub dt: Vec<f32>,
+    /// Targets `x_{t+1} - x_t`, n values per row.
     pub y: Vec<f32>,
 }
 
 impl Batch {
+    /// Empties the batch, keeping its allocations.
     pub fn clear(&mut self) {
         self.x.clear();
         self.u.clear();
@@ -77,6 +95,7 @@ impl Batch {
         self.y.clear();
     }
 
+    /// Appends row `r` of `f`.
     pub fn push_row(&mut self, f: &FunctionData, r: usize) {
         let (x, u, dt, y) = f.row(r);
         self.x.extend_from_slice(x);
@@ -92,6 +111,7 @@ impl Batch {
         }
     }
 
+    /// Rows in the batch.
     pub fn rows(&self) -> usize {
         self.dt.len()
     }

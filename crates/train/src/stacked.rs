@@ -12,7 +12,9 @@ use rand::Rng;
 /// `Stacked` holding a clone trains the same weights.
 #[derive(Clone, Debug)]
 pub struct Trunk {
+    /// Weights of each trunk layer, `[1, in, out]`.
     pub weights: Vec<Var>,
+    /// Biases of each trunk layer, `[1, 1, out]`.
     pub biases: Vec<Var>,
     activation: Activation,
 }
@@ -31,6 +33,7 @@ impl Trunk {
         Ok(Trunk { weights, biases, activation: arch.activation })
     }
 
+    /// Its variables (weights, then biases), for the optimiser.
     pub fn vars(&self) -> Vec<Var> {
         self.weights.iter().chain(&self.biases).cloned().collect()
     }
@@ -56,10 +59,15 @@ impl Trunk {
     }
 }
 
+/// M MLPs of one architecture as candle variables, layer by layer, with the
+/// architecture's normalisation, output scale and integrator.
 #[derive(Debug)]
 pub struct Stacked {
+    /// M: how many MLPs are stacked (k bases, one, or a copy per MAML task).
     pub count: usize,
+    /// Weights of each of the MLPs' own layers (with a trunk, the head's), `[M, in, out]`.
     pub weights: Vec<Var>,
+    /// Biases of each layer, `[M, 1, out]`.
     pub biases: Vec<Var>,
     /// The shared trunk in front of these layers (then only output heads).
     pub trunk: Option<Trunk>,
@@ -74,15 +82,19 @@ pub struct Stacked {
 /// Inputs shared by every MLP in a forward pass.
 #[derive(Debug)]
 pub struct Rows {
+    /// Start states, not normalised: `[R, n]` (`[M, R, n]` from [`Rows::blocks`]).
     pub x: Tensor, // [R, n]
     /// Normalised controls `[1 | M, R, m]` (shared by all MLPs, or one block each).
     pub u: Tensor,
     /// `[1 | M, R, 1]`
     pub dt: Tensor,
+    /// R: rows per MLP.
     pub count: usize,
 }
 
 impl Rows {
+    /// Rows shared by every MLP of `stacked` from flat `x` (R x n), `u` (R x m)
+    /// and `dt` (R, s); the controls are normalised with `stacked`'s statistics.
     pub fn new(stacked: &Stacked, x: &[f32], u: &[f32], dt: &[f32], n: usize, m: usize) -> Result<Self> {
         let r = dt.len();
         let dev = Device::Cpu;

@@ -7,6 +7,8 @@
 //! a robot driving onto ice accelerates, brakes and turns worse, which is
 //! what the estimator has to discover. No I/O, no async.
 
+#![warn(missing_docs)]
+
 pub mod scenario;
 pub mod skid;
 

@@ -10,12 +10,28 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use thiserror::Error;
 
+/// Why a scenario could not be loaded.
 #[derive(Debug, Error)]
 pub enum ScenarioError {
+    /// The file could not be read.
     #[error("reading scenario {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        /// The file, as given.
+        path: String,
+        /// Why reading it failed.
+        source: std::io::Error,
+    },
+    /// Not JSON, or not the scenario format (a missing, unknown or mistyped
+    /// field).
     #[error("scenario {path}: {source}")]
-    Parse { path: String, source: serde_json::Error },
+    Parse {
+        /// The file, or whatever name the text was given.
+        path: String,
+        /// serde's account of what is wrong, with line and column.
+        source: serde_json::Error,
+    },
+    /// Parsed, but a value is out of range or inconsistent; the message names
+    /// the field (`robots[1].start`).
     #[error("scenario: {0}")]
     Invalid(String),
 }
@@ -28,29 +44,39 @@ pub enum ScenarioError {
 #[serde(deny_unknown_fields)]
 #[schemars(extend("dependentRequired" = { "min": ["max"], "max": ["min"] }))]
 pub struct Region {
+    /// Terrain name (key-safe), e.g. `grass` or `ice`: the region's label.
     #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub terrain: String,
     /// Coulomb friction coefficient of wheel on ground.
     #[schemars(extend("exclusiveMinimum" = 0.0), range(max = 2.0))]
     pub friction: f64,
+    /// Lower-left corner (x, y) of the rectangle, world frame (m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min: Option<[f64; 2]>,
+    /// Upper-right corner (x, y) of the rectangle, world frame (m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max: Option<[f64; 2]>,
+    /// Vertices (x, y) of a simple polygon, world frame (m); at least 3.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schemars(length(min = 3))]
     pub polygon: Option<Vec<[f64; 2]>>,
 }
 
 impl Region {
+    /// An axis-aligned rectangle of `terrain` from corner `min` to corner `max`
+    /// (world frame, m).
     pub fn rect(terrain: &str, friction: f64, min: [f64; 2], max: [f64; 2]) -> Self {
         Region { terrain: terrain.into(), friction, min: Some(min), max: Some(max), polygon: None }
     }
 
+    /// A region without a shape, covering everywhere: what the ground is.
     pub fn everywhere(terrain: &str, friction: f64) -> Self {
         Region { terrain: terrain.into(), friction, min: None, max: None, polygon: None }
     }
 
+    /// Whether the point (x, y) (world frame, m) lies in the region: a
+    /// rectangle includes its edges, a polygon follows the even-odd rule, a
+    /// region without a shape contains every point.
     pub fn contains(&self, x: f64, y: f64) -> bool {
         match (&self.min, &self.max, &self.polygon) {
             (Some(lo), Some(hi), _) => x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1],
@@ -116,8 +142,10 @@ pub struct FrictionChange {
     /// Sim time (s) from which the change holds.
     #[schemars(range(min = 0.0))]
     pub at: f64,
+    /// The terrain whose regions change; it must be the ground's or a region's.
     #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub terrain: String,
+    /// The new friction coefficient, in (0, 2].
     #[schemars(extend("exclusiveMinimum" = 0.0), range(max = 2.0))]
     pub friction: f64,
 }
@@ -126,18 +154,24 @@ pub struct FrictionChange {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Obstacle {
+    /// Centre (x, y) of the disc, world frame (m).
     pub center: [f64; 2],
+    /// Radius of the disc (m), > 0.
     #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub radius: f64,
 }
 
+/// One robot of a scenario: its name, start pose and route.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSpec {
+    /// Robot name (key-safe), unique in the scenario.
     #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub name: String,
     /// x, y, yaw.
     pub start: [f64; 3],
+    /// Waypoints (x, y) in the world frame (m), driven to in order: the
+    /// robot's goal.
     pub waypoints: Vec<[f64; 2]>,
     /// Seconds after start-up before the robot's goal is given.
     #[serde(default)]
@@ -155,30 +189,39 @@ pub struct RobotSpec {
 /// weighs 18 kg; its payload limit is 20 kg).
 pub const MAX_PAYLOAD: f64 = 50.0;
 
+/// A scenario file: the ground, terrain regions, obstacles, robots and friction
+/// changes over time.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// Scenario name (key-safe).
     #[schemars(regex(pattern = NAME_PATTERN), length(min = 1, max = MAX_NAME_LEN))]
     pub name: String,
     /// Terrain where no region applies.
     pub ground: Region,
+    /// Terrain regions over the ground; later ones win where they overlap.
     #[serde(default)]
     pub regions: Vec<Region>,
+    /// Discs to keep out of; a `Collision` names one by its index here.
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    /// The robots, at least one.
     #[schemars(length(min = 1))]
     pub robots: Vec<RobotSpec>,
+    /// Friction changes in place at given sim times ([`Scenario::friction_at`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub friction_changes: Vec<FrictionChange>,
 }
 
 impl Scenario {
+    /// Parses and validates a scenario; `path` only names the source in errors.
     pub fn from_json(text: &str, path: &str) -> Result<Self, ScenarioError> {
         let s: Scenario = serde_json::from_str(text).map_err(|source| ScenarioError::Parse { path: path.to_owned(), source })?;
         s.validate()?;
         Ok(s)
     }
 
+    /// Reads, parses and validates the scenario file at `path`.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let p = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io { path: p.clone(), source })?;
@@ -248,6 +291,7 @@ impl Scenario {
         changed.max_by(|a, b| a.at.total_cmp(&b.at)).map_or(region.friction, |c| c.friction)
     }
 
+    /// The robot named `name`, if the scenario has one.
     pub fn robot(&self, name: &str) -> Option<&RobotSpec> {
         self.robots.iter().find(|r| r.name == name)
     }

@@ -11,10 +11,12 @@ use serde::{Deserialize, Serialize};
 
 const G: f64 = 9.81;
 
+/// Parameters of [`SkidSteer`]; the default is roughly a Clearpath Jackal.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SkidParams {
     /// Motor time constants (s) for speed and yaw rate.
     pub tau_v: f64,
+    /// Yaw-rate motor time constant (s).
     pub tau_w: f64,
     /// Yaw acceleration available per unit of friction (rad/s^2 per mu):
     /// skid-steer turning needs the wheels to slide sideways.
@@ -23,6 +25,7 @@ pub struct SkidParams {
     pub lateral_damping: f64,
     /// Command limits.
     pub max_speed: f64,
+    /// Largest yaw-rate command (rad/s); larger ones are clamped.
     pub max_yaw_rate: f64,
     /// Integration substep (s).
     pub substep: f64,
@@ -46,16 +49,27 @@ impl Default for SkidParams {
 /// World pose and body-frame velocity.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct VehicleState {
+    /// Position along the world x axis (m).
     pub x: f64,
+    /// Position along the world y axis (m).
     pub y: f64,
+    /// Heading (rad), counter-clockwise from the world x axis;
+    /// [`SkidSteer::step`] wraps it to `[-pi, pi)`.
     pub yaw: f64,
+    /// Forward velocity (m/s) in the body frame.
     pub vx: f64,
+    /// Lateral velocity (m/s) in the body frame, positive to the left: the
+    /// sideways slip.
     pub vy: f64,
+    /// Yaw rate (rad/s), counter-clockwise positive.
     pub wz: f64,
 }
 
+/// The analytic skid-steer plant: advances a [`VehicleState`] with a command
+/// (v, w) held and the friction coefficient under the robot.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SkidSteer {
+    /// The vehicle's time constants, authority and limits.
     pub params: SkidParams,
 }
 
@@ -64,6 +78,7 @@ fn clamp_abs(v: f64, limit: f64) -> f64 {
 }
 
 impl SkidSteer {
+    /// A plant with `params`.
     pub fn new(params: SkidParams) -> Self {
         SkidSteer { params }
     }

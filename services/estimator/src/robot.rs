@@ -1,6 +1,10 @@
 //! One robot's estimator: predict before update, RLS on alpha, terrain
 //! segments (from labels, or from a run of gated innovations when there
 //! are none), contributions for the registry and seeds from it.
+//!
+//! One file: one type without I/O, `RobotEstimator`, with its config and
+//! result types; about 300 of the lines are tests that drive it through
+//! terrain changes, restarts, handovers and refusals.
 
 use grip_fe::{Checkpoint, PhiWorkspace};
 use grip_proto::msg::*;

@@ -1,4 +1,8 @@
 //! The Zenoh side of ingest: one task per process, any number of robots.
+//!
+//! One file: the options, the loop and its `--record` recorder are one
+//! service, and `Ingest::step` hands the recorder each outcome of the
+//! transition builder, so the two change together.
 
 use anyhow::{anyhow, bail, Result};
 use clap::Args;

@@ -6,6 +6,9 @@
 use grip_mppi::Cost;
 use grip_world::Obstacle;
 
+/// Weights of [`GoalCost`]'s terms, with the obstacle margin and speed
+/// limit they start at. With the default `goal`, one cost unit is about one
+/// metre from the waypoint for one step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CostWeights {
     /// Per metre of distance to the waypoint, every step.
@@ -14,11 +17,13 @@ pub struct CostWeights {
     pub terminal: f32,
     /// Per step spent inside an obstacle's radius plus `obstacle_margin`.
     pub collision: f32,
+    /// Metres added to every obstacle's radius for `collision` (default 0.3).
     pub obstacle_margin: f32,
     /// Per (m/s)^2 + (rad/s)^2 of command, every step.
     pub control: f32,
     /// Planar speed (m/s) above which `speed` applies per (m/s)^2 of excess.
     pub speed_limit: f32,
+    /// Per (m/s)^2 of planar speed above `speed_limit`, every step.
     pub speed: f32,
 }
 
@@ -31,13 +36,17 @@ impl Default for CostWeights {
 /// Cost over world-frame states `[x, y, yaw, vx, vy, wz]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GoalCost {
+    /// The waypoint driven to, world frame (m).
     pub waypoint: [f32; 2],
     /// (centre, radius + margin).
     discs: Vec<([f32; 2], f32)>,
+    /// The weights, as given to [`GoalCost::new`].
     pub weights: CostWeights,
 }
 
 impl GoalCost {
+    /// The cost of driving to `waypoint` (world frame, m) past `obstacles`,
+    /// each widened by `weights.obstacle_margin`.
     pub fn new(waypoint: [f64; 2], obstacles: &[Obstacle], weights: CostWeights) -> Self {
         let discs =
             obstacles.iter().map(|o| ([o.center[0] as f32, o.center[1] as f32], o.radius as f32 + weights.obstacle_margin)).collect();

@@ -7,8 +7,11 @@ use std::time::Duration;
 /// `stopped.<label>` counter; [`StopReason::message`] goes in the plan summary.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StopReason {
+    /// No odometry has arrived for the robot.
     NoOdometry,
+    /// The last odometry arrived longer ago than `--stale-after`.
     StaleOdometry,
+    /// No goal, or one without waypoints.
     NoGoal,
     /// The model has no average function and no estimate has arrived:
     /// alpha = 0 would predict no motion at all.
@@ -22,6 +25,7 @@ pub enum StopReason {
 }
 
 impl StopReason {
+    /// The reason's short name, as in the `stopped.<label>` counter.
     pub fn label(self) -> &'static str {
         match self {
             StopReason::NoOdometry => "no_odometry",
@@ -33,6 +37,7 @@ impl StopReason {
         }
     }
 
+    /// The reason in words, for the plan summary's `Stopped` status.
     pub fn message(self) -> &'static str {
         match self {
             StopReason::NoOdometry => "no odometry yet",
@@ -45,15 +50,19 @@ impl StopReason {
     }
 }
 
+/// What [`decide`] tells the loop to do this tick.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Decision {
+    /// Hold the robot still (a zero command) for this reason.
     Stop(StopReason),
     /// Within tolerance of the last waypoint.
     Reached {
+        /// Index of the last waypoint in the goal.
         waypoint: usize,
     },
     /// Plan towards `waypoint` (earlier ones are reached).
     Drive {
+        /// Index of the waypoint to plan towards.
         waypoint: usize,
     },
 }
@@ -63,9 +72,11 @@ pub enum Decision {
 pub struct Situation<'a> {
     /// Time since the last odometry arrived (local clock), if any did.
     pub odom_age: Option<Duration>,
+    /// Odometry older than this stops the robot (`--stale-after`).
     pub stale_after: Duration,
     /// World position from that odometry.
     pub position: [f64; 2],
+    /// The robot's current goal, if it has one.
     pub goal: Option<&'a Goal>,
     /// Index of the waypoint driven to last tick.
     pub waypoint: usize,
@@ -118,6 +129,8 @@ pub struct PlantClock {
 }
 
 impl PlantClock {
+    /// Takes an odometry sample's `seq` and `stamp` (plant clock, s); a
+    /// `seq` lower than the last starts a new run.
     pub fn observe(&mut self, seq: u64, stamp: f64) {
         if let Some((seq0, stamp0)) = self.last {
             if seq < seq0 {

@@ -29,6 +29,8 @@
 //! gauges `iteration_ms.last`, `iteration_ms.max`. Health turns degraded
 //! when an iteration takes longer than the period.
 
+#![warn(missing_docs)]
+
 pub mod cost;
 pub mod decide;
 pub mod options;

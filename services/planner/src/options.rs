@@ -36,6 +36,8 @@ pub enum Uncertainty {
 }
 
 impl Uncertainty {
+    /// The method's name as `--uncertainty` spells it (`_` for `-`), as
+    /// logged and reported in `PlanSummary::uncertainty`.
     pub fn label(self) -> &'static str {
         match self {
             Uncertainty::Ignore => "ignore",
@@ -51,6 +53,8 @@ impl Uncertainty {
     }
 }
 
+/// Command-line options of the planner service ([`PlannerOptions::new`] for
+/// the defaults in code).
 #[derive(Args, Clone, Debug)]
 pub struct PlannerOptions {
     /// Checkpoint directory of the dynamics model (weights.safetensors + manifest.json).
@@ -247,14 +251,17 @@ impl PlannerOptions {
         Duration::try_from_secs_f64(1.0 / self.rate).unwrap_or(Duration::from_millis(100)).max(Duration::from_millis(1))
     }
 
+    /// `--lockstep-wait` as a duration (zero where it is not one).
     pub fn lockstep_wait(&self) -> Duration {
         Duration::try_from_secs_f64(self.lockstep_wait).unwrap_or(Duration::ZERO)
     }
 
+    /// `--stale-after` as a duration (zero where it is not one).
     pub fn stale_after(&self) -> Duration {
         Duration::try_from_secs_f64(self.stale_after).unwrap_or(Duration::ZERO)
     }
 
+    /// `--coeffs-max-age` as a duration (zero where it is not one).
     pub fn coeffs_max_age(&self) -> Duration {
         Duration::try_from_secs_f64(self.coeffs_max_age).unwrap_or(Duration::ZERO)
     }
@@ -296,6 +303,8 @@ impl PlannerOptions {
         Ok(config)
     }
 
+    /// The cost weights: the defaults with `--obstacle-margin` and
+    /// `--speed-limit` applied.
     pub fn cost_weights(&self) -> CostWeights {
         CostWeights { obstacle_margin: self.obstacle_margin, speed_limit: self.speed_limit, ..CostWeights::default() }
     }

@@ -11,6 +11,11 @@
 //! ends when an estimator or adapter is there, and the command carries the
 //! sample's stamp, which is what the simulated plant waits for before it
 //! steps.
+//!
+//! One file: one loop per robot; `Robot` (about 540 lines) holds the state
+//! its handlers share, `Worker` is the part of it moved to a blocking
+//! thread, and `run` and `supervise` only start and watch those loops (the
+//! decisions, the cost and the options are modules of their own).
 
 use crate::cost::{CostWeights, GoalCost};
 use crate::decide::{decide, Decision, PlantClock, Situation, StopReason};

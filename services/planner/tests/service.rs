@@ -3,6 +3,10 @@
 //! state change, drives once it has everything, stops on stale odometry and
 //! reports a reached goal; behind a MAML model it drives with the adapted
 //! weights it is sent, once they pass its checks.
+//!
+//! One file: each file under `tests/` is a test binary of its own that
+//! links zenoh again, so these nine tests of the running service share one
+//! binary and the odometry, estimate and scenario fixtures at its top.
 #![allow(clippy::unwrap_used)]
 
 mod common;

@@ -26,16 +26,33 @@ use thiserror::Error;
 /// Why a fusion function refused its inputs.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum FusionError {
+    /// An input has the wrong length: a covariance that is not `k x k`,
+    /// estimates of different `k`, or `phi` rows not as wide as `alpha`.
     #[error("{what} has {got} elements, expected {expected}")]
-    DimensionMismatch { what: &'static str, expected: usize, got: usize },
+    DimensionMismatch {
+        /// Which input, e.g. `"covariance"` or `"alpha"`.
+        what: &'static str,
+        /// Elements it should have.
+        expected: usize,
+        /// Elements it has.
+        got: usize,
+    },
+    /// The named input has no elements (`alpha`, `y`, or no reports at all).
     #[error("{0} is empty")]
     Empty(&'static str),
+    /// The named input or result holds a NaN or an infinity (or, for an
+    /// extra variance, is negative).
     #[error("{0} contains a non-finite number")]
     NotFinite(&'static str),
+    /// The named covariance differs from its transpose by more than
+    /// rounding: `1e-9 (1 + max |P_ij|)`.
     #[error("{0} is not symmetric")]
     NotSymmetric(&'static str),
+    /// The named matrix has no Cholesky factor, so it cannot be a
+    /// covariance (or inverted as one).
     #[error("{0} is not positive definite")]
     NotPositiveDefinite(&'static str),
+    /// The gate probability is not strictly between 0 and 1.
     #[error("gate probability {0} is outside (0, 1)")]
     BadProbability(f64),
 }
@@ -76,9 +93,11 @@ impl Estimate {
         Ok(Estimate { alpha: DVector::from_column_slice(alpha), cov })
     }
 
+    /// Number of coefficients (the length of `alpha`).
     pub fn k(&self) -> usize {
         self.alpha.len()
     }
+    /// The coefficient vector, `k` long.
     pub fn alpha(&self) -> &[f64] {
         self.alpha.as_slice()
     }
@@ -86,6 +105,8 @@ impl Estimate {
     pub fn covariance(&self) -> Vec<f64> {
         self.cov.transpose().as_slice().to_vec()
     }
+    /// Trace of the covariance: one number for how uncertain the estimate is
+    /// (smaller is surer).
     pub fn trace(&self) -> f64 {
         self.cov.trace()
     }
@@ -107,6 +128,7 @@ pub struct Gate {
 }
 
 impl Gate {
+    /// `true` when the estimates agree: `d2` does not exceed `threshold`.
     pub fn consistent(&self) -> bool {
         self.d2 <= self.threshold
     }

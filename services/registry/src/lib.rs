@@ -51,6 +51,8 @@
 //! [`Contribution`]: grip_proto::msg::Contribution
 //! [`ContributionAck`]: grip_proto::msg::ContributionAck
 
+#![warn(missing_docs)]
+
 pub mod fusion;
 pub mod limit;
 pub mod policy;

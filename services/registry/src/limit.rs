@@ -35,6 +35,8 @@ impl RateLimit {
 /// names in; memory stays bounded even then.
 const MAX_TRACKED: usize = 4096;
 
+/// Token buckets for every contributing robot under one [`RateLimit`]; a
+/// robot seen for the first time starts with a full bucket (`burst` tokens).
 #[derive(Debug)]
 pub struct Limiter {
     limit: RateLimit,
@@ -43,6 +45,7 @@ pub struct Limiter {
 }
 
 impl Limiter {
+    /// A limiter that has seen no robot yet.
     pub fn new(limit: RateLimit) -> Self {
         Limiter { limit, buckets: HashMap::new() }
     }
@@ -65,6 +68,7 @@ impl Limiter {
         allowed
     }
 
+    /// The rate and burst this limiter applies to every robot.
     pub fn limit(&self) -> RateLimit {
         self.limit
     }

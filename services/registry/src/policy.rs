@@ -65,6 +65,10 @@
 //!   outliers that disagree with each other, start the forming version
 //!   over instead. Two regimes are never averaged: a report joins only the
 //!   version it is consistent with.
+//!
+//! One file: one decision, `decide`, with the types it reads and returns
+//! and its private helpers, all without I/O; the model above documents it,
+//! and about 340 of the lines are tests, one or more for each mechanism.
 
 use crate::fusion::{consistency_gate, random_effects_mean, Estimate, FusionError};
 use grip_proto::msg::{Contribution, FusedReport, RegistryEntry};
@@ -79,6 +83,8 @@ pub const DRIFT_GAIN: f64 = 0.2;
 /// claims knowledge no odometry gives or knows nothing, and inverting it
 /// (the gate, the fusion) would lose all precision or overflow.
 pub const VARIANCE_RANGE: (f64, f64) = (1e-12, 1e6);
+/// Largest ratio of a contribution covariance's largest to smallest
+/// eigenvalue (see [`VARIANCE_RANGE`]).
 pub const MAX_CONDITION: f64 = 1e12;
 
 /// Reports one robot keeps in an entry: its latest segments. A robot's
@@ -164,38 +170,59 @@ impl Policy {
 /// `"<label>: <detail>"`; [`Rejection::label_of`] reads the label back.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Rejection {
+    /// The contribution's model is not among [`Policy::models`] (a list
+    /// that is not empty).
     UnknownModel(ModelId),
+    /// The contribution rests on fewer transitions than [`Policy::min_samples`].
     TooFewSamples {
+        /// Transitions the contribution is based on.
         samples: u64,
+        /// Fewest the policy accepts.
         min: u64,
     },
+    /// The contribution's `k` differs from that of the entry, or of the
+    /// model's other entries.
     DimensionMismatch {
+        /// Coefficients the model's entries have.
         expected: usize,
+        /// Coefficients the contribution has.
         got: usize,
     },
+    /// The contribution's `(alpha, P)` failed [`Estimate::new`]'s checks
+    /// (non-finite, asymmetric or not positive definite); the text says which.
     NotPositiveDefinite(String),
     /// Eigenvalues or condition number outside [`VARIANCE_RANGE`], [`MAX_CONDITION`].
     ImplausibleCovariance(String),
     /// Refused by the gate against the current version; kept as evidence
     /// for a new one (`evidence` of `needed` so far).
     Inconsistent {
+        /// Squared Mahalanobis distance to the mean of the entry's other reports.
         d2: f64,
+        /// The chi-square quantile `d2` exceeded.
         threshold: f64,
+        /// The gate probability the quantile is for ([`Policy::gate_probability`]).
         probability: f64,
+        /// Contributions in the forming version, this one included.
         evidence: u64,
+        /// Contributions that make it the new version ([`Policy::version_after`]).
         needed: u64,
     },
     /// Failed message validation (for contributions that did not come through `decode`).
     Invalid(String),
     /// The payload names another robot than the key it was sent on.
     WrongRobot {
+        /// The key expression the contribution arrived on.
         key: String,
+        /// The robot the contribution names.
         payload: String,
     },
     /// The robot sent more than its rate limit allows; nothing was read or stored.
     RateLimited {
+        /// The robot that was refused.
         robot: String,
+        /// Its sustained limit, contributions per second.
         per_second: f64,
+        /// Its burst allowance, contributions.
         burst: f64,
     },
 }
@@ -214,6 +241,8 @@ impl Rejection {
         "rate_limited",
     ];
 
+    /// The reason's short name (one of [`Rejection::LABELS`]), used in
+    /// counters (`contributions.rejected.<label>`) and at the start of the text.
     pub fn label(&self) -> &'static str {
         match self {
             Rejection::UnknownModel(_) => "unknown_model",
@@ -262,6 +291,8 @@ impl fmt::Display for Rejection {
 /// random-effects mean of.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Belief {
+    /// The version as stored and served: the mean `(alpha, P)`, its
+    /// revision, drift, spread and contributors.
     pub entry: RegistryEntry,
     /// Oldest received first. Empty for an entry stored before reports were
     /// kept: it then stands for one report of its own ([`EARLIER_ENTRY`]).
@@ -298,18 +329,26 @@ impl TerrainState {
 /// What to do with a contribution.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Decision {
+    /// No entry yet: this belief, from the contribution alone, is the first
+    /// version.
     Create(Belief),
+    /// The contribution passed the gate (or only grew the entry's one
+    /// report): this belief, its report included, replaces the current version.
     Fuse(Belief),
     /// Not fused. `forming`: the forming version to store now (`None`:
     /// leave it as it is).
     Reject {
+        /// Why it was not fused.
         rejection: Rejection,
+        /// The forming version to store, if it changed.
         forming: Option<Belief>,
     },
     /// `entry` replaces `retired` as the current version; the forming
     /// version is used up.
     NewVersion {
+        /// The new current version (version number one higher).
         entry: Belief,
+        /// The version it replaces, for the history.
         retired: RegistryEntry,
     },
 }

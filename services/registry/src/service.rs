@@ -13,6 +13,11 @@
 //! query only after that commit. An idle registry commits each
 //! contribution alone, as soon as it arrives; under load the batches grow
 //! by themselves while the last commit is on disk, with no timer.
+//!
+//! One file: the four queryables and the committer share one private
+//! `Shared` (store, limiter, health) and its `blocking` store calls, and
+//! the options are what `run` builds it from; the decisions and the storage
+//! themselves are `policy` and `store`.
 
 use crate::fusion::rank;
 use crate::limit::{Limiter, RateLimit};
@@ -133,6 +138,8 @@ fn parse_probability(s: &str) -> Result<f64, String> {
 }
 
 impl RegistryOptions {
+    /// The acceptance rules these options set (not yet validated: see
+    /// [`Policy::validate`]).
     pub fn policy(&self) -> Policy {
         Policy {
             models: self.models.clone(),
@@ -145,6 +152,8 @@ impl RegistryOptions {
         }
     }
 
+    /// The per-robot limit from `--rate-limit` and `--rate-burst` (not yet
+    /// validated: see [`RateLimit::validate`]).
     pub fn rate_limit(&self) -> RateLimit {
         RateLimit { per_second: self.rate_limit, burst: self.rate_burst }
     }

@@ -22,6 +22,12 @@
 //! same for many contributions in one transaction and one fsync (group
 //! commit): the service batches whatever has queued while the last commit
 //! was on disk.
+//!
+//! One file: for now; the redb backend (`Store`, `Tables`, the table
+//! definitions) could move to `store/redb.rs` beside `store/etcd.rs`,
+//! leaving here what both backends share (`StoreError`, `Readable`, the
+//! keys, `EntryTxn` and `apply_one`, `Backend`); about 320 of the lines are
+//! tests of the redb store.
 
 use crate::fusion::FusionError;
 use crate::policy::{decide, Belief, Decision, Policy, TerrainState};
@@ -59,46 +65,81 @@ fn reports_slot(forming: bool) -> u8 {
 /// are rejections inside a successful [`ContributionAck`]).
 #[derive(Debug, Error)]
 pub enum StoreError {
+    /// The database file could not be created, opened or given its tables.
     #[error("registry database {path}: {source}")]
     Open {
+        /// The database file.
         path: PathBuf,
+        /// redb's error.
         #[source]
         source: Box<redb::Error>,
     },
+    /// A redb transaction or table operation failed.
     // Boxed: redb's error is large and most results here are small.
     #[error("registry database: {0}")]
     Db(#[source] Box<redb::Error>),
+    /// A stored value does not decode as the message its table holds.
     #[error("stored value at {key} is unreadable: {source}")]
     Corrupt {
+        /// Where the value is: `<model>/<terrain>`, and the record in tables
+        /// other than the entries (e.g. `<model>/<terrain>#<seq>` in the history).
         key: String,
+        /// Why it did not decode.
         #[source]
         source: DecodeError,
     },
+    /// A stored key is not `<model>/<terrain>` with a valid model id.
     #[error("stored key {0:?} is not <model>/<terrain>")]
     BadKey(String),
+    /// A stored entry decoded but the fusion arithmetic refused it (the
+    /// registry's fault, not the contributor's).
     #[error("stored entry {key} cannot be fused: {source}")]
     Unusable {
+        /// The entry's key, `<model>/<terrain>`.
         key: String,
+        /// What the arithmetic refused.
         #[source]
         source: FusionError,
     },
+    /// A step outside the database failed: reading or writing a snapshot,
+    /// backup or import file, or (etcd) finding no tokio runtime for the client.
     #[error("{what}: {source}")]
     Io {
+        /// What was being done, e.g. `"writing the snapshot"`.
         what: String,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A snapshot line is not valid JSON of a [`SnapshotLine`], or its value
+    /// fails the wire checks; an import stops at the first.
     #[error("snapshot line {line}: {why}")]
-    BadSnapshot { line: usize, why: String },
+    BadSnapshot {
+        /// The line's number, from 1.
+        line: usize,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// Connecting to an etcd node, or a request to one, failed (e.g. it did
+    /// not answer within the timeout).
     #[cfg(feature = "etcd")]
     #[error("registry store: {what}: {source}")]
     Remote {
+        /// What was being done, e.g. `"reading an entry"`.
         what: String,
+        /// etcd's client error.
         #[source]
         source: Box<etcd_client::Error>,
     },
+    /// With etcd: the entry's compare-and-swap commit lost to another
+    /// registry every time it was tried; the contribution was not stored.
     #[error("entry {key}: another registry changed it first {attempts} times in a row")]
-    Contended { key: String, attempts: u32 },
+    Contended {
+        /// The entry's key, `<model>/<terrain>`.
+        key: String,
+        /// Commits tried.
+        attempts: u32,
+    },
     /// A batch's contribution that was not committed because the store failed for the batch.
     #[error("registry store: {0}")]
     Failed(String),
@@ -130,7 +171,9 @@ fn parse<M: Message>(key: &str, bytes: &[u8]) -> Result<M> {
 /// could not be read (skipped, so one bad value hides nothing else).
 #[derive(Debug)]
 pub struct Readable<T> {
+    /// The values that could be read, in the read's order.
     pub items: Vec<T>,
+    /// One error for each value that could not be read.
     pub unreadable: Vec<StoreError>,
 }
 
@@ -279,6 +322,7 @@ impl Store {
         value.map(|v| parse(&format!("{key} (reports)"), v.value())).transpose()
     }
 
+    /// The current version of one (model, terrain), if it has an entry.
     pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
         let key = entry_key(model, terrain);
         let txn = self.db.begin_read().map_err(db)?;
@@ -344,6 +388,7 @@ impl Store {
         entries.len().map_err(db)
     }
 
+    /// Whether the store holds no entry (history may still exist).
     pub fn is_empty(&self) -> Result<bool> {
         Ok(self.len()? == 0)
     }
@@ -354,7 +399,9 @@ impl Store {
 /// (`EtcdStore`, with the `etcd` feature). The service reads and writes through this alone.
 #[derive(Debug)]
 pub enum Backend {
+    /// A redb file on this machine, served by this registry alone.
     Redb(Store),
+    /// An etcd cluster, shared by every registry process pointed at it.
     // Boxed: etcd's client is large beside redb's handle.
     #[cfg(feature = "etcd")]
     Etcd(Box<EtcdStore>),
@@ -371,6 +418,8 @@ impl Backend {
             Backend::Etcd(s) => Ok(s.apply_batch_at(batch, policy, now)),
         }
     }
+    /// Every entry, or every entry of one model, in key order; unreadable
+    /// ones are skipped and reported ([`Store::list`]).
     pub fn list(&self, model: Option<&ModelId>) -> Result<Readable<RegistryEntry>> {
         match self {
             Backend::Redb(s) => s.list(model),
@@ -378,6 +427,7 @@ impl Backend {
             Backend::Etcd(s) => s.list(model),
         }
     }
+    /// One (model, terrain)'s history records, oldest first ([`Store::history`]).
     pub fn history(&self, model: &ModelId, terrain: &str) -> Result<Readable<ContributionRecord>> {
         match self {
             Backend::Redb(s) => s.history(model, terrain),
@@ -385,6 +435,7 @@ impl Backend {
             Backend::Etcd(s) => s.history(model, terrain),
         }
     }
+    /// Every (model, terrain) with a history, entry or not ([`Store::history_keys`]).
     pub fn history_keys(&self) -> Result<Vec<(ModelId, String)>> {
         match self {
             Backend::Redb(s) => s.history_keys(),
@@ -392,6 +443,7 @@ impl Backend {
             Backend::Etcd(s) => s.history_keys(),
         }
     }
+    /// Number of entries (current versions).
     pub fn len(&self) -> Result<u64> {
         match self {
             Backend::Redb(s) => s.len(),
@@ -399,6 +451,7 @@ impl Backend {
             Backend::Etcd(s) => s.len(),
         }
     }
+    /// Whether the store holds no entry.
     pub fn is_empty(&self) -> Result<bool> {
         Ok(self.len()? == 0)
     }

@@ -19,7 +19,12 @@ use serde_json::{json, Value};
 
 /// The certificate common names of the fleet's fixed roles.
 pub const REGISTRY: &str = "registry";
+/// Operators' common name: they read state, health and the registry and
+/// send goals, but publish no commands, coefficients or contributions.
 pub const OPERATOR: &str = "operator";
+/// The fleet router's common name, which an on-board router sees as its
+/// uplink (allowed anything on the fleet's keys); also the fleet router's
+/// health service and instance.
 pub const ROUTER: &str = "router";
 /// The HTTP gateway's process (`grip-router --gateway-only`, on a network
 /// robots do not join); also its health and liveliness instance.
@@ -165,13 +170,22 @@ fn operator_rights(keys: &Keys) -> (Allowances, Allowances) {
 /// `<robot>-<service>` ([`onboard_identity`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OnboardService {
+    /// The robot (or its simulator): publishes odometry, applied commands
+    /// and collisions, and takes `cmd`.
     Plant,
+    /// Turns odometry and applied commands into the estimator's transitions.
     Ingest,
+    /// Adapts the coefficients (RLS), publishes them, answers the robot's
+    /// `state` queries, and asks the registry.
     Estimator,
+    /// Plans from odometry, coefficients (or adapted weights) and goals,
+    /// and publishes `cmd` and `plan`.
     Planner,
 }
 
 impl OnboardService {
+    /// Every on-board service, each given a subject of its own by
+    /// [`onboard_router`].
     pub const ALL: [OnboardService; 4] =
         [OnboardService::Plant, OnboardService::Ingest, OnboardService::Estimator, OnboardService::Planner];
 

@@ -6,6 +6,8 @@
 //! `live` keeps the page's view of the fleet (`FleetView`, no I/O) from the
 //! gateway's subscriptions.
 
+#![warn(missing_docs)]
+
 pub mod access;
 pub mod live;
 pub mod metrics;
@@ -23,6 +25,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
+/// Command-line options of the router process.
 #[derive(Clone, Debug, Args)]
 pub struct RouterOptions {
     /// Serve the read-only HTTP gateway on this address (e.g. 0.0.0.0:8000):

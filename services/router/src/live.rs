@@ -13,6 +13,11 @@
 //! Robots publish at 10-50 Hz; the page gets at most one update per tick
 //! with the last value of each, so what a browser receives grows with the
 //! number of robots, not with their rates (docs/operators.md measures it).
+//!
+//! One file: `Live` is the thin I/O shell of `FleetView` (subscriptions, a
+//! poll and the tick, each taking the view's lock to call into it), and the
+//! frames they send are one format with the page's `web/app.js`; about 200
+//! of the lines are tests of the view.
 
 use grip_proto::msg::{CoeffEstimate, Collision, Health, HealthStatus, Odometry, PlanStatus, PlanSummary, RegistryEntry, UpdateOutcome};
 use grip_proto::Keys;
@@ -32,6 +37,8 @@ pub const POLL: Duration = Duration::from_secs(2);
 pub const WINDOW_S: f64 = 60.0;
 /// Trail points kept per robot, one every [`TRAIL_STEP_M`] of travel.
 pub const TRAIL_POINTS: usize = 400;
+/// Metres of travel between trail points (one is also added wherever the
+/// terrain changes).
 pub const TRAIL_STEP_M: f64 = 0.25;
 /// Seconds of trace P and mean NIS kept per robot, one point a second.
 pub const HISTORY_POINTS: usize = 300;
@@ -156,16 +163,23 @@ impl RobotView {
 /// Ages are `None` before the first message.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RobotMetrics {
+    /// The robot's name.
     pub robot: String,
+    /// Seconds since its last odometry arrived.
     pub odometry_age_s: Option<f64>,
+    /// Seconds since its last coefficient estimate arrived.
     pub estimate_age_s: Option<f64>,
+    /// Seconds since its last plan summary arrived.
     pub plan_age_s: Option<f64>,
     /// The last plan says the planner stopped the robot.
     pub plan_stopped: bool,
+    /// Trace of the last estimate's covariance P (`None` before an estimate).
     pub trace_p: Option<f64>,
+    /// Mean of the finite NIS values over [`WINDOW_S`] (`None` without one).
     pub mean_nis: Option<f64>,
     /// Updates the innovation gate held back over [`WINDOW_S`].
     pub gated: usize,
+    /// Collisions reported since the gateway started watching the robot.
     pub collisions: u64,
 }
 
@@ -182,6 +196,7 @@ pub struct FleetView {
 }
 
 impl FleetView {
+    /// An empty view of fleet `fleet` (the name frames carry).
     pub fn new(fleet: &str) -> Self {
         FleetView { fleet: fleet.to_owned(), ..Default::default() }
     }
@@ -222,6 +237,8 @@ impl FleetView {
         true
     }
 
+    /// Takes a coefficient estimate that arrived at `now` (seconds), adding
+    /// its gate decision and NIS to the window; false for a robot past [`MAX_ROBOTS`].
     pub fn estimate(&mut self, estimate: CoeffEstimate, now: f64) -> bool {
         let Some(robot) = self.robot(&estimate.robot) else { return false };
         robot.decisions.push_back((now, estimate.nis, estimate.outcome));
@@ -231,6 +248,8 @@ impl FleetView {
         true
     }
 
+    /// Takes a plan summary (status, command, a thinned nominal path);
+    /// false for a robot past [`MAX_ROBOTS`].
     pub fn plan(&mut self, plan: &PlanSummary, now: f64) -> bool {
         let (status, reason) = match &plan.status {
             PlanStatus::Driving => ("driving", None),
@@ -251,6 +270,8 @@ impl FleetView {
         true
     }
 
+    /// Takes a collision report (its position kept for the map, the last
+    /// [`COLLISIONS_KEPT`]); false for a robot past [`MAX_ROBOTS`].
     pub fn collision(&mut self, collision: &Collision, now: f64) -> bool {
         let Some(robot) = self.robot(&collision.robot) else { return false };
         robot.collisions.push_back([cm(collision.position[0]), cm(collision.position[1]), now]);
@@ -483,10 +504,12 @@ impl Live {
         (updates, self.snapshot())
     }
 
+    /// A `snapshot` frame of everything now, as JSON text.
     pub fn snapshot(&self) -> String {
         lock(&self.view).snapshot(grip_runtime::unix_now()).to_string()
     }
 
+    /// Every robot as the gateway sees it now, for `/metrics`.
     pub fn robot_metrics(&self) -> Vec<RobotMetrics> {
         lock(&self.view).robot_metrics(grip_runtime::unix_now())
     }

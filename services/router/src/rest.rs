@@ -21,6 +21,10 @@
 //! With a token ([`Gateway::with_token`]) every request must carry
 //! `Authorization: Bearer <token>`, or it is 401 before anything else is
 //! looked at; the router requires one on any address but loopback.
+//!
+//! One file: one axum router over one `Gateway` state, every data handler
+//! behind the same token check; about 215 of the lines are tests that serve
+//! a real gateway and speak plain HTTP/1.1 to it.
 
 use crate::access::operator_reads;
 use crate::live::Live;
@@ -44,6 +48,8 @@ use tokio::sync::broadcast::error::RecvError;
 use zenoh::key_expr::OwnedKeyExpr;
 use zenoh::Session;
 
+/// The HTTP gateway: answers operators' reads over one Zenoh session,
+/// publishes their goals, and serves the live page and `/metrics`.
 #[derive(Clone, Debug)]
 pub struct Gateway {
     session: Session,
@@ -80,6 +86,9 @@ fn same(a: &[u8], b: &[u8]) -> bool {
 }
 
 impl Gateway {
+    /// A gateway on `session` for the fleet of `keys`, without a token;
+    /// `timeout` is how long each Zenoh query waits for replies, and
+    /// `counters` are the router's health counters.
     pub fn new(session: Session, keys: &Keys, counters: Counters, timeout: Duration) -> Self {
         // The patterns are built by Keys from checked names: always valid.
         let readable = operator_reads(keys).into_iter().filter_map(|k| OwnedKeyExpr::autocanonize(k).ok()).collect();
@@ -108,6 +117,8 @@ impl Gateway {
         given.is_some_and(|g| same(g.trim().as_bytes(), token.as_bytes()))
     }
 
+    /// Starts the live view, then serves HTTP on `listener`; returns only
+    /// on an error (the view's start, or the server's).
     pub async fn serve(mut self, listener: tokio::net::TcpListener) -> Result<()> {
         self.live = Some(Live::start(self.session.clone(), self.keys.clone(), self.counters.clone(), self.timeout).await?);
         let app = Router::new()

@@ -9,8 +9,12 @@ use std::path::{Path, PathBuf};
 /// One party's certificate files, signed by the fleet's CA.
 #[derive(Clone, Debug)]
 pub struct Credentials {
+    /// The fleet CA's certificate (PEM), which every peer's must chain to.
     pub ca: PathBuf,
+    /// This party's certificate (PEM); its common name is the identity
+    /// access control knows it by.
     pub cert: PathBuf,
+    /// The certificate's private key (PEM).
     pub key: PathBuf,
 }
 

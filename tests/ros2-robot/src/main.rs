@@ -6,6 +6,10 @@
 //! `Twist`) commands, optionally sends a `geometry_msgs/msg/PoseStamped` goal from a second node,
 //! counts the `nav_msgs/msg/Path` plans it receives, and reports everything as JSON lines on
 //! stdout.
+//!
+//! One file: a test fixture, one process whose parts (options, vehicle, graph report, bridge
+//! key format) all serve the one event loop in `run` (about 245 lines); it is a workspace of its
+//! own, and `humble/` builds this same file for ROS 2 Humble.
 
 use std::collections::BTreeMap;
 use std::io::Write;

@@ -27,6 +27,11 @@
 //! against its own model's manifest elsewhere). Within one registry's
 //! batch, entries that exist are committed in parallel and new terrains
 //! after them, one at a time, so a batch decides as it would one by one.
+//!
+//! One file: one backend, `EtcdStore` (node pinning and failover) and the
+//! `EtcdTxn` through which `apply_one` reads and writes it, whose requests
+//! all go to the node pinned when it began; its tests need a live etcd
+//! cluster and are in `tests/etcd.rs`.
 
 use super::{apply_one, entry_key, parse, split_key, EntryTxn, Readable, Result, StoreError};
 use crate::policy::Policy;
@@ -323,16 +328,20 @@ impl EtcdStore {
         Some(chunk.iter().map(|c| Err(StoreError::Contended { key: entry_key(&c.model_id, &c.terrain), attempts: MAX_ATTEMPTS })).collect())
     }
 
+    /// The current version of one (model, terrain), if it has an entry.
     pub fn get(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
         let key = entry_key(model, terrain);
         self.one("reading an entry", self.key("entries", &key))?.map(|v| parse(&key, &v)).transpose()
     }
 
+    /// The evidence of a next version gathered so far, if any.
     pub fn forming(&self, model: &ModelId, terrain: &str) -> Result<Option<RegistryEntry>> {
         let key = entry_key(model, terrain);
         self.one("reading a forming version", self.key("forming", &key))?.map(|v| parse(&format!("{key} (forming)"), &v)).transpose()
     }
 
+    /// The reports behind the current version of one (model, terrain) or,
+    /// with `forming`, behind the evidence of the next one.
     pub fn reports(&self, model: &ModelId, terrain: &str, forming: bool) -> Result<Option<EntryReports>> {
         let key = entry_key(model, terrain);
         let slot = super::reports_slot(forming);
@@ -397,6 +406,7 @@ impl EtcdStore {
         Ok(response.count().max(0) as u64)
     }
 
+    /// Whether the cluster holds no entry under this store's prefix.
     pub fn is_empty(&self) -> Result<bool> {
         Ok(self.len()? == 0)
     }

@@ -28,20 +28,32 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "table", content = "value", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SnapshotLine {
+    /// `"entry"`: the current version of a (model, terrain).
     Entry(RegistryEntry),
+    /// `"version"`: a retired version.
     Version(RegistryEntry),
+    /// `"forming"`: the evidence of a next version.
     Forming(RegistryEntry),
+    /// `"reports"`: the reports behind a current or forming version (its
+    /// `forming` flag says which).
     Reports(EntryReports),
+    /// `"history"`: one contribution and its outcome; an import renumbers
+    /// these from 0 per terrain, in file order.
     History(ContributionRecord),
 }
 
 /// What an export wrote or an import read, per table.
 #[derive(Debug, Default, PartialEq)]
 pub struct SnapshotCounts {
+    /// Current versions ([`SnapshotLine::Entry`]).
     pub entries: u64,
+    /// Retired versions ([`SnapshotLine::Version`]).
     pub versions: u64,
+    /// Forming versions ([`SnapshotLine::Forming`]).
     pub forming: u64,
+    /// Report sets ([`SnapshotLine::Reports`]).
     pub reports: u64,
+    /// History records ([`SnapshotLine::History`]).
     pub history: u64,
 }
 
@@ -67,7 +79,9 @@ impl std::fmt::Display for SnapshotCounts {
 /// What an export wrote, and the stored values it could not read.
 #[derive(Debug)]
 pub struct Exported {
+    /// Lines written, per table.
     pub counts: SnapshotCounts,
+    /// One error for each stored value that could not be read and was left out.
     pub unreadable: Vec<StoreError>,
 }
 
@@ -86,6 +100,7 @@ fn write_line(out: &mut impl Write, line: &SnapshotLine, counts: &mut SnapshotCo
 /// The outcome of [`Store::backup_to`].
 #[derive(Debug)]
 pub struct Backup {
+    /// What the snapshot holds and what it had to leave out.
     pub exported: Exported,
     /// Where this snapshot is: the backup path when every value was
     /// readable, `<path>.partial` otherwise (the last complete backup kept).
