@@ -5,10 +5,16 @@
 //! robot's planner SIGKILLed (the monitoring profile's Prometheus must
 //! alert), the router restarted. Everything is observed from the host over
 //! the router, with the operator's certificate, as an operator would.
+//!
+//! One file: for now; the fleet harness (`Fleet`, `watch`, `within`, the log
+//! digest: about 430 lines, which `chaos.rs` and `compose_etcd.rs` use too)
+//! could be split into a module of its own, leaving here the one test
+//! (about 320 lines).
 
 #![allow(clippy::expect_used)]
 
-use grip::fleet_log::{quantile, Tracer};
+use grip::recorder::Tracer;
+use grip_eval::stats::quantile_nearest_rank;
 use grip_proto::decode;
 use grip_proto::msg::{Health, Odometry, PlanSummary, RegistryEntry, Twist};
 use grip_runtime::{get_all, get_one};
@@ -767,10 +773,10 @@ async fn the_compose_fleet_comes_up_from_nothing_and_survives_its_faults() {
     assert!(latencies.len() > 100, "only {} commands traced to their odometry", latencies.len());
     eprintln!(
         "compose fleet: up -> first planned command {to_first_plan:.1} s; odometry -> command through the router p50 {:.1} ms, p99 {:.1} ms ({} commands; of it MPPI p50 {:.1} ms, p99 {:.1} ms); partition {cut_s:.0} s: {iterations} plans and {updates} updates in {apart:.0} s cut off, contributions answered {rejoin_s:.1} s after rejoining ({merged} fused, {refused} refused); planner killed -> Prometheus alert {to_alert_s:.0} s, cleared {to_clear_s:.0} s after its restart; router restart -> all planning {reconnect_s:.1} s",
-        quantile(&latencies, 0.5),
-        quantile(&latencies, 0.99),
+        quantile_nearest_rank(&latencies, 0.5),
+        quantile_nearest_rank(&latencies, 0.99),
         latencies.len(),
-        quantile(&mppi, 0.5),
-        quantile(&mppi, 0.99)
+        quantile_nearest_rank(&mppi, 0.5),
+        quantile_nearest_rank(&mppi, 0.99)
     );
 }

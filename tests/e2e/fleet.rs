@@ -8,66 +8,26 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use crate::ports::{reserve_port, ReservedPort};
-use grip::fleet_log::{segments, Recorder};
+use grip::recorder::{segments, Recorder};
 use grip_proto::msg::*;
 use grip_proto::{encode, Keys, SCHEMA_VERSION};
 use grip_runtime::net::{zenoh_config, Role};
 use grip_runtime::{get_one, NetworkArgs};
 use grip_testkit::bins::bin;
+use grip_testkit::children::{log_tails, Children};
+use grip_testkit::wait::until;
 use grip_world::{Region, RobotSpec, Scenario};
-use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 const FLEET: &str = "e2e";
-
-/// Kills every child on drop, so a failed assertion leaves no process behind.
-pub(crate) struct Procs(pub(crate) Vec<(String, Child)>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Procs {
-    /// Names of the children that have exited.
-    pub(crate) fn dead(&mut self) -> Vec<String> {
-        self.0.iter_mut().filter_map(|(n, c)| c.try_wait().unwrap().map(|_| n.clone())).collect()
-    }
-
-    /// Starts `exe` as the child `name` (replacing one of that name), its
-    /// stderr in `dir/<name>.log` ([`log_tails`]).
-    pub(crate) fn spawn(&mut self, dir: &Path, name: &str, exe: impl AsRef<OsStr>, args: &[String]) {
-        let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
-        let child = Command::new(exe)
-            .args(args)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
-        self.0.retain(|(n, _)| n != name);
-        self.0.push((name.to_owned(), child));
-    }
-
-    pub(crate) fn kill9(&mut self, name: &str) {
-        let (_, child) = self.0.iter_mut().find(|(n, _)| n == name).unwrap();
-        // Child::kill sends SIGKILL on Unix: no destructor, no flush runs.
-        child.kill().unwrap();
-        child.wait().unwrap();
-    }
-}
 
 /// Starts a grip-router of `fleet` on a reserved port as the child `router`,
 /// and writes `dir/client.json5`: a Zenoh client of it, as deployed (two
 /// peers that connect to one router are not routed to each other). Returns
 /// the port, held until dropped, and the client configuration's path.
-pub(crate) fn router_and_client_config(dir: &Path, fleet: &str, procs: &mut Procs) -> (ReservedPort, PathBuf) {
+pub(crate) fn router_and_client_config(dir: &Path, fleet: &str, procs: &mut Children) -> (ReservedPort, PathBuf) {
     let port = reserve_port();
     let router = endpoint(port.port);
     let args = ["--fleet", fleet, "--listen", &router].map(str::to_owned);
@@ -77,19 +37,6 @@ pub(crate) fn router_and_client_config(dir: &Path, fleet: &str, procs: &mut Proc
     let path = dir.join("client.json5");
     std::fs::write(&path, client.to_string()).unwrap();
     (port, path)
-}
-
-/// The last `lines` of each named child's log in `dir`, for a failure message.
-pub(crate) fn log_tails(dir: &Path, names: &[&str], lines: usize) -> String {
-    names
-        .iter()
-        .map(|n| {
-            let text = std::fs::read_to_string(dir.join(format!("{n}.log"))).unwrap_or_default();
-            let tail: Vec<&str> = text.lines().rev().take(lines).collect();
-            format!("--- {n}\n{}", tail.into_iter().rev().collect::<Vec<_>>().join("\n"))
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
 }
 
 fn endpoint(port: u16) -> String {
@@ -114,7 +61,7 @@ struct Fleet {
     dir: tempfile::TempDir,
     /// Held while the fleet lives: one each for services 0-4, one for the test.
     ports: Vec<ReservedPort>,
-    procs: Procs,
+    procs: Children,
 }
 
 impl Fleet {
@@ -206,7 +153,7 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     std::fs::write(&scenario_path, serde_json::to_string(&scenario()).unwrap()).unwrap();
     let db = dir.path().join("registry.redb");
     let ports = (0..6).map(|_| reserve_port()).collect();
-    let mut fleet = Fleet { dir, ports, procs: Procs(Vec::new()) };
+    let mut fleet = Fleet { dir, ports, procs: Children::default() };
     let (m, sc, robots) = (path_arg(&model), path_arg(&scenario_path), ["--robot", "robot-a", "--robot", "robot-b"].map(String::from));
     let registry_args = vec!["--db".into(), path_arg(&db), "--model".into(), checkpoint.id().to_string()];
     fleet.spawn("registry", 0, &registry_args);
@@ -265,7 +212,7 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
         records
             .iter()
             .filter(|r| r.robot == robot && r.terrain.as_deref() == Some("ice"))
-            .take(1 + grip::fleet_log::FIRST_WINDOW)
+            .take(1 + grip_eval::metrics::FIRST_WINDOW)
             .map(|r| format!("{:.1e}{}", r.prediction_error, if r.seeded_from.is_some() { "s" } else { "" }))
             .collect::<Vec<_>>()
             .join(" ")
@@ -303,7 +250,18 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
 
     // Freeze the fleet (no more odometry), then throw bad input at every key.
     fleet.kill9("plant");
-    tokio::time::sleep(Duration::from_millis(800)).await;
+    // Settled: the estimator has taken every transition ingest published.
+    let counter = |h: &Health, name: &str| h.counters.get(name).copied().unwrap_or(0);
+    let (s, k) = (&session, &keys);
+    until(
+        || async move {
+            let (ingest, estimator) = (health(s, k, "ingest").await, health(s, k, "estimator").await);
+            counter(&ingest, "transitions.published") == counter(&estimator, "transitions.received")
+        },
+        Duration::from_secs(20),
+        "the estimator to receive every transition ingest published",
+    )
+    .await;
     let before_a = state(&session, &keys, "robot-a").await;
     let entries_before = fleet.grip(&["registry", "list", "--json"]);
     let before: Vec<RegistryEntry> = serde_json::from_str(&entries_before).unwrap();
@@ -373,7 +331,17 @@ async fn two_robots_share_ice_through_the_registry_as_separate_processes() {
     let ack =
         get_one::<ContributionAck>(&session, &contribute_as("intruder"), Some(encode(&impostor)), Duration::from_secs(2)).await.unwrap();
     assert!(matches!(&ack.outcome, ContributionOutcome::Rejected(why) if why.starts_with("wrong_robot")), "{ack:?}");
-    tokio::time::sleep(Duration::from_millis(800)).await;
+    // Handled: every service has counted the bad input it was sent.
+    let (services, rejected_earlier) = (["ingest", "estimator", "registry", "planner"], &rejected_before);
+    until(
+        || async move {
+            let now = futures_join(s, k, &services).await;
+            now.iter().zip(rejected_earlier).all(|(h, before)| rejected(h) >= before + 4)
+        },
+        Duration::from_secs(20),
+        "every service to count the bad input",
+    )
+    .await;
 
     assert!(fleet.procs.dead().iter().all(|n| n == "plant"), "bad input killed {:?}\n{}", fleet.procs.dead(), fleet.logs());
     let after_a = state(&session, &keys, "robot-a").await;

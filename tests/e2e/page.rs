@@ -8,10 +8,10 @@
 //! sends a robot a goal through the gateway, which its planner receives.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::{log_tails, Procs};
 use crate::ports::{reserve_port, ReservedPort};
 use grip_proto::msg::{EstimatorState, RegistryEntry};
 use grip_testkit::bins::bin;
+use grip_testkit::children::{log_tails, Children};
 use grip_testkit::repo;
 use grip_world::{Region, RobotSpec, Scenario};
 use serde_json::{json, Value};
@@ -107,7 +107,7 @@ struct Fleet {
     dir: tempfile::TempDir,
     /// The router's Zenoh port and the gateway's HTTP port.
     ports: [ReservedPort; 2],
-    procs: Procs,
+    procs: Children,
 }
 
 impl Fleet {
@@ -201,7 +201,7 @@ fn the_live_page_shows_the_fleet_through_the_router_only_with_the_token() {
     std::fs::write(&scenario_path, serde_json::to_string(&scenario()).unwrap()).unwrap();
     let token_file = dir.path().join("token");
     std::fs::write(&token_file, format!("{TOKEN}\n")).unwrap();
-    let mut fleet = Fleet { dir, ports: [reserve_port(), reserve_port()], procs: Procs(Vec::new()) };
+    let mut fleet = Fleet { dir, ports: [reserve_port(), reserve_port()], procs: Children::default() };
     let router = format!("tcp/127.0.0.1:{}", fleet.ports[0].port);
     // As the deployment renders them: a client keeps trying a router that is not up yet.
     let client = json!({

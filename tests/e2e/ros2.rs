@@ -11,12 +11,12 @@
 //! attachments, no graph).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::{log_tails, Procs};
 use crate::ports::reserve_port;
 use grip_proto::msg::{CoeffEstimate, PlanStatus, PlanSummary, UpdateOutcome};
 use grip_proto::{decode, Keys};
 use grip_runtime::zenoh;
 use grip_testkit::bins::bin;
+use grip_testkit::children::{log_tails, Children};
 use grip_testkit::repo;
 use serde_json::Value;
 use std::io::BufRead;
@@ -145,7 +145,7 @@ async fn drive(wire: Wire) {
     let common = |extra: &[&str]| -> Vec<String> {
         ["--fleet", FLEET, "--zenoh-config", &client].iter().chain(extra).map(|s| s.to_string()).collect()
     };
-    let mut procs = Procs(Vec::new());
+    let mut procs = Children::default();
     let router_args: Vec<String> = ["--fleet", FLEET, "--listen", &format!("tcp/127.0.0.1:{port}")].map(String::from).to_vec();
     procs.spawn(d, "router", bin("grip-router"), &router_args);
     // Clients give up on a router that is not there yet: wait for its listener.
@@ -190,7 +190,7 @@ async fn drive(wire: Wire) {
             }
         }
     });
-    procs.0.push(("robot".into(), robot));
+    procs.adopt("robot", robot);
 
     // Events until the robot is at the goal and grip's planner has said so.
     let (mut ready, mut last_state, mut last_graph, mut reached, mut accepted) = (None, None, None, false, 0u32);

@@ -6,8 +6,9 @@
 //! taken from estimates the services really sent.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::{log_tails, router_and_client_config, Procs};
+use crate::fleet::router_and_client_config;
 use grip_testkit::bins::bin;
+use grip_testkit::children::{log_tails, Children};
 use grip_testkit::repo;
 use serde_json::Value;
 use std::process::Command;
@@ -19,7 +20,7 @@ const FLEET: &str = "scale";
 fn the_load_generator_drives_the_real_services_and_times_their_estimates() {
     let dir = tempfile::tempdir().unwrap();
     let s = |v: &str| v.to_owned();
-    let mut procs = Procs(Vec::new());
+    let mut procs = Children::default();
     let (_router_port, client_config) = router_and_client_config(dir.path(), FLEET, &mut procs);
     let fleet = [s("--fleet"), s(FLEET)];
     let common = [fleet.to_vec(), vec![s("--zenoh-config"), client_config.display().to_string()]].concat();
@@ -76,7 +77,7 @@ async fn a_robot_moved_to_another_estimator_goes_on_from_its_state() {
 
     let dir = tempfile::tempdir().unwrap();
     let s = |v: &str| v.to_owned();
-    let mut procs = Procs(Vec::new());
+    let mut procs = Children::default();
     let (_router_port, client_config) = router_and_client_config(dir.path(), FLEET, &mut procs);
     let common = vec![s("--fleet"), s(FLEET), s("--zenoh-config"), client_config.display().to_string()];
     let model = repo().join("models/sim-fe").display().to_string();
@@ -171,7 +172,7 @@ async fn a_replicated_registry_keeps_every_acknowledged_contribution_when_a_regi
 
     let dir = tempfile::tempdir().unwrap();
     let s = |v: &str| v.to_owned();
-    let mut procs = Procs(Vec::new());
+    let mut procs = Children::default();
     let mut nodes = crate::etcd::cluster(dir.path(), 3);
     let (_router_port, client_config) = router_and_client_config(dir.path(), FLEET, &mut procs);
     let mut registry = vec![s("--fleet"), s(FLEET), s("--zenoh-config"), client_config.display().to_string()];

@@ -6,10 +6,11 @@
 //! as JSON).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use crate::fleet::{log_tails, router_and_client_config, Procs};
+use crate::fleet::router_and_client_config;
 use crate::ports::reserve_port;
 use futures_util::{SinkExt, StreamExt};
 use grip_testkit::bins::bin;
+use grip_testkit::children::{log_tails, Children};
 use prost::Message as _;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -24,7 +25,7 @@ async fn foxglove_receives_each_robots_pose_and_estimate_from_grip_view() {
     let dir = tempfile::tempdir().unwrap();
     let view_port = reserve_port();
     let s = |v: &str| v.to_owned();
-    let mut procs = Procs(Vec::new());
+    let mut procs = Children::default();
     let (_router_port, client_config) = router_and_client_config(dir.path(), FLEET, &mut procs);
     let fleet = [s("--fleet"), s(FLEET)];
     let connect = [s("--zenoh-config"), client_config.display().to_string()];

@@ -6,6 +6,9 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
+/// The allocator: the system's, counting each call made on a thread
+/// inside [`allocations_in`]. Install it with
+/// `#[global_allocator] static ALLOCATOR: Counting = Counting;`.
 #[derive(Debug)]
 pub struct Counting;
 

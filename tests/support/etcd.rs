@@ -12,8 +12,10 @@ use std::process::{Child, Command, Stdio};
 /// One etcd node, killed on drop.
 #[derive(Debug)]
 pub struct Node {
+    /// The node's etcd name, `n0`, `n1`, ... (its data and log in `dir`).
     pub name: String,
     child: Child,
+    /// The port its clients connect to on 127.0.0.1, held while the node lives.
     pub client: ReservedPort,
     _peer: ReservedPort,
 }
@@ -63,6 +65,8 @@ pub fn cluster(dir: &Path, n: usize) -> Vec<Node> {
         .collect()
 }
 
+/// The nodes' client addresses, `127.0.0.1:<port>`, as the registry's
+/// `--etcd` takes them.
 pub fn endpoints(nodes: &[Node]) -> Vec<String> {
     nodes.iter().map(|n| format!("127.0.0.1:{}", n.client.port)).collect()
 }

@@ -1,11 +1,15 @@
-//! What grip's tests share, one definition each: ports reserved for the
-//! processes a test starts ([`ports`]), a real etcd cluster on loopback
+//! What grip's tests share, one definition each: the processes a test
+//! starts, killed on drop and their logs printed when it fails
+//! ([`children`]), ports reserved for them ([`ports`]), a real etcd cluster on loopback
 //! ([`etcd`]), a global allocator that counts one thread's heap calls
 //! ([`counting_alloc`]), waits on a condition instead of fixed sleeps
 //! ([`wait`]), the binaries' paths ([`bins`]) and the repository's root
 //! ([`repo`]). A dev-dependency only: nothing here is built into a service.
 
+#![warn(missing_docs)]
+
 pub mod bins;
+pub mod children;
 pub mod counting_alloc;
 pub mod etcd;
 pub mod ports;

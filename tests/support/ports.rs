@@ -19,6 +19,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 /// A port no other test holds; free again when this is dropped.
 #[derive(Debug)]
 pub struct ReservedPort {
+    /// The reserved port number (checked free on 127.0.0.1 when reserved).
     pub port: u16,
     _lock: File,
 }

@@ -4,19 +4,19 @@
 //! CSV, PNG, checkpoints) into a temporary folder and checks them too.
 #![allow(clippy::unwrap_used)]
 
-use grip::eval_vdp::{self, VdpOptions};
-use grip::online::Method;
-use grip::report;
+use grip_eval::online::Method;
+use grip_eval::vdp::report;
+use grip_eval::vdp::{self, VdpOptions};
 use grip_fe::Checkpoint;
 
 #[test]
 fn quick_van_der_pol_reproduces_the_paper() {
     let dir = tempfile::tempdir().unwrap();
     let opts = VdpOptions::new(true, dir.path().to_path_buf());
-    let widest = eval_vdp::sizes(opts.quick, 0).0.hidden.into_iter().max().unwrap();
+    let widest = vdp::sizes(opts.quick, 0).0.hidden.into_iter().max().unwrap();
     // SAFETY: the only test of its binary: no other thread reads the environment.
     unsafe { grip_train::tune_process(widest) };
-    let results = eval_vdp::run(&opts, &mut |_| {}).unwrap();
+    let results = vdp::run(&opts, &mut |_| {}).unwrap();
     report::write_all(&opts, &results).unwrap();
     let summary = report::summarize(&opts, &results);
 
@@ -42,6 +42,6 @@ fn quick_van_der_pol_reproduces_the_paper() {
     let mut again = opts.clone();
     again.models = Some(dir.path().join("models"));
     again.out = dir.path().join("again");
-    let rerun = eval_vdp::run(&again, &mut |_| {}).unwrap();
+    let rerun = vdp::run(&again, &mut |_| {}).unwrap();
     assert_eq!(rerun[0].errors, results[0].errors);
 }

@@ -2,7 +2,11 @@
 //! estimator, registry and planner in this process on a private loopback
 //! port, everything over Zenoh as in a fleet. What the run shows is
 //! recorded from the bus: odometry, transitions, estimates, plans,
-//! collisions.
+//! collisions. The evaluations made of such runs are its submodules.
+
+pub mod evaluation;
+pub mod fleet_evaluation;
+pub mod seeding;
 
 use crate::local_fleet::LocalFleet;
 use anyhow::{anyhow, bail, Context, Result};
@@ -30,6 +34,7 @@ pub enum Driver {
 }
 
 impl Driver {
+    /// Its name in `--models` and in result files: `fe-rls`, `node` or `maml`.
     pub fn label(self) -> &'static str {
         match self {
             Driver::FeRls => "fe-rls",
@@ -38,6 +43,7 @@ impl Driver {
         }
     }
 
+    /// The driver with this [`label`](Self::label); any other name is an error.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "fe-rls" => Ok(Driver::FeRls),
@@ -97,27 +103,38 @@ fn robots_file(robots: &[String], keys: RosKeys) -> RobotsFile {
 /// How to run one closed loop.
 #[derive(Clone, Debug)]
 pub struct RunSpec {
+    /// Scenario file the plant and the planner load (robots, waypoints,
+    /// terrain regions, obstacles).
     pub scenario: PathBuf,
+    /// The model behind the planner; it decides what else runs: the
+    /// estimator (and registry) for FE-RLS, the adapter for MAML.
     pub driver: Driver,
     /// The checkpoint behind the planner (and the estimator for FE-RLS, the
     /// adapter for MAML).
     pub model: PathBuf,
+    /// The planner's `--seed` (its MPPI sampling).
     pub seed: u64,
     /// Registry seeding between robots (FE-RLS only).
     pub registry: bool,
+    /// What every run of the evaluation shares.
     pub sim: SimSettings,
     /// More estimator options (`--report-block 30`, ...).
     pub estimator_args: Vec<String>,
     /// More planner options (`--uncertainty cvar`, ...).
     pub planner_args: Vec<String>,
+    /// The run's folder, created if missing: the plant's trace.csv and
+    /// plant.log, registry.redb with the registry, robots.json for a ROS 2 plant.
     pub dir: PathBuf,
 }
 
 /// Everything a run recorded, per robot.
 #[derive(Debug, Default)]
 pub struct LoopRecording {
+    /// Odometry by robot, sorted by sim stamp, lockstep resends removed.
     pub odometry: BTreeMap<String, Vec<Odometry>>,
+    /// Transitions ingest published, by robot, in arrival order.
     pub transitions: BTreeMap<String, Vec<Transition>>,
+    /// The estimator's coefficient estimates, by robot (FE-RLS runs only).
     pub estimates: BTreeMap<String, Vec<CoeffEstimate>>,
     /// MAML: (transition seq, prediction error before adapting on it), from
     /// the adapter's `AdaptedWeights` (the weights themselves are not kept).
@@ -126,7 +143,9 @@ pub struct LoopRecording {
     pub finished: BTreeMap<String, f64>,
     /// The planner's MPPI time (ms) of every plan it reported.
     pub iteration_ms: Vec<f64>,
+    /// Every collision the plant reported, all robots.
     pub collisions: Vec<Collision>,
+    /// Wall time (s) from the plant's start to the end of the run.
     pub wall_seconds: f64,
     /// What the plant printed on exit (its summary line).
     pub plant_summary: String,
@@ -195,6 +214,10 @@ impl PlantProcess {
     }
 }
 
+/// Runs one closed loop for `robots`: the services `spec.driver` needs on a
+/// private loopback Zenoh session, the plant as a child process, until every
+/// robot reports its last waypoint reached, the plant exits, a service ends
+/// or the wall-clock guard (60 s + 3 x `max_time`) runs out.
 pub fn run(spec: &RunSpec, robots: &[String]) -> Result<LoopRecording> {
     std::fs::create_dir_all(&spec.dir).with_context(|| format!("creating {}", spec.dir.display()))?;
     let checkpoint = grip_fe::Checkpoint::load(&spec.model).with_context(|| format!("loading model {}", spec.model.display()))?;

@@ -7,8 +7,10 @@ use grip_data::csv_log::{self, CsvOptions};
 use grip_data::plant_log::{self, RecordingOptions};
 use grip_data::ros2::{self, Ros2Options};
 use grip_data::{build_transitions, BuilderConfig, Dataset, DatasetMeta, RobotLog};
+use grip_eval::training::label_from;
 use std::path::{Path, PathBuf};
 
+/// `grip data`: import a robot log, or describe datasets.
 #[derive(Debug, Subcommand)]
 pub enum DataCommand {
     /// Import a robot log (the seed paper's CSV folder, a ROS 2 bag in MCAP,
@@ -20,17 +22,21 @@ pub enum DataCommand {
     Info(InfoArgs),
 }
 
+/// What `grip data import` reads (`--format`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Format {
     /// A folder with odom.csv is CSV; a .mcap file with a JSON grip.Odometry /odom channel is a
     /// recording; any other .mcap file, or a rosbag2 folder, is a ROS 2 bag.
     Auto,
+    /// The seed paper's CSV folder: odom.csv and cmd_vel.csv, triggers.csv optional.
     Csv,
+    /// A ROS 2 bag: a .mcap file, or a rosbag2 folder holding one.
     Ros2,
     /// A plant's MCAP recording (JSON /odom, /cmd_applied, /terrain; also `ingest --record` output).
     Recording,
 }
 
+/// Arguments of `grip data import`.
 #[derive(Debug, Args)]
 pub struct ImportArgs {
     /// A folder with odom.csv and cmd_vel.csv (triggers.csv optional), a ROS 2 bag (.mcap), or a plant recording (.mcap).
@@ -38,6 +44,7 @@ pub struct ImportArgs {
     /// Dataset file to write (.mcap); written whole or not at all.
     #[arg(long, short)]
     pub out: PathBuf,
+    /// The source's format; auto tells them apart by what the source holds.
     #[arg(long, value_enum, default_value = "auto")]
     pub format: Format,
     /// Robot name in the dataset's messages [default: `robot`; a recording's own robot].
@@ -99,6 +106,7 @@ pub struct ImportArgs {
     pub no_compression: bool,
 }
 
+/// Arguments of `grip data info`.
 #[derive(Debug, Args)]
 pub struct InfoArgs {
     /// Dataset files (.mcap) written by `grip data import`.
@@ -115,18 +123,6 @@ pub struct InfoArgs {
 fn parse_rename(s: &str) -> Result<(String, String), String> {
     let (a, b) = s.split_once('=').ok_or_else(|| format!("{s:?} is not FROM=TO"))?;
     Ok((a.to_owned(), b.to_owned()))
-}
-
-/// A name usable as a label: lowercase, other characters as `_`.
-pub fn label_from(path: &Path) -> String {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let name: String =
-        stem.to_lowercase().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).take(64).collect();
-    if name.is_empty() {
-        "unknown".into()
-    } else {
-        name
-    }
 }
 
 fn is_mcap(path: &Path) -> bool {
@@ -210,6 +206,8 @@ pub fn import(a: &ImportArgs) -> Result<Dataset> {
     Ok(Dataset { meta, log, transitions })
 }
 
+/// Runs `grip data import` (writes the dataset, prints what it holds and
+/// dropped) or `grip data info` (a table, or JSON, per file).
 pub fn run(c: DataCommand) -> Result<()> {
     match c {
         DataCommand::Import(a) => {

@@ -15,6 +15,12 @@
 //! stateless instances over an N-node etcd cluster, on a network only they
 //! and the store's nodes are on (etcd runs without TLS or auth here: the
 //! network is its access control).
+//!
+//! One file: the compose file, every process's Zenoh configuration and the
+//! access rules are rendered from one robot list and one set of
+//! certificate names ([`robot_names`], [`certificate_names`]) and must
+//! agree with each other; about 180 of the lines are tests that read the
+//! rendered files back.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -63,6 +69,7 @@ const PROMETHEUS_DATA: &str = "/tmp/prometheus";
 /// The alert rules, hand-written beside their unit tests (alerts.test.yml).
 const ALERT_RULES: &str = include_str!("../prometheus/alerts.yml");
 
+/// Arguments of `grip deploy render`.
 #[derive(Debug, Args)]
 pub struct RenderArgs {
     /// Number of robots (robot-1 ... robot-N).
@@ -102,9 +109,11 @@ pub struct RenderArgs {
 /// The rendered files, relative to the output folder.
 #[derive(Debug)]
 pub struct Rendered {
+    /// Each file's path relative to the output folder, and its text.
     pub files: Vec<(PathBuf, String)>,
 }
 
+/// The deployment's robot names: `robot-1` ... `robot-<n>`.
 pub fn robot_names(n: usize) -> Vec<String> {
     (1..=n).map(|i| format!("robot-{i}")).collect()
 }
@@ -149,6 +158,8 @@ fn json5(v: &Value) -> Result<String> {
     Ok(format!("// Rendered by `grip deploy render`; edit the renderer, not this file.\n{}\n", serde_json::to_string_pretty(v)?))
 }
 
+/// The files for `args`, with the id and time step read from the `--model`
+/// checkpoint (nothing is written).
 pub fn render(args: &RenderArgs) -> Result<Rendered> {
     let checkpoint =
         grip_fe::Checkpoint::load(&args.model).with_context(|| format!("--model {}: loading the checkpoint", args.model.display()))?;
@@ -538,11 +549,13 @@ pub fn write(out: &Path, rendered: &Rendered) -> Result<()> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
-        crate::report::write_atomic(&path, text.as_bytes())?;
+        grip_eval::write_atomic(&path, text.as_bytes())?;
     }
     Ok(())
 }
 
+/// Runs `grip deploy render`: renders, writes under `--out` and prints
+/// each file's path.
 pub fn run(args: RenderArgs) -> Result<()> {
     let rendered = render(&args)?;
     write(&args.out, &rendered)?;

@@ -4,11 +4,12 @@
 //! a plot of each robot's one-step prediction error per terrain segment.
 //! `grip fleet status`: who is alive (liveliness tokens) and their health.
 
-use crate::fleet_log::{quantile, segments, CommandLatency, Recorder, Segment};
 use crate::local_fleet::LocalFleet;
-use crate::plot::{line_chart_png, LineChart, Series};
+use crate::recorder::{segments, CommandLatency, Recorder, Segment};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use grip_eval::plot::{line_chart_png, LineChart, Series};
+use grip_eval::stats::quantile_nearest_rank;
 use grip_fe::Checkpoint;
 use grip_proto::msg::Health;
 use grip_proto::Keys;
@@ -18,6 +19,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+/// `grip fleet`: run the local fleet, ask who is alive, or publish a synthetic one.
 #[derive(Debug, Subcommand)]
 pub enum FleetCommand {
     /// Run plant, ingest, estimator, registry and planner for every robot of a
@@ -30,6 +32,7 @@ pub enum FleetCommand {
     Synthetic(crate::synthetic::SyntheticArgs),
 }
 
+/// Arguments of `grip fleet up`.
 #[derive(Debug, Args)]
 pub struct UpArgs {
     /// Scenario file (JSON, see grip_world::Scenario); default: the built-in demo.
@@ -63,14 +66,20 @@ pub struct UpArgs {
     /// No page.
     #[arg(long, conflicts_with = "page")]
     pub no_page: bool,
+    /// Fleet name, instance and Zenoh endpoints; without any, the session
+    /// listens on the default loopback endpoint.
     #[command(flatten)]
     pub common: CommonArgs,
 }
 
+/// Arguments of `grip fleet status`.
 #[derive(Debug, Args)]
 pub struct StatusArgs {
+    /// Print the live keys and health replies as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Fleet name and Zenoh endpoints; without any, the session connects to
+    /// the default loopback endpoint.
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -83,6 +92,7 @@ pub fn embedded_model() -> Result<Checkpoint> {
     Checkpoint::decode(EMBEDDED_WEIGHTS, EMBEDDED_MANIFEST).context("decoding the embedded skid-steer model")
 }
 
+/// Runs the `grip fleet` subcommand.
 pub fn run(c: FleetCommand) -> Result<()> {
     match c {
         FleetCommand::Up(a) => up(a),
@@ -226,17 +236,17 @@ fn status_line(recorder: &Recorder, t: f64) {
 
 /// p50, p99 and count, as summary.json holds them.
 fn percentiles(v: &[f64]) -> serde_json::Value {
-    serde_json::json!({ "p50": quantile(v, 0.5), "p99": quantile(v, 0.99), "count": v.len() })
+    serde_json::json!({ "p50": quantile_nearest_rank(v, 0.5), "p99": quantile_nearest_rank(v, 0.99), "count": v.len() })
 }
 
 fn write_report(
     out: &Path,
-    records: &[crate::fleet_log::Record],
+    records: &[crate::recorder::Record],
     segs: &[Segment],
     latencies_ms: &[f64],
     commands: &[CommandLatency],
 ) -> Result<()> {
-    let (p50, p99) = (quantile(latencies_ms, 0.5), quantile(latencies_ms, 0.99));
+    let (p50, p99) = (quantile_nearest_rank(latencies_ms, 0.5), quantile_nearest_rank(latencies_ms, 0.99));
     let total: Vec<f64> = commands.iter().map(|c| c.total_ms).collect();
     let compute: Vec<f64> = commands.iter().map(|c| c.compute_ms).collect();
     let rest: Vec<f64> = commands.iter().map(|c| c.total_ms - c.compute_ms).collect();
@@ -313,7 +323,7 @@ fn write_report(
         )?;
     }
     println!("odometry -> estimate latency over Zenoh: p50 {p50:.2} ms, p99 {p99:.2} ms ({} estimates)", latencies_ms.len());
-    let q = |v: &[f64]| (quantile(v, 0.5), quantile(v, 0.99));
+    let q = |v: &[f64]| (quantile_nearest_rank(v, 0.5), quantile_nearest_rank(v, 0.99));
     let ((t50, t99), (c50, c99), (r50, r99)) = (q(&total), q(&compute), q(&rest));
     println!(
         "odometry -> command latency over Zenoh: p50 {t50:.1} ms, p99 {t99:.1} ms ({} commands); \

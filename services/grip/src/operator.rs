@@ -1,6 +1,10 @@
 //! Operator commands: query, watch, registry, goal. Each opens a Zenoh
 //! peer that connects to the local fleet (or wherever --connect /
 //! --zenoh-config say), asks, prints and leaves.
+//!
+//! One file: the four operator commands share the runtime, the printing of
+//! vectors and matrices and the check that something answered; about 30
+//! of the lines are tests.
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
@@ -16,8 +20,10 @@ use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// Arguments of `grip query`.
 #[derive(Debug, Args)]
 pub struct QueryArgs {
+    /// The robot whose estimator to ask.
     pub robot: String,
     /// Print the raw EstimatorState JSON (for scripts).
     #[arg(long)]
@@ -25,12 +31,15 @@ pub struct QueryArgs {
     /// Seconds to wait for the estimator.
     #[arg(long, default_value_t = 3.0)]
     pub timeout: f64,
+    /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
     #[command(flatten)]
     pub common: CommonArgs,
 }
 
+/// Arguments of `grip watch`.
 #[derive(Debug, Args)]
 pub struct WatchArgs {
+    /// The robot to watch.
     pub robot: String,
     /// Stop after this many updates (default: until Ctrl-C).
     #[arg(long)]
@@ -40,34 +49,47 @@ pub struct WatchArgs {
     /// PlanSummary}` for every plan, as they arrive.
     #[arg(long)]
     pub json: bool,
+    /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
     #[command(flatten)]
     pub common: CommonArgs,
 }
 
+/// `grip registry`: read the fleet's coefficient registry, or export and
+/// import its database file.
 #[derive(Debug, Subcommand)]
 pub enum RegistryCommand {
     /// Every entry: model, terrain, revision, contributors, trace of P.
     List {
+        /// Print the entries as JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
         #[command(flatten)]
         common: CommonArgs,
     },
     /// One entry with alpha and P.
     Show {
+        /// The entry's model id, as `grip registry list` prints it.
         model: String,
+        /// The entry's terrain.
         terrain: String,
+        /// Print the entry as JSON.
         #[arg(long)]
         json: bool,
+        /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
         #[command(flatten)]
         common: CommonArgs,
     },
     /// Who contributed what to an entry, and what came of it.
     History {
+        /// The entry's model id, as `grip registry list` prints it.
         model: String,
+        /// The entry's terrain.
         terrain: String,
+        /// Print the records as JSON, oldest first.
         #[arg(long)]
         json: bool,
+        /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
         #[command(flatten)]
         common: CommonArgs,
     },
@@ -96,14 +118,19 @@ pub enum RegistryCommand {
     },
 }
 
+/// Arguments of `grip goal`.
 #[derive(Debug, Args)]
 pub struct GoalArgs {
+    /// The robot to send.
     pub robot: String,
+    /// Goal x (m) in the world frame.
     pub x: f64,
+    /// Goal y (m) in the world frame.
     pub y: f64,
     /// Distance (m) at which the goal counts as reached.
     #[arg(long, default_value_t = 0.5)]
     pub tolerance: f64,
+    /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -145,6 +172,8 @@ fn matrix(p: &[f64], k: usize) -> String {
     (0..k).map(|i| format!("    {}", vector(&p[i * k..(i + 1) * k]))).collect::<Vec<_>>().join("\n")
 }
 
+/// Runs `grip query`: asks the robot's estimator for its state and prints
+/// it (alpha, P, innovation, counters) or its JSON.
 pub fn query(a: QueryArgs) -> Result<()> {
     if !(a.timeout > 0.0 && a.timeout.is_finite()) {
         bail!("--timeout {} must be > 0", a.timeout);
@@ -180,6 +209,9 @@ fn sparkline(values: &VecDeque<f64>) -> String {
     logs.iter().map(|v| BARS[(((v - lo) / (hi - lo).max(1e-9)) * 7.0).round().clamp(0.0, 7.0) as usize]).collect()
 }
 
+/// Runs `grip watch`: the robot's estimates and plans as they arrive, as a
+/// six-line view (redrawn in place on a terminal) or JSON lines, until
+/// Ctrl-C or `--count` estimates.
 pub fn watch(a: WatchArgs) -> Result<()> {
     with_session(&a.common, async |s, keys| {
         let sub = s.declare_subscriber(keys.coeffs(&a.robot)?).await.map_err(|e| anyhow!("subscribe: {e}"))?;
@@ -300,6 +332,8 @@ fn trace(e: &RegistryEntry) -> f64 {
     grip_proto::msg::trace(&e.covariance, e.alpha.len())
 }
 
+/// Runs the `grip registry` subcommand: `list`, `show` and `history` ask the
+/// registry over Zenoh; `export` and `import` work on a database file.
 pub fn registry(c: RegistryCommand) -> Result<()> {
     match c {
         RegistryCommand::Export { db, output } => {
@@ -432,6 +466,7 @@ async fn history(session: &Session, selector: &str) -> Result<Vec<ContributionRe
     get_all::<ContributionRecord>(session, selector, None, TIMEOUT).await?.into_iter().map(|r| r.map(|(_, rec)| rec)).collect()
 }
 
+/// Runs `grip goal`: publishes a one-waypoint goal for the robot's planner.
 pub fn goal(a: GoalArgs) -> Result<()> {
     let goal = Goal { schema_version: SCHEMA_VERSION, robot: a.robot.clone(), waypoints: vec![[a.x, a.y]], tolerance: a.tolerance };
     goal.validate().map_err(|(field, why)| anyhow!("goal {field}: {why}"))?;

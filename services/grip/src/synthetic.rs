@@ -22,6 +22,7 @@ use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// Arguments of `grip fleet synthetic`.
 #[derive(Debug, Args)]
 pub struct SyntheticArgs {
     /// Robots, named robot-0, robot-1, ...
@@ -46,6 +47,7 @@ pub struct SyntheticArgs {
     /// its own spread over the period.
     #[arg(long, requires = "as_plants")]
     pub burst: bool,
+    /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -62,6 +64,7 @@ fn pose(i: usize, t: f64) -> (Pose2, &'static str) {
     (Pose2 { x: cx + RADIUS_M * angle.cos(), y: cy + RADIUS_M * angle.sin(), yaw: angle + std::f64::consts::FRAC_PI_2 }, terrain)
 }
 
+/// Runs `grip fleet synthetic` until Ctrl-C or `--duration`.
 pub fn run(a: SyntheticArgs) -> Result<()> {
     if a.robots == 0 || a.robots > 10_000 {
         bail!("--robots {} must be 1 to 10000", a.robots);
@@ -228,7 +231,7 @@ impl Latency {
     /// One JSON object: estimates received and their latency quantiles (ms).
     fn summary(&self, robots: usize, seconds: f64, odometry_sent: u64) -> serde_json::Value {
         let ms: Vec<f64> = self.seconds.iter().map(|s| s * 1e3).collect();
-        let q = |p: f64| crate::fleet_log::quantile(&ms, p);
+        let q = |p: f64| grip_eval::stats::quantile_nearest_rank(&ms, p);
         serde_json::json!({
             "robots": robots,
             "seconds": seconds,

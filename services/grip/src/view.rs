@@ -30,12 +30,14 @@ use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 
+/// Arguments of `grip view`.
 #[derive(Debug, Args)]
 pub struct ViewArgs {
     /// Where the Foxglove WebSocket server listens (Foxglove's "Open
     /// connection" default is ws://localhost:8765). Port 0 picks a free one.
     #[arg(long, default_value = "127.0.0.1:8765")]
     pub ws: SocketAddr,
+    /// Fleet name and Zenoh endpoints (default: connect to the local fleet).
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -193,6 +195,8 @@ async fn forward<M: grip_proto::Message + 'static>(
     .await
 }
 
+/// Runs `grip view`: serves the fleet's poses, plans and estimates to
+/// Foxglove until Ctrl-C.
 pub fn run(a: ViewArgs) -> Result<()> {
     grip_runtime::init_tracing();
     crate::operator::with_session(&a.common, async |session, keys| {

@@ -4,10 +4,13 @@
 //! range), one sample per step at dt = 0.1. Every method predicts x_{t+1}
 //! before it sees it, then updates.
 
+pub mod report;
+pub mod system;
+
+use crate::metrics::samples_to_reach;
 use crate::models::ModelSet;
 use crate::online::{self, Method, Online, OnlineConfig, PerMethod};
 use crate::stats::mean;
-use crate::vdp;
 use anyhow::{ensure, Context, Result};
 use grip_fe::Architecture;
 use grip_train::{Progress, TrainConfig};
@@ -22,21 +25,38 @@ pub const WINDOW: usize = 20;
 /// "Within 1.5x of the oracle".
 pub const ORACLE_FACTOR: f64 = 1.5;
 
+/// Settings of `grip eval vdp` ([`run`]); saved in summary.json. Start from
+/// [`VdpOptions::new`].
 #[derive(Clone, Debug, Serialize)]
 pub struct VdpOptions {
+    /// Small models and short training (about a minute per seed on two
+    /// cores) instead of the paper's sizes; see [`sizes`].
     pub quick: bool,
+    /// Number of seeds (at least 1), each with its own models. Default 1.
     pub seeds: usize,
+    /// The first seed (seeds `first_seed..first_seed + seeds`). Default 0.
     pub first_seed: u64,
+    /// Output folder: summary.json, error_over_time.{csv,png}, and
+    /// `models/seed-<s>/` for the models it trains.
     pub out: PathBuf,
     /// Load `DIR/seed-<s>/{fe,node,maml}` instead of training.
     pub models: Option<PathBuf>,
+    /// mu of each segment of the test stream (positive). Default 1.0, 2.8, 0.7.
     pub mus: Vec<f64>,
+    /// Samples per segment, at least 2 x [`WINDOW`]. Default 200.
     pub segment_steps: usize,
+    /// Sample step (s) of the training data and the stream. Default 0.1.
     pub dt: f64,
+    /// RLS forgetting factor gamma in (0, 1]. Default 0.95.
     pub forgetting: f64,
+    /// Recent samples MAML adapts on before each prediction. Default 50.
     pub maml_buffer: usize,
+    /// Transitions per segment's mu, drawn from [`system::STATE_BOX`], that
+    /// the batch oracle is fitted on. Default 100.
     pub oracle_points: usize,
+    /// Overrides the training steps (quick: 1,500; paper: 10,000).
     pub steps: Option<usize>,
+    /// Overrides the Adam learning rate (quick: 3e-3; paper: 1e-3).
     pub learning_rate: Option<f64>,
     /// RLS innovation gate probability; None turns the gate off.
     pub gate_probability: Option<f64>,
@@ -45,6 +65,8 @@ pub struct VdpOptions {
 }
 
 impl VdpOptions {
+    /// The defaults listed on each field (gate probability 0.999, noise
+    /// scale 1), writing to `out`, with the paper's sizes or `quick` ones.
     pub fn new(quick: bool, out: PathBuf) -> Self {
         VdpOptions {
             quick,
@@ -65,6 +87,9 @@ impl VdpOptions {
         }
     }
 
+    /// Rejects settings the run cannot use (no seeds, a non-positive mu,
+    /// segments shorter than 2 x [`WINDOW`], gamma outside (0, 1], ...),
+    /// naming the command-line option.
     pub fn validate(&self) -> Result<()> {
         ensure!(self.seeds >= 1, "--seeds must be at least 1");
         ensure!(!self.mus.is_empty() && self.mus.iter().all(|m| m.is_finite() && *m > 0.0), "--mus must be positive numbers");
@@ -95,11 +120,16 @@ pub fn sizes(quick: bool, seed: u64) -> (Architecture, TrainConfig, usize, usize
     (arch, config, functions, points)
 }
 
+/// One method on one segment of one seed's stream.
 #[derive(Clone, Debug, Serialize)]
 pub struct SegmentResult {
+    /// Index of the segment in [`VdpOptions::mus`].
     pub segment: usize,
+    /// The segment's mu.
     pub mu: f64,
+    /// Whether mu lies in [`TRAINING_RANGE`].
     pub in_training_range: bool,
+    /// Mean squared one-step error over the segment.
     pub mse: f64,
     /// First sample t of the segment at which the method's MSE is within
     /// 1.5x of the oracle's on the same samples, both over the next WINDOW
@@ -109,34 +139,60 @@ pub struct SegmentResult {
     pub samples_to_oracle: Option<usize>,
 }
 
+/// One method over one seed's stream.
 #[derive(Clone, Debug, Serialize)]
 pub struct MethodResult {
+    /// The method's key ([`METHODS`]).
     pub method: String,
+    /// One result per segment, in stream order.
     pub segments: Vec<SegmentResult>,
+    /// Mean wall time (us) per sample of the method's predict and learn.
     pub mean_step_micros: f64,
 }
 
+/// Everything one seed's stream produced.
 #[derive(Clone, Debug, Serialize)]
 pub struct SeedResult {
+    /// The seed: its models were trained with it (or loaded from
+    /// `seed-<s>/`), and it draws the oracle's points.
     pub seed: u64,
+    /// Model id of the seed's function-encoder checkpoint.
     pub fe_model_id: String,
+    /// Per-method results.
     pub methods: PerMethod<MethodResult>,
     /// The FE-RLS estimator's counters at the end of the stream.
     pub rls_stats: grip_rls::RlsStats,
     /// `errors[method][t]`: squared prediction error (mean over state dims).
     #[serde(skip)]
     pub errors: PerMethod<Vec<f64>>,
+    /// The test trajectory, sample by sample, as streamed.
     #[serde(skip)]
-    pub stream: Vec<vdp::StreamSample>,
+    pub stream: Vec<system::StreamSample>,
 }
 
 /// What the run reports while it works.
 #[derive(Debug)]
 pub enum Event<'a> {
-    Training { seed: u64, progress: &'a Progress },
-    Streaming { seed: u64, step: usize, total: usize },
+    /// A training step of one of the seed's three models.
+    Training {
+        /// The seed being trained.
+        seed: u64,
+        /// Which model, its step, loss and any validation.
+        progress: &'a Progress,
+    },
+    /// A sample of the seed's test stream done.
+    Streaming {
+        /// The seed being streamed.
+        seed: u64,
+        /// Samples done so far (1 to `total`).
+        step: usize,
+        /// Samples in the stream.
+        total: usize,
+    },
 }
 
+/// The range of mu the models are trained on; segments outside it test
+/// extrapolation.
 pub const TRAINING_RANGE: (f64, f64) = (0.5, 2.5);
 
 fn models_for_seed(opts: &VdpOptions, seed: u64, report: &mut dyn FnMut(Event<'_>)) -> Result<ModelSet> {
@@ -148,12 +204,12 @@ fn models_for_seed(opts: &VdpOptions, seed: u64, report: &mut dyn FnMut(Event<'_
     config.steps = opts.steps.unwrap_or(config.steps);
     config.learning_rate = opts.learning_rate.unwrap_or(config.learning_rate);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let train = vdp::functions(functions, TRAINING_RANGE, points, opts.dt, &mut rng);
-    let validation = vdp::functions(16, TRAINING_RANGE, points, opts.dt, &mut rng);
+    let train = system::functions(functions, TRAINING_RANGE, points, opts.dt, &mut rng);
+    let validation = system::functions(16, TRAINING_RANGE, points, opts.dt, &mut rng);
     let data = serde_json::json!({
         "generator": "van der pol", "mu_range": TRAINING_RANGE, "functions": functions,
         "points_per_function": points, "validation_functions": 16, "dt": opts.dt,
-        "state_box": vdp::STATE_BOX, "seed": seed,
+        "state_box": system::STATE_BOX, "seed": seed,
     });
     let set = crate::models::train_all(&arch, &config, &train, &validation, opts.dt, data, &mut |p| {
         report(Event::Training { seed, progress: p })
@@ -164,14 +220,14 @@ fn models_for_seed(opts: &VdpOptions, seed: u64, report: &mut dyn FnMut(Event<'_
 
 /// Per-sample squared errors of every method on the switching stream.
 fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(Event<'_>)) -> Result<SeedResult> {
-    let traj = vdp::switching_trajectory(&opts.mus, opts.segment_steps, opts.dt, [1.0, 0.0]);
+    let traj = system::switching_trajectory(&opts.mus, opts.segment_steps, opts.dt, [1.0, 0.0]);
     let dt = opts.dt as f32;
 
     // Oracle: batch least squares on oracle_points of each segment's function.
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0ac1e);
     let mut oracle_alpha = Vec::new();
     for &mu in &opts.mus {
-        let f = vdp::function(mu, opts.oracle_points, opts.dt, &mut rng);
+        let f = system::function(mu, opts.oracle_points, opts.dt, &mut rng);
         oracle_alpha.push(online::oracle_alpha(&set.fe, (0..f.len()).map(|r| f.row(r)))?);
     }
     let config = OnlineConfig {
@@ -214,16 +270,6 @@ fn stream(opts: &VdpOptions, seed: u64, set: &ModelSet, report: &mut dyn FnMut(E
     Ok(SeedResult { seed, fe_model_id: set.fe.id().to_string(), methods: results, rls_stats: *methods.rls().stats(), errors, stream: traj })
 }
 
-/// First t with mean(errors[t..t+w]) <= factor * mean(reference[t..t+w])
-/// and the same over errors[t..] against reference[t..].
-pub fn samples_to_reach(errors: &[f64], reference: &[f64], factor: f64, w: usize) -> Option<usize> {
-    if errors.len() < w || reference.len() != errors.len() {
-        return None;
-    }
-    (0..=errors.len() - w)
-        .find(|&t| mean(&errors[t..t + w]) <= factor * mean(&reference[t..t + w]) && mean(&errors[t..]) <= factor * mean(&reference[t..]))
-}
-
 /// Trains (or loads) and streams every seed.
 pub fn run(opts: &VdpOptions, report: &mut dyn FnMut(Event<'_>)) -> Result<Vec<SeedResult>> {
     opts.validate()?;
@@ -234,24 +280,4 @@ pub fn run(opts: &VdpOptions, report: &mut dyn FnMut(Event<'_>)) -> Result<Vec<S
         results.push(stream(opts, seed, &set, report)?);
     }
     Ok(results)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn samples_to_reach_requires_staying_below() {
-        let e = [5.0, 5.0, 1.0, 1.0, 9.0, 1.0, 1.0, 1.0, 1.0];
-        let one = [1.0; 9];
-        // t = 2 has a good window but the rest of the segment averages 2.1.
-        assert_eq!(samples_to_reach(&e, &one, 1.0, 2), Some(5));
-        assert_eq!(samples_to_reach(&e, &one, 2.2, 2), Some(2));
-        assert_eq!(samples_to_reach(&e, &one, 10.0, 2), Some(0));
-        assert_eq!(samples_to_reach(&e, &one, 0.5, 2), None);
-        assert_eq!(samples_to_reach(&e[..1], &one[..1], 10.0, 2), None);
-        // The reference moves with the phase: a stretch hard for both is fine.
-        let reference = [5.0, 5.0, 1.0, 1.0, 9.0, 1.0, 1.0, 1.0, 1.0];
-        assert_eq!(samples_to_reach(&e, &reference, 1.0, 2), Some(0));
-    }
 }

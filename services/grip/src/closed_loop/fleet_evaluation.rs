@@ -23,13 +23,18 @@
 //!   visit (robot-0's, from the run without the registry);
 //! - **the heavier robot** (a payload on robot-2 in fleets of four or more):
 //!   its seeded arrivals against its lone ones.
+//!
+//! One file: the six measures are computed from one recording per run
+//! (`Arrival`s paired with and without the registry) and written into one
+//! summary; splitting them would pass that pairing between files.
 
+use crate::closed_loop::evaluation::{say, static_error};
+use crate::closed_loop::seeding::visit_errors;
 use crate::closed_loop::{self, Driver, LoopRecording, RunSpec, SimSettings};
-use crate::eval_closed_loop::{say, static_error, visit_errors};
-use crate::plot::{line_chart_png, LineChart, Series};
-use crate::plot_intervals::{interval_chart_png, IntervalChart};
-use crate::stats::mean;
 use anyhow::{bail, Context, Result};
+use grip_eval::plot::intervals::{interval_chart_png, IntervalChart};
+use grip_eval::plot::{line_chart_png, LineChart, Series};
+use grip_eval::stats::{mean, p10_p50_p90, quantile};
 use grip_fe::Checkpoint;
 use grip_proto::msg::{ContributionOutcome, ContributionRecord, Transition};
 use grip_registry::policy::{decide, Decision, Policy, TerrainState};
@@ -51,20 +56,28 @@ const LANE: f64 = 3.0;
 /// Robot i starts this many seconds after robot i - 1.
 const STAGGER: f64 = 4.0;
 
+/// Settings of `grip eval fleet` ([`fleet`]).
 #[derive(Clone, Debug)]
 pub struct FleetOptions {
     /// Fleet sizes to run.
     pub robots: Vec<usize>,
+    /// Seeds per fleet size (at least 1); each runs with the registry and
+    /// alone, seed i as the planner's MPPI seed.
     pub runs: usize,
+    /// Laps of the course (east and back) per robot, at least 1.
     pub laps: usize,
     /// Sim second at which turf gets wet.
     pub change_at: f64,
     /// kg on the heavier robot.
     pub payload: f64,
+    /// Function-encoder checkpoint behind estimator, registry and planner.
     pub fe: PathBuf,
+    /// What every run shares.
     pub sim: SimSettings,
     /// More estimator options, for sweeps (`--report-block=30`).
     pub estimator_args: Vec<String>,
+    /// Output folder: summary.md/json, the CSVs and plots, and per fleet
+    /// size `n<N>/` with its scenario.json and one folder per run.
     pub out: PathBuf,
 }
 
@@ -112,11 +125,17 @@ pub fn course(robots: usize, laps: usize, change_at: f64, payload: f64) -> serde
 /// One robot's first visit of one terrain in one run.
 #[derive(Clone, Debug, Serialize)]
 pub struct Arrival {
+    /// Fleet size of the run.
     pub robots: usize,
+    /// Seed index of the run (its MPPI seed).
     pub run: usize,
+    /// The run had the registry.
     pub registry: bool,
+    /// The robot (`robot-<i>`).
     pub robot: String,
+    /// The robot carried the payload.
     pub heavy: bool,
+    /// The terrain visited.
     pub terrain: String,
     /// Sim second the visit began.
     pub start: f64,
@@ -126,43 +145,65 @@ pub struct Arrival {
     pub changed: bool,
     /// The estimator was seeded with this terrain during the visit.
     pub seeded: bool,
+    /// Transitions of the visit with an estimator error.
     pub transitions: usize,
+    /// Mean one-step error over the first 2 s after the label transition
+    /// ([`grip_eval::metrics::visit_windows`]).
     pub first_window_error: f64,
     /// The visit's oracle over the same window (the floor under any seed).
     pub oracle_first_window_error: f64,
+    /// Seconds until the error over the next 1 s is within 1.5x of the
+    /// oracle's over the same samples (None: never).
     pub time_to_oracle: Option<f64>,
 }
 
 /// One contribution the registry answered (runs with the registry).
 #[derive(Clone, Debug, Serialize)]
 pub struct ContributionRow {
+    /// Fleet size of the run.
     pub robots: usize,
+    /// Seed index of the run.
     pub run: usize,
+    /// The contributing robot.
     pub robot: String,
+    /// The contributor carried the payload.
     pub heavy: bool,
+    /// The terrain contributed to.
     pub terrain: String,
     /// Sim second it was received.
     pub received: f64,
+    /// Transitions behind the contributed estimate.
     pub samples: u64,
     /// Received after the terrain changed (excluded from the honest acceptance).
     pub changed: bool,
+    /// `created`, `fused`, `new_version` or `rejected: <why>`.
     pub outcome: String,
+    /// The registry took it in (created, fused or opened a new version).
     pub accepted: bool,
+    /// The terrain entry's version after it (0: no entry yet).
     pub version_after: u32,
     /// The reported alpha, `;`-separated, and the root of its mean variance.
     pub alpha: String,
+    /// Root of the mean of the reported covariance's diagonal.
     pub sd: f64,
 }
 
 /// The chi-square check of two robots' final reports of one terrain.
 #[derive(Clone, Debug, Serialize)]
 pub struct NisRow {
+    /// Fleet size of the run.
     pub robots: usize,
+    /// Seed index of the run.
     pub run: usize,
+    /// The terrain both reports are of (unchanged at the time).
     pub terrain: String,
+    /// One robot of the pair.
     pub a: String,
+    /// The other robot.
     pub b: String,
+    /// Number of coefficients: the chi-square's degrees of freedom.
     pub k: usize,
+    /// `da^T (P1 + P2)^-1 da` between the two reports, with their own covariances.
     pub d2: f64,
     /// `F_chi2(d2; k)`: uniform on [0, 1] when the covariances are honest.
     pub pit: f64,
@@ -170,22 +211,32 @@ pub struct NisRow {
     /// version's, at the end of the run) added to both: the model the
     /// registry gates with.
     pub d2_with_spread: f64,
+    /// `F_chi2(d2_with_spread; k)`.
     pub pit_with_spread: f64,
 }
 
 /// A terrain's entry after each fused contribution, on held-out data.
 #[derive(Clone, Debug, Serialize)]
 pub struct KnowledgeRow {
+    /// Fleet size of the run.
     pub robots: usize,
+    /// Seed index of the run.
     pub run: usize,
+    /// The terrain of the entry.
     pub terrain: String,
+    /// Contributions fused into the entry (its first version) so far.
     pub contributions: u64,
+    /// The entry's mean one-step error on the held-out visit: robot-0's
+    /// first visit of the terrain in the run without the registry.
     pub held_out_error: f64,
 }
 
+/// When the registry opened wet turf's new version, in one run with the registry.
 #[derive(Clone, Debug, Serialize)]
 pub struct VersionRow {
+    /// Fleet size of the run.
     pub robots: usize,
+    /// Seed index of the run.
     pub run: usize,
     /// Sim second the first robot was on wet turf.
     pub first_on_changed: Option<f64>,
@@ -196,6 +247,8 @@ pub struct VersionRow {
     pub second_on_changed: Option<f64>,
     /// Sim second the registry opened turf's next version.
     pub new_version_at: Option<f64>,
+    /// Seconds from the first robot on wet turf to the new version; None
+    /// when either did not happen.
     pub latency: Option<f64>,
     /// Versions of turf the registry holds at the end (the old one kept).
     pub versions: usize,
@@ -219,22 +272,6 @@ fn chi_square_cdf(x: f64, k: usize) -> f64 {
         }
     }
     0.5 * (lo + hi)
-}
-
-/// The `q` quantile of the finite values (linear interpolation; NaN if none).
-pub fn quantile(values: impl IntoIterator<Item = f64>, q: f64) -> f64 {
-    let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
-    let (i, frac) = (pos.floor() as usize, pos.fract());
-    if i + 1 < v.len() {
-        v[i] + frac * (v[i + 1] - v[i])
-    } else {
-        v[i]
-    }
 }
 
 /// Each robot's first visit of each terrain: its transitions there (a
@@ -500,7 +537,7 @@ fn csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
         out.push_str(&cells.join(","));
         out.push('\n');
     }
-    crate::report::write_atomic(path, out.as_bytes())
+    grip_eval::write_atomic(path, out.as_bytes())
 }
 
 /// Paired comparison of arrivals: registry against alone, for the
@@ -521,16 +558,15 @@ fn after_another(arrivals: &[Arrival], n: usize) -> Vec<(&Arrival, &Arrival)> {
     paired(arrivals, |a| a.robots == n && !a.first && !a.changed)
 }
 
-fn p10_50_90(v: &[f64]) -> [f64; 3] {
-    [quantile(v.iter().copied(), 0.1), quantile(v.iter().copied(), 0.5), quantile(v.iter().copied(), 0.9)]
-}
-
 /// Seconds to the oracle, "never" counted as the whole visit (so the worst
 /// runs count).
 fn oracle_time(a: &Arrival) -> f64 {
     a.time_to_oracle.unwrap_or(a.transitions as f64 * 0.1)
 }
 
+/// Runs `grip eval fleet`: for every fleet size and seed one run with the
+/// registry and one alone, then prints the summary and writes it, the CSVs
+/// and the plots under `opts.out`.
 pub fn fleet(opts: &FleetOptions) -> Result<()> {
     if opts.runs == 0 {
         bail!("--runs must be at least 1");
@@ -558,7 +594,7 @@ pub fn fleet(opts: &FleetOptions) -> Result<()> {
         let scenario = dir.join("scenario.json");
         let doc = course(n, opts.laps, opts.change_at, opts.payload);
         grip_world::Scenario::from_json(&doc.to_string(), "generated course").context("the generated course does not validate")?;
-        crate::report::write_atomic(&scenario, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        grip_eval::write_atomic(&scenario, serde_json::to_string_pretty(&doc)?.as_bytes())?;
         let robots: Vec<String> = (0..n).map(robot_name).collect();
         for run in 0..opts.runs {
             let mut recordings = BTreeMap::new();
@@ -611,8 +647,8 @@ pub fn fleet(opts: &FleetOptions) -> Result<()> {
     csv(&opts.out.join("versions.csv"), &versions)?;
     let summary = summarize(opts, &all_arrivals, &contributions, &nis, &knowledge_rows, &versions);
     print!("{}", summary.0);
-    crate::report::write_atomic(&opts.out.join("summary.md"), summary.0.as_bytes())?;
-    crate::report::write_atomic(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary.1)?.as_bytes())?;
+    grip_eval::write_atomic(&opts.out.join("summary.md"), summary.0.as_bytes())?;
+    grip_eval::write_atomic(&opts.out.join("summary.json"), serde_json::to_string_pretty(&summary.1)?.as_bytes())?;
     plots(opts, &all_arrivals, &nis, &knowledge_rows)?;
     println!("wrote {}/summary.md, summary.json, *.csv, *.png", opts.out.display());
     Ok(())
@@ -774,14 +810,14 @@ fn plots(opts: &FleetOptions, arrivals: &[Arrival], nis: &[NisRow], knowledge: &
             .map(|pairs| {
                 let reg: Vec<f64> = pairs.iter().map(|(a, _)| f(a)).collect();
                 let alone: Vec<f64> = pairs.iter().map(|(_, b)| f(b)).collect();
-                vec![p10_50_90(&reg), p10_50_90(&alone)]
+                vec![p10_p50_p90(&reg), p10_p50_p90(&alone)]
             })
             .collect()
     };
     let mut first = per(&|a| a.first_window_error);
     // Beside them, the floor under any seed: each seeded visit's own oracle.
     for (pairs, bars) in by_size.iter().zip(&mut first) {
-        bars.push(p10_50_90(&pairs.iter().map(|(a, _)| a.oracle_first_window_error).collect::<Vec<_>>()));
+        bars.push(p10_p50_p90(&pairs.iter().map(|(a, _)| a.oracle_first_window_error).collect::<Vec<_>>()));
     }
     if first.iter().flatten().flatten().any(|v| v.is_finite() && *v > 0.0) {
         interval_chart_png(

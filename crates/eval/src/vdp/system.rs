@@ -49,9 +49,13 @@ pub fn functions(count: usize, range: (f64, f64), points: usize, dt: f64, rng: &
 /// One streamed sample of the test trajectory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StreamSample {
+    /// mu in effect for this step.
     pub mu: f64,
+    /// Index of the segment (into the `mus` of [`switching_trajectory`]).
     pub segment: usize,
+    /// State (x1, x2) before the step.
     pub x: [f32; 2],
+    /// State one step `dt` later, by [`flow`].
     pub next: [f32; 2],
 }
 

@@ -17,22 +17,38 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// Name of the [`Split`] record [`train`] writes next to the seed folders.
 pub const SPLIT_FILE: &str = "split.json";
 
+/// Settings of `grip train --data` ([`train`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct DataTrainOptions {
+    /// Datasets from `grip data import`; each terrain of each file is one function.
     pub data: Vec<PathBuf>,
+    /// Output folder: split.json and `seed-<s>/{fe,node,maml}`.
     pub out: PathBuf,
+    /// Number of seeds, each training its own three models.
     pub seeds: usize,
+    /// The first seed (seeds `first_seed..first_seed + seeds`).
     pub first_seed: u64,
+    /// Number of basis functions k.
     pub num_basis: usize,
+    /// Width of the two hidden layers.
     pub width: usize,
+    /// How each MLP's dx/dt is integrated over a step, for all three models.
     pub integrator: Integrator,
+    /// The FE's bases share one hidden trunk, each with its own linear head.
     pub shared_trunk: bool,
+    /// Adam steps per model.
     pub steps: usize,
+    /// Adam learning rate.
     pub learning_rate: f64,
+    /// Fraction in (0, 1) of each function's transitions, at its end, held
+    /// out as the test block the evaluations stream.
     pub holdout: f64,
+    /// Length (s) of the time blocks the rest is cut into for validation.
     pub block_seconds: f64,
+    /// Every this-many-th block (at least 2) validates; the others train.
     pub val_every: usize,
     /// Functions with fewer training transitions are left out (and said so).
     pub min_transitions: usize,
@@ -41,26 +57,40 @@ pub struct DataTrainOptions {
 /// One function: a (file, terrain) pair, and where its blocks lie.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FunctionSplit {
+    /// `<file>:<terrain>`: the file's [`label_from`], `unlabelled` without a terrain.
     pub name: String,
+    /// The dataset's path, as given to `--data`.
     pub file: String,
+    /// The terrain label; None for transitions without one.
     pub terrain: Option<String>,
+    /// Transitions in the training blocks.
     pub train: usize,
+    /// Transitions in the validation blocks.
     pub validation: usize,
+    /// Transitions in the held-out test block.
     pub test: usize,
     /// Stamps of the first and last test transition.
     pub test_span: (f64, f64),
 }
 
+/// How a training run split its data ([`SPLIT_FILE`]): what the evaluations
+/// read to find the held-out test blocks again.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Split {
+    /// Fraction of each function's transitions held out at its end.
     pub holdout: f64,
+    /// Length (s) of the validation time blocks.
     pub block_seconds: f64,
+    /// Every this-many-th block validated.
     pub val_every: usize,
+    /// Transition step (s) the datasets were built at, the same for all.
     pub dt: f64,
+    /// Every function, those left out of training for too few transitions too.
     pub functions: Vec<FunctionSplit>,
 }
 
 impl Split {
+    /// Reads `models/split.json`, as written by `grip train --data`.
     pub fn load(models: &Path) -> Result<Split> {
         let path = models.join(SPLIT_FILE);
         let text =
@@ -121,7 +151,7 @@ pub fn split(opts: &DataTrainOptions) -> Result<(Vec<FunctionData>, Vec<Function
         );
         let file = path.display().to_string();
         for (terrain, ts) in by_terrain(&ds.transitions) {
-            let name = format!("{}:{}", crate::dataset::label_from(path), terrain.as_deref().unwrap_or("unlabelled"));
+            let name = format!("{}:{}", label_from(path), terrain.as_deref().unwrap_or("unlabelled"));
             let cut = test_start(ts.len(), opts.holdout);
             let (mut tr, mut va) = (FunctionData::new(&name, STATE_DIM, CONTROL_DIM), FunctionData::new(&name, STATE_DIM, CONTROL_DIM));
             let t0 = ts.first().map_or(0.0, |t| t.stamp);
@@ -166,7 +196,7 @@ pub fn train(opts: &DataTrainOptions, progress: &mut dyn FnMut(u64, &Progress)) 
     let arch = Architecture {
         integrator: opts.integrator,
         shared_trunk: opts.shared_trunk,
-        ..crate::train_skid::vehicle_architecture(opts.num_basis, opts.width)
+        ..crate::skid::vehicle_architecture(opts.num_basis, opts.width)
     };
     let mut sets = Vec::new();
     for s in 0..opts.seeds {
@@ -194,4 +224,16 @@ pub fn train(opts: &DataTrainOptions, progress: &mut dyn FnMut(u64, &Progress)) 
     let text = serde_json::to_string_pretty(&split)?;
     std::fs::write(opts.out.join(SPLIT_FILE), text).with_context(|| format!("writing {}", opts.out.join(SPLIT_FILE).display()))?;
     Ok(sets)
+}
+
+/// A name usable as a label: lowercase, other characters as `_`.
+pub fn label_from(path: &Path) -> String {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name: String =
+        stem.to_lowercase().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).take(64).collect();
+    if name.is_empty() {
+        "unknown".into()
+    } else {
+        name
+    }
 }

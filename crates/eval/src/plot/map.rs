@@ -10,8 +10,11 @@ use std::path::Path;
 /// One robot's path in one run.
 #[derive(Clone, Debug)]
 pub struct Track {
+    /// Legend label (the model); tracks with the same label share a colour.
     pub label: String,
+    /// The robot's name (not drawn).
     pub robot: String,
+    /// World positions (x, y) in m, in time order.
     pub points: Vec<(f64, f64)>,
 }
 

@@ -11,11 +11,12 @@
 //! terrain are drawn over the whole file, every window lies inside one run
 //! of its terrain, and the oracle is fitted per run.
 
-use crate::eval_stream::{oracle_per_run, runs_of, seed_dirs, spread};
 use crate::models::ModelSet;
 use crate::online::{Method, Online, OnlineConfig, PerMethod, METHODS};
-use crate::report::write_atomic;
-use crate::train_data::{by_terrain, row, test_start, Split};
+use crate::stats::p10_p50_p90_nearest_rank;
+use crate::stream::{oracle_per_run, runs_of, seed_dirs};
+use crate::training::{by_terrain, row, test_start, Split};
+use crate::write_atomic;
 use anyhow::{ensure, Context, Result};
 use grip_data::se2::{compose, wrap_angle};
 use grip_fe::{BatchKernel, BatchWorkspace, Model, PhiWorkspace, TanhForm};
@@ -26,17 +27,27 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::PathBuf;
 
+/// Settings of `grip eval kstep` ([`run`]); saved in summary.json.
 #[derive(Clone, Debug, Serialize)]
 pub struct KstepOptions {
+    /// Folder written by `grip train --data`: `split.json` and one
+    /// `seed-<s>/` of models per training seed.
     pub models: PathBuf,
+    /// Datasets to score: the ones the models were trained on (their
+    /// held-out blocks), or with [`whole`](Self::whole) any recording.
     pub data: Vec<PathBuf>,
+    /// Output folder for kstep.csv, summary.json and kstep.png.
     pub out: PathBuf,
+    /// Random start times per terrain of each file (at least 1).
     pub starts: usize,
+    /// Steps integrated ahead from each start (at least 1).
     pub horizon: usize,
     /// Starts lie at least this far (s) into the block, so the adaptive
     /// methods have seen some data.
     pub warmup_seconds: f64,
+    /// Seed of the start-time draw; every model seed is scored at the same starts.
     pub seed: u64,
+    /// Settings of the adaptive methods (RLS and online MAML).
     pub online: OnlineConfig,
     /// Roll every method out through the lanes kernel with the fast tanh
     /// (`TanhForm::Fast`), the planner's `--fast-tanh`: its accuracy effect.
@@ -49,8 +60,13 @@ pub struct KstepOptions {
 /// One start of one seed on one terrain.
 #[derive(Clone, Debug, Serialize)]
 pub struct Start {
+    /// The training seed whose models were rolled out.
     pub seed: u64,
+    /// The function the start belongs to: `<file>:<terrain>` (the file's
+    /// [`label_from`](crate::training::label_from), `unlabelled` without a terrain).
     pub function: String,
+    /// Start time (s) after the first transition of the streamed block (or
+    /// file, with `whole`).
     pub at: f64,
     /// Sum over the horizon of the mean squared state error, per method.
     pub accumulated: PerMethod<f64>,
@@ -171,25 +187,38 @@ fn starts_for(
     Ok(out)
 }
 
+/// One row of the k-step table: one function over all its starts and seeds.
 #[derive(Debug, Serialize)]
 pub struct KstepRow {
+    /// The function, as in [`Start::function`].
     pub function: String,
+    /// Starts scored, over all seeds.
     pub starts: usize,
     /// [p10, median, p90] over starts and seeds, per method.
     pub accumulated: PerMethod<[f64; 3]>,
+    /// [p10, median, p90] of the position error (m) at the end of the
+    /// horizon, per method.
     pub final_position: PerMethod<[f64; 3]>,
 }
 
+/// What [`run`] returns and writes as summary.json.
 #[derive(Debug, Serialize)]
 pub struct KstepSummary {
+    /// The settings it ran with.
     pub options: KstepOptions,
+    /// Method keys, in the order of every per-method array ([`METHODS`]).
     pub methods: [&'static str; 4],
+    /// One row per function, in the order first scored.
     pub table: Vec<KstepRow>,
+    /// Every start of every seed.
     pub starts: Vec<Start>,
 }
 
 const LABELS: [&str; 4] = ["FE + RLS", "batch FE oracle", "static neural ODE", "MAML (online)"];
 
+/// Runs `grip eval kstep`: every seed's models over every file, then
+/// kstep.csv, summary.json and kstep.png under `opts.out`. `progress` gets
+/// one line per seed and function (or file, with `whole`).
 pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepSummary> {
     ensure!(opts.starts >= 1 && opts.horizon >= 1, "--starts and --horizon must be at least 1");
     // Held-out blocks are named by the training run; whole files need no split.
@@ -201,7 +230,7 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
     for (seed, dir) in &seeds {
         let set = ModelSet::load(dir)?;
         for (path, ds) in &data {
-            let label = crate::dataset::label_from(path);
+            let label = crate::training::label_from(path);
             let Some(split) = &split else {
                 progress(&format!("seed {seed}: {label} (whole)"));
                 let ts: Vec<&Transition> = ds.transitions.iter().collect();
@@ -233,7 +262,9 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
         .iter()
         .map(|f| {
             let mine: Vec<&Start> = starts.iter().filter(|s| &s.function == f).collect();
-            let col = |m: Method, pick: fn(&Start) -> PerMethod<f64>| spread(&mine.iter().map(|s| pick(s)[m]).collect::<Vec<_>>());
+            let col = |m: Method, pick: fn(&Start) -> PerMethod<f64>| {
+                p10_p50_p90_nearest_rank(&mine.iter().map(|s| pick(s)[m]).collect::<Vec<_>>())
+            };
             KstepRow {
                 function: f.clone(),
                 starts: mine.len(),
@@ -265,9 +296,9 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
     let values: Vec<Vec<[f64; 3]>> = summary.table.iter().map(|r| r.accumulated.0.to_vec()).collect();
     let title =
         format!("{}-step error from {} random starts per terrain (dot: median, bar: 10th-90th percentile)", opts.horizon, opts.starts);
-    crate::plot_intervals::interval_chart_png(
+    crate::plot::intervals::interval_chart_png(
         &opts.out.join("kstep.png"),
-        &crate::plot_intervals::IntervalChart {
+        &crate::plot::intervals::IntervalChart {
             title: &title,
             y_label: "accumulated MSE over the horizon",
             categories: &categories,

@@ -11,8 +11,11 @@ use std::time::Instant;
 /// The three trained models of one seed.
 #[derive(Debug, Clone)]
 pub struct ModelSet {
+    /// The function encoder (FE-RLS and the batch oracle).
     pub fe: Checkpoint,
+    /// The static neural ODE, parameter-matched to the FE.
     pub node: Checkpoint,
+    /// The meta-trained MAML model, adapted online by the evaluations.
     pub maml: Checkpoint,
 }
 
@@ -64,6 +67,7 @@ pub fn train_all(
 }
 
 impl ModelSet {
+    /// Saves the three checkpoints as `dir/fe`, `dir/node` and `dir/maml`.
     pub fn save(&self, dir: &Path) -> Result<()> {
         for (name, c) in [("fe", &self.fe), ("node", &self.node), ("maml", &self.maml)] {
             c.save(&dir.join(name)).with_context(|| format!("saving the {name} model under {}", dir.display()))?;
@@ -71,6 +75,7 @@ impl ModelSet {
         Ok(())
     }
 
+    /// Loads what [`save`](Self::save) wrote, checking each checkpoint's model kind.
     pub fn load(dir: &Path) -> Result<Self> {
         let load = |name: &str, kind: ModelKind| -> Result<Checkpoint> {
             let path = dir.join(name);

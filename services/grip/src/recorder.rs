@@ -3,8 +3,8 @@
 //! start of each segment (the first 2 s) against the rest of it; and the
 //! latency from odometry to the estimate and to the command it led to.
 
-use crate::stats::mean;
 use anyhow::{anyhow, Result};
+use grip_eval::metrics::visit_windows;
 use grip_proto::msg::{CoeffEstimate, Odometry, PlanSummary, Twist};
 use grip_proto::{decode, Keys};
 use grip_runtime::zenoh::sample::Sample;
@@ -16,50 +16,47 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// Transitions in the "first 2 s" of a segment at the model's 0.1 s step.
-pub const FIRST_WINDOW: usize = 20;
-
-/// The mean one-step error over a terrain visit's first 2 s, from its
-/// second transition on, and over the rest of the visit (NaN when there is
-/// none). The first transition is the one whose label told the estimator
-/// the terrain changed: it was predicted with the previous terrain's
-/// coefficients before a seed could be asked for or an update made, so it
-/// measures the old terrain, not what the robot knows about the new one.
-/// Being one sample against nineteen, it would dominate the window (often
-/// 0.1-0.7 against 1e-3 for a seeded robot's next ones) and make a seed's
-/// gain depend on how the robot happened to cross the boundary.
-pub fn visit_windows(errors: &[f64]) -> (f64, f64) {
-    let after_label = errors.get(1..).unwrap_or_default();
-    let split = after_label.len().min(FIRST_WINDOW);
-    (mean(&after_label[..split]), mean(&after_label[split..]))
-}
-
+/// One coefficient estimate as recorded (from a `CoeffEstimate`).
 #[derive(Clone, Debug, Serialize)]
 pub struct Record {
     /// Seconds since the recorder started.
     pub t: f64,
+    /// The robot the estimate is for.
     pub robot: String,
+    /// Sequence number of the last transition the estimate has seen.
     pub seq: u64,
+    /// Terrain the estimator takes the robot to be on; None when unknown.
     pub terrain: Option<String>,
+    /// Squared norm of the one-step prediction error on that transition,
+    /// predicted before the update.
     pub prediction_error: f64,
+    /// Trace of the coefficients' covariance P.
     pub covariance_trace: f64,
+    /// Normalised innovation squared of the transition.
     pub nis: f64,
+    /// The coefficient estimate, in the order of the model's basis.
     pub alpha: Vec<f64>,
     /// Terrain of the registry entry this segment was seeded from.
     pub seeded_from: Option<String>,
 }
 
+/// One robot's run of records with one terrain label.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Segment {
+    /// The robot.
     pub robot: String,
+    /// The segment's terrain label.
     pub terrain: Option<String>,
+    /// [`Record::t`] of its first record (s since the recorder started).
     pub start_t: f64,
+    /// Records in the segment.
     pub samples: usize,
-    /// Mean one-step prediction error over the first [`FIRST_WINDOW`]
+    /// Mean one-step prediction error over the first [`FIRST_WINDOW`](grip_eval::metrics::FIRST_WINDOW)
     /// transitions after the one that brought the label ([`visit_windows`]).
     pub first_window_error: f64,
     /// Mean over the rest of the segment (NaN when there is no rest).
     pub later_error: f64,
+    /// Terrain of the registry entry the segment was seeded from, if any.
     pub seeded_from: Option<String>,
 }
 
@@ -132,6 +129,7 @@ fn ms(from: Instant, to: Instant) -> f64 {
 }
 
 impl Tracer {
+    /// An odometry sample of `robot` stamped `stamp` (s), delivered at `at`.
     pub fn on_odometry(&mut self, robot: &str, stamp: f64, at: Instant) {
         prune(&mut self.odometry, at);
         self.odometry.insert(stamp_key(robot, stamp), at);
@@ -190,16 +188,6 @@ pub struct Recorder {
 /// Odometry stamps are matched to estimates at microsecond resolution.
 fn stamp_key(robot: &str, stamp: f64) -> (String, i64) {
     (robot.to_owned(), (stamp * 1e6).round() as i64)
-}
-
-/// The p-quantile (0..=1) of `v` by nearest rank; NaN when empty.
-pub fn quantile(v: &[f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s[((p * (s.len() - 1) as f64).round() as usize).min(s.len() - 1)]
 }
 
 impl Recorder {
@@ -276,6 +264,7 @@ impl Recorder {
         Ok(rec)
     }
 
+    /// Every estimate recorded so far, in arrival order.
     pub fn snapshot(&self) -> Vec<Record> {
         lock(&self.records).clone()
     }

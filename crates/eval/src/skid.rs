@@ -13,13 +13,22 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 
+/// Settings of `grip train skid` ([`train`]); the defaults train the local
+/// fleet's model.
 #[derive(Clone, Debug)]
 pub struct SkidOptions {
+    /// Seed of the frictions, the transitions and the training. Default 0.
     pub seed: u64,
+    /// Adam steps. Default 1,500.
     pub steps: usize,
+    /// Training terrains, one friction each; `functions / 4 + 1` more
+    /// validate. Default 48.
     pub functions: usize,
+    /// Transitions per terrain. Default 400.
     pub points: usize,
+    /// Number of basis functions k. Default 4.
     pub num_basis: usize,
+    /// Width of the two hidden layers. Default 32.
     pub width: usize,
     /// Friction range of the training terrains.
     pub friction: (f64, f64),
@@ -64,6 +73,8 @@ pub fn vehicle_architecture(num_basis: usize, width: usize) -> Architecture {
     Architecture::function_encoder(STATE_DIM, CONTROL_DIM, num_basis, &[width, width])
 }
 
+/// Trains the skid-steer function encoder on frictions drawn log-uniformly
+/// from `opts.friction`; returns the checkpoint (dt 0.1 s) unsaved.
 pub fn train(opts: &SkidOptions, progress: &mut dyn FnMut(&Progress)) -> Result<Checkpoint> {
     let plant = SkidSteer::new(SkidParams::default());
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);

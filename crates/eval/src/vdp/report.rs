@@ -2,32 +2,42 @@
 //! segment, plus medians over seeds and the paper's claims checked),
 //! error_over_time.csv, and error_over_time.png.
 
-use crate::eval_vdp::{SeedResult, VdpOptions, METHODS, ORACLE_FACTOR, WINDOW};
 use crate::online::Method;
 use crate::plot::{line_chart_png, LineChart, Series};
 use crate::stats::{mean, median};
+use crate::vdp::{SeedResult, VdpOptions, METHODS, ORACLE_FACTOR, WINDOW};
+use crate::write_atomic;
 use anyhow::{Context, Result};
 use serde::Serialize;
-use std::path::Path;
 
 /// Samples after a switch within which FE-RLS must reach 1.5x the oracle.
 pub const ADAPT_BUDGET: usize = 50;
 /// FE-RLS out-of-range MSE must be at most this fraction of NODE's.
 pub const NODE_FACTOR: f64 = 0.25;
 
+/// One method on one segment, over all seeds.
 #[derive(Debug, Serialize)]
 pub struct Aggregate {
+    /// The method's key ([`METHODS`]).
     pub method: String,
+    /// Index of the segment in the stream.
     pub segment: usize,
+    /// The segment's mu.
     pub mu: f64,
+    /// Median over seeds of the segment's MSE.
     pub mse_median: f64,
+    /// Smallest MSE over seeds.
     pub mse_min: f64,
+    /// Largest MSE over seeds.
     pub mse_max: f64,
     /// Worst over seeds; None if some seed never got there.
     pub samples_to_oracle_worst: Option<usize>,
+    /// Median over seeds of the samples to reach 1.5x the oracle; None if
+    /// some seed never got there.
     pub samples_to_oracle_median: Option<f64>,
 }
 
+/// The seed paper's claims, checked over every seed.
 #[derive(Debug, Serialize)]
 pub struct Checks {
     /// Every seed, every segment: FE-RLS within 1.5x of the oracle's MSE
@@ -39,17 +49,26 @@ pub struct Checks {
     pub worst_out_of_range_ratio: f64,
 }
 
+/// What summary.json holds.
 #[derive(Debug, Serialize)]
 pub struct Summary<'a> {
+    /// The settings the run used.
     pub options: &'a VdpOptions,
+    /// [`WINDOW`]: samples over which "within the factor of the oracle" is judged.
     pub window: usize,
+    /// [`ORACLE_FACTOR`]: how close to the oracle's MSE counts as reached.
     pub oracle_factor: f64,
+    /// [`ADAPT_BUDGET`]: samples after a switch FE-RLS may take to reach it.
     pub adapt_budget: usize,
+    /// The paper's claims, checked.
     pub checks: Checks,
+    /// One entry per method and segment, methods in [`METHODS`] order.
     pub aggregate: Vec<Aggregate>,
+    /// Every seed's results.
     pub seeds: &'a [SeedResult],
 }
 
+/// Medians over seeds per method and segment, and the paper's claims checked.
 pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'a> {
     let mut aggregate = Vec::new();
     for m in Method::ALL {
@@ -81,11 +100,6 @@ pub fn summarize<'a>(opts: &'a VdpOptions, seeds: &'a [SeedResult]) -> Summary<'
     }
     let checks = Checks { fe_rls_reaches_oracle, fe_rls_beats_node_out_of_range: worst <= NODE_FACTOR, worst_out_of_range_ratio: worst };
     Summary { options: opts, window: WINDOW, oracle_factor: ORACLE_FACTOR, adapt_budget: ADAPT_BUDGET, checks, aggregate, seeds }
-}
-
-/// [`grip_fe::write_atomic`], its error naming the file.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    grip_fe::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Writes the three result files into `opts.out`.

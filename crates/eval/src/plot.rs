@@ -1,4 +1,8 @@
-//! PNG line charts (training curves and the like) drawn with plotters.
+//! PNG line charts (training curves and the like) drawn with plotters;
+//! interval charts and maps of runs are its submodules.
+
+pub mod intervals;
+pub mod map;
 
 use anyhow::{bail, Context, Result};
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
@@ -11,7 +15,9 @@ use std::sync::OnceLock;
 /// One line on a chart.
 #[derive(Debug, Clone)]
 pub struct Series {
+    /// Legend label; an empty label leaves the line out of the legend.
     pub label: String,
+    /// Points (x, y); non-finite ones (and non-positive y on a log axis) are skipped.
     pub points: Vec<(f64, f64)>,
 }
 
@@ -21,11 +27,17 @@ pub struct Series {
 /// title, axis labels.
 #[derive(Debug, Clone, Copy)]
 pub struct LineChart<'a> {
+    /// Caption above the chart.
     pub title: &'a str,
+    /// X axis label.
     pub x_label: &'a str,
+    /// Y axis label.
     pub y_label: &'a str,
+    /// Y on a log10 axis.
     pub log_y: bool,
+    /// The lines, coloured in order from a fixed palette.
     pub series: &'a [Series],
+    /// Vertical markers: x position and the label drawn at its top.
     pub markers: &'a [(f64, String)],
 }
 

@@ -87,8 +87,11 @@ impl<T> std::ops::IndexMut<Method> for PerMethod<T> {
     }
 }
 
+/// Settings of the adaptive methods (FE-RLS and online MAML).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct OnlineConfig {
+    /// RLS forgetting factor gamma in (0, 1]; 1 forgets nothing (the CLI's
+    /// default is the paper's 0.95).
     pub forgetting: f64,
     /// RLS innovation gate probability; None turns the gate off.
     pub gate_probability: Option<f64>,
@@ -150,6 +153,8 @@ fn squared_error(x: &[f32], pred: &[f32], next: &[f32]) -> f64 {
 }
 
 impl<'m> Online<'m> {
+    /// Fresh predictors over `set`: RLS at alpha = 0, its noise R from the FE
+    /// manifest's residual variance, MAML with an empty buffer.
     pub fn new(set: &'m ModelSet, config: &OnlineConfig) -> Result<Self> {
         let fe = &set.fe.model;
         let (n, k) = (fe.state_dim(), fe.num_basis());
@@ -175,6 +180,7 @@ impl<'m> Online<'m> {
         })
     }
 
+    /// FE-RLS's filter: coefficients, covariance and update statistics.
     pub fn rls(&self) -> &Rls {
         &self.rls
     }

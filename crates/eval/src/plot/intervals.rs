@@ -7,16 +7,25 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
+/// An interval chart: categories along x, per method a median dot and a
+/// 10th-90th percentile whisker on a log10 y axis.
 #[derive(Debug, Clone)]
 pub struct IntervalChart<'a> {
+    /// Caption above the chart.
     pub title: &'a str,
+    /// Y axis label.
     pub y_label: &'a str,
+    /// Category names along x, in order (long names alternate two rows).
     pub categories: &'a [String],
+    /// Method names for the legend, in the order of each category's values.
     pub methods: &'a [&'a str],
     /// `values[category][method]` = [p10, median, p90].
     pub values: &'a [Vec<[f64; 3]>],
 }
 
+/// Writes `c` as a 1200x700 PNG at `path`, atomically (temp file + rename);
+/// intervals with a non-positive value are left out, and no positive value
+/// at all is an error.
 pub fn interval_chart_png(path: &Path, c: &IntervalChart<'_>) -> Result<()> {
     let all = c.values.iter().flatten().flatten().copied().filter(|v| v.is_finite() && *v > 0.0);
     let Some((lo, hi)) = all.fold(None, |acc: Option<(f64, f64)>, v| Some(acc.map_or((v, v), |(a, b)| (a.min(v), b.max(v))))) else {

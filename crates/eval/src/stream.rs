@@ -2,34 +2,42 @@
 //! FE-RLS (from zero), MAML (online), the static NODE and the batch-FE
 //! oracle see it sample by sample, as in the seed paper.
 //!
-//! By default each terrain's held-out test block (see [`crate::train_data`])
+//! By default each terrain's held-out test block (see [`crate::training`])
 //! is streamed on its own, every method starting fresh; `--whole` streams
 //! whole files in time order instead, and the oracle refits per terrain
 //! label, so each terrain switch shows how fast FE-RLS recovers.
 
-use crate::eval_vdp::samples_to_reach;
-use crate::fleet_log::quantile;
+use crate::metrics::samples_to_reach;
 use crate::models::ModelSet;
 use crate::online::{self, Method, Online, OnlineConfig, PerMethod, METHODS};
 use crate::plot::{line_chart_png, LineChart, Series};
-use crate::report::write_atomic;
 use crate::stats::{mean, median};
-use crate::train_data::{by_terrain, row, test_start, Split};
+use crate::training::{by_terrain, row, test_start, Split};
+use crate::write_atomic;
 use anyhow::{ensure, Context, Result};
 use grip_proto::msg::Transition;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
+/// Settings of `grip eval stream` ([`run`]); saved in summary.json.
 #[derive(Clone, Debug, Serialize)]
 pub struct LogEvalOptions {
     /// Folder written by `grip train --data`: `split.json` and `seed-<s>/`.
     pub models: PathBuf,
+    /// Datasets to stream: the ones the models were trained on (their
+    /// held-out blocks), or with [`whole`](Self::whole) any recording.
     pub data: Vec<PathBuf>,
+    /// Output folder for summary.json, errors.csv and one PNG per stream.
     pub out: PathBuf,
+    /// Stream whole files in time order, the oracle refitted per terrain
+    /// run, instead of each terrain's held-out block (no split.json needed).
     pub whole: bool,
+    /// Settings of the adaptive methods (RLS and online MAML).
     pub online: OnlineConfig,
     /// Window (s) over which "within 1.5x of the oracle" is judged.
     pub window_seconds: f64,
+    /// "Reached the oracle" means a mean error within this factor (at least
+    /// 1) of the oracle's, over the window and the rest of the stretch.
     pub factor: f64,
 }
 
@@ -51,12 +59,17 @@ pub fn seed_dirs(models: &Path) -> Result<Vec<(u64, PathBuf)>> {
 /// One streamed stretch: a test block, or one terrain run of a whole file.
 #[derive(Clone, Debug, Serialize)]
 pub struct Segment {
+    /// The training seed whose models were streamed.
     pub seed: u64,
+    /// The stream's name: the file's label, with `:<terrain>` for a held-out block.
     pub file: String,
+    /// The stretch's terrain label; None for unlabelled transitions.
     pub terrain: Option<String>,
     /// Seconds from the start of the stream to this stretch.
     pub starts_at: f64,
+    /// Transitions in the stretch.
     pub samples: usize,
+    /// Duration of the stretch (s): the sum of its transitions' dt.
     pub seconds: f64,
     /// Mean squared one-step error per method.
     pub mse: PerMethod<f64>,
@@ -72,11 +85,17 @@ pub struct Segment {
 /// Per-sample errors of one stream, for the CSV and the plot.
 #[derive(Clone, Debug)]
 pub struct Trace {
+    /// The training seed whose models were streamed.
     pub seed: u64,
+    /// The stream's name, as in [`Segment::file`].
     pub name: String,
+    /// Each sample's time (s) since the stream's first transition.
     pub time: Vec<f64>,
+    /// Each sample's terrain label.
     pub terrain: Vec<Option<String>>,
+    /// Each sample's squared one-step error (mean over the state), per method.
     pub errors: PerMethod<Vec<f64>>,
+    /// Each sample's error of the FE with alpha = 0 (its average function alone).
     pub alpha_zero: Vec<f64>,
 }
 
@@ -155,26 +174,39 @@ pub(crate) fn runs_of(ts: &[&Transition]) -> Vec<(usize, usize)> {
     runs
 }
 
+/// What [`run`] returns and writes as summary.json.
 #[derive(Debug, Serialize)]
 pub struct StreamSummary {
+    /// The settings it ran with.
     pub options: LogEvalOptions,
+    /// Every streamed stretch of every seed.
     pub segments: Vec<Segment>,
     /// Median over seeds, per (file, terrain, stretch).
     pub table: Vec<TableRow>,
 }
 
+/// One row of `grip eval stream`'s table: one stretch, medians over seeds.
 #[derive(Debug, Serialize)]
 pub struct TableRow {
+    /// The stream's name, as in [`Segment::file`].
     pub file: String,
+    /// The stretch's terrain label.
     pub terrain: Option<String>,
+    /// Seconds from the start of the stream to the stretch.
     pub starts_at: f64,
+    /// Duration of the stretch (s).
     pub seconds: f64,
+    /// Median over seeds of the mean squared one-step error, per method.
     pub mse: PerMethod<f64>,
+    /// Median over seeds of the alpha = 0 FE's mean squared error.
     pub mse_alpha_zero: f64,
     /// Median over seeds; None when a seed never reached the oracle.
     pub fe_rls_seconds_to_oracle: Option<f64>,
+    /// MAML's, likewise: median over seeds, None when a seed never reached it.
     pub maml_seconds_to_oracle: Option<f64>,
+    /// FE-RLS's median MSE over the static NODE's (below 1: FE-RLS is better).
     pub fe_rls_over_node: f64,
+    /// Seeds in the medians.
     pub seeds: usize,
 }
 
@@ -226,7 +258,7 @@ pub fn run(opts: &LogEvalOptions, progress: &mut dyn FnMut(&str)) -> Result<Stre
     for (seed, dir) in &seeds {
         let set = ModelSet::load(dir)?;
         for (path, ds) in &data {
-            let label = crate::dataset::label_from(path);
+            let label = crate::training::label_from(path);
             let Some(split) = &split else {
                 progress(&format!("seed {seed}: {label} (whole)"));
                 let ts: Vec<&Transition> = ds.transitions.iter().collect();
@@ -330,9 +362,4 @@ fn write_outputs(opts: &LogEvalOptions, traces: &[Trace]) -> Result<()> {
         )?;
     }
     Ok(())
-}
-
-/// The 10th, 50th and 90th percentile of `v`.
-pub fn spread(v: &[f64]) -> [f64; 3] {
-    [quantile(v, 0.1), quantile(v, 0.5), quantile(v, 0.9)]
 }
