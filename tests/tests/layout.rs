@@ -1,7 +1,8 @@
 //! The house rules of the source tree that a reviewer would otherwise
-//! check by hand: a file over 500 lines says at its top why it is one file,
-//! and every library crate warns on a missing doc (which CI's
-//! `clippy -D warnings` turns into an error).
+//! check by hand: the crates' layers point downward (docs/architecture.md),
+//! a file over 500 lines says at its top why it is one file, and every
+//! library crate warns on a missing doc (which CI's `clippy -D warnings`
+//! turns into an error).
 
 use std::path::{Path, PathBuf};
 
@@ -60,14 +61,88 @@ fn every_long_file_says_why_it_is_one_file() {
     );
 }
 
-#[test]
-fn every_library_crate_warns_on_missing_docs() {
+/// The workspace members' folders, from the root Cargo.toml.
+fn members() -> Vec<String> {
     let manifest = std::fs::read_to_string(root().join("Cargo.toml")).unwrap_or_default();
     let members = manifest.split("members = [").nth(1).and_then(|s| s.split(']').next()).unwrap_or_default();
-    let dirs: Vec<&str> = members.split(',').map(|m| m.trim().trim_matches('"')).filter(|m| !m.is_empty()).collect();
+    let dirs: Vec<String> = members.split(',').map(|m| m.trim().trim_matches('"').to_owned()).filter(|m| !m.is_empty()).collect();
     assert!(dirs.len() > 10, "no workspace members read from Cargo.toml: {members:?}");
+    dirs
+}
+
+/// A member's package name and the crates its `[dependencies]` name (not
+/// the dev-dependencies: tests may reach across layers).
+fn package_and_dependencies(dir: &str) -> (String, Vec<String>) {
+    let manifest = std::fs::read_to_string(root().join(dir).join("Cargo.toml")).unwrap_or_default();
+    let name = manifest
+        .lines()
+        .find_map(|l| l.strip_prefix("name = "))
+        .map(|n| n.trim_matches('"').to_owned())
+        .unwrap_or_else(|| panic!("{dir}/Cargo.toml names no package"));
+    let deps = manifest
+        .split("\n[dependencies]\n")
+        .nth(1)
+        .map(|s| {
+            s.lines()
+                .take_while(|l| !l.starts_with('['))
+                .filter(|l| !l.trim_start().starts_with('#') && !l.trim().is_empty())
+                .filter_map(|l| l.split(['.', '=', ' ']).next().map(str::to_owned))
+                .collect()
+        })
+        .unwrap_or_default();
+    (name, deps)
+}
+
+/// The floor of a grip crate: a normal dependency goes to a lower floor,
+/// or to the same floor only where that floor allows it.
+fn floor(package: &str) -> Option<(u8, bool)> {
+    // (floor, may depend on its own floor)
+    Some(match package {
+        "grip-proto" | "grip-ros2" => (0, true),
+        "grip-fe" | "grip-rls" | "grip-train" | "grip-world" | "grip-mppi" | "grip-rollout" | "grip-data" | "grip-eval" => (1, true),
+        "grip-runtime" => (2, false),
+        "grip-ingest" | "grip-estimator" | "grip-adapter" | "grip-registry" | "grip-planner" | "grip-plant" | "grip-router" => (3, false),
+        "grip" => (4, false),
+        "grip-tests" | "grip-testkit" => (5, false),
+        _ => return None,
+    })
+}
+
+#[test]
+fn the_layers_point_downward_and_the_algorithms_do_no_network_io() {
+    let (mut wrong, mut grip_edges) = (Vec::new(), 0);
+    for dir in members() {
+        let (package, deps) = package_and_dependencies(&dir);
+        grip_edges += deps.iter().filter(|d| floor(d).is_some()).count();
+        let Some((mine, same_floor)) = floor(&package) else {
+            wrong.push(format!("{package}: a crate docs/architecture.md does not place on a floor"));
+            continue;
+        };
+        for dep in &deps {
+            match floor(dep) {
+                Some((theirs, _)) if theirs > mine || (theirs == mine && !same_floor) => {
+                    wrong.push(format!("{package} (floor {mine}) depends on {dep} (floor {theirs})"))
+                }
+                // Below the runtime nothing opens a session: no Zenoh, no
+                // async runtime (grip-ros2's Zenoh side is an opt-in feature).
+                None if mine <= 1 && (dep == "tokio" || (dep == "zenoh" && package != "grip-ros2")) => {
+                    wrong.push(format!("{package} (floor {mine}) depends on {dep}"))
+                }
+                _ => {}
+            }
+        }
+    }
+    // The grip-to-grip edges of the workspace (60 when this was written): a
+    // manifest that was not read would pass vacuously.
+    assert!(grip_edges > 40, "read only {grip_edges} dependencies between grip crates");
+    assert!(wrong.is_empty(), "dependencies against the layers of docs/architecture.md:\n{}", wrong.join("\n"));
+}
+
+#[test]
+fn every_library_crate_warns_on_missing_docs() {
     let mut missing = Vec::new();
-    for dir in dirs {
+    for dir in members() {
+        let dir = dir.as_str();
         let manifest = std::fs::read_to_string(root().join(dir).join("Cargo.toml")).unwrap_or_default();
         // A [lib] may name its own path (the test kit's is lib.rs at its root).
         let lib = manifest
