@@ -58,10 +58,12 @@ fn scenario() -> Scenario {
 }
 
 struct Fleet {
+    /// First, so it drops first: its children die, and on a failure print
+    /// their logs, while `dir` still holds them.
+    procs: Children,
     dir: tempfile::TempDir,
     /// Held while the fleet lives: one each for services 0-4, one for the test.
     ports: Vec<ReservedPort>,
-    procs: Children,
 }
 
 impl Fleet {

@@ -104,10 +104,12 @@ impl Browser {
 }
 
 struct Fleet {
+    /// First, so it drops first: its children die, and on a failure print
+    /// their logs, while `dir` still holds them.
+    procs: Children,
     dir: tempfile::TempDir,
     /// The router's Zenoh port and the gateway's HTTP port.
     ports: [ReservedPort; 2],
-    procs: Children,
 }
 
 impl Fleet {
