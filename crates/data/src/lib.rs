@@ -33,3 +33,18 @@ pub use mcap_io::{read_dataset, write_dataset, write_dataset_keeping_bag, Datase
 pub use plant_log::{is_recording, read_recording, Recording, RecordingOptions};
 pub use ros2::{read_bag, KeptChannels, Ros2Options};
 pub use transitions::{Accepted, BuilderConfig, Reject, TransitionBuilder};
+
+/// A dataset's label from its file name: the stem, lowercase, other
+/// characters than letters, digits, `-` and `_` as `_`, at most 64;
+/// `unknown` when nothing is left. `grip data import` names a terrain by it
+/// and the evaluations name a file by it.
+pub fn label_from(path: &std::path::Path) -> String {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name: String =
+        stem.to_lowercase().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).take(64).collect();
+    if name.is_empty() {
+        "unknown".into()
+    } else {
+        name
+    }
+}

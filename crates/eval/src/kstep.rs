@@ -63,7 +63,7 @@ pub struct Start {
     /// The training seed whose models were rolled out.
     pub seed: u64,
     /// The function the start belongs to: `<file>:<terrain>` (the file's
-    /// [`label_from`](crate::training::label_from), `unlabelled` without a terrain).
+    /// [`label_from`](grip_data::label_from), `unlabelled` without a terrain).
     pub function: String,
     /// Start time (s) after the first transition of the streamed block (or
     /// file, with `whole`).
@@ -230,7 +230,7 @@ pub fn run(opts: &KstepOptions, progress: &mut dyn FnMut(&str)) -> Result<KstepS
     for (seed, dir) in &seeds {
         let set = ModelSet::load(dir)?;
         for (path, ds) in &data {
-            let label = crate::training::label_from(path);
+            let label = grip_data::label_from(path);
             let Some(split) = &split else {
                 progress(&format!("seed {seed}: {label} (whole)"));
                 let ts: Vec<&Transition> = ds.transitions.iter().collect();

@@ -258,7 +258,7 @@ pub fn run(opts: &LogEvalOptions, progress: &mut dyn FnMut(&str)) -> Result<Stre
     for (seed, dir) in &seeds {
         let set = ModelSet::load(dir)?;
         for (path, ds) in &data {
-            let label = crate::training::label_from(path);
+            let label = grip_data::label_from(path);
             let Some(split) = &split else {
                 progress(&format!("seed {seed}: {label} (whole)"));
                 let ts: Vec<&Transition> = ds.transitions.iter().collect();

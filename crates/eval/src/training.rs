@@ -57,7 +57,7 @@ pub struct DataTrainOptions {
 /// One function: a (file, terrain) pair, and where its blocks lie.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FunctionSplit {
-    /// `<file>:<terrain>`: the file's [`label_from`], `unlabelled` without a terrain.
+    /// `<file>:<terrain>`: the file's [`grip_data::label_from`], `unlabelled` without a terrain.
     pub name: String,
     /// The dataset's path, as given to `--data`.
     pub file: String,
@@ -151,7 +151,7 @@ pub fn split(opts: &DataTrainOptions) -> Result<(Vec<FunctionData>, Vec<Function
         );
         let file = path.display().to_string();
         for (terrain, ts) in by_terrain(&ds.transitions) {
-            let name = format!("{}:{}", label_from(path), terrain.as_deref().unwrap_or("unlabelled"));
+            let name = format!("{}:{}", grip_data::label_from(path), terrain.as_deref().unwrap_or("unlabelled"));
             let cut = test_start(ts.len(), opts.holdout);
             let (mut tr, mut va) = (FunctionData::new(&name, STATE_DIM, CONTROL_DIM), FunctionData::new(&name, STATE_DIM, CONTROL_DIM));
             let t0 = ts.first().map_or(0.0, |t| t.stamp);
@@ -222,18 +222,6 @@ pub fn train(opts: &DataTrainOptions, progress: &mut dyn FnMut(u64, &Progress)) 
         sets.push(set);
     }
     let text = serde_json::to_string_pretty(&split)?;
-    std::fs::write(opts.out.join(SPLIT_FILE), text).with_context(|| format!("writing {}", opts.out.join(SPLIT_FILE).display()))?;
+    crate::write_atomic(&opts.out.join(SPLIT_FILE), text.as_bytes())?;
     Ok(sets)
-}
-
-/// A name usable as a label: lowercase, other characters as `_`.
-pub fn label_from(path: &Path) -> String {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let name: String =
-        stem.to_lowercase().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).take(64).collect();
-    if name.is_empty() {
-        "unknown".into()
-    } else {
-        name
-    }
 }

@@ -7,7 +7,6 @@ use grip_data::csv_log::{self, CsvOptions};
 use grip_data::plant_log::{self, RecordingOptions};
 use grip_data::ros2::{self, Ros2Options};
 use grip_data::{build_transitions, BuilderConfig, Dataset, DatasetMeta, RobotLog};
-use grip_eval::training::label_from;
 use std::path::{Path, PathBuf};
 
 /// `grip data`: import a robot log, or describe datasets.
@@ -155,7 +154,7 @@ pub fn import(a: &ImportArgs) -> Result<Dataset> {
         Format::Auto => bail!("{}: neither a folder with {} nor a .mcap file; pass --format", a.source.display(), csv_log::ODOMETRY_FILE),
         f => f,
     };
-    let terrain = Some(a.terrain.clone().unwrap_or_else(|| label_from(&a.source)));
+    let terrain = Some(a.terrain.clone().unwrap_or_else(|| grip_data::label_from(&a.source)));
     let robot = a.robot.as_deref().unwrap_or("robot");
     let log: RobotLog = match format {
         Format::Csv => {
